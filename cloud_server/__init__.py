@@ -1,0 +1,1 @@
+"""FIL Cloud server: the Django project (filled by the cloud server issue)."""
