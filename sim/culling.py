@@ -29,7 +29,7 @@ class Culler:
         self.half_angle = math.atan(math.tan(half_v) * aspect) + math.radians(12)  # horizontal, with margin
         self.range = camera.far
 
-    def add(self, uid: int, lo, hi, rgba: list[float]) -> None:  # noqa: ANN001 - AABB tuples
+    def add(self, uid: int, lo, hi, rgba: list[float]) -> None:
         lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
         self._uids.append(uid)
         self._centres.append((lo + hi)[:2] / 2)

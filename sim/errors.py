@@ -15,7 +15,7 @@ class UnknownNameError(ValueError):
         self.kind = kind
         self.name = name
         self.valid = tuple(valid)
-        super().__init__(f"unknown {kind} {name!r}; valid {kind}s are: {', '.join(self.valid)}")
+        super().__init__(f"unknown {kind} {name!r}; valid names are: {', '.join(self.valid)}")
 
 
 def check_name(kind: str, name: str, valid: Iterable[str]) -> str:

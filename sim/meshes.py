@@ -99,10 +99,16 @@ def curb_meshes(track: Track, side: float, width: float, height: float) -> list[
         inner = side * half
         outer = side * (half + width)
         if side > 0:
-            top = _strip(_offset_line(track, idx, outer, height), _offset_line(track, idx, inner, height), idx, (0, 0, 1))
-            face = _strip(_offset_line(track, idx, inner, height), _offset_line(track, idx, inner, 0.0), idx, (0, -1, 0))
+            top = _strip(
+                _offset_line(track, idx, outer, height), _offset_line(track, idx, inner, height), idx, (0, 0, 1)
+            )
+            face = _strip(
+                _offset_line(track, idx, inner, height), _offset_line(track, idx, inner, 0.0), idx, (0, -1, 0)
+            )
         else:
-            top = _strip(_offset_line(track, idx, inner, height), _offset_line(track, idx, outer, height), idx, (0, 0, 1))
+            top = _strip(
+                _offset_line(track, idx, inner, height), _offset_line(track, idx, outer, height), idx, (0, 0, 1)
+            )
             face = _strip(_offset_line(track, idx, inner, 0.0), _offset_line(track, idx, inner, height), idx, (0, 1, 0))
         h = np.repeat(track.heading[idx], 2)
         face.normals = np.stack([np.sin(h) * side, -np.cos(h) * side, np.zeros_like(h)], axis=1)

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sim.families import Family, family_get
+from sim.families import Family
 
 DS = 0.5  # centre-line sampling step, metres
 CAR_HALF_WIDTH = 0.9
@@ -141,9 +141,7 @@ class Track:
             out.append(Challenge(kind, "" if kind == "straight" else seg.kind, seg.s_start, seg.s_end))
         for k, ob in enumerate(self.obstacles):
             if ob.on_road:
-                out.append(
-                    Challenge("obstacle", "", ob.s - ob.half_length - RAMP_IN, ob.s + ob.half_length + 3.0, k)
-                )
+                out.append(Challenge("obstacle", "", ob.s - ob.half_length - RAMP_IN, ob.s + ob.half_length + 3.0, k))
         return sorted(out, key=lambda c: (c.s_start, c.kind))
 
     def start_points(self, n: int) -> list[tuple[float, float]]:
@@ -155,7 +153,7 @@ class Track:
             best = min(straights, key=lambda s: abs(s - target))
             if best > starts[-1]:
                 starts.append(best)
-        ends = starts[1:] + [self.length]
+        ends = [*starts[1:], self.length]
         return list(zip(starts, ends, strict=True))
 
 

@@ -15,10 +15,10 @@ from dataclasses import dataclass
 import numpy as np
 import pybullet as p
 
-from sim.camera import CameraConfig, Frame, Light, capture
-from sim.culling import Culler
-from sim.classes import CLASS_ID
 from sim import primitives
+from sim.camera import CameraConfig, Frame, Light, capture
+from sim.classes import CLASS_ID
+from sim.culling import Culler
 from sim.meshes import Mesh, band_meshes, curb_meshes, dashed_meshes
 from sim.primitives import MeshBuilder
 from sim.textures import palette_file, texture_file
@@ -65,8 +65,15 @@ class World:
 
     # -- building -------------------------------------------------------------------------------
     def _body(
-        self, visual: int, cls: str, pos=(0, 0, 0), yaw: float = 0.0, collision: int = -1,
-        rgba: list[float] | None = None, cull: bool = True, bounds: tuple[np.ndarray, np.ndarray] | None = None,
+        self,
+        visual: int,
+        cls: str,
+        pos=(0, 0, 0),
+        yaw: float = 0.0,
+        collision: int = -1,
+        rgba: list[float] | None = None,
+        cull: bool = True,
+        bounds: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> int:
         """A static body of class ``cls``; ``bounds`` (world AABB) is needed for visual-only bodies."""
         orn = p.getQuaternionFromEuler([0, 0, yaw])
@@ -109,8 +116,12 @@ class World:
         plane = p.createCollisionShape(p.GEOM_PLANE, physicsClientId=c)
         gtex = self._texture(look.ground, look.ground_noise, 1)
         gvis = p.createVisualShape(
-            p.GEOM_MESH, vertices=ground.vertices.tolist(), indices=ground.indices.tolist(),
-            uvs=ground.uvs.tolist(), normals=ground.normals.tolist(), physicsClientId=c,
+            p.GEOM_MESH,
+            vertices=ground.vertices.tolist(),
+            indices=ground.indices.tolist(),
+            uvs=ground.uvs.tolist(),
+            normals=ground.normals.tolist(),
+            physicsClientId=c,
         )
         self.ground = self._body(gvis, "background", collision=plane, cull=False)
         p.changeVisualShape(self.ground, -1, textureUniqueId=gtex, physicsClientId=c)
@@ -131,13 +142,11 @@ class World:
             for uid in self._obstacle(ob):
                 self.obstacle_of_body[uid] = k
         self._props()
-        box = p.createCollisionShape(
-            p.GEOM_BOX, halfExtents=[CAR_HALF_LENGTH, CAR_HALF_WIDTH, 0.7], physicsClientId=c
-        )
+        box = p.createCollisionShape(p.GEOM_BOX, halfExtents=[CAR_HALF_LENGTH, CAR_HALF_WIDTH, 0.7], physicsClientId=c)
         self.car = p.createMultiBody(1200.0, box, -1, [0, 0, 0.75], physicsClientId=c)
         p.changeDynamics(self.car, -1, linearDamping=0, angularDamping=0, physicsClientId=c)
 
-    def _obstacle(self, ob) -> list[int]:  # noqa: ANN001 - sim.track.Obstacle
+    def _obstacle(self, ob) -> list[int]:
         c = self.client
         if ob.kind in ("box", "parked_car"):
             body_h = ob.height if ob.kind == "box" else ob.height * 0.55
@@ -154,7 +163,11 @@ class World:
                 centre = np.array([ob.x, ob.y, 0.0])
                 uids.append(
                     self._body(
-                        cvis, "vehicle", (ob.x, ob.y, body_h + cab[2]), ob.yaw, rgba=_rgba(dark),
+                        cvis,
+                        "vehicle",
+                        (ob.x, ob.y, body_h + cab[2]),
+                        ob.yaw,
+                        rgba=_rgba(dark),
                         bounds=(centre - r, centre + r),
                     )
                 )
@@ -171,8 +184,12 @@ class World:
             builder.add(*primitives.sphere(0.13, (0.0, 0.0, h / 2 + 0.13), 6, 4), ob.colour)
         m = builder.mesh()
         vis = p.createVisualShape(
-            p.GEOM_MESH, vertices=m.vertices.tolist(), indices=m.indices.tolist(), normals=m.normals.tolist(),
-            rgbaColor=_rgba(ob.colour), physicsClientId=c,
+            p.GEOM_MESH,
+            vertices=m.vertices.tolist(),
+            indices=m.indices.tolist(),
+            normals=m.normals.tolist(),
+            rgbaColor=_rgba(ob.colour),
+            physicsClientId=c,
         )
         cls = "pedestrian" if ob.kind == "pedestrian" else "obstacle"
         return [self._body(vis, cls, (ob.x, ob.y, h / 2), 0.0, col, _rgba(ob.colour))]

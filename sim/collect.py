@@ -1,0 +1,154 @@
+"""Collecting demonstrations (or unlabeled scenes) with the expert, DART-style.
+
+The car executes the expert's action plus a perturbation that is held for a few steps, so it drifts and
+the data holds recovery situations; each frame is labelled with the expert's CLEAN action for the state
+the car is in. If the perturbed car still ends up failing (contact, off the road, wrong way), the last
+``drop_window`` frames of that episode are dropped, since they show the expert failing.
+
+Output folder: ``meta.json`` and shards ``shard_00000.safetensors`` ... with arrays ``rgb`` (N, H, W, 3)
+uint8, ``depth`` (N, H, W) float32 in [0, 1], ``segmentation`` (N, H, W) uint8 class ids (only the
+sensors asked for), ``steering`` (N,) float32 (absent with ``unlabeled``), and ``episode`` (N,) int32 for
+splitting by episode. No pickle anywhere: safetensors and JSON only.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+from safetensors.numpy import save_file
+from tqdm import tqdm
+
+from sim.camera import CameraConfig
+from sim.classes import CLASS_NAMES
+from sim.driving import Drive
+from sim.families import family_get
+from sim.generate import track_generate
+from sim.sensors import SENSORS, observe, sensor_check
+from sim.weather import WEATHERS, apply_weather
+
+FORMAT_VERSION = 1
+
+
+@dataclass(frozen=True)
+class CollectConfig:
+    family: str
+    seed: int
+    frames: int
+    sensors: tuple[str, ...] = SENSORS
+    unlabeled: bool = False
+    weather: str = "normal"
+    severity: float = 0.6
+    dart_sigma: float = 0.15  # std of the steering perturbation
+    hold: tuple[int, int] = (2, 6)  # a perturbation is held for this many steps
+    episode_frames: int = 300
+    drop_window: int = 15
+    shard_frames: int = 1000
+    track_length: float = 900.0
+
+    def __post_init__(self) -> None:
+        family_get(self.family)
+        for s in self.sensors:
+            sensor_check(s)
+        if self.weather not in WEATHERS:
+            from sim.errors import check_name  # noqa: PLC0415
+
+            check_name("weather", self.weather, WEATHERS)
+        if self.frames < 1:
+            raise ValueError("frames must be at least 1")
+
+
+@dataclass
+class CollectStats:
+    frames: int = 0
+    episodes: int = 0
+    dropped: int = 0
+    expert_failures: int = 0
+    shards: int = 0
+
+
+class _ShardWriter:
+    def __init__(self, out: Path, cfg: CollectConfig, cam: CameraConfig) -> None:
+        self.out, self.cfg, self.cam = out, cfg, cam
+        self.buf: dict[str, list[np.ndarray]] = {}
+        self.names: list[str] = []
+
+    def add(self, arrays: dict[str, np.ndarray]) -> None:
+        for k, v in arrays.items():
+            self.buf.setdefault(k, []).append(v)
+        if len(self.buf.get("episode", [])) >= self.cfg.shard_frames:
+            self.flush()
+
+    def flush(self) -> None:
+        if not self.buf.get("episode"):
+            return
+        name = f"shard_{len(self.names):05d}.safetensors"
+        save_file({k: np.ascontiguousarray(np.stack(v)) for k, v in self.buf.items()}, str(self.out / name))
+        self.names.append(name)
+        self.buf = {}
+
+
+def collect(
+    cfg: CollectConfig, out_dir: str | Path, camera: CameraConfig | None = None, progress: bool = True
+) -> CollectStats:
+    """Write ``cfg.frames`` frames of ``cfg.family`` (track ``cfg.seed``) to ``out_dir``."""
+    cam = camera or CameraConfig()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng([int(cfg.seed), 7919])
+    track = track_generate(cfg.family, cfg.seed, cfg.track_length)
+    drive = Drive(track, cam)
+    writer = _ShardWriter(out, cfg, cam)
+    stats = CollectStats()
+    bar = tqdm(total=cfg.frames, desc=f"collect {cfg.family}/{cfg.seed}", unit="frame", disable=not progress)
+    try:
+        while stats.frames < cfg.frames:
+            episode: list[dict[str, np.ndarray]] = []
+            drive.reset(float(rng.uniform(0.0, max(1.0, track.length - 150.0))))
+            noise, hold = 0.0, 0
+            failed = False
+            while len(episode) < cfg.episode_frames and stats.frames + len(episode) < cfg.frames:
+                if drive.s > track.length:
+                    break
+                frame = apply_weather(drive.world.render(), cfg.weather, cfg.severity, rng, cam.depth_max)
+                label = drive.expert_steer()
+                row = {s: observe(frame, s) for s in cfg.sensors}
+                if not cfg.unlabeled:
+                    row["steering"] = np.float32(label)
+                row["episode"] = np.int32(stats.episodes)
+                episode.append(row)
+                if hold <= 0:
+                    noise = float(rng.normal(0.0, cfg.dart_sigma))
+                    hold = int(rng.integers(cfg.hold[0], cfg.hold[1] + 1))
+                hold -= 1
+                if drive.step(label + noise).failed:
+                    failed = True
+                    break
+            if failed:
+                stats.expert_failures += 1
+                cut = min(cfg.drop_window, len(episode))
+                stats.dropped += cut
+                episode = episode[: len(episode) - cut]
+            for row in episode:
+                writer.add(row)
+            stats.frames += len(episode)
+            stats.episodes += 1
+            bar.update(len(episode))
+        writer.flush()
+    finally:
+        drive.close()
+        bar.close()
+    stats.shards = len(writer.names)
+    meta = {
+        "format_version": FORMAT_VERSION,
+        "config": {**asdict(cfg), "sensors": list(cfg.sensors)},
+        "camera": asdict(cam),
+        "classes": list(CLASS_NAMES),
+        "stats": asdict(stats),
+        "shards": writer.names,
+        "labelled": not cfg.unlabeled,
+    }
+    (out / "meta.json").write_text(json.dumps(meta, indent=2))
+    return stats
