@@ -3,6 +3,9 @@
 Depth comes from PyBullet's non-linear z-buffer, linearised to metres along the optical axis
 (``far*near/(far-(far-near)*z)``) and normalised by ``depth_max`` to [0, 1]; segmentation maps the
 body-id mask through the world's body-to-class table.
+
+TinyRenderer samples pixel (row v, column u) at its lower-left corner: normalised device coordinates
+``x = 2u/W - 1``, ``y = 2(H-1-v)/H - 1`` (not the pixel centre); ray tests that check depth use that.
 """
 
 from __future__ import annotations

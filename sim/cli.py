@@ -185,3 +185,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 __all__ = ["HELDOUT_FAMILIES", "main"]
+
+
+if __name__ == "__main__":
+    sys.exit(main())

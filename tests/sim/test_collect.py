@@ -1,0 +1,50 @@
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from safetensors.numpy import load_file
+
+from sim.collect import CollectConfig, collect
+from sim.errors import UnknownNameError
+
+
+def _load(path):
+    shards = [load_file(str(path / n)) for n in json.loads((path / "meta.json").read_text())["shards"]]
+    return {k: np.concatenate([s[k] for s in shards]) for k in shards[0]}
+
+
+def test_collect_writes_labelled_shards(tmp_path):
+    stats = collect(CollectConfig("town", 3, 700, shard_frames=300, episode_frames=250), tmp_path, progress=False)
+    meta = json.loads((tmp_path / "meta.json").read_text())
+    assert stats.frames == 700 and meta["stats"]["frames"] == 700 and len(meta["shards"]) == 3
+    data = _load(tmp_path)
+    assert data["rgb"].shape == (700, 64, 64, 3) and data["rgb"].dtype == np.uint8
+    assert data["depth"].shape == (700, 64, 64) and data["segmentation"].shape == (700, 64, 64)
+    assert np.all(np.abs(data["steering"]) <= 1.0)
+    assert len(np.unique(data["episode"])) >= 3
+    # the expert steers both ways, and DART noise puts the car in states that need correcting
+    assert (data["steering"] > 0.1).any() and (data["steering"] < -0.1).any()
+
+
+def test_expert_failures_drop_the_frames_before_them(tmp_path):
+    cfg = CollectConfig("town", 1, 400, dart_sigma=1.5, hold=(8, 12), episode_frames=200, drop_window=10)
+    stats = collect(cfg, tmp_path, progress=False)
+    assert stats.expert_failures >= 1
+    assert stats.dropped > 0 and stats.dropped <= cfg.drop_window * stats.expert_failures
+    assert stats.frames == 400
+
+
+def test_unlabeled_scenes_have_no_labels_and_only_asked_sensors(tmp_path):
+    collect(CollectConfig("coast", 1, 50, sensors=("rgb", "depth"), unlabeled=True), tmp_path, progress=False)
+    data = _load(tmp_path)
+    assert "steering" not in data and "segmentation" not in data
+    assert set(data) == {"rgb", "depth", "episode"}
+
+
+def test_bad_names_in_config():
+    with pytest.raises(UnknownNameError, match="rgb, depth, segmentation"):
+        CollectConfig("town", 1, 10, sensors=("lidar",))
+    with pytest.raises(UnknownNameError, match="town"):
+        CollectConfig("moon", 1, 10)

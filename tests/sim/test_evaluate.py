@@ -1,0 +1,56 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sim.classes import CLASS_ID
+from sim.evaluate import evaluate_policy
+from sim.families import FAMILY_NAMES
+from sim.policies import builtin_policy
+
+
+@pytest.mark.parametrize("family", FAMILY_NAMES)
+def test_expert_completes_a_short_track(family):
+    res = evaluate_policy("expert", family, [7], starts=2, track_length=350.0)
+    d = res.to_dict()
+    assert d["challenges"]["total"] >= 4
+    assert d["challenges"]["failed"] == 0, d
+    assert d["route_completion"] == 1.0
+    assert d["collisions_per_km"] == 0.0 and d["lane_departures_per_km"] == 0.0
+
+
+def test_always_left_fails_turns_and_straights():
+    res = evaluate_policy(builtin_policy("always-left"), "town", [1, 2])
+    assert res.counts["turn"].total >= 10 and res.counts["straight"].total >= 5
+    assert res.missed_turns_pct >= 90.0
+    assert res.straight_mistakes_pct >= 90.0
+    assert res.to_dict()["lane_departures_per_km"] > 10
+
+
+def test_straight_policy_misses_turns_but_counts_are_reported():
+    res = evaluate_policy(builtin_policy("straight"), "rural", [1]).to_dict()
+    assert res["missed_turns_pct"] > 50.0
+    for kind in ("obstacle", "turn", "straight"):
+        assert res["counts"][kind]["total"] > 0
+
+
+class RoadFollower:
+    """A crude image policy: steer toward the middle of the road pixels in the lower image."""
+
+    sensor = "segmentation"
+    name = "road-follower"
+
+    def __call__(self, seg: np.ndarray) -> float:
+        rows = seg[40:]
+        cols = np.nonzero(np.isin(rows, [CLASS_ID["road"], CLASS_ID["lane_marking"]]))[1]
+        if len(cols) == 0:
+            return 0.0
+        return float(np.clip((31.5 - cols.mean()) / 10.0, -1, 1))
+
+
+def test_image_policy_evaluation_is_deterministic_under_weather():
+    a = evaluate_policy(RoadFollower(), "highway", [2], weather="rain", severity=0.5, starts=2, track_length=400.0)
+    b = evaluate_policy(RoadFollower(), "highway", [2], weather="rain", severity=0.5, starts=2, track_length=400.0)
+    assert a.to_dict() == b.to_dict()
+    assert a.frames > 100
+    assert 0.0 <= a.route_completion <= 1.0

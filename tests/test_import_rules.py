@@ -1,0 +1,45 @@
+"""The layout's import rules (DESIGN.md section 2), checked in a fresh interpreter."""
+
+from __future__ import annotations
+
+import pkgutil
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _modules(package: str) -> list[str]:
+    names = [package]
+    for info in pkgutil.walk_packages([str(ROOT / package)], prefix=f"{package}."):
+        names.append(info.name)
+    return names
+
+
+def _import_with_blocked(modules: list[str], blocked: list[str]) -> subprocess.CompletedProcess:
+    code = "import sys\n"
+    code += "".join(f"sys.modules[{b!r}] = None\n" for b in blocked)
+    code += "".join(f"import {m}\n" for m in modules)
+    code += "print('ok')\n"
+    return subprocess.run(
+        [sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120, check=False
+    )
+
+
+def test_core_sim_and_robot_import_with_django_blocked():
+    mods = _modules("fil") + _modules("sim") + _modules("robot_client")
+    res = _import_with_blocked(mods, ["django", "celery", "cloud_server"])
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.strip() == "ok"
+
+
+def test_sim_does_not_need_the_learning_core():
+    res = _import_with_blocked(_modules("sim"), ["django", "fil", "torch", "cloud_server", "requests"])
+    assert res.returncode == 0, res.stderr
+
+
+def test_blocking_really_blocks():
+    # the check above can only pass honestly if a blocked import fails
+    res = _import_with_blocked(["django"], ["django"])
+    assert res.returncode != 0 and "ModuleNotFoundError" in res.stderr
