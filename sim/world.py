@@ -84,7 +84,10 @@ class World:
             self._culler.add(uid, lo, hi, rgba or [1, 1, 1, 1])
         return uid
 
-    def _mesh(self, mesh: Mesh, colour: tuple[int, int, int], cls: str, texture: int | None = None) -> int:
+    def _mesh(
+        self, mesh: Mesh, colour: tuple[int, int, int], cls: str, texture: int | None = None, collision: int = -1
+    ) -> int:
+        """A static mesh body; the ground (the one with a collision shape) is never culled."""
         vis = p.createVisualShape(
             p.GEOM_MESH,
             vertices=mesh.vertices.tolist(),
@@ -95,7 +98,8 @@ class World:
             physicsClientId=self.client,
         )
         bounds = (mesh.vertices.min(0), mesh.vertices.max(0))
-        uid = self._body(vis, cls, rgba=[1, 1, 1, 1] if texture is not None else _rgba(colour), bounds=bounds)
+        rgba = [1, 1, 1, 1] if texture is not None else _rgba(colour)
+        uid = self._body(vis, cls, collision=collision, rgba=rgba, cull=collision < 0, bounds=bounds)
         if texture is not None:
             p.changeVisualShape(uid, -1, textureUniqueId=texture, physicsClientId=self.client)
         return uid
@@ -115,16 +119,7 @@ class World:
         ground = Mesh(quad, np.array([0, 1, 2, 0, 2, 3], dtype=np.int32), uvs, np.tile([0, 0, 1.0], (4, 1)))
         plane = p.createCollisionShape(p.GEOM_PLANE, physicsClientId=c)
         gtex = self._texture(look.ground, look.ground_noise, 1)
-        gvis = p.createVisualShape(
-            p.GEOM_MESH,
-            vertices=ground.vertices.tolist(),
-            indices=ground.indices.tolist(),
-            uvs=ground.uvs.tolist(),
-            normals=ground.normals.tolist(),
-            physicsClientId=c,
-        )
-        self.ground = self._body(gvis, "background", collision=plane, cull=False)
-        p.changeVisualShape(self.ground, -1, textureUniqueId=gtex, physicsClientId=c)
+        self.ground = self._mesh(ground, look.ground, "background", gtex, collision=plane)
         half = tr.width / 2
         rtex = self._texture(look.road, look.road_noise, 2)
         for m in band_meshes(tr, -half, half, 0.02):
