@@ -97,6 +97,12 @@ def run_bench(quick: bool = False, log: Callable[[str], None] = print) -> dict:
         "scaling_target": SCALING_TARGET,
         "scaling_met": c["scaling"] >= SCALING_TARGET,
     }
+    t = results["collect_targets"]
+    log(
+        f"collection targets: >= {COLLECT_TARGET_FPS:.0f}/s in 1 process "
+        f"({'met' if t['1_process_met'] else 'NOT met'}), >= {SCALING_TARGET}x in 2 "
+        f"({'met' if t['scaling_met'] else 'NOT met'}); render baseline in DESIGN.md: about 400/s, 760/s in 2"
+    )
     expert = {}
     seeds = [1] if quick else [1, 2, 3]
     for fam in FAMILY_NAMES:

@@ -39,6 +39,35 @@ def _render(family: str, seed: int, weather: str, out: Path) -> Path:
         drive.close()
 
 
+def _plot_scores(results: list[dict], path: Path) -> None:
+    """Grouped bars: failed % of each challenge kind, one group per (policy, family), counts on top."""
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    kinds = (("obstacle", "hit obstacle"), ("turn", "missed turns"), ("straight", "straight mistakes"))
+    fig, ax = plt.subplots(figsize=(11, 4), dpi=100)
+    width = 0.27
+    for k, (kind, label) in enumerate(kinds):
+        xs = [i + (k - 1) * width for i in range(len(results))]
+        pct = [100.0 * d["counts"][kind]["failed"] / max(1, d["counts"][kind]["total"]) for d in results]
+        bars = ax.bar(xs, pct, width, label=label)
+        for bar, d in zip(bars, results, strict=True):
+            ax.annotate(
+                str(d["counts"][kind]["total"]),
+                (bar.get_x() + width / 2, bar.get_height()),
+                ha="center",
+                va="bottom",
+                fontsize=6,
+            )
+    ax.set_xticks(range(len(results)), [f"{d['policy']}\n{d['family']}" for d in results], fontsize=7)
+    ax.set_ylabel("failed challenges, %  (numbers: challenges)")
+    ax.set_ylim(0, 110)
+    ax.legend(fontsize=8)
+    ax.set_title("fil-sim demo: Table 1 measures, normal weather")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
 def run_demo(out: Path, quick: bool = False) -> int:
     t0 = time.time()
     out.mkdir(parents=True, exist_ok=True)
@@ -60,6 +89,7 @@ def run_demo(out: Path, quick: bool = False) -> int:
         results.append(d)
         print("  " + format_result(d))
     (out / "results.json").write_text(json.dumps(results, indent=2))
+    _plot_scores(results, out / "scores.png")
     lines = [
         "# fil-sim demo",
         "",
@@ -76,7 +106,7 @@ def run_demo(out: Path, quick: bool = False) -> int:
             f"{d['missed_turns_pct']:.1f} ({c['turn']['total']}) | {d['straight_mistakes_pct']:.1f} "
             f"({c['straight']['total']}) | {d['error_rate_pct']:.1f} | {100 * d['route_completion']:.0f}% |"
         )
-    lines += ["", "Views: " + ", ".join(f"`{f}_{w}.png`" for f, w in jobs)]
+    lines += ["", "![scores](scores.png)", "", "Views: " + ", ".join(f"`{f}_{w}.png`" for f, w in jobs)]
     (out / "summary.md").write_text("\n".join(lines) + "\n")
-    print(f"wrote {out}/summary.md, results.json and {len(jobs)} PNGs in {time.time() - t0:.0f} s")
+    print(f"wrote {out}/summary.md, results.json, scores.png and {len(jobs)} views in {time.time() - t0:.0f} s")
     return 0
