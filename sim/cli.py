@@ -9,7 +9,7 @@ from pathlib import Path
 
 from sim.camera import CameraConfig
 from sim.errors import UnknownNameError, check_name
-from sim.families import FAMILY_NAMES, HELDOUT_FAMILIES, family_get
+from sim.families import FAMILY_NAMES, family_get
 from sim.policies import BUILTIN_POLICIES, builtin_policy
 from sim.sensors import SENSORS
 from sim.weather import WEATHERS
@@ -182,9 +182,6 @@ def main(argv: list[str] | None = None) -> int:
     except (UnknownNameError, ValueError) as exc:
         print(f"fil-sim: error: {exc}", file=sys.stderr)
         return 2
-
-
-__all__ = ["HELDOUT_FAMILIES", "main"]
 
 
 if __name__ == "__main__":

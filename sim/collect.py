@@ -24,6 +24,7 @@ from tqdm import tqdm
 from sim.camera import CameraConfig
 from sim.classes import CLASS_NAMES
 from sim.driving import Drive
+from sim.errors import check_name
 from sim.families import family_get
 from sim.generate import track_generate
 from sim.sensors import SENSORS, observe, sensor_check
@@ -52,10 +53,7 @@ class CollectConfig:
         family_get(self.family)
         for s in self.sensors:
             sensor_check(s)
-        if self.weather not in WEATHERS:
-            from sim.errors import check_name  # noqa: PLC0415
-
-            check_name("weather", self.weather, WEATHERS)
+        check_name("weather", self.weather, WEATHERS)
         if self.frames < 1:
             raise ValueError("frames must be at least 1")
 
@@ -70,8 +68,8 @@ class CollectStats:
 
 
 class _ShardWriter:
-    def __init__(self, out: Path, cfg: CollectConfig, cam: CameraConfig) -> None:
-        self.out, self.cfg, self.cam = out, cfg, cam
+    def __init__(self, out: Path, cfg: CollectConfig) -> None:
+        self.out, self.cfg = out, cfg
         self.buf: dict[str, list[np.ndarray]] = {}
         self.names: list[str] = []
 
@@ -100,7 +98,7 @@ def collect(
     rng = np.random.default_rng([int(cfg.seed), 7919])
     track = track_generate(cfg.family, cfg.seed, cfg.track_length)
     drive = Drive(track, cam)
-    writer = _ShardWriter(out, cfg, cam)
+    writer = _ShardWriter(out, cfg)
     stats = CollectStats()
     bar = tqdm(total=cfg.frames, desc=f"collect {cfg.family}/{cfg.seed}", unit="frame", disable=not progress)
     try:

@@ -134,14 +134,15 @@ def _drive_route(
     for _ in range(max_steps):
         if drive.s >= s1:
             break
+        label = drive.expert_steer()
         if policy == EXPERT:
-            steer = drive.expert_steer()
+            steer = label
         elif policy.sensor is None:
             steer = float(policy(np.zeros(0)))
         else:
             frame = apply_weather(world.render(), weather, severity, rng, world.camera.depth_max)
             steer = float(policy(observe(frame, policy.sensor)))
-        result.abs_error_sum += abs(steer - drive.expert_steer())
+        result.abs_error_sum += abs(steer - label)
         result.frames += 1
         before = drive.s
         res = drive.step(steer)
