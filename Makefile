@@ -28,6 +28,7 @@ demo: venv
 
 bench: venv
 	$(BIN)/fil-sim bench
+	$(BIN)/fil bench
 
 clean:
 	rm -rf $(VENV) results .pytest_cache .ruff_cache

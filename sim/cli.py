@@ -70,10 +70,14 @@ def _load_policy(name: str):
     if name in BUILTIN_POLICIES:
         return "expert" if name == "expert" else builtin_policy(name)
     if Path(name).exists():
-        raise SystemExit(
-            f"error: {name}: loading policy files needs the fil core's wire format, which this version does not "
-            f"have yet; use one of the built-in policies: {', '.join(BUILTIN_POLICIES)}"
-        )
+        # a learned policy in the fil core's wire format; the world itself does not need the core
+        from fil.errors import WireFormatError  # noqa: PLC0415
+        from fil.runtime import SteeringPolicy  # noqa: PLC0415
+
+        try:
+            return SteeringPolicy.from_file(name)
+        except WireFormatError as e:
+            raise SystemExit(f"error: {name}: not a usable policy file: {e}") from None
     raise UnknownNameError("policy", name, (*BUILTIN_POLICIES, "a policy file"))
 
 

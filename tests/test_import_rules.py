@@ -39,6 +39,12 @@ def test_sim_does_not_need_the_learning_core():
     assert res.returncode == 0, res.stderr
 
 
+def test_core_needs_only_torch_numpy_and_safetensors():
+    blocked = ["django", "celery", "cloud_server", "pybullet", "sim", "requests", "robot_client", "tqdm", "matplotlib"]
+    res = _import_with_blocked(_modules("fil"), blocked)
+    assert res.returncode == 0, res.stderr
+
+
 def test_blocking_really_blocks():
     # the check above can only pass honestly if a blocked import fails
     res = _import_with_blocked(["django"], ["django"])

@@ -1,0 +1,187 @@
+"""``fil``: the learning core from a shell.
+
+    fil train --data DIR [DIR ...] --sensor rgb --out model.safetensors   behavioural cloning
+    fil transfer --guide GUIDE --data DIR --out model.safetensors         layer transfer of a guide
+    fil fuse --models A B C --scenes DIR --out labels.safetensors         label scenes (median by default)
+    fil guide --scenes DIR --labels labels.safetensors --sensor depth --out guide.safetensors
+    fil inspect FILE                                                       check a model file, describe it
+    fil bench [--quick]                                                    training, transfer, decoder figures
+
+Every model file is read through the one strict decoder; errors print their code and exit with 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+from safetensors.numpy import load_file, save_file
+
+from fil.dataset import ShardDataset
+from fil.errors import DatasetError, FilError, WireFormatError
+from fil.fusion import FUSION_RULE_NAMES
+from fil.fusion.label import fusion_label
+from fil.guide import guide_train
+from fil.policy import policy_build, policy_describe
+from fil.presets import DEFAULT_PRESET, PRESET_NAMES
+from fil.runtime import policy_load, policy_read, policy_save
+from fil.sensors import SENSOR_NAMES
+from fil.sources import DatasetSource
+from fil.train import TrainConfig, mean_baseline_mae, train_bc
+from fil.transfer import transfer
+
+
+def _cfg(args: argparse.Namespace) -> TrainConfig:
+    return TrainConfig(
+        epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, l2=args.l2, patience=args.patience, seed=args.seed,
+        threads=args.threads,
+    )  # fmt: skip
+
+
+def _write_history(args: argparse.Namespace, payload: dict) -> None:
+    if args.history:
+        Path(args.history).write_text(json.dumps(payload, indent=2))
+
+
+def _sources(args: argparse.Namespace, sensor: str) -> tuple[DatasetSource, DatasetSource, ShardDataset]:
+    ds = ShardDataset(args.data, [sensor])
+    train, val = ds.split(args.val_fraction, seed=args.seed)
+    return DatasetSource(train, sensor), DatasetSource(val, sensor), ds
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    train, val, ds = _sources(args, args.sensor)
+    model = policy_build(args.sensor, args.preset, ds.num_classes, seed=args.seed)
+    print(policy_describe(model), file=sys.stderr)
+    res = train_bc(model, train, val, _cfg(args), desc=f"train {args.sensor}")
+    sha = policy_save(model, args.out)
+    base = mean_baseline_mae(train, val)
+    print(
+        f"wrote {args.out} (sha256 {sha[:12]}): best validation MAE {res.best_val_mae:.4f} at epoch "
+        f"{res.best_epoch} (predicting the mean: {base:.4f}); {len(train)} train / {len(val)} validation frames"
+    )
+    _write_history(args, {**res.to_dict(), "mean_baseline_mae": base, "sha256": sha})
+    return 0
+
+
+def cmd_transfer(args: argparse.Namespace) -> int:
+    guide = policy_load(args.guide)
+    train, val, _ = _sources(args, guide.sensor)
+    model, res = transfer(guide, train, val, _cfg(args), unfreeze_last_block=args.unfreeze_last_block)
+    sha = policy_save(model, args.out)
+    h = res.train.history
+    print(
+        f"wrote {args.out} (sha256 {sha[:12]}): validation MAE {h[0].val_mae:.4f} as received -> "
+        f"{res.train.best_val_mae:.4f}; {res.trainable_params:,} trained, {res.frozen_params:,} frozen parameters"
+    )
+    _write_history(args, {**res.to_dict(), "sha256": sha})
+    return 0
+
+
+def cmd_fuse(args: argparse.Namespace) -> int:
+    models = [policy_load(m) for m in args.models]
+    scenes = ShardDataset(args.scenes, sorted({m.sensor for m in models}), require_labels=False)
+    res = fusion_label(models, scenes.all().batches(args.batch_size), args.rule)
+    save_file({"labels": res.labels, "spread": res.spread, "std": res.std}, args.out, metadata={"rule": args.rule})
+    sensors = ", ".join(res.sensors)
+    print(f"labelled {res.scenes} scenes by {args.rule} of {len(models)} models ({sensors}) -> {args.out}")
+    print(json.dumps({"stats": res.stats, "model_mae_to_label": res.model_mae_to_label}, indent=2))
+    return 0
+
+
+def cmd_guide(args: argparse.Namespace) -> int:
+    labels = load_file(args.labels)["labels"].astype(np.float32)
+    model, res = guide_train(args.scenes, labels, args.sensor, args.preset, _cfg(args), val_fraction=args.val_fraction)
+    sha = policy_save(model, args.out)
+    print(f"wrote {args.out} (sha256 {sha[:12]}): best validation MAE to the fused labels {res.best_val_mae:.4f}")
+    _write_history(args, {**res.to_dict(), "sha256": sha})
+    return 0
+
+
+def cmd_inspect(args: argparse.Namespace) -> int:
+    d = policy_read(args.file)
+    print(f"{args.file}: {d.nbytes:,} bytes, sha256 {d.sha256}")
+    print(policy_describe(d.to_model()))
+    return 0
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from fil.bench import run_bench  # noqa: PLC0415 (only this command needs it)
+
+    res = run_bench(quick=args.quick)
+    if args.json:
+        Path(args.json).write_text(json.dumps(res, indent=2))
+    return 0
+
+
+def _train_options(p: argparse.ArgumentParser, epochs: int = 30) -> None:
+    p.add_argument("--epochs", type=int, default=epochs)
+    p.add_argument("--batch-size", type=int, default=64)
+    p.add_argument("--lr", type=float, default=1e-3)
+    p.add_argument("--l2", type=float, default=1e-5, help="λ of the L2 term ½ λ ||θ||²")
+    p.add_argument("--patience", type=int, default=5)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, default=None)
+    p.add_argument("--val-fraction", type=float, default=0.2, help="share of episodes held out for validation")
+    p.add_argument("--history", help="write the training history (JSON) here")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="fil", description="federated imitation learning core")
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    p = sub.add_parser("train", help="behavioural cloning on demonstration folders")
+    p.add_argument("--data", nargs="+", required=True)
+    p.add_argument("--sensor", required=True, choices=SENSOR_NAMES)
+    p.add_argument("--preset", default=DEFAULT_PRESET, choices=PRESET_NAMES)
+    p.add_argument("--out", required=True)
+    _train_options(p)
+    p.set_defaults(fn=cmd_train)
+    p = sub.add_parser("transfer", help="fine-tune a guide's head on demonstration folders")
+    p.add_argument("--guide", required=True)
+    p.add_argument("--data", nargs="+", required=True)
+    p.add_argument("--out", required=True)
+    p.add_argument("--unfreeze-last-block", action="store_true", help="also train the last conv block")
+    _train_options(p)
+    p.set_defaults(fn=cmd_transfer)
+    p = sub.add_parser("fuse", help="label unlabeled multi-sensor scenes with the fused outputs of models")
+    p.add_argument("--models", nargs="+", required=True)
+    p.add_argument("--scenes", nargs="+", required=True)
+    p.add_argument("--rule", default="median", choices=FUSION_RULE_NAMES)
+    p.add_argument("--batch-size", type=int, default=256)
+    p.add_argument("--out", required=True)
+    p.set_defaults(fn=cmd_fuse)
+    p = sub.add_parser("guide", help="train a guide on scenes and fused labels")
+    p.add_argument("--scenes", nargs="+", required=True)
+    p.add_argument("--labels", required=True)
+    p.add_argument("--sensor", required=True, choices=SENSOR_NAMES)
+    p.add_argument("--preset", default=DEFAULT_PRESET, choices=PRESET_NAMES)
+    p.add_argument("--out", required=True)
+    _train_options(p)
+    p.set_defaults(fn=cmd_guide)
+    p = sub.add_parser("inspect", help="check a model file with the strict decoder and describe it")
+    p.add_argument("file")
+    p.set_defaults(fn=cmd_inspect)
+    p = sub.add_parser("bench", help="training, transfer and decoder throughput")
+    p.add_argument("--quick", action="store_true")
+    p.add_argument("--json", help="also write the figures here")
+    p.set_defaults(fn=cmd_bench)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.fn(args)
+    except WireFormatError as e:
+        print(f"error: model refused [{e.code.value}]: {e}", file=sys.stderr)
+        return 2
+    except (DatasetError, FilError, FileNotFoundError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,115 @@
+"""Labelling the cloud's scenes with the fused outputs of the private models (formulas 3-4).
+
+Every scene was captured with all sensors at once. Each private model sees the view of its own sensor
+(l_in = f_θi(scene_in)); the outputs of all models for a scene are fused by a rule (the median by
+default). Several models of the same sensor type are allowed; each sensor's view is preprocessed once per
+batch and shared by its models. Scenes stream in batches, so memory holds one batch of frames plus a
+few floats per scene (the label and the spread between models), however many scenes there are.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Iterator, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from fil.fusion import fusion_rule_get
+from fil.policy import PolicyNet
+from fil.sensors import preprocess
+
+
+@dataclass(frozen=True)
+class FusionBatch:
+    outputs: np.ndarray  # (models, scenes) steering of each model on its own sensor's view
+    labels: np.ndarray  # (scenes,) fused
+    spread: np.ndarray  # (scenes,) max - min over models
+    std: np.ndarray  # (scenes,) standard deviation over models
+
+
+@dataclass
+class FusionResult:
+    labels: np.ndarray
+    spread: np.ndarray
+    std: np.ndarray
+    rule: str
+    sensors: list[str]  # sensor of each model, in the order given
+    model_mae_to_label: list[float]  # mean |model output - fused label| per model: who disagrees
+    model_mean_output: list[float]
+    stats: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def scenes(self) -> int:
+        return len(self.labels)
+
+
+def fusion_label_batches(
+    models: Sequence[PolicyNet],
+    scene_batches: Iterable[dict[str, np.ndarray]],
+    rule: str = "median",
+) -> Iterator[FusionBatch]:
+    """Fuse scene batch by scene batch; each batch is a dict of raw arrays keyed by sensor name."""
+    if not models:
+        raise ValueError("fusion needs at least one private model")
+    fuse = fusion_rule_get(rule)
+    for m in models:
+        m.eval()
+    for batch in scene_batches:
+        missing = sorted({m.sensor for m in models} - batch.keys())
+        if missing:
+            raise ValueError(f"the scenes have no {', '.join(missing)} view for the models of that sensor")
+        inputs: dict[tuple[str, int], torch.Tensor] = {}
+        rows = []
+        with torch.no_grad():
+            for m in models:
+                key = (m.sensor, m.num_classes)
+                if key not in inputs:
+                    inputs[key] = preprocess(m.sensor, batch[m.sensor], m.num_classes)
+                rows.append(m(inputs[key]).reshape(-1).numpy())
+        outputs = np.stack(rows).astype(np.float64)
+        yield FusionBatch(outputs, fuse(outputs), outputs.max(0) - outputs.min(0), outputs.std(0))
+
+
+def _cat(parts: list[np.ndarray]) -> np.ndarray:
+    return np.concatenate(parts) if parts else np.zeros(0, np.float32)
+
+
+def fusion_label(
+    models: Sequence[PolicyNet],
+    scene_batches: Iterable[dict[str, np.ndarray]],
+    rule: str = "median",
+) -> FusionResult:
+    """Labels for every scene, in the order the batches came, with the spread and per-model agreement."""
+    labels, spread, std = [], [], []
+    dev_sum = np.zeros(len(models))
+    out_sum = np.zeros(len(models))
+    for fb in fusion_label_batches(models, scene_batches, rule):
+        labels.append(fb.labels.astype(np.float32))
+        spread.append(fb.spread.astype(np.float32))
+        std.append(fb.std.astype(np.float32))
+        dev_sum += np.abs(fb.outputs - fb.labels).sum(axis=1)
+        out_sum += fb.outputs.sum(axis=1)
+    result = FusionResult(
+        labels=_cat(labels),
+        spread=_cat(spread),
+        std=_cat(std),
+        rule=rule,
+        sensors=[m.sensor for m in models],
+        model_mae_to_label=[],
+        model_mean_output=[],
+    )
+    n = result.scenes
+    if n:
+        result.model_mae_to_label = (dev_sum / n).tolist()
+        result.model_mean_output = (out_sum / n).tolist()
+        result.stats = {
+            "label_mean": float(result.labels.mean()),
+            "label_std": float(result.labels.std()),
+            "label_abs_mean": float(np.abs(result.labels).mean()),
+            "spread_mean": float(result.spread.mean()),
+            "spread_p50": float(np.percentile(result.spread, 50)),
+            "spread_p95": float(np.percentile(result.spread, 95)),
+            "spread_max": float(result.spread.max()),
+        }
+    return result

@@ -1,0 +1,17 @@
+import pytest
+
+from fil.bench import run_bench
+
+
+def test_quick_bench_reports_every_figure_beside_its_baseline():
+    lines = []
+    res = run_bench(quick=True, log=lines.append)
+    assert set(res["train"]) == {f"{p}/{s}" for p in ("fast", "paper") for s in ("rgb", "depth", "segmentation")}
+    assert all(v["samples_per_s"] > 0 for v in res["train"].values())
+    t = res["transfer"]
+    assert t["full_backprop_epoch_s"] > 0 and t["cached_head_epoch_s"] > 0
+    assert t["speedup"] == pytest.approx(t["full_backprop_epoch_s"] / t["cached_head_epoch_s"], rel=0.05)
+    for d in res["decode"].values():
+        assert d["plain_mb_per_s"] > 0 and d["decoder_mb_per_s"] > 0
+    assert any("full backprop" in line and "cached features" in line for line in lines)
+    assert any("plain safetensors" in line and "strict decoder" in line for line in lines)

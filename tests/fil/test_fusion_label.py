@@ -1,0 +1,85 @@
+"""Running private models over multi-sensor scenes and fusing their outputs."""
+
+import numpy as np
+import pytest
+
+from fil.dataset import ShardDataset, dataset_write
+from fil.fusion.label import fusion_label, fusion_label_batches
+from fil.policy import policy_build
+
+
+@pytest.fixture(scope="module")
+def models():
+    # two rgb models (several of one sensor are allowed), one depth, one segmentation
+    return [
+        policy_build("rgb", seed=1),
+        policy_build("rgb", seed=2),
+        policy_build("depth", seed=3),
+        policy_build("segmentation", num_classes=9, seed=4),
+    ]
+
+
+def _scenes(n: int, seed: int = 0) -> dict[str, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    return {
+        "rgb": rng.integers(0, 256, (n, 64, 64, 3), dtype=np.uint8),
+        "depth": rng.random((n, 64, 64), dtype=np.float32),
+        "segmentation": rng.integers(0, 9, (n, 64, 64), dtype=np.uint8),
+    }
+
+
+def test_each_model_sees_its_own_view_and_the_rule_fuses_per_scene(models):
+    scenes = _scenes(10)
+    (fb,) = list(fusion_label_batches(models, [scenes], "median"))
+    expected = np.stack([m.predict(scenes[m.sensor]) for m in models])
+    assert np.allclose(fb.outputs, expected, atol=1e-6)
+    assert np.allclose(fb.labels, np.median(expected, axis=0), atol=1e-6)
+    assert np.allclose(fb.spread, expected.max(0) - expected.min(0), atol=1e-6)
+
+
+def test_labels_come_in_scene_order_with_spread_and_agreement(models):
+    batches = [_scenes(7, seed=s) for s in range(3)]
+    res = fusion_label(models, batches, "mean")
+    alls = {k: np.concatenate([b[k] for b in batches]) for k in batches[0]}
+    expected = np.stack([m.predict(alls[m.sensor]) for m in models])
+    assert res.scenes == 21
+    assert np.allclose(res.labels, expected.mean(0), atol=1e-6)
+    assert np.allclose(res.model_mae_to_label, np.abs(expected - expected.mean(0)).mean(1), atol=1e-6)
+    assert res.sensors == ["rgb", "rgb", "depth", "segmentation"]
+    assert res.stats["spread_max"] == pytest.approx(float((expected.max(0) - expected.min(0)).max()), abs=1e-6)
+
+
+def test_scenes_stream_one_batch_at_a_time(models):
+    pulled = []
+
+    def source():
+        for i in range(1000):  # far more scenes than are ever held: the generator is consumed lazily
+            pulled.append(i)
+            yield _scenes(4, seed=i)
+
+    stream = fusion_label_batches(models, source())
+    next(stream)
+    next(stream)
+    assert pulled == [0, 1]
+
+
+def test_scenes_from_a_dataset_folder_keep_their_row_order(models, tmp_path):
+    scenes = {**_scenes(30, seed=9), "episode": (np.arange(30) // 6).astype(np.int32)}
+    folder = dataset_write(tmp_path / "scenes", scenes, [f"c{i}" for i in range(9)], shard_frames=8)
+    ds = ShardDataset(folder, ["rgb", "depth", "segmentation"], require_labels=False)
+    res = fusion_label(models, ds.all().batches(7))
+    expected = np.median(np.stack([m.predict(scenes[m.sensor]) for m in models]), axis=0)
+    assert np.allclose(res.labels, expected, atol=1e-6)
+
+
+def test_frames_of_the_wrong_size_are_a_clear_error(models):
+    small = {k: v[:, :16, :16] for k, v in _scenes(2).items()}
+    with pytest.raises(ValueError, match=r"takes \(N, 3, 64, 64\) inputs; got \(2, 3, 16, 16\)"):
+        list(fusion_label_batches(models, [small]))
+
+
+def test_missing_view_is_a_clear_error(models):
+    with pytest.raises(ValueError, match="no depth, segmentation view"):
+        list(fusion_label_batches(models, [{"rgb": _scenes(2)["rgb"]}]))
+    with pytest.raises(ValueError, match="at least one private model"):
+        list(fusion_label_batches([], [_scenes(2)]))

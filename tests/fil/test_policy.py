@@ -1,0 +1,65 @@
+import pytest
+import torch
+
+from fil.errors import UnknownNameError
+from fil.policy import parameter_count, policy_build, policy_describe, policy_spec, policy_spec_hash
+from fil.presets import PRESET_NAMES, PolicyPreset, preset_get
+
+
+@pytest.mark.parametrize("preset", PRESET_NAMES)
+@pytest.mark.parametrize("sensor", ["rgb", "depth", "segmentation"])
+def test_outputs_one_steering_in_range(sensor, preset):
+    model = policy_build(sensor, preset, num_classes=9).eval()
+    x = torch.randn(3, model.in_channels, 64, 64) * 10
+    y = model(x)
+    assert y.shape == (3,)
+    assert bool((y.abs() <= 1).all())
+    print(policy_describe(model))
+
+
+def test_sensors_differ_only_in_the_first_conv():
+    specs = {s: policy_spec(s, "fast", 9 if s == "segmentation" else 0) for s in ("rgb", "depth", "segmentation")}
+    names = [t.name for t in specs["rgb"]]
+    assert all([t.name for t in spec] == names for spec in specs.values())
+    first = names[0]
+    assert first == "features.0.0.weight"
+    assert [dict((t.name, t.shape) for t in spec)[first][1] for spec in specs.values()] == [3, 1, 9]
+    for i in range(1, len(names)):
+        assert len({spec[i].shape for spec in specs.values()}) == 1, names[i]
+
+
+def test_spec_matches_a_real_network_and_hashes_stably():
+    model = policy_build("depth")
+    assert [(t.name, t.shape) for t in policy_spec("depth")] == [
+        (k, tuple(v.shape)) for k, v in model.state_dict().items()
+    ]
+    assert policy_spec_hash("depth") == policy_spec_hash("depth")
+    assert policy_spec_hash("depth") != policy_spec_hash("rgb")
+    assert policy_spec_hash("segmentation", "fast", 9) != policy_spec_hash("segmentation", "fast", 5)
+
+
+def test_seeded_initialisation_is_reproducible_and_leaves_global_rng_alone():
+    torch.manual_seed(123)
+    before = torch.rand(1)
+    torch.manual_seed(123)
+    a, b, c = policy_build("rgb", seed=7), policy_build("rgb", seed=7), policy_build("rgb", seed=8)
+    assert torch.rand(1) == before
+    assert all(torch.equal(x, y) for x, y in zip(a.state_dict().values(), b.state_dict().values(), strict=True))
+    assert not torch.equal(a.features[0][0].weight, c.features[0][0].weight)
+
+
+def test_presets_sizes():
+    fast, paper = policy_build("rgb", "fast"), policy_build("rgb", "paper")
+    assert 100_000 < parameter_count(fast) < 200_000
+    assert parameter_count(paper) > 20 * parameter_count(fast)
+    assert sum(len(b) for b in preset_get("paper").blocks) == 13  # VGG-16's thirteen convs
+    assert len(fast.features) == len(preset_get("fast").blocks)
+
+
+def test_bad_presets_are_refused():
+    with pytest.raises(UnknownNameError, match="valid names are: fast, paper"):
+        preset_get("huge")
+    with pytest.raises(ValueError, match="not divisible"):
+        PolicyPreset("odd", blocks=((8,),) * 4, head=(8,), image_size=24)
+    with pytest.raises(ValueError, match="num_classes"):
+        policy_build("segmentation")

@@ -1,0 +1,82 @@
+"""Layer transfer: frozen features are cached once, the head (optionally the last block) is trained."""
+
+import numpy as np
+import pytest
+import torch
+
+from fil.dataset import ShardDataset, dataset_write
+from fil.policy import policy_build
+from fil.sources import DatasetSource
+from fil.train import TrainConfig
+from fil.transfer import features_cache, transfer
+
+from .conftest import CLASSES
+
+
+@pytest.fixture(scope="module")
+def sources(tmp_path_factory):
+    rng = np.random.default_rng(0)
+    n = 160
+    rgb = rng.integers(0, 256, (n, 64, 64, 3), dtype=np.uint8)
+    steering = np.tanh((rgb[:, :, :32].mean((1, 2, 3)) - rgb[:, :, 32:].mean((1, 2, 3))) / 2).astype(np.float32)
+    folder = dataset_write(
+        tmp_path_factory.mktemp("t") / "d",
+        {"rgb": rgb, "steering": steering, "episode": (np.arange(n) // 20).astype(np.int32)},
+        CLASSES,
+        shard_frames=50,
+    )
+    train, val = ShardDataset(folder, ["rgb"]).split(0.25)
+    return DatasetSource(train, "rgb"), DatasetSource(val, "rgb")
+
+
+def _copy(model):
+    return {k: v.clone() for k, v in model.state_dict().items()}
+
+
+def test_features_stay_frozen_and_the_guide_is_untouched(sources):
+    guide = policy_build("rgb", seed=0)
+    before = _copy(guide)
+    # no validation set: the training loss picks the best epoch, so the head surely moves
+    model, res = transfer(guide, sources[0], None, TrainConfig(epochs=3, patience=3), progress=False)
+    assert all(torch.equal(v, guide.state_dict()[k]) for k, v in before.items())  # the guide is a different object
+    after = model.state_dict()
+    for k, v in before.items():
+        assert torch.equal(after[k], v) == k.startswith("features."), k
+    assert res.frozen_params + res.trainable_params == sum(p.numel() for p in model.parameters())
+    assert res.cached_values_per_frame == 256
+    assert all(p.requires_grad for p in model.parameters())  # a normal model again afterwards
+
+
+def test_unfreezing_the_last_block_trains_it_too(sources):
+    guide = policy_build("rgb", seed=0)
+    cfg = TrainConfig(epochs=2, patience=2)
+    model, res = transfer(guide, sources[0], None, cfg, unfreeze_last_block=True, progress=False)
+    last = f"features.{len(guide.features) - 1}."
+    for k, v in guide.state_dict().items():
+        changed = not torch.equal(model.state_dict()[k], v)
+        assert changed == (k.startswith(("head.", last))), k
+    assert res.cached_values_per_frame == 64 * 4 * 4
+    assert res.unfrozen_last_block
+
+
+def test_the_cache_holds_exactly_the_frozen_outputs(sources):
+    guide = policy_build("rgb", seed=0).eval()
+    train, _ = sources
+    cache = features_cache(guide.features, train)
+    x, _ = next(train.batches(len(train), shuffle=False, seed=0))
+    with torch.no_grad():
+        assert torch.allclose(cache.x, guide.features(x))
+    assert np.array_equal(cache.targets(), train.targets())
+
+
+def test_epoch_zero_is_the_guide_on_local_data(sources):
+    guide = policy_build("rgb", seed=0)
+    _, res = transfer(guide, *sources, TrainConfig(epochs=1), progress=False)
+    from fil.train import evaluate_errors  # noqa: PLC0415
+
+    assert res.train.history[0].val_mae == pytest.approx(evaluate_errors(guide, sources[1])[0], rel=1e-5)
+
+
+def test_a_guide_of_another_sensor_is_refused(sources):
+    with pytest.raises(ValueError, match="a depth guide cannot be fine-tuned on rgb frames"):
+        transfer(policy_build("depth"), *sources, progress=False)
