@@ -6,6 +6,7 @@ fused labels, with the same L2-regularised BC trainer the robots use.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +15,7 @@ from fil.dataset import DEFAULT_CACHE_BYTES, ShardDataset
 from fil.policy import PolicyNet, policy_build
 from fil.presets import DEFAULT_PRESET
 from fil.sources import DatasetSource
-from fil.train import DEFAULT_TRAIN, TrainConfig, TrainResult, train_bc
+from fil.train import DEFAULT_TRAIN, EpochRecord, TrainConfig, TrainResult, train_bc
 
 
 def guide_train(
@@ -27,6 +28,7 @@ def guide_train(
     val_fraction: float = 0.2,
     cache_bytes: int = DEFAULT_CACHE_BYTES,
     progress: bool = True,
+    on_epoch: Callable[[EpochRecord], None] | None = None,
 ) -> tuple[PolicyNet, TrainResult]:
     """Train the ``sensor`` guide on the scenes (in dataset row order) labelled with ``labels``."""
     scenes = ShardDataset(scene_folders, [sensor], labels=labels, cache_bytes=cache_bytes)
@@ -39,5 +41,6 @@ def guide_train(
         cfg,
         progress=progress,
         desc=f"guide {sensor}",
+        on_epoch=on_epoch,
     )
     return model, result

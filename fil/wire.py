@@ -66,6 +66,10 @@ class DecodedPolicy:
     def nbytes(self) -> int:
         return len(self.data)
 
+    @property
+    def spec_hash(self) -> str:
+        return policy_spec_hash(self.sensor, self.preset, self.num_classes)  # checked equal to the metadata's
+
     def to_model(self) -> PolicyNet:
         model = PolicyNet(self.sensor, self.preset, self.num_classes)
         model.load_state_dict(self.tensors, strict=True)

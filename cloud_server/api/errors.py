@@ -1,0 +1,63 @@
+"""One exception handler: every API error has the same JSON body, and never a traceback.
+
+    {"error": {"status": 400, "code": "wrong_shape", "message": "...", "tensor": "features.0.0.weight"}}
+
+``code`` is stable and machine-readable: the fil decoder's codes for a refused model, ``not_authenticated``,
+``authentication_failed``, ``permission_denied``, ``sensor_not_allowed``, ``not_found``,
+``idempotency_conflict``, ``too_large``, ``unsupported_media_type``, ``invalid`` (with ``fields``), ...
+"""
+
+from __future__ import annotations
+
+import logging
+
+from django.core.exceptions import PermissionDenied as DjangoPermissionDenied
+from django.http import Http404
+from rest_framework import exceptions, status
+from rest_framework.response import Response
+from rest_framework.views import exception_handler as drf_handler
+
+from cloud_server.federation.errors import FederationError
+from fil.errors import UnknownNameError, WireFormatError
+
+log = logging.getLogger(__name__)
+
+
+def error_body(status_code: int, code: str, message: str, **extra: object) -> dict:
+    return {"error": {"status": status_code, "code": code, "message": message, **extra}}
+
+
+def _flatten(detail) -> str:
+    if isinstance(detail, dict):
+        return "; ".join(f"{k}: {_flatten(v)}" for k, v in detail.items())
+    if isinstance(detail, list):
+        return "; ".join(_flatten(v) for v in detail)
+    return str(detail)
+
+
+def exception_handler(exc, context):
+    if isinstance(exc, WireFormatError):
+        body = error_body(400, exc.code.value, exc.detail, tensor=exc.tensor)
+        return Response(body, status=400)
+    if isinstance(exc, FederationError):
+        return Response(error_body(exc.status, exc.code, exc.message, **exc.extra), status=exc.status)
+    if isinstance(exc, UnknownNameError):
+        return Response(error_body(400, "unknown_name", str(exc), valid=list(exc.valid)), status=400)
+    if isinstance(exc, Http404):
+        exc = exceptions.NotFound()
+    elif isinstance(exc, DjangoPermissionDenied):
+        exc = exceptions.PermissionDenied()
+    response = drf_handler(exc, context)
+    if response is None:  # an unexpected error: log it, say nothing of its insides
+        log.exception("unhandled error in %s", context.get("view"))
+        return Response(
+            error_body(500, "server_error", "internal error; it has been logged"),
+            status=status.HTTP_500_INTERNAL_SERVER_ERROR,
+        )
+    code = exc.get_codes() if isinstance(exc, exceptions.APIException) else "error"
+    if isinstance(exc, exceptions.ValidationError):
+        response.data = error_body(response.status_code, "invalid", _flatten(exc.detail), fields=exc.detail)
+    else:
+        code = code if isinstance(code, str) else "error"
+        response.data = error_body(response.status_code, code, _flatten(exc.detail))
+    return response

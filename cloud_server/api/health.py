@@ -1,0 +1,40 @@
+"""Health: is the database reachable, the broker reachable, and a worker alive (recent heartbeat)?"""
+
+from __future__ import annotations
+
+from datetime import timedelta
+
+from celery import current_app
+from django.conf import settings
+from django.db import connection
+from django.utils import timezone
+
+
+def health_check() -> dict:
+    out: dict = {}
+    try:
+        with connection.cursor() as c:
+            c.execute("SELECT 1")
+        out["database"] = {"ok": True, "vendor": connection.vendor}
+    except Exception as e:
+        out["database"] = {"ok": False, "error": f"{type(e).__name__}: {e}"}
+    try:
+        with current_app.connection_for_write() as conn:
+            conn.ensure_connection(max_retries=1, timeout=2)
+            out["broker"] = {"ok": True, "transport": conn.transport_cls}
+    except Exception as e:
+        out["broker"] = {"ok": False, "error": f"{type(e).__name__}: {e}"}
+    out["worker"] = _worker()
+    out["ok"] = all(out[k]["ok"] for k in ("database", "broker", "worker"))
+    return out
+
+
+def _worker() -> dict:
+    from cloud_server.robots.models import WorkerHeartbeat  # noqa: PLC0415
+
+    try:
+        since = timezone.now() - timedelta(seconds=settings.FIL_WORKER_STALE_S)
+        alive = list(WorkerHeartbeat.objects.filter(last_seen__gte=since).values_list("hostname", flat=True))
+    except Exception as e:
+        return {"ok": False, "error": f"{type(e).__name__}: {e}"}
+    return {"ok": bool(alive), "alive": alive, "stale_after_s": settings.FIL_WORKER_STALE_S}

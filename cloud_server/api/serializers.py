@@ -1,0 +1,121 @@
+from __future__ import annotations
+
+from django.urls import reverse
+from rest_framework import serializers
+
+from cloud_server.federation.models import FusionRound, RoundMode, Upload
+from cloud_server.guides.models import Guide
+from cloud_server.robots.models import SENSOR_CHOICES, Robot
+from fil.fusion import FUSION_RULE_NAMES
+from fil.presets import PRESET_NAMES
+
+
+class ErrorSerializer(serializers.Serializer):
+    """The body of every error response."""
+
+    class _Error(serializers.Serializer):
+        status = serializers.IntegerField()
+        code = serializers.CharField(help_text="stable machine-readable code, e.g. wrong_shape, too_large")
+        message = serializers.CharField()
+        tensor = serializers.CharField(required=False, allow_null=True, help_text="the tensor to blame, if any")
+        fields = serializers.DictField(required=False, help_text="per-field messages of a validation error")
+
+    error = _Error()
+
+
+class RobotSerializer(serializers.ModelSerializer):
+    class Meta:
+        model = Robot
+        fields = ["id", "name", "sensor", "active", "created_at"]
+        read_only_fields = ["id", "created_at"]
+
+
+class RobotCreatedSerializer(RobotSerializer):
+    token = serializers.CharField(read_only=True, help_text="shown only in this response; store it")
+
+    class Meta(RobotSerializer.Meta):
+        fields = [*RobotSerializer.Meta.fields, "token"]
+
+
+class TokenSerializer(serializers.Serializer):
+    token = serializers.CharField(read_only=True)
+
+
+class UploadCreateSerializer(serializers.Serializer):
+    file = serializers.FileField(help_text="the model in the fil wire format (safetensors); never data")
+    sensor = serializers.ChoiceField(choices=SENSOR_CHOICES)
+    preset = serializers.ChoiceField(choices=PRESET_NAMES)
+    metrics = serializers.JSONField(required=False, help_text="local training metrics: a flat object of numbers")
+
+
+class UploadSerializer(serializers.ModelSerializer):
+    robot = serializers.CharField(source="robot.name")
+    rounds = serializers.PrimaryKeyRelatedField(many=True, read_only=True)
+
+    class Meta:
+        model = Upload
+        fields = [
+            "id", "robot", "sensor", "preset", "num_classes", "spec_hash", "sha256", "size", "metrics",
+            "idempotency_key", "received_at", "rounds",
+        ]  # fmt: skip
+
+
+class GuideSerializer(serializers.ModelSerializer):
+    weights_url = serializers.SerializerMethodField()
+
+    class Meta:
+        model = Guide
+        fields = ["id", "sensor", "round", "preset", "num_classes", "sha256", "size", "metrics", "created_at",
+                  "weights_url"]  # fmt: skip
+
+    def get_weights_url(self, obj: Guide) -> str:
+        return reverse("api:round-guide-weights", args=[obj.round_id, obj.sensor])
+
+
+class GuideDetailSerializer(GuideSerializer):
+    class Meta(GuideSerializer.Meta):
+        fields = [*GuideSerializer.Meta.fields, "history"]
+
+
+class RoundSerializer(serializers.ModelSerializer):
+    participants = serializers.SerializerMethodField()
+    guides = GuideSerializer(many=True, read_only=True)
+    duration_s = serializers.FloatField(read_only=True, allow_null=True)
+
+    class Meta:
+        model = FusionRound
+        fields = [
+            "id", "mode", "rule", "l2", "epochs", "preset", "sensors", "state", "progress", "attempts", "error",
+            "requested_by", "created_at", "started_at", "labelled_at", "finished_at", "duration_s",
+            "participants", "guides",
+        ]  # fmt: skip
+
+    def get_participants(self, obj: FusionRound) -> list[dict]:
+        return [
+            {"upload": u.id, "robot": u.robot.name, "sensor": u.sensor, "sha256": u.sha256}
+            for u in obj.uploads.select_related("robot").order_by("id")
+        ]
+
+
+class RoundDetailSerializer(RoundSerializer):
+    class Meta(RoundSerializer.Meta):
+        fields = [*RoundSerializer.Meta.fields, "stats"]
+
+
+class RoundCreateSerializer(serializers.Serializer):
+    rule = serializers.ChoiceField(choices=FUSION_RULE_NAMES, required=False)
+    l2 = serializers.FloatField(min_value=0.0, max_value=1.0, required=False)
+    epochs = serializers.IntegerField(min_value=1, max_value=500, required=False)
+    preset = serializers.ChoiceField(choices=PRESET_NAMES, required=False)
+    sensors = serializers.ListField(
+        child=serializers.ChoiceField(choices=SENSOR_CHOICES), required=False, allow_empty=False
+    )
+    uploads = serializers.ListField(child=serializers.IntegerField(min_value=1), required=False, allow_empty=False)
+    mode = serializers.ChoiceField(choices=RoundMode.choices, default=RoundMode.OFFLINE)
+
+
+class HealthSerializer(serializers.Serializer):
+    ok = serializers.BooleanField()
+    database = serializers.DictField()
+    broker = serializers.DictField()
+    worker = serializers.DictField()

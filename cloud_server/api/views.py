@@ -1,0 +1,243 @@
+"""REST API v1. Views parse input, call one service or selector, and shape the output."""
+
+from __future__ import annotations
+
+import json
+
+from django.http import FileResponse, HttpResponse
+from django.shortcuts import get_object_or_404
+from drf_spectacular.types import OpenApiTypes
+from drf_spectacular.utils import OpenApiParameter, OpenApiResponse, extend_schema
+from rest_framework import generics, status
+from rest_framework.exceptions import ValidationError
+from rest_framework.parsers import JSONParser, MultiPartParser
+from rest_framework.permissions import AllowAny
+from rest_framework.response import Response
+from rest_framework.views import APIView
+
+from cloud_server.api.health import health_check
+from cloud_server.api.permissions import IsRobot, IsRobotOrStaff, IsStaff, robot_of
+from cloud_server.api.serializers import (
+    ErrorSerializer,
+    GuideDetailSerializer,
+    HealthSerializer,
+    RobotCreatedSerializer,
+    RobotSerializer,
+    RoundCreateSerializer,
+    RoundDetailSerializer,
+    RoundSerializer,
+    TokenSerializer,
+    UploadCreateSerializer,
+    UploadSerializer,
+)
+from cloud_server.federation.models import FusionRound, Upload
+from cloud_server.federation.rounds import round_rerun, round_start
+from cloud_server.federation.services import upload_create
+from cloud_server.guides.models import Guide
+from cloud_server.guides.selectors import guide_for_round, guide_latest_for_sensor
+from cloud_server.robots.models import SENSOR_CHOICES, Robot
+from cloud_server.robots.services import robot_create, token_issue, token_revoke
+
+SENSORS = [c for c, _ in SENSOR_CHOICES]
+
+
+def _errors(*codes: int) -> dict[int, OpenApiResponse]:
+    return {c: OpenApiResponse(ErrorSerializer, description="error body (see 'code')") for c in codes}
+
+
+class UploadListCreate(generics.ListAPIView):
+    """Robots upload the parameters of their private policies; robots list their own, staff all."""
+
+    serializer_class = UploadSerializer
+    permission_classes = [IsRobotOrStaff]
+    parser_classes = [MultiPartParser]
+
+    def get_queryset(self):
+        qs = Upload.objects.select_related("robot").prefetch_related("rounds")
+        robot = robot_of(self.request)
+        return qs.filter(robot=robot) if robot else qs
+
+    @extend_schema(
+        request={"multipart/form-data": UploadCreateSerializer},
+        parameters=[OpenApiParameter("Idempotency-Key", str, OpenApiParameter.HEADER, description="safe retries")],
+        responses={201: UploadSerializer, 200: UploadSerializer, **_errors(400, 401, 403, 409, 413, 415)},
+        description="Upload a model in the fil wire format. The file passes the strict decoder before anything "
+        "is stored. A retry with the same Idempotency-Key and the same file gives the same response and no new "
+        "row; the same key with another file is a 409.",
+    )
+    def post(self, request, *args, **kwargs):
+        robot = robot_of(request)
+        if robot is None:
+            self.permission_denied(request, message=IsRobot.message)
+        form = UploadCreateSerializer(data=request.data)
+        form.is_valid(raise_exception=True)
+        metrics = form.validated_data.get("metrics")
+        if isinstance(metrics, str):
+            try:
+                metrics = json.loads(metrics)
+            except json.JSONDecodeError:
+                raise ValidationError({"metrics": "not valid JSON"}) from None
+        upload, replayed = upload_create(
+            robot=robot,
+            data=form.validated_data["file"].read(),
+            sensor=form.validated_data["sensor"],
+            preset=form.validated_data["preset"],
+            metrics=metrics,
+            idempotency_key=request.headers.get("Idempotency-Key"),
+        )
+        body = UploadSerializer(upload).data
+        headers = {"Idempotent-Replayed": "true"} if replayed else {}
+        return Response(body, status=status.HTTP_201_CREATED, headers=headers)
+
+
+class UploadDetail(generics.RetrieveAPIView):
+    serializer_class = UploadSerializer
+    permission_classes = [IsRobotOrStaff]
+
+    def get_queryset(self):
+        robot = robot_of(self.request)
+        qs = Upload.objects.select_related("robot")
+        return qs.filter(robot=robot) if robot else qs
+
+
+class RoundListCreate(generics.ListAPIView):
+    serializer_class = RoundSerializer
+    permission_classes = [IsRobotOrStaff]
+    parser_classes = [JSONParser]
+    queryset = FusionRound.objects.prefetch_related("guides")
+
+    @extend_schema(
+        request=RoundCreateSerializer,
+        responses={201: RoundDetailSerializer, **_errors(400, 401, 403, 409)},
+        description="Staff: start an offline fusion round (defaults from the server's settings).",
+    )
+    def post(self, request, *args, **kwargs):
+        if not IsStaff().has_permission(request, self):
+            self.permission_denied(request, message=IsStaff.message)
+        form = RoundCreateSerializer(data=request.data)
+        form.is_valid(raise_exception=True)
+        d = form.validated_data
+        r = round_start(
+            mode=d["mode"], rule=d.get("rule"), l2=d.get("l2"), epochs=d.get("epochs"), preset=d.get("preset"),
+            sensors=d.get("sensors"), upload_ids=d.get("uploads"), requested_by=request.user.get_username(),
+        )  # fmt: skip
+        return Response(RoundDetailSerializer(r).data, status=status.HTTP_201_CREATED)
+
+
+class RoundDetail(generics.RetrieveAPIView):
+    serializer_class = RoundDetailSerializer
+    permission_classes = [IsRobotOrStaff]
+    queryset = FusionRound.objects.prefetch_related("guides")
+
+
+class RoundRerun(APIView):
+    permission_classes = [IsStaff]
+
+    @extend_schema(request=None, responses={202: RoundDetailSerializer, **_errors(401, 403, 404, 409)})
+    def post(self, request, pk: int):
+        get_object_or_404(FusionRound, pk=pk)
+        return Response(RoundDetailSerializer(round_rerun(pk)).data, status=status.HTTP_202_ACCEPTED)
+
+
+def _sensor_or_404(sensor: str) -> None:
+    if sensor not in SENSORS:
+        from rest_framework.exceptions import NotFound  # noqa: PLC0415
+
+        raise NotFound(f"unknown sensor {sensor!r}; valid: {', '.join(SENSORS)}")
+
+
+def _guide(sensor: str, round_id: int | None) -> Guide:
+    _sensor_or_404(sensor)
+    guide = guide_for_round(round_id, sensor) if round_id else guide_latest_for_sensor(sensor)
+    if guide is None:
+        from rest_framework.exceptions import NotFound  # noqa: PLC0415
+
+        where = f"in round {round_id}" if round_id else "yet"
+        raise NotFound(f"no {sensor} guide published {where}; run again after a fusion round")
+    return guide
+
+
+class GuideLatest(APIView):
+    permission_classes = [IsRobotOrStaff]
+
+    @extend_schema(responses={200: GuideDetailSerializer, **_errors(401, 404)})
+    def get(self, request, sensor: str, round_id: int | None = None):
+        return Response(GuideDetailSerializer(_guide(sensor, round_id)).data)
+
+
+class GuideWeights(APIView):
+    permission_classes = [IsRobotOrStaff]
+
+    @extend_schema(
+        responses={(200, "application/octet-stream"): OpenApiTypes.BINARY, 304: None, **_errors(401, 404)},
+        description="The guide's weights (fil wire format). ETag is the sha256; If-None-Match gives 304.",
+    )
+    def get(self, request, sensor: str, round_id: int | None = None):
+        guide = _guide(sensor, round_id)
+        etag = f'"{guide.sha256}"'
+        if etag in [t.strip() for t in request.headers.get("If-None-Match", "").split(",")]:
+            resp = HttpResponse(status=304)
+        else:
+            resp = FileResponse(guide.file.open("rb"), content_type="application/octet-stream")
+            resp["Content-Disposition"] = f'attachment; filename="guide-{sensor}-round{guide.round_id}.safetensors"'
+        resp["ETag"] = etag
+        resp["X-Fil-Sha256"] = guide.sha256
+        resp["X-Fil-Round"] = str(guide.round_id)
+        return resp
+
+
+class RobotMe(APIView):
+    permission_classes = [IsRobot]
+
+    @extend_schema(responses={200: RobotSerializer, **_errors(401, 403)})
+    def get(self, request):
+        return Response(RobotSerializer(robot_of(request)).data)
+
+
+class RobotListCreate(generics.ListAPIView):
+    serializer_class = RobotSerializer
+    permission_classes = [IsStaff]
+    parser_classes = [JSONParser]
+    queryset = Robot.objects.all()
+
+    @extend_schema(request=RobotSerializer, responses={201: RobotCreatedSerializer, **_errors(400, 401, 403)})
+    def post(self, request):
+        form = RobotSerializer(data=request.data)
+        form.is_valid(raise_exception=True)
+        robot, token = robot_create(name=form.validated_data["name"], sensor=form.validated_data["sensor"],
+                                    owner=request.user)  # fmt: skip
+        return Response({**RobotSerializer(robot).data, "token": token}, status=status.HTTP_201_CREATED)
+
+
+class RobotDetail(generics.RetrieveUpdateAPIView):
+    serializer_class = RobotSerializer
+    permission_classes = [IsStaff]
+    parser_classes = [JSONParser]
+    queryset = Robot.objects.all()
+    http_method_names = ["get", "patch"]
+
+
+class RobotToken(APIView):
+    permission_classes = [IsStaff]
+
+    @extend_schema(request=None, responses={201: TokenSerializer, **_errors(401, 403, 404)},
+                   description="Revoke the robot's tokens and issue a new one (shown once).")  # fmt: skip
+    def post(self, request, pk: int):
+        robot = get_object_or_404(Robot, pk=pk)
+        token_revoke(robot=robot)
+        return Response({"token": token_issue(robot=robot)}, status=status.HTTP_201_CREATED)
+
+    @extend_schema(request=None, responses={204: None, **_errors(401, 403, 404)})
+    def delete(self, request, pk: int):
+        token_revoke(robot=get_object_or_404(Robot, pk=pk))
+        return Response(status=status.HTTP_204_NO_CONTENT)
+
+
+class Health(APIView):
+    permission_classes = [AllowAny]
+    authentication_classes: list = []
+
+    @extend_schema(responses={200: HealthSerializer, 503: HealthSerializer})
+    def get(self, request):
+        body = health_check()
+        return Response(body, status=200 if body["ok"] else 503)

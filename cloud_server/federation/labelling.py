@@ -1,0 +1,126 @@
+"""The labelling step of a round: every private model on its own sensor's view of every cloud scene,
+fused per scene by the round's rule (fil.fusion), streamed in batches so memory stays flat."""
+
+from __future__ import annotations
+
+from collections import defaultdict
+
+import numpy as np
+import torch
+from django.conf import settings
+from safetensors.numpy import save_file
+
+from cloud_server.federation.models import FusionRound, SceneCollection
+from fil.dataset import ShardDataset
+from fil.fusion.label import fusion_label_batches
+from fil.runtime import policy_load
+
+BATCH = 256
+AUDIT_SAMPLE = 500  # pairs of (fused, expert) label kept for the admin's scatter plot
+
+
+def _histogram(values: np.ndarray, lo: float, hi: float, bins: int) -> dict:
+    counts, edges = np.histogram(values, bins=bins, range=(lo, hi))
+    return {"counts": counts.tolist(), "edges": [round(float(e), 4) for e in edges]}
+
+
+def scene_folders(audit: bool = False) -> list[str]:
+    return list(SceneCollection.objects.filter(audit=audit).order_by("name").values_list("folder", flat=True))
+
+
+def round_label_scenes(r: FusionRound) -> dict:
+    from cloud_server.federation.rounds import round_dir, round_progress  # noqa: PLC0415 (rounds imports us lazily)
+
+    torch.set_num_threads(settings.FIL_TORCH_THREADS)
+    uploads = list(r.uploads.select_related("robot").order_by("id"))
+    models = [policy_load(u.file.path) for u in uploads]  # through the strict decoder again
+    sensors = sorted({m.sensor for m in models})
+    folders = scene_folders()
+    scenes = ShardDataset(folders, sensors, require_labels=False)
+    total = len(scenes)
+    labels, spread, dev = [], [], np.zeros(len(models))
+    for fb in fusion_label_batches(models, scenes.all().batches(BATCH), r.rule):
+        labels.append(fb.labels.astype(np.float32))
+        spread.append(fb.spread.astype(np.float32))
+        dev += np.abs(fb.outputs - fb.labels).sum(axis=1)
+        done = sum(len(x) for x in labels)
+        if len(labels) % 4 == 0 or done == total:
+            round_progress(r.id, stage="labelling", fraction=round(0.5 * done / total, 4), scenes_labelled=done)
+    lab = np.concatenate(labels)
+    spr = np.concatenate(spread)
+    out = round_dir(r.id)
+    out.mkdir(parents=True, exist_ok=True)
+    save_file({"labels": lab, "spread": spr}, str(out / "labels.safetensors"), metadata={"rule": r.rule})
+
+    per_model = [
+        {
+            "upload": u.id,
+            "robot": u.robot.name,
+            "sensor": u.sensor,
+            "mae_to_label": round(float(dev[i] / total), 5),
+        }
+        for i, u in enumerate(uploads)
+    ]
+    by_sensor: dict[str, list[float]] = defaultdict(list)
+    for row in per_model:
+        by_sensor[row["sensor"]].append(row["mae_to_label"])
+    stats = {
+        "scenes": total,
+        "scene_folders": folders,
+        "participants": len(models),
+        "label": {
+            "mean": float(lab.mean()),
+            "std": float(lab.std()),
+            "abs_mean": float(np.abs(lab).mean()),
+            "histogram": _histogram(lab, -1.0, 1.0, 21),
+        },
+        "spread": {
+            "mean": float(spr.mean()),
+            "p50": float(np.percentile(spr, 50)),
+            "p95": float(np.percentile(spr, 95)),
+            "max": float(spr.max()),
+            "histogram": _histogram(spr, 0.0, 2.0, 20),
+        },
+        "models": per_model,
+        "by_sensor": {s: {"models": len(v), "mean_mae_to_label": float(np.mean(v))} for s, v in by_sensor.items()},
+    }
+    audit = _audit(models, uploads, r.rule)
+    if audit:
+        stats["audit"] = audit
+    return stats
+
+
+def _audit(models, uploads, rule: str) -> dict | None:
+    """Fused labels against the expert on the audit subset (never used for training)."""
+    folders = scene_folders(audit=True)
+    if not folders:
+        return None
+    ds = ShardDataset(folders, sorted({m.sensor for m in models}), require_labels=True)
+    fused, expert, err = [], [], np.zeros(len(models))
+    for fb, batch in _zip_batches(models, ds, rule):
+        fused.append(fb.labels)
+        expert.append(batch)
+        err += np.abs(fb.outputs - batch).sum(axis=1)
+    f, e = np.concatenate(fused), np.concatenate(expert)
+    step = max(1, len(f) // AUDIT_SAMPLE)
+    return {
+        "scenes": len(f),
+        "fused_mae": float(np.abs(f - e).mean()),
+        "model_mae": [
+            {"upload": u.id, "robot": u.robot.name, "sensor": u.sensor, "mae": round(float(err[i] / len(f)), 5)}
+            for i, u in enumerate(uploads)
+        ],
+        "sample": {"fused": f[::step].round(4).tolist(), "expert": e[::step].round(4).tolist()},
+    }
+
+
+def _zip_batches(models, ds: ShardDataset, rule: str):
+    expert: list[np.ndarray] = []
+
+    def batches():
+        for b in ds.all().batches(BATCH):
+            expert.append(b["steering"])
+            yield b
+
+    for fb in fusion_label_batches(models, batches(), rule):
+        yield fb, expert.pop(0)

@@ -1,0 +1,63 @@
+"""Guide services: training a round's guide for one sensor (formula 5) and storing it."""
+
+from __future__ import annotations
+
+import hashlib
+import time
+
+import numpy as np
+import torch
+from django.conf import settings
+from django.core.files.base import ContentFile
+from django.db import IntegrityError, transaction
+from safetensors.numpy import load_file
+
+from cloud_server.federation.models import FusionRound
+from cloud_server.guides.models import Guide
+from fil.dataset import ShardDataset
+from fil.guide import guide_train
+from fil.sources import DatasetSource
+from fil.train import EpochRecord, TrainConfig, evaluate_errors
+from fil.wire import policy_encode
+
+
+def guide_train_for_round(r: FusionRound, sensor: str) -> Guide:
+    from cloud_server.federation.labelling import scene_folders  # noqa: PLC0415
+    from cloud_server.federation.rounds import round_dir, round_progress  # noqa: PLC0415
+
+    torch.set_num_threads(settings.FIL_TORCH_THREADS)
+    labels = load_file(str(round_dir(r.id) / "labels.safetensors"))["labels"].astype(np.float32)
+    folders = r.stats.get("scene_folders") or scene_folders()
+    cfg = TrainConfig(epochs=r.epochs, l2=r.l2, seed=r.id)
+
+    def on_epoch(rec: EpochRecord) -> None:
+        round_progress(r.id, **{f"guide_{sensor}": {"epoch": rec.epoch, "of": r.epochs, "val_mae": rec.val_mae}})
+
+    t0 = time.perf_counter()
+    model, result = guide_train(folders, labels, sensor, r.preset, cfg, progress=False, on_epoch=on_epoch)
+    metrics = {"val_mae_to_fused": result.best_val_mae, "best_epoch": result.best_epoch, "train_s": 0.0}
+    audit = scene_folders(audit=True)
+    if audit:
+        ds = ShardDataset(audit, [sensor])
+        metrics["audit_mae"] = evaluate_errors(model, DatasetSource(ds.all(), sensor))[0]
+    metrics["train_s"] = round(time.perf_counter() - t0, 3)
+    data = policy_encode(model)
+    sha = hashlib.sha256(data).hexdigest()
+    guide = Guide(
+        round=r,
+        sensor=sensor,
+        preset=r.preset,
+        num_classes=model.num_classes,
+        sha256=sha,
+        size=len(data),
+        history=result.to_dict(),
+        metrics=metrics,
+    )
+    guide.file.save(f"round{r.id}-{sensor}-{sha[:12]}.safetensors", ContentFile(data), save=False)
+    try:
+        with transaction.atomic():
+            guide.save()
+    except IntegrityError:  # a duplicate task finished first: keep its guide
+        guide.file.delete(save=False)
+        return Guide.objects.get(round=r, sensor=sensor)
+    return guide

@@ -1,0 +1,192 @@
+"""POST /api/v1/uploads/: every success and error path, and that nothing of a rejected upload is stored."""
+
+from __future__ import annotations
+
+import io
+import json
+
+import pytest
+import torch
+from django.core.files.uploadedfile import SimpleUploadedFile
+
+from cloud_server.federation.models import Upload
+from fil.policy import policy_build
+from fil.wire import policy_encode
+
+from .conftest import client_for, model_bytes
+
+URL = "/api/v1/uploads/"
+
+
+def _post(client, data: bytes, sensor: str = "rgb", preset: str = "fast", key: str | None = None, **extra):
+    form = {"file": SimpleUploadedFile("m.safetensors", data), "sensor": sensor, "preset": preset, **extra}
+    headers = {"HTTP_IDEMPOTENCY_KEY": key} if key else {}
+    return client.post(URL, form, format="multipart", **headers)
+
+
+def _stored(settings) -> list:
+    root = settings.MEDIA_ROOT / "uploads"
+    return [p for p in root.rglob("*") if p.is_file()] if root.exists() else []
+
+
+def _error(resp, status: int, code: str) -> dict:
+    assert resp.status_code == status, resp.content
+    body = resp.json()["error"]
+    assert body["status"] == status and body["code"] == code, body
+    assert "Traceback" not in resp.content.decode()
+    return body
+
+
+def test_a_valid_upload_is_stored_with_its_metadata(robots, settings):
+    robot, token = robots["rgb"]
+    data = model_bytes("rgb")
+    resp = _post(client_for(token), data, metrics=json.dumps({"val_mae": 0.03, "epochs": 12}))
+    assert resp.status_code == 201, resp.content
+    body = resp.json()
+    u = Upload.objects.get(pk=body["id"])
+    assert (u.robot, u.sensor, u.preset, u.size) == (robot, "rgb", "fast", len(data))
+    assert body["metrics"] == {"val_mae": 0.03, "epochs": 12} and len(body["sha256"]) == 64
+    assert u.file.read() == data
+
+
+def test_segmentation_uploads_carry_the_cloud_class_count(robots):
+    resp = _post(client_for(robots["segmentation"][1]), model_bytes("segmentation"), sensor="segmentation")
+    assert resp.status_code == 201 and resp.json()["num_classes"] == 9
+
+
+def test_idempotent_retry_gives_the_same_response_and_one_row(robots):
+    c = client_for(robots["depth"][1])
+    data = model_bytes("depth")
+    first = _post(c, data, sensor="depth", key="k-1")
+    again = _post(c, data, sensor="depth", key="k-1")
+    assert first.status_code == again.status_code == 201
+    assert first.json() == again.json()
+    assert again.headers.get("Idempotent-Replayed") == "true"
+    assert Upload.objects.count() == 1
+
+
+def test_a_conflicting_replay_is_409(robots, settings):
+    c = client_for(robots["depth"][1])
+    assert _post(c, model_bytes("depth", seed=1), sensor="depth", key="k-2").status_code == 201
+    _error(_post(c, model_bytes("depth", seed=2), sensor="depth", key="k-2"), 409, "idempotency_conflict")
+    assert Upload.objects.count() == 1 and len(_stored(settings)) == 1
+
+
+def test_no_or_a_bad_token_is_401(robots, settings):
+    _error(_post(client_for(None), model_bytes("rgb")), 401, "not_authenticated")
+    body = _error(_post(client_for("fil_0000000000.wrong"), model_bytes("rgb")), 401, "authentication_failed")
+    assert "invalid or revoked" in body["message"]
+    assert not _stored(settings)
+
+
+def test_a_revoked_token_is_401(robots):
+    from cloud_server.robots.services import token_revoke  # noqa: PLC0415
+
+    robot, token = robots["rgb"]
+    token_revoke(robot=robot)
+    _error(_post(client_for(token), model_bytes("rgb")), 401, "authentication_failed")
+
+
+def test_uploading_for_another_sensor_is_403(robots, settings):
+    body = _error(_post(client_for(robots["rgb"][1]), model_bytes("depth"), sensor="depth"), 403, "sensor_not_allowed")
+    assert "rgb sensor" in body["message"]
+    assert not _stored(settings) and not Upload.objects.exists()
+
+
+def test_a_staff_user_cannot_upload(staff_client):
+    _error(_post(staff_client, model_bytes("rgb")), 403, "permission_denied")
+
+
+@pytest.mark.parametrize(
+    ("make", "code", "tensor"),
+    [
+        ("pickle", "pickle", None),
+        ("garbage", "not_safetensors", None),
+        ("truncated", "truncated", None),
+        ("nan", "non_finite", "head.7.bias"),
+        ("depth_as_rgb", "sensor_mismatch", "features.0.0.weight"),
+        ("paper_declared_fast", "not_expected", None),
+    ],
+)
+def test_a_model_the_decoder_refuses_is_400_with_its_code(robots, settings, make, code, tensor):
+    data = model_bytes("rgb")
+    preset = "fast"  # the form field; the file's own metadata must agree with it
+    if make == "pickle":
+        buf = io.BytesIO()
+        torch.save(policy_build("rgb").state_dict(), buf)
+        data = buf.getvalue()
+    elif make == "garbage":
+        data = b"\x07" * 5000
+    elif make == "truncated":
+        data = data[:-100]
+    elif make == "nan":
+        from safetensors.torch import save  # noqa: PLC0415
+
+        from fil.wire import policy_decode  # noqa: PLC0415
+
+        d = policy_decode(data)
+        t = dict(d.tensors)
+        t["head.7.bias"] = torch.tensor([float("nan")])
+        meta = json.loads(data[8 : 8 + int.from_bytes(data[:8], "little")])["__metadata__"]
+        data = save(t, metadata=meta)
+    elif make == "depth_as_rgb":
+        from safetensors.torch import save  # noqa: PLC0415
+
+        from fil.policy import policy_spec_hash  # noqa: PLC0415
+
+        m = policy_build("depth")
+        meta = {"format": "fil-policy", "format_version": "1", "sensor": "rgb", "preset": "fast", "num_classes": "0",
+                "spec_hash": policy_spec_hash("rgb")}  # fmt: skip
+        data = save(dict(m.state_dict()), metadata=meta)
+    elif make == "paper_declared_fast":  # a valid paper-preset model sent with preset=fast
+        data = policy_encode(policy_build("rgb", "paper"))
+    body = _error(_post(client_for(robots["rgb"][1]), data, preset=preset), 400, code)
+    assert body.get("tensor") == tensor
+    assert not _stored(settings) and not Upload.objects.exists()
+
+
+def test_over_the_size_limit_is_413_and_nothing_is_stored(robots, settings):
+    settings.FIL_UPLOAD_MAX_BYTES = 100_000
+    body = _error(_post(client_for(robots["rgb"][1]), model_bytes("rgb")), 413, "too_large")
+    assert "100,000" in body["message"]
+    assert not _stored(settings) and not Upload.objects.exists()
+
+
+def test_the_limit_holds_while_streaming_without_content_length(robots, settings):
+    from django.core.files.uploadhandler import StopFutureHandlers  # noqa: PLC0415
+
+    from cloud_server.federation.upload_limit import LimitedUploadHandler, UploadTooLarge  # noqa: PLC0415
+
+    settings.FIL_UPLOAD_MAX_BYTES = 1000
+    h = LimitedUploadHandler()
+    h.handle_raw_input(None, {}, 0, b"x")  # no Content-Length to refuse on
+    with pytest.raises(StopFutureHandlers):  # the handler takes the file for itself
+        h.new_file("file", "m", "application/octet-stream", None)
+    h.receive_data_chunk(b"\0" * 600, 0)
+    with pytest.raises(UploadTooLarge):
+        h.receive_data_chunk(b"\0" * 600, 600)
+
+
+def test_wrong_content_type_is_415(robots):
+    resp = client_for(robots["rgb"][1]).post(URL, {"sensor": "rgb"}, format="json")
+    _error(resp, 415, "unsupported_media_type")
+
+
+def test_missing_fields_and_bad_metrics_are_400(robots):
+    c = client_for(robots["rgb"][1])
+    resp = c.post(URL, {"sensor": "rgb", "preset": "fast"}, format="multipart")
+    body = _error(resp, 400, "invalid")
+    assert "file" in body["fields"]
+    _error(_post(c, model_bytes("rgb"), metrics=json.dumps({"images": [1, 2, 3]})), 400, "invalid_metrics")
+    _error(_post(c, model_bytes("rgb"), metrics="{not json"), 400, "invalid")
+    assert not Upload.objects.exists()
+
+
+def test_robots_see_their_own_uploads_staff_see_all(robots, staff_client):
+    for sensor in ("rgb", "depth"):
+        assert _post(client_for(robots[sensor][1]), model_bytes(sensor), sensor=sensor).status_code == 201
+    mine = client_for(robots["rgb"][1]).get(URL).json()["results"]
+    assert [u["robot"] for u in mine] == ["rgb-robot"]
+    assert staff_client.get(URL).json()["count"] == 2
+    other = Upload.objects.get(robot__name="depth-robot")
+    _error(client_for(robots["rgb"][1]).get(f"{URL}{other.id}/"), 404, "not_found")
