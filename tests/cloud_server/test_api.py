@@ -1,0 +1,130 @@
+"""Rounds, guides, robots, health and the schema over the REST API."""
+
+from __future__ import annotations
+
+import pytest
+
+from cloud_server.federation.rounds import round_guide_run, round_label_run, round_start
+from cloud_server.federation.services import upload_create
+from cloud_server.robots.models import Robot
+from fil.wire import policy_decode
+
+from .conftest import client_for, model_bytes
+
+
+@pytest.fixture
+def published(robots, scenes):
+    for i, s in enumerate(("rgb", "depth")):
+        upload_create(robot=robots[s][0], data=model_bytes(s, i), sensor=s, preset="fast")
+    r = round_start(epochs=1, sensors=["rgb", "depth"])
+    round_label_run(r.id)
+    for s in r.sensors:
+        round_guide_run(r.id, s)
+    return r
+
+
+def _error(resp, status: int, code: str) -> dict:
+    assert resp.status_code == status, resp.content
+    body = resp.json()["error"]
+    assert body["code"] == code, body
+    return body
+
+
+def test_rounds_list_and_detail(published, robots):
+    c = client_for(robots["rgb"][1])
+    listed = c.get("/api/v1/rounds/").json()["results"]
+    assert [r["id"] for r in listed] == [published.id] and listed[0]["state"] == "published"
+    d = c.get(f"/api/v1/rounds/{published.id}/").json()
+    assert {p["robot"] for p in d["participants"]} == {"rgb-robot", "depth-robot"}
+    assert {g["sensor"] for g in d["guides"]} == {"rgb", "depth"}
+    assert d["stats"]["scenes"] == 160 and d["progress"]["stage"] == "published"
+    _error(c.get("/api/v1/rounds/999/"), 404, "not_found")
+
+
+def test_staff_start_offline_rounds_robots_cannot(robots, scenes, staff_client, django_capture_on_commit_callbacks):
+    upload_create(robot=robots["rgb"][0], data=model_bytes("rgb"), sensor="rgb", preset="fast")
+    _error(client_for(robots["rgb"][1]).post("/api/v1/rounds/", {}, format="json"), 403, "permission_denied")
+    with django_capture_on_commit_callbacks() as queued:
+        resp = staff_client.post("/api/v1/rounds/", {"rule": "trimmed_mean", "epochs": 3, "sensors": ["depth"]},
+                                 format="json")  # fmt: skip
+    assert resp.status_code == 201, resp.content
+    body = resp.json()
+    assert (body["rule"], body["epochs"], body["sensors"], body["state"]) == ("trimmed_mean", 3, ["depth"], "pending")
+    assert len(queued) == 1
+    body = _error(staff_client.post("/api/v1/rounds/", {"rule": "max"}, format="json"), 400, "invalid")
+    assert "rule" in body["fields"]
+
+
+def test_starting_a_round_without_uploads_is_409(db, scenes, staff_client):
+    body = _error(staff_client.post("/api/v1/rounds/", {}, format="json"), 409, "no_participants")
+    assert "nothing to fuse" in body["message"]
+
+
+def test_latest_guide_and_its_weights_with_etag(published, robots):
+    c = client_for(robots["depth"][1])
+    meta = c.get("/api/v1/guides/depth/").json()
+    assert meta["round"] == published.id and meta["sensor"] == "depth" and len(meta["sha256"]) == 64
+    assert meta["history"]["history"][0]["epoch"] == 0
+    resp = c.get("/api/v1/guides/depth/weights/")
+    assert resp.status_code == 200 and resp["ETag"] == f'"{meta["sha256"]}"'
+    data = b"".join(resp.streaming_content)
+    assert policy_decode(data, expected_sensor="depth").sha256 == meta["sha256"]
+    again = c.get("/api/v1/guides/depth/weights/", HTTP_IF_NONE_MATCH=f'"{meta["sha256"]}"')
+    assert again.status_code == 304 and not again.content
+    older = c.get(f"/api/v1/rounds/{published.id}/guides/depth/weights/")
+    assert older.status_code == 200 and older["X-Fil-Round"] == str(published.id)
+
+
+def test_guides_that_do_not_exist_are_404(db, robots):
+    c = client_for(robots["rgb"][1])
+    body = _error(c.get("/api/v1/guides/rgb/"), 404, "not_found")
+    assert "no rgb guide published yet" in body["message"]
+    _error(c.get("/api/v1/guides/lidar/weights/"), 404, "not_found")
+    _error(client_for(None).get("/api/v1/guides/rgb/"), 401, "not_authenticated")
+
+
+def test_robot_me_and_staff_robot_management(robots, staff_client):
+    me = client_for(robots["depth"][1]).get("/api/v1/robots/me/").json()
+    assert me["name"] == "depth-robot" and me["sensor"] == "depth"
+    _error(client_for(robots["depth"][1]).get("/api/v1/robots/"), 403, "permission_denied")
+    created = staff_client.post("/api/v1/robots/", {"name": "r9", "sensor": "rgb"}, format="json")
+    assert created.status_code == 201 and created.json()["token"].startswith("fil_")
+    token = created.json()["token"]
+    assert client_for(token).get("/api/v1/robots/me/").json()["name"] == "r9"
+    rid = created.json()["id"]
+    new = staff_client.post(f"/api/v1/robots/{rid}/token/").json()["token"]
+    _error(client_for(token).get("/api/v1/robots/me/"), 401, "authentication_failed")  # the old one is revoked
+    assert client_for(new).get("/api/v1/robots/me/").status_code == 200
+    staff_client.patch(f"/api/v1/robots/{rid}/", {"active": False}, format="json")
+    assert not Robot.objects.get(pk=rid).active
+    _error(client_for(new).get("/api/v1/robots/me/"), 401, "authentication_failed")
+    _error(staff_client.post("/api/v1/robots/", {"name": "r10", "sensor": "sonar"}, format="json"), 400, "invalid")
+
+
+def test_tokens_are_stored_only_as_hashes(robots):
+    robot, token = robots["rgb"]
+    row = robot.tokens.get()
+    assert token not in (row.key_hash, row.prefix) and len(row.key_hash) == 64
+
+
+def test_health_reports_each_part(db):
+    resp = client_for(None).get("/api/v1/health/")
+    body = resp.json()
+    assert body["database"]["ok"] is True
+    assert body["worker"]["ok"] is False and resp.status_code == 503  # no worker runs in unit tests
+
+
+def test_schema_describes_every_endpoint_and_its_auth(client):
+    resp = client.get("/api/v1/schema/", HTTP_ACCEPT="application/vnd.oai.openapi+json")
+    assert resp.status_code == 200
+    schema = resp.json()
+    paths = schema["paths"]
+    for p in ("/api/v1/uploads/", "/api/v1/rounds/", "/api/v1/guides/{sensor}/weights/", "/api/v1/robots/me/",
+              "/api/v1/health/"):  # fmt: skip
+        assert p in paths, p
+    upload = paths["/api/v1/uploads/"]["post"]
+    assert {"400", "401", "403", "409", "413", "415"} <= set(upload["responses"])
+    assert "multipart/form-data" in upload["requestBody"]["content"]
+    assert schema["components"]["securitySchemes"]["robotToken"]["scheme"] == "bearer"
+    docs = client.get("/api/v1/docs/")
+    assert docs.status_code == 200 and b"swagger" in docs.content.lower()

@@ -1,0 +1,124 @@
+"""Fusion rounds through the services: state transitions, idempotency, failure and re-run, online mode.
+
+The services are called directly (they are what the Celery tasks call); the real worker process is in
+tests/integration.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from django.core.files.uploadedfile import SimpleUploadedFile
+from safetensors.numpy import load_file
+
+from cloud_server.federation.errors import NoParticipants, NoScenes, RoundConflict
+from cloud_server.federation.models import FusionRound, RoundState, Upload
+from cloud_server.federation.rounds import (
+    round_dir,
+    round_fail,
+    round_guide_run,
+    round_label_run,
+    round_rerun,
+    round_start,
+)
+from cloud_server.federation.services import upload_create
+from cloud_server.guides.models import Guide
+from fil.wire import policy_decode
+
+from .conftest import client_for, model_bytes
+
+
+@pytest.fixture
+def uploads(robots):
+    return [upload_create(robot=robots[s][0], data=model_bytes(s, seed=i), sensor=s, preset="fast")[0]
+            for i, s in enumerate(("rgb", "depth", "segmentation"))]  # fmt: skip
+
+
+def _run(r: FusionRound) -> FusionRound:
+    assert round_label_run(r.id)
+    for s in r.sensors:
+        round_guide_run(r.id, s)
+    return FusionRound.objects.get(pk=r.id)
+
+
+def test_a_round_goes_pending_labelling_training_published(uploads, scenes, django_capture_on_commit_callbacks):
+    with django_capture_on_commit_callbacks() as queued:
+        r = round_start(epochs=2, sensors=["rgb", "depth"])
+    assert r.state == RoundState.PENDING and len(queued) == 1  # the label task is queued on commit
+    assert set(r.uploads.all()) == set(uploads)
+    round_label_run(r.id)
+    r.refresh_from_db()
+    assert r.state == RoundState.TRAINING and r.labelled_at and r.attempts == 1
+    labels = load_file(str(round_dir(r.id) / "labels.safetensors"))["labels"]
+    assert labels.shape == (160,) and np.isfinite(labels).all()
+    st = r.stats
+    assert st["scenes"] == 160 and st["participants"] == 3
+    assert sum(st["label"]["histogram"]["counts"]) == 160
+    assert {m["sensor"] for m in st["models"]} == {"rgb", "depth", "segmentation"}
+    assert st["audit"]["scenes"] == 80 and st["audit"]["fused_mae"] >= 0
+    round_guide_run(r.id, "rgb")
+    r.refresh_from_db()
+    assert r.state == RoundState.TRAINING  # one of two guides: not yet published
+    round_guide_run(r.id, "depth")
+    r.refresh_from_db()
+    assert r.state == RoundState.PUBLISHED and r.finished_at and r.progress["fraction"] == 1.0
+    for g in r.guides.all():
+        data = g.file.read()
+        assert policy_decode(data, expected_sensor=g.sensor).sha256 == g.sha256
+        assert len(g.history["history"]) >= 2 and "audit_mae" in g.metrics
+
+
+def test_running_tasks_twice_publishes_one_guide_per_sensor(uploads, scenes):
+    r = _run(round_start(epochs=1, sensors=["depth"]))
+    first = Guide.objects.get(round=r)
+    assert not round_label_run(r.id)  # already past labelling: nothing happens
+    round_guide_run(r.id, "depth")
+    assert list(Guide.objects.filter(round=r)) == [first]
+    assert FusionRound.objects.get(pk=r.id).attempts == 1
+
+
+def test_a_failed_round_records_its_error_and_can_be_rerun(uploads, scenes):
+    r = round_start(epochs=1, sensors=["rgb"])
+    round_fail(r.id, "round_label failed: OSError: disk full")
+    r.refresh_from_db()
+    assert r.state == RoundState.FAILED and "disk full" in r.error
+    with pytest.raises(RoundConflict):
+        round_rerun(_run(round_start(epochs=1, sensors=["rgb"])).id)  # a published round cannot be re-run
+    again = round_rerun(r.id)
+    assert again.state == RoundState.PENDING and again.error == ""
+    assert _run(again).state == RoundState.PUBLISHED
+
+
+def test_a_round_needs_participants_and_scenes(robots, db, scenes):
+    with pytest.raises(NoParticipants):
+        round_start()
+
+
+def test_a_round_needs_a_scene_database(uploads):
+    with pytest.raises(NoScenes):
+        round_start()
+
+
+def test_participants_are_the_newest_upload_of_each_robot(robots, scenes):
+    rgb = robots["rgb"][0]
+    old = upload_create(robot=rgb, data=model_bytes("rgb", 1), sensor="rgb", preset="fast")[0]
+    new = upload_create(robot=rgb, data=model_bytes("rgb", 2), sensor="rgb", preset="fast")[0]
+    r = round_start(epochs=1)
+    assert list(r.uploads.all()) == [new] and old not in r.uploads.all()
+
+
+def test_online_mode_starts_a_round_every_f_uploads(robots, scenes, settings, django_capture_on_commit_callbacks):
+    settings.FIL_ONLINE_EVERY = 2
+    c = client_for(robots["rgb"][1])
+
+    def up(seed):
+        form = {"file": SimpleUploadedFile("m", model_bytes("rgb", seed)), "sensor": "rgb", "preset": "fast"}
+        assert c.post("/api/v1/uploads/", form, format="multipart").status_code == 201
+
+    with django_capture_on_commit_callbacks():
+        for seed in range(5):
+            up(seed)
+    rounds = list(FusionRound.objects.order_by("id"))
+    assert [r.mode for r in rounds] == ["online", "online"]  # after uploads 2 and 4
+    ups = list(Upload.objects.order_by("id"))
+    assert [r.uploads.get() for r in rounds] == [ups[1], ups[3]]  # each fuses the newest model at its start

@@ -1,0 +1,90 @@
+"""Real robots' models over real HTTP, a real round in a real Celery worker on real sim scenes, and the
+published guides downloaded, checked and loaded."""
+
+from __future__ import annotations
+
+import hashlib
+import time
+import uuid
+
+import pytest
+import requests
+import torch
+
+from fil.dataset import ShardDataset
+from fil.policy import policy_build
+from fil.sources import DatasetSource
+from fil.train import TrainConfig, train_bc
+from fil.wire import policy_decode, policy_encode
+
+PRIVATE = {"rgb": "town", "depth": "rural", "segmentation": "highway"}
+
+
+@pytest.fixture(scope="module")
+def trained_models(tmp_path_factory):
+    """One small policy per sensor, trained on demonstrations from its robot's own family."""
+    from sim.collect import CollectConfig, collect  # noqa: PLC0415
+
+    torch.set_num_threads(2)
+    out = {}
+    for sensor, family in PRIVATE.items():
+        folder = tmp_path_factory.mktemp(f"robot-{sensor}")
+        collect(CollectConfig(family, 1, 300, sensors=(sensor,), episode_frames=60), folder, progress=False)
+        train, val = ShardDataset(folder, [sensor]).split(0.2)
+        model = policy_build(sensor, num_classes=9)
+        train_bc(model, DatasetSource(train, sensor), DatasetSource(val, sensor), TrainConfig(epochs=2), progress=False)
+        out[sensor] = policy_encode(model)
+    return out
+
+
+def _upload(stack, token: str, sensor: str, data: bytes, key: str) -> requests.Response:
+    return requests.post(
+        f"{stack.url}/api/v1/uploads/",
+        headers={"Authorization": f"Bearer {token}", "Idempotency-Key": key},
+        files={"file": ("model.safetensors", data, "application/octet-stream")},
+        data={"sensor": sensor, "preset": "fast", "metrics": '{"val_mae": 0.1}'},
+        timeout=60,
+    )
+
+
+def test_a_full_round_through_the_worker(stack, trained_models):
+    tokens = {s: stack.robot(f"{s}-{stack.backend}", s) for s in PRIVATE}
+    for sensor, data in trained_models.items():
+        key = str(uuid.uuid4())
+        first = _upload(stack, tokens[sensor], sensor, data, key)
+        assert first.status_code == 201, first.text
+        replay = _upload(stack, tokens[sensor], sensor, data, key)  # a retry after a lost response
+        assert replay.status_code == 201 and replay.json()["id"] == first.json()["id"]
+    bad = _upload(stack, tokens["rgb"], "rgb", b"\x80\x04garbage", str(uuid.uuid4()))
+    assert bad.status_code == 400 and bad.json()["error"]["code"] == "pickle"
+
+    resp = requests.post(f"{stack.url}/api/v1/rounds/", json={"epochs": 2}, auth=stack.staff, timeout=30)
+    assert resp.status_code == 201, resp.text
+    rid = resp.json()["id"]
+    seen_states, deadline = set(), time.time() + 600
+    while time.time() < deadline:
+        r = requests.get(f"{stack.url}/api/v1/rounds/{rid}/", auth=stack.staff, timeout=30).json()
+        seen_states.add(r["state"])
+        if r["state"] in ("published", "failed"):
+            break
+        time.sleep(1)
+    assert r["state"] == "published", f"{r.get('error')}\n{stack.logs()}"
+    assert len(r["participants"]) == 3 and r["stats"]["scenes"] == 300 and "audit" in r["stats"]
+    assert r["stats"]["timings"]["labelling_s"] > 0
+
+    for sensor, token in tokens.items():
+        h = {"Authorization": f"Bearer {token}"}
+        meta = requests.get(f"{stack.url}/api/v1/guides/{sensor}/", headers=h, timeout=30).json()
+        assert meta["round"] == rid
+        w = requests.get(f"{stack.url}/api/v1/guides/{sensor}/weights/", headers=h, timeout=60)
+        assert w.status_code == 200 and hashlib.sha256(w.content).hexdigest() == meta["sha256"]
+        assert w.headers["ETag"] == f'"{meta["sha256"]}"'
+        model = policy_decode(w.content, expected_sensor=sensor).to_model()
+        assert model.sensor == sensor
+        same = requests.get(f"{stack.url}/api/v1/guides/{sensor}/weights/", timeout=30,
+                            headers={**h, "If-None-Match": w.headers["ETag"]})  # fmt: skip
+        assert same.status_code == 304
+
+    health = requests.get(f"{stack.url}/api/v1/health/", timeout=10).json()
+    vendor = "postgresql" if stack.backend == "production" else "sqlite"
+    assert health["ok"] and health["database"]["vendor"] == vendor
