@@ -39,10 +39,15 @@ def round_label_scenes(r: FusionRound) -> dict:
     scenes = ShardDataset(folders, sensors, require_labels=False)
     total = len(scenes)
     labels, spread, dev = [], [], np.zeros(len(models))
+    edges = np.linspace(-1.0, 1.0, 22)
+    out_hist = {s: np.zeros(21, dtype=np.int64) for s in sensors}  # outputs of each sensor's models
+    rows_of = {s: [i for i, m in enumerate(models) if m.sensor == s] for s in sensors}
     for fb in fusion_label_batches(models, scenes.all().batches(BATCH), r.rule):
         labels.append(fb.labels.astype(np.float32))
         spread.append(fb.spread.astype(np.float32))
         dev += np.abs(fb.outputs - fb.labels).sum(axis=1)
+        for s, rows in rows_of.items():
+            out_hist[s] += np.histogram(fb.outputs[rows].ravel(), bins=edges)[0]
         done = sum(len(x) for x in labels)
         if len(labels) % 4 == 0 or done == total:
             round_progress(r.id, stage="labelling", fraction=round(0.5 * done / total, 4), scenes_labelled=done)
@@ -82,7 +87,14 @@ def round_label_scenes(r: FusionRound) -> dict:
             "histogram": _histogram(spr, 0.0, 2.0, 20),
         },
         "models": per_model,
-        "by_sensor": {s: {"models": len(v), "mean_mae_to_label": float(np.mean(v))} for s, v in by_sensor.items()},
+        "by_sensor": {
+            s: {
+                "models": len(v),
+                "mean_mae_to_label": float(np.mean(v)),
+                "output_histogram": {"counts": out_hist[s].tolist(), "edges": [round(float(e), 4) for e in edges]},
+            }
+            for s, v in by_sensor.items()
+        },
     }
     audit = _audit(models, uploads, r.rule)
     if audit:

@@ -1,0 +1,191 @@
+"""The operator's window onto fusion rounds: read-only round data, plots drawn server-side on the detail
+page only, and one action that re-runs failed rounds through the same service as the API."""
+
+from __future__ import annotations
+
+import json
+
+from django.contrib import admin, messages
+from django.utils.html import format_html, format_html_join
+
+from cloud_server.federation import plots
+from cloud_server.federation.errors import FederationError
+from cloud_server.federation.models import FusionRound, RoundState, SceneCollection, Upload
+from cloud_server.federation.rounds import round_rerun
+
+
+class ReadOnlyAdmin(admin.ModelAdmin):
+    def has_add_permission(self, request) -> bool:
+        return False
+
+    def has_change_permission(self, request, obj=None) -> bool:
+        return False
+
+    def has_delete_permission(self, request, obj=None) -> bool:
+        return False
+
+
+def _img(uri: str | None, alt: str):
+    return format_html('<img src="{}" alt="{}" class="fil-plot">', uri, alt) if uri else "-"
+
+
+STATE_FIELDS = ("state", "progress_text", "attempts", "error", "created_at", "started_at", "labelled_at",
+                "finished_at", "duration", "timings")  # fmt: skip
+LABEL_FIELDS = ("label_summary", "labels_plot", "spread_plot", "models_table", "audit_plot")
+
+
+@admin.register(FusionRound)
+class FusionRoundAdmin(ReadOnlyAdmin):
+    list_display = ("id", "state", "mode", "rule", "participant_count", "scenes", "duration", "created_at")
+    list_filter = ("state", "mode", "rule")
+    actions = ["rerun_failed"]
+    fieldsets = (
+        ("Round", {"fields": ("mode", "rule", "l2", "epochs", "preset", "sensors", "requested_by")}),
+        ("State", {"fields": STATE_FIELDS}),
+        ("Participants", {"fields": ("participants_table",)}),
+        ("Label statistics", {"fields": LABEL_FIELDS}),
+        ("Guides", {"fields": ("guides_table", "guides_plot")}),
+    )
+    readonly_fields = (
+        "mode", "rule", "l2", "epochs", "preset", "sensors", "requested_by", "state", "progress_text", "attempts",
+        "error", "created_at", "started_at", "labelled_at", "finished_at", "duration", "timings",
+        "participants_table", "label_summary", "labels_plot", "spread_plot", "models_table", "audit_plot",
+        "guides_table", "guides_plot",
+    )  # fmt: skip
+
+    def get_queryset(self, request):
+        return super().get_queryset(request).prefetch_related("uploads")
+
+    @admin.display(description="participants")
+    def participant_count(self, r: FusionRound) -> int:
+        return len(r.uploads.all())
+
+    @admin.display(description="scenes")
+    def scenes(self, r: FusionRound):
+        return r.stats.get("scenes", "-")
+
+    @admin.display(description="duration")
+    def duration(self, r: FusionRound) -> str:
+        return f"{r.duration_s:.1f} s" if r.duration_s is not None else "-"
+
+    @admin.display(description="progress")
+    def progress_text(self, r: FusionRound) -> str:
+        return json.dumps(r.progress, indent=1)
+
+    @admin.display(description="timings (s)")
+    def timings(self, r: FusionRound) -> str:
+        t = dict(r.stats.get("timings", {}))
+        for g in r.guides.all():
+            t[f"guide {g.sensor}"] = g.metrics.get("train_s")
+        return ", ".join(f"{k}: {v}" for k, v in t.items()) or "-"
+
+    @admin.display(description="participating uploads")
+    def participants_table(self, r: FusionRound):
+        rows = format_html_join(
+            "",
+            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td><code>{}</code></td><td>{}</td></tr>",
+            (
+                (u.id, u.robot.name, u.sensor, f"{u.size:,}", u.sha256[:16],
+                 ", ".join(f"{k}={v}" for k, v in u.metrics.items()) or "-")
+                for u in r.uploads.select_related("robot").order_by("id")
+            ),
+        )  # fmt: skip
+        return format_html(
+            '<table class="fil-participants"><tr><th>upload</th><th>robot</th><th>sensor</th><th>bytes</th>'
+            "<th>sha256</th><th>reported metrics</th></tr>{}</table>",
+            rows,
+        )
+
+    @admin.display(description="labels")
+    def label_summary(self, r: FusionRound) -> str:
+        s = r.stats
+        if "label" not in s:
+            return "not labelled yet"
+        text = (
+            f"{s['scenes']} scenes; fused label mean {s['label']['mean']:.3f}, std {s['label']['std']:.3f}; "
+            f"spread between private models: mean {s['spread']['mean']:.3f}, p95 {s['spread']['p95']:.3f}"
+        )
+        if "audit" in s:
+            text += f"; against the audit subset ({s['audit']['scenes']} scenes): MAE {s['audit']['fused_mae']:.3f}"
+        return text
+
+    @admin.display(description="label histograms")
+    def labels_plot(self, r: FusionRound):
+        return _img(plots.plot_labels(r.stats), "label histograms")
+
+    @admin.display(description="spread")
+    def spread_plot(self, r: FusionRound):
+        return _img(plots.plot_spread(r.stats), "spread between private models")
+
+    @admin.display(description="private models")
+    def models_table(self, r: FusionRound):
+        audit = {m["upload"]: m["mae"] for m in r.stats.get("audit", {}).get("model_mae", [])}
+        rows = format_html_join(
+            "",
+            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+            ((m["robot"], m["sensor"], f"{m['mae_to_label']:.4f}",
+              f"{audit[m['upload']]:.4f}" if m["upload"] in audit else "-")
+             for m in r.stats.get("models", [])),
+        )  # fmt: skip
+        return format_html(
+            "<table><tr><th>robot</th><th>sensor</th><th>mean |output - fused label|</th>"
+            "<th>MAE to audit labels</th></tr>{}</table>",
+            rows,
+        )
+
+    @admin.display(description="fused label vs audit")
+    def audit_plot(self, r: FusionRound):
+        return _img(plots.plot_audit(r.stats), "fused label against audit labels")
+
+    @admin.display(description="guides")
+    def guides_table(self, r: FusionRound):
+        rows = format_html_join(
+            "",
+            "<tr><td>{}</td><td>{}</td><td><code>{}</code></td><td>{}</td><td>{}</td></tr>",
+            ((g.sensor, g.preset, g.sha256[:16], f"{g.metrics.get('val_mae_to_fused', float('nan')):.4f}",
+              f"{g.metrics['audit_mae']:.4f}" if "audit_mae" in g.metrics else "-")
+             for g in r.guides.order_by("sensor")),
+        )  # fmt: skip
+        return format_html(
+            "<table><tr><th>sensor</th><th>preset</th><th>sha256</th><th>val MAE to fused</th>"
+            "<th>MAE to audit labels</th></tr>{}</table>",
+            rows,
+        )
+
+    @admin.display(description="training curves")
+    def guides_plot(self, r: FusionRound):
+        return _img(plots.plot_guides(r.guides.order_by("sensor")), "guide training curves")
+
+    @admin.action(description="Re-run the selected failed rounds")
+    def rerun_failed(self, request, queryset) -> None:
+        for r in queryset:
+            if r.state != RoundState.FAILED:
+                message = f"round {r.id} is {r.state}; only failed rounds are re-run"
+                self.message_user(request, message, messages.WARNING)
+                continue
+            try:
+                round_rerun(r.id)
+            except FederationError as e:
+                self.message_user(request, str(e), messages.ERROR)
+            else:
+                self.message_user(request, f"round {r.id} queued again", messages.SUCCESS)
+
+
+@admin.register(Upload)
+class UploadAdmin(ReadOnlyAdmin):
+    list_display = ("id", "robot", "sensor", "preset", "size", "short_sha", "received_at")
+    list_filter = ("sensor", "preset")
+    search_fields = ("robot__name", "sha256")
+    exclude = ("file",)
+    readonly_fields = ("robot", "sensor", "preset", "num_classes", "spec_hash", "sha256", "size", "metrics",
+                       "idempotency_key", "received_at")  # fmt: skip
+
+    @admin.display(description="sha256")
+    def short_sha(self, u: Upload) -> str:
+        return u.sha256[:12]
+
+
+@admin.register(SceneCollection)
+class SceneCollectionAdmin(ReadOnlyAdmin):
+    list_display = ("name", "family", "seed", "weather", "frames", "audit", "created_at")
+    list_filter = ("family", "audit", "weather")

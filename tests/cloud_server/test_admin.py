@@ -1,0 +1,57 @@
+"""The admin: round list and detail with participants, statistics and plots; the re-run action."""
+
+from __future__ import annotations
+
+import pytest
+
+from cloud_server.federation.models import RoundState
+from cloud_server.federation.rounds import round_fail, round_guide_run, round_label_run, round_start
+from cloud_server.federation.services import upload_create
+
+from .conftest import model_bytes
+
+
+@pytest.fixture
+def admin_client(client, django_user_model):
+    user = django_user_model.objects.create_superuser("admin", "a@example.org", "pw")
+    client.force_login(user)
+    return client
+
+
+@pytest.fixture
+def finished(robots, scenes):
+    for i, s in enumerate(("rgb", "depth", "segmentation")):
+        upload_create(robot=robots[s][0], data=model_bytes(s, i), sensor=s, preset="fast", metrics={"val_mae": 0.1})
+    r = round_start(epochs=2, sensors=["rgb", "depth"])
+    round_label_run(r.id)
+    for s in r.sensors:
+        round_guide_run(r.id, s)
+    return r
+
+
+def test_round_list_and_detail(admin_client, finished):
+    listing = admin_client.get("/admin/federation/fusionround/")
+    assert listing.status_code == 200 and b"published" in listing.content
+    assert b"data:image/png" not in listing.content  # no plots (and no tensors) in list views
+    page = admin_client.get(f"/admin/federation/fusionround/{finished.id}/change/").content.decode()
+    for robot in ("rgb-robot", "depth-robot", "segmentation-robot"):
+        assert robot in page
+    assert "val_mae=0.1" in page  # reported metrics of the participants
+    assert "160 scenes" in page and "against the audit subset" in page
+    assert page.count('class="fil-plot"') == 4  # labels, spread, audit, training curves
+    assert 'name="_save"' not in page  # read-only
+
+
+def test_rerun_action_requeues_failed_rounds(admin_client, finished, robots, django_capture_on_commit_callbacks):
+    failed = round_start(epochs=1)
+    round_fail(failed.id, "boom")
+    with django_capture_on_commit_callbacks() as queued:
+        resp = admin_client.post("/admin/federation/fusionround/",
+                                 {"action": "rerun_failed", "_selected_action": [failed.id, finished.id]},
+                                 follow=True)  # fmt: skip
+    assert resp.status_code == 200
+    failed.refresh_from_db()
+    finished.refresh_from_db()
+    assert failed.state == RoundState.PENDING and finished.state == RoundState.PUBLISHED
+    assert len(queued) == 1
+    assert b"only failed rounds are re-run" in resp.content
