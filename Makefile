@@ -4,7 +4,7 @@ PYTHON ?= python3
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: venv test lint demo bench clean
+.PHONY: venv test lint demo bench clean system-deps
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -20,7 +20,14 @@ lint: venv
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 
-test: lint
+system-deps:
+	scripts/system-deps.sh
+
+# PostgreSQL and Redis run on loopback in a temporary folder for the length of the test run
+test: lint system-deps
+	@svc=$$(mktemp -d /tmp/fil-services.XXXXXX); \
+	eval "$$(scripts/services.sh start $$svc)"; \
+	trap 'scripts/services.sh stop '"$$svc" EXIT; \
 	$(BIN)/python -m pytest
 
 demo: venv

@@ -93,9 +93,9 @@ class CloudStack:
         deadline = time.time() + 120
         while time.time() < deadline:
             try:
-                if requests.get(f"{self.url}/api/v1/health/", timeout=2).json().get("ok"):
+                if requests.get(f"{self.url}/api/v1/health/", timeout=10).json().get("ok"):
                     return
-            except (requests.ConnectionError, ValueError):
+            except (requests.RequestException, ValueError):
                 pass
             for p in self.procs:
                 assert p.poll() is None, f"a process of the stack died; see {self.tmp}/*.log:\n{self.logs()}"

@@ -6,6 +6,7 @@ from __future__ import annotations
 import hashlib
 import time
 import uuid
+from pathlib import Path
 
 import pytest
 import requests
@@ -88,3 +89,46 @@ def test_a_full_round_through_the_worker(stack, trained_models):
     health = requests.get(f"{stack.url}/api/v1/health/", timeout=10).json()
     vendor = "postgresql" if stack.backend == "production" else "sqlite"
     assert health["ok"] and health["database"]["vendor"] == vendor
+
+
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+                 "--disable-component-update", "--disable-sync", "--no-first-run", "--disable-quic"]  # fmt: skip
+ARTIFACTS = Path(__file__).resolve().parents[2] / "test-artifacts"
+
+
+def test_the_admin_shows_a_finished_round_in_a_real_browser(stack, tmp_path):
+    if stack.backend != "embedded":
+        pytest.skip("the browser check runs once, on the embedded stack")
+    if not Path(CHROMIUM).exists():
+        pytest.fail(f"{CHROMIUM} is missing: install Debian's chromium package (.ci/run does)")
+    from playwright.sync_api import sync_playwright  # noqa: PLC0415
+
+    rounds = requests.get(f"{stack.url}/api/v1/rounds/", auth=stack.staff, timeout=30).json()["results"]
+    done = [r for r in rounds if r["state"] == "published"]
+    assert done, "no published round: the round test above must run first"
+    rid = done[0]["id"]
+    ARTIFACTS.mkdir(exist_ok=True)
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        page = browser.new_page(viewport={"width": 1280, "height": 900})
+        page.goto(f"{stack.url}/admin/login/")
+        page.fill("#id_username", stack.staff[0])
+        page.fill("#id_password", stack.staff[1])
+        page.click("input[type=submit]")
+        page.wait_for_selector("#user-tools")
+        page.goto(f"{stack.url}/admin/federation/fusionround/")
+        assert page.locator("text=published").count() >= 1
+        page.click(f"a[href$='/fusionround/{rid}/change/']")
+        page.wait_for_selector("table.fil-participants")
+        text = page.inner_text("#content")
+        for sensor in PRIVATE:
+            assert f"{sensor}-{stack.backend}" in text  # every participant's robot
+        assert "against the audit subset" in text and "scenes" in text
+        plots = page.locator("img.fil-plot")
+        assert plots.count() == 4
+        for i in range(plots.count()):  # every plot decoded and laid out by the browser
+            assert plots.nth(i).evaluate("img => img.complete && img.naturalWidth > 100")
+        page.screenshot(path=str(ARTIFACTS / "admin-round.png"), full_page=True)
+        browser.close()
+    assert (ARTIFACTS / "admin-round.png").stat().st_size > 10_000
