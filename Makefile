@@ -25,8 +25,8 @@ system-deps:
 
 # PostgreSQL and Redis run on loopback in a temporary folder for the length of the test run
 test: lint system-deps
-	@svc=$$(mktemp -d /tmp/fil-services.XXXXXX); \
-	eval "$$(scripts/services.sh start $$svc)"; \
+	@set -e; svc=$$(mktemp -d /tmp/fil-services.XXXXXX); \
+	urls=$$(scripts/services.sh start $$svc); eval "$$urls"; \
 	trap 'scripts/services.sh stop '"$$svc" EXIT; \
 	$(BIN)/python -m pytest
 

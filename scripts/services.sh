@@ -5,8 +5,9 @@
 set -euo pipefail
 cmd=${1:?start or stop}
 root=${2:-/tmp/fil-services}
-pg_port=${FIL_PG_PORT:-55432}
-redis_port=${FIL_REDIS_PORT:-56379}
+free_port() { python3 -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])'; }
+pg_port=${FIL_PG_PORT:-$(free_port)}
+redis_port=${FIL_REDIS_PORT:-$(free_port)}
 pgbin=$(dirname "$(command -v initdb || ls /usr/lib/postgresql/*/bin/initdb | tail -1)")
 as_pg() {  # PostgreSQL refuses to run as root: use the postgres user where we are root
   if [ "$(id -u)" = 0 ]; then runuser -u postgres -- "$@"; else "$@"; fi

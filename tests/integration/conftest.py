@@ -124,13 +124,15 @@ class CloudStack:
                 c.execute(f"DROP DATABASE IF EXISTS {self.database} WITH (FORCE)")
 
 
-BACKENDS = ["embedded"] + (
-    ["production"] if os.environ.get("FIL_TEST_POSTGRES_URL") and os.environ.get("FIL_TEST_REDIS_URL") else []
-)
+HAVE_PRODUCTION = bool(os.environ.get("FIL_TEST_POSTGRES_URL") and os.environ.get("FIL_TEST_REDIS_URL"))
+# in CI the production configuration must run: a missing server is a failure there, not a skip
+BACKENDS = ["embedded"] + (["production"] if HAVE_PRODUCTION or os.environ.get("CI") == "true" else [])
 
 
 @pytest.fixture(scope="module", params=BACKENDS)
 def stack(request, tmp_path_factory):
+    if request.param == "production" and not HAVE_PRODUCTION:
+        pytest.fail("CI must test PostgreSQL and Redis: FIL_TEST_POSTGRES_URL and FIL_TEST_REDIS_URL are not set")
     s = CloudStack(tmp_path_factory.mktemp(f"stack-{request.param}"), request.param)
     try:
         s.start()
