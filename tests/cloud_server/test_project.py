@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import secrets
 import subprocess
 import sys
 from pathlib import Path
@@ -7,18 +8,38 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[2]
 
 
+def _manage(tmp_path, *args: str, **env: str) -> subprocess.CompletedProcess:
+    full = {"FIL_DATA_DIR": str(tmp_path), "PATH": "/usr/bin:/bin", **env}
+    return subprocess.run([sys.executable, "manage.py", *args], cwd=ROOT, env=full, capture_output=True, text=True,
+                          check=False)  # fmt: skip
+
+
 def test_manage_check_passes(tmp_path):
-    env = {"FIL_DATA_DIR": str(tmp_path), "PATH": "/usr/bin:/bin"}
-    res = subprocess.run(
-        [sys.executable, "manage.py", "check"], cwd=ROOT, env=env, capture_output=True, text=True, check=False
-    )
+    res = _manage(tmp_path, "check")
     assert res.returncode == 0, res.stderr
     assert "no issues" in res.stdout
 
 
 def test_production_refuses_to_start_without_a_secret(tmp_path):
-    env = {"FIL_DATA_DIR": str(tmp_path), "DEBUG": "0", "PATH": "/usr/bin:/bin"}
-    res = subprocess.run(
-        [sys.executable, "manage.py", "check"], cwd=ROOT, env=env, capture_output=True, text=True, check=False
-    )
+    res = _manage(tmp_path, "check", DEBUG="0")
     assert res.returncode != 0 and "SECRET_KEY must be set" in res.stderr
+
+
+def test_production_settings_pass_the_deploy_check_without_warnings(tmp_path):
+    res = _manage(tmp_path, "check", "--deploy", "--fail-level", "WARNING", DEBUG="0",
+                  SECRET_KEY=secrets.token_urlsafe(50))  # fmt: skip
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert "no issues (0 silenced)" in res.stdout
+
+
+def test_the_env_example_names_only_settings_that_exist():
+    names = [line.split("=", 1)[0].lstrip("# ").strip() for line in (ROOT / ".env.example").read_text().splitlines()
+             if ("=" in line and not line.startswith("# ")) or line.startswith("# FIL_")]  # fmt: skip
+    settings_src = (ROOT / "cloud_server" / "settings.py").read_text()
+    assert names and all(f'"{n}"' in settings_src for n in names), [n for n in names if f'"{n}"' not in settings_src]
+
+
+def test_the_schema_validates_without_warnings(tmp_path):
+    res = _manage(tmp_path, "spectacular", "--validate", "--fail-on-warn", "--file", str(tmp_path / "schema.yml"))
+    assert res.returncode == 0, res.stderr
+    assert "/api/v1/uploads/" in (tmp_path / "schema.yml").read_text()

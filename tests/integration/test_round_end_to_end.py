@@ -6,6 +6,7 @@ from __future__ import annotations
 import hashlib
 import time
 import uuid
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
@@ -49,7 +50,7 @@ def _upload(stack, token: str, sensor: str, data: bytes, key: str) -> requests.R
 
 
 def test_a_full_round_through_the_worker(stack, trained_models):
-    tokens = {s: stack.robot(f"{s}-{stack.backend}", s) for s in PRIVATE}
+    tokens = {s: stack.create_robot(f"{s}-{stack.backend}", s) for s in PRIVATE}
     for sensor, data in trained_models.items():
         key = str(uuid.uuid4())
         first = _upload(stack, tokens[sensor], sensor, data, key)
@@ -91,6 +92,17 @@ def test_a_full_round_through_the_worker(stack, trained_models):
     assert health["ok"] and health["database"]["vendor"] == vendor
 
 
+def test_concurrent_retries_with_one_key_store_one_upload(stack, trained_models):
+    token = stack.create_robot(f"racer-{stack.backend}", "depth")
+    key = str(uuid.uuid4())
+    with ThreadPoolExecutor(10) as pool:
+        resps = list(pool.map(lambda _: _upload(stack, token, "depth", trained_models["depth"], key), range(10)))
+    assert [r.status_code for r in resps] == [201] * 10, [r.text for r in resps if r.status_code != 201]
+    assert len({r.json()["id"] for r in resps}) == 1
+    mine = requests.get(f"{stack.url}/api/v1/uploads/", headers={"Authorization": f"Bearer {token}"}, timeout=30)
+    assert mine.json()["count"] == 1
+
+
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
                  "--disable-component-update", "--disable-sync", "--no-first-run", "--disable-quic"]  # fmt: skip
@@ -98,8 +110,6 @@ ARTIFACTS = Path(__file__).resolve().parents[2] / "test-artifacts"
 
 
 def test_the_admin_shows_a_finished_round_in_a_real_browser(stack, tmp_path):
-    if stack.backend != "embedded":
-        pytest.skip("the browser check runs once, on the embedded stack")
     if not Path(CHROMIUM).exists():
         pytest.fail(f"{CHROMIUM} is missing: install Debian's chromium package (.ci/run does)")
     from playwright.sync_api import sync_playwright  # noqa: PLC0415
@@ -129,6 +139,6 @@ def test_the_admin_shows_a_finished_round_in_a_real_browser(stack, tmp_path):
         assert plots.count() == 4
         for i in range(plots.count()):  # every plot decoded and laid out by the browser
             assert plots.nth(i).evaluate("img => img.complete && img.naturalWidth > 100")
-        page.screenshot(path=str(ARTIFACTS / "admin-round.png"), full_page=True)
+        page.screenshot(path=str(ARTIFACTS / f"admin-round-{stack.backend}.png"), full_page=True)
         browser.close()
-    assert (ARTIFACTS / "admin-round.png").stat().st_size > 10_000
+    assert (ARTIFACTS / f"admin-round-{stack.backend}.png").stat().st_size > 10_000
