@@ -33,9 +33,10 @@ test: lint system-deps
 demo: venv
 	$(BIN)/fil-sim demo --out results/sim-demo
 
-bench: venv
+bench: venv system-deps
 	$(BIN)/fil-sim bench
 	$(BIN)/fil bench
+	$(BIN)/python -m cloud_server.bench --out results/bench-cloud
 
 clean:
 	rm -rf $(VENV) results .pytest_cache .ruff_cache

@@ -3,6 +3,7 @@ fused per scene by the round's rule (fil.fusion), streamed in batches so memory 
 
 from __future__ import annotations
 
+import time
 from collections import defaultdict
 
 import numpy as np
@@ -32,8 +33,10 @@ def round_label_scenes(r: FusionRound) -> dict:
     from cloud_server.federation.rounds import round_dir, round_progress  # noqa: PLC0415 (rounds imports us lazily)
 
     torch.set_num_threads(settings.FIL_TORCH_THREADS)
+    t0 = time.perf_counter()
     uploads = list(r.uploads.select_related("robot").order_by("id"))
     models = [policy_load(u.file.path) for u in uploads]  # through the strict decoder again
+    t_models = time.perf_counter() - t0
     sensors = sorted({m.sensor for m in models})
     folders = scene_folders()
     scenes = ShardDataset(folders, sensors, require_labels=False)
@@ -51,6 +54,7 @@ def round_label_scenes(r: FusionRound) -> dict:
         done = sum(len(x) for x in labels)
         if len(labels) % 4 == 0 or done == total:
             round_progress(r.id, stage="labelling", fraction=round(0.5 * done / total, 4), scenes_labelled=done)
+    t_fusion = time.perf_counter() - t0 - t_models
     lab = np.concatenate(labels)
     spr = np.concatenate(spread)
     out = round_dir(r.id)
@@ -96,9 +100,12 @@ def round_label_scenes(r: FusionRound) -> dict:
             for s, v in by_sensor.items()
         },
     }
+    t1 = time.perf_counter()
     audit = _audit(models, uploads, r.rule)
     if audit:
         stats["audit"] = audit
+    stats["timings"] = {"load_models_s": round(t_models, 3), "fusion_s": round(t_fusion, 3),
+                        "audit_s": round(time.perf_counter() - t1, 3)}  # fmt: skip
     return stats
 
 

@@ -122,7 +122,7 @@ def round_label_run(round_id: int) -> bool:
         return False
     t0 = time.perf_counter()
     stats = round_label_scenes(r)
-    stats["timings"] = {"labelling_s": round(time.perf_counter() - t0, 3)}
+    stats["timings"] = {**stats.get("timings", {}), "labelling_s": round(time.perf_counter() - t0, 3)}
     with transaction.atomic():
         r = FusionRound.objects.select_for_update().get(pk=round_id)
         if r.state != RoundState.LABELLING:

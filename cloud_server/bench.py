@@ -1,0 +1,234 @@
+"""Benchmark of the cloud against its production setup (gunicorn, PostgreSQL, Redis, a Celery worker).
+
+    python -m cloud_server.bench [--quick] [--out results/bench-cloud]
+
+* Uploads: 1, 10 and 50 robots uploading real wire-format models at the same time over loopback;
+  throughput and latency p50/p95, beside the time the same work takes without HTTP and the database:
+  the strict decoder plus writing the file, in one process.
+* Rounds: the time of a round split into labelling and guide training, for 1k and 10k scenes.
+
+PostgreSQL and Redis come from ``FIL_TEST_POSTGRES_URL``/``FIL_TEST_REDIS_URL`` or are started with
+scripts/services.sh. Prints a table, writes ``bench.json`` and ``bench.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import secrets
+import shutil
+import subprocess
+import tempfile
+import time
+import uuid
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+import requests
+
+from cloud_server.stack import ROOT, LocalCloud
+from fil.policy import policy_build
+from fil.wire import policy_decode, policy_encode
+
+SENSORS = ("rgb", "depth", "segmentation")
+
+
+def _services(tmp: Path) -> dict[str, str]:
+    if os.environ.get("FIL_TEST_POSTGRES_URL") and os.environ.get("FIL_TEST_REDIS_URL"):
+        return {k: os.environ[k] for k in ("FIL_TEST_POSTGRES_URL", "FIL_TEST_REDIS_URL")}
+    out = subprocess.run([str(ROOT / "scripts" / "services.sh"), "start", str(tmp)], capture_output=True, text=True,
+                         check=True).stdout  # fmt: skip
+    return dict(line.removeprefix("export ").split("=", 1) for line in out.splitlines() if "=" in line)
+
+
+def _database(base: str) -> str:
+    import psycopg  # noqa: PLC0415
+
+    name = f"fil_bench_{secrets.token_hex(4)}"
+    with psycopg.connect(base, autocommit=True) as c:
+        c.execute(f"CREATE DATABASE {name}")
+    return f"{base.rsplit('/', 1)[0]}/{name}"
+
+
+def _pct(values: list[float], q: float) -> float:
+    return float(np.percentile(values, q)) if values else float("nan")
+
+
+def bench_uploads(cloud: LocalCloud, robots: int, per_robot: int, models: dict[str, bytes]) -> dict:
+    staff = requests.Session()
+    staff.auth = cloud.staff
+    tokens = []
+    for i in range(robots):
+        sensor = SENSORS[i % 3]
+        r = staff.post(
+            f"{cloud.url}/api/v1/robots/", json={"name": f"bench-{robots}-{i}", "sensor": sensor}, timeout=60
+        )
+        r.raise_for_status()
+        tokens.append((r.json()["token"], sensor))
+
+    def robot(job: tuple[str, str]) -> list[float]:
+        token, sensor = job
+        s = requests.Session()
+        lat = []
+        for _ in range(per_robot):
+            t = time.perf_counter()
+            r = s.post(
+                f"{cloud.url}/api/v1/uploads/",
+                headers={"Authorization": f"Bearer {token}", "Idempotency-Key": str(uuid.uuid4())},
+                files={"file": ("m.safetensors", models[sensor], "application/octet-stream")},
+                data={"sensor": sensor, "preset": "fast"},
+                timeout=300,
+            )
+            lat.append(time.perf_counter() - t)
+            r.raise_for_status()
+        return lat
+
+    t0 = time.perf_counter()
+    with ThreadPoolExecutor(robots) as pool:
+        lats = [x for xs in pool.map(robot, tokens) for x in xs]
+    wall = time.perf_counter() - t0
+    return {
+        "robots": robots,
+        "uploads": len(lats),
+        "uploads_per_s": len(lats) / wall,
+        "p50_ms": 1000 * _pct(lats, 50),
+        "p95_ms": 1000 * _pct(lats, 95),
+    }
+
+
+def bench_decode_write(models: dict[str, bytes], n: int = 50) -> dict:
+    """The same work without HTTP and the database: decode with the strict decoder, write the file."""
+    lat = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for i in range(n):
+            data = models[SENSORS[i % 3]]
+            t = time.perf_counter()
+            d = policy_decode(data)
+            path = Path(tmp) / f"{d.sha256}-{i}.safetensors"
+            with open(path, "wb") as f:
+                f.write(data)
+                f.flush()
+                os.fsync(f.fileno())
+            lat.append(time.perf_counter() - t)
+    return {"uploads_per_s": n / sum(lat), "p50_ms": 1000 * _pct(lat, 50), "p95_ms": 1000 * _pct(lat, 95)}
+
+
+def bench_round(cloud: LocalCloud, scenes: int, epochs: int) -> dict:
+    # the same collection names each time, recaptured: the round sees exactly `scenes` scenes
+    cloud.manage("collect_scenes", "--families", "industrial,coast", "--frames", str(scenes // 2), "--seed", "3000",
+                 "--replace")  # fmt: skip
+    # one private model per sensor type, as in the paper's experiments (the upload phase left many robots)
+    listed = requests.get(f"{cloud.url}/api/v1/uploads/?limit=50", auth=cloud.staff, timeout=60).json()["results"]
+    pick = {u["sensor"]: u["id"] for u in listed}
+    body = {"epochs": epochs, "uploads": sorted(pick.values())}
+    r = requests.post(f"{cloud.url}/api/v1/rounds/", json=body, auth=cloud.staff, timeout=60)
+    r.raise_for_status()
+    rid = r.json()["id"]
+    while True:
+        d = requests.get(f"{cloud.url}/api/v1/rounds/{rid}/", auth=cloud.staff, timeout=60).json()
+        if d["state"] in ("published", "failed"):
+            break
+        time.sleep(1)
+    if d["state"] != "published":
+        raise RuntimeError(f"round {rid} failed: {d['error']}")
+    guides = {g["sensor"]: g["metrics"]["train_s"] for g in d["guides"]}
+    return {
+        "scenes": d["stats"]["scenes"],
+        "participants": d["stats"]["participants"],
+        "labelling_s": d["stats"]["timings"]["labelling_s"],
+        "guide_train_s": guides,
+        "total_s": d["stats"]["timings"]["total_s"],
+        "timings": d["stats"]["timings"],
+        "epochs": epochs,
+    }
+
+
+def _plot(res: dict, path: Path) -> None:
+    import matplotlib  # noqa: PLC0415
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.5))
+    rows = res["uploads"]
+    names = [f"{r['robots']} robots" for r in rows] + ["decode+write"]
+    base = res["decode_write"]
+    x = np.arange(len(names))
+    a.bar(x - 0.2, [r["p50_ms"] for r in rows] + [base["p50_ms"]], 0.4, label="p50")
+    a.bar(x + 0.2, [r["p95_ms"] for r in rows] + [base["p95_ms"]], 0.4, label="p95")
+    a.set_xticks(x, names)
+    a.set_ylabel("latency per upload (ms)")
+    a.set_yscale("log")
+    a.legend()
+    a.set_title("uploads over HTTP (gunicorn, PostgreSQL)")
+    rounds = res["rounds"]
+    labels = [f"{r['scenes']} scenes" for r in rounds]
+    a2 = np.arange(len(rounds))
+    b.bar(a2, [r["labelling_s"] for r in rounds], 0.5, label="labelling")
+    b.bar(a2, [r["total_s"] - r["labelling_s"] for r in rounds], 0.5, bottom=[r["labelling_s"] for r in rounds],
+          label="guide training and publishing")  # fmt: skip
+    b.set_xticks(a2, labels)
+    b.set_ylabel("seconds")
+    b.legend()
+    b.set_title("a fusion round")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--quick", action="store_true", help="fewer uploads and scenes (a smoke run)")
+    ap.add_argument("--out", default="results/bench-cloud")
+    args = ap.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    models = {s: policy_encode(policy_build(s, num_classes=9, seed=1)) for s in SENSORS}
+    with tempfile.TemporaryDirectory() as tmp:
+        svc = Path(tempfile.mkdtemp(prefix="fil-services-"))  # its own folder: PostgreSQL runs as another user
+        urls = _services(svc)
+        db = _database(urls["FIL_TEST_POSTGRES_URL"])
+        settings = {"FIL_GUIDE_EPOCHS": "2", "FIL_TORCH_THREADS": "1", "FIL_UPLOAD_MAX_BYTES": str(8 << 20)}
+        cloud = LocalCloud(Path(tmp) / "cloud", database_url=db, broker_url=urls["FIL_TEST_REDIS_URL"] + "/3",
+                           settings=settings)  # fmt: skip
+        try:
+            cloud.setup()
+            cloud.start()
+            res: dict = {"setup": "gunicorn 2 workers, PostgreSQL, Redis, 1 Celery worker (2 processes), loopback"}
+            plan = [(1, 20), (10, 5), (50, 2)] if args.quick else [(1, 60), (10, 12), (50, 4)]
+            res["uploads"] = []
+            for robots, per in plan:
+                row = bench_uploads(cloud, robots, per, models)
+                res["uploads"].append(row)
+                print(
+                    f"uploads, {robots:2d} robots at once: {row['uploads_per_s']:6.1f} uploads/s  "
+                    f"p50 {row['p50_ms']:7.1f} ms  p95 {row['p95_ms']:7.1f} ms  ({row['uploads']} uploads)"
+                )
+            base = bench_decode_write(models)
+            res["decode_write"] = base
+            print(f"baseline, decode + write in one process: {base['uploads_per_s']:6.1f} uploads/s  "
+                  f"p50 {base['p50_ms']:7.1f} ms  p95 {base['p95_ms']:7.1f} ms")  # fmt: skip
+            res["rounds"] = []
+            for scenes in [1000] if args.quick else [1000, 10000]:
+                row = bench_round(cloud, scenes, epochs=2)
+                res["rounds"].append(row)
+                guides = ", ".join(f"{k} {v:.1f} s" for k, v in sorted(row["guide_train_s"].items()))
+                print(f"round on {row['scenes']} scenes, {row['participants']} private models, "
+                      f"{len(row['guide_train_s'])} guides of {row['epochs']} epochs: "
+                      f"labelling {row['labelling_s']:.1f} s, guide training {guides} (in parallel), "
+                      f"total {row['total_s']:.1f} s")  # fmt: skip
+        finally:
+            cloud.stop()
+            if "FIL_TEST_POSTGRES_URL" not in os.environ:
+                subprocess.run([str(ROOT / "scripts" / "services.sh"), "stop", str(svc)], check=False)
+            shutil.rmtree(svc, ignore_errors=True)
+    (out / "bench.json").write_text(json.dumps(res, indent=2))
+    _plot(res, out / "bench.png")
+    print(f"wrote {out / 'bench.json'} and {out / 'bench.png'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
