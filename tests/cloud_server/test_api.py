@@ -128,3 +128,18 @@ def test_schema_describes_every_endpoint_and_its_auth(client):
     assert schema["components"]["securitySchemes"]["robotToken"]["scheme"] == "bearer"
     docs = client.get("/api/v1/docs/")
     assert docs.status_code == 200 and b"swagger" in docs.content.lower()
+
+
+def test_staff_rerun_a_failed_round_over_the_api(robots, scenes, staff_client, django_capture_on_commit_callbacks):
+    from cloud_server.federation.rounds import round_fail  # noqa: PLC0415
+
+    upload_create(robot=robots["rgb"][0], data=model_bytes("rgb"), sensor="rgb", preset="fast")
+    r = round_start(epochs=1)
+    _error(staff_client.post(f"/api/v1/rounds/{r.id}/rerun/"), 409, "round_conflict")  # pending, not failed
+    round_fail(r.id, "round_label failed: RuntimeError: boom")
+    assert staff_client.get(f"/api/v1/rounds/{r.id}/").json()["error"].endswith("boom")
+    with django_capture_on_commit_callbacks() as queued:
+        resp = staff_client.post(f"/api/v1/rounds/{r.id}/rerun/")
+    assert resp.status_code == 202 and resp.json()["state"] == "pending" and len(queued) == 1
+    _error(client_for(robots["rgb"][1]).post(f"/api/v1/rounds/{r.id}/rerun/"), 403, "permission_denied")
+    _error(staff_client.post("/api/v1/rounds/9999/rerun/"), 404, "not_found")

@@ -122,3 +122,19 @@ def test_online_mode_starts_a_round_every_f_uploads(robots, scenes, settings, dj
     assert [r.mode for r in rounds] == ["online", "online"]  # after uploads 2 and 4
     ups = list(Upload.objects.order_by("id"))
     assert [r.uploads.get() for r in rounds] == [ups[1], ups[3]]  # each fuses the newest model at its start
+
+
+def test_a_task_that_finally_fails_records_the_failure_on_the_round(uploads, scenes):
+    from cloud_server.federation.tasks import TRANSIENT, round_label  # noqa: PLC0415
+
+    r = round_start(epochs=1)
+    assert round_label.acks_late and OSError not in TRANSIENT  # a missing file is not retried
+    round_label.on_failure(FileNotFoundError("uploads/x.safetensors"), "task-1", (r.id,), {}, None)
+    r.refresh_from_db()
+    assert r.state == RoundState.FAILED and "FileNotFoundError" in r.error and r.finished_at
+
+
+def test_a_published_round_is_not_failed_by_a_late_duplicate(uploads, scenes):
+    r = _run(round_start(epochs=1, sensors=["depth"]))
+    round_fail(r.id, "a duplicate task failed late")
+    assert FusionRound.objects.get(pk=r.id).state == RoundState.PUBLISHED
