@@ -112,6 +112,8 @@ def evaluate_errors(model: nn.Module, source: BatchSource, batch_size: int = 256
 
 def mean_baseline_mae(train: BatchSource, val: BatchSource) -> float:
     """The validation MAE of always predicting the mean training steering: what learning must beat."""
+    if not len(val) or not len(train):
+        return float("nan")
     return float(np.abs(val.targets() - float(np.mean(train.targets()))).mean())
 
 

@@ -1,0 +1,139 @@
+"""``fil-robot``: one robot of the federation, from the shell.
+
+    fil-robot --home robots/car1 --sensor rgb --family town collect
+    fil-robot ... train | upload | guide | transfer | evaluate --model transferred --family neighborhood
+    fil-robot ... run --mode offline          (collect, train, upload, wait for a round, guide, transfer, evaluate)
+    fil-robot ... run --mode online --every 2 --epochs 10          (the paper's Algorithm 1)
+    fil-robot ... plot                         (general vs transferred training curves, PNG)
+
+Flags fall back to the environment: FIL_SERVER_URL, FIL_TOKEN, FIL_SENSOR, FIL_FAMILY, FIL_ROBOT_HOME,
+FIL_SEEDS (comma-separated), FIL_FRAMES.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+from fil.errors import FilError, WireFormatError
+from robot_client.http import CloudError, CloudUnreachable
+from robot_client.plot import plot_curves
+from robot_client.robot import MODELS, Robot, RobotConfig
+from robot_client.run import run_offline, run_online
+
+
+def _seeds(text: str) -> tuple[int, ...]:
+    try:
+        return tuple(int(s) for s in text.split(",") if s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"seeds must be integers separated by commas, got {text!r}") from None
+
+
+def build_parser() -> argparse.ArgumentParser:
+    env = os.environ.get
+    ap = argparse.ArgumentParser(prog="fil-robot", description="a robot of the FIL federation")
+    ap.add_argument("--home", default=env("FIL_ROBOT_HOME", "robot"), help="the robot's folder (data, models, ...)")
+    ap.add_argument("--server", default=env("FIL_SERVER_URL"), help="the cloud's base URL")
+    ap.add_argument("--token", default=env("FIL_TOKEN"), help="the robot's API token")
+    ap.add_argument("--sensor", default=env("FIL_SENSOR"), choices=["rgb", "depth", "segmentation"])
+    ap.add_argument("--family", default=env("FIL_FAMILY"), help="the robot's private environment family")
+    ap.add_argument("--seeds", type=_seeds, default=_seeds(env("FIL_SEEDS", "1")), help="track seeds of its data")
+    ap.add_argument("--frames", type=int, default=int(env("FIL_FRAMES", "3000")), help="demonstrations per seed")
+    ap.add_argument("--preset", default="fast", choices=["fast", "paper"])
+    ap.add_argument("--epochs", type=int, default=15)
+    ap.add_argument("--transfer-epochs", type=int, default=10)
+    ap.add_argument("--threads", type=int, default=2)
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    sub.add_parser("collect", help="demonstrations in the private family (they never leave the robot)")
+    sub.add_parser("train", help="BC from scratch: the general policy")
+    p = sub.add_parser("upload", help="send a policy's parameters (wire format) to the cloud")
+    p.add_argument("--model", default="general", choices=MODELS)
+    p = sub.add_parser("guide", help="fetch the newest guide of this sensor (verified; unchanged ones not downloaded)")
+    p.add_argument("--round", type=int, default=None)
+    p = sub.add_parser("transfer", help="layer transfer of the guide onto the private data")
+    p.add_argument("--unfreeze-last-block", action="store_true")
+    p = sub.add_parser("evaluate", help="closed-loop metrics of one of the robot's policies")
+    p.add_argument("--model", default="general", choices=MODELS)
+    p.add_argument("--eval-family", default=None, help="default: the robot's own family")
+    p.add_argument("--weather", default="normal")
+    p.add_argument("--severity", type=float, default=0.6)
+    p.add_argument("--eval-seeds", type=_seeds, default=(101, 102))
+    p.add_argument("--starts", type=int, default=3)
+    p.add_argument("--json", action="store_true")
+    p = sub.add_parser("run", help="offline FIL in one go, or online FIL (Algorithm 1)")
+    p.add_argument("--mode", choices=["offline", "online"], default="offline")
+    p.add_argument("--every", type=int, default=2, help="online: upload every f epochs")
+    p.add_argument("--wait", type=float, default=1800, help="offline: seconds to wait for a published round")
+    p.add_argument("--no-evaluate", action="store_true")
+    sub.add_parser("outbox", help="send the uploads that are waiting")
+    p = sub.add_parser("plot", help="training curves of general vs transferred (PNG)")
+    p.add_argument("--out", default=None)
+    return ap
+
+
+def _robot(args: argparse.Namespace) -> Robot:
+    if not args.sensor or not args.family:
+        raise SystemExit("error: give --sensor and --family (or FIL_SENSOR, FIL_FAMILY)")
+    cfg = RobotConfig(
+        home=Path(args.home), sensor=args.sensor, family=args.family, server_url=args.server, token=args.token,
+        seeds=args.seeds, frames=args.frames, preset=args.preset, epochs=args.epochs,
+        transfer_epochs=args.transfer_epochs, threads=args.threads,
+    )  # fmt: skip
+    return Robot(cfg, log=lambda m: print(m, flush=True))
+
+
+def _dispatch(args: argparse.Namespace) -> int:
+    robot = _robot(args)
+    if args.cmd == "collect":
+        robot.collect()
+    elif args.cmd == "train":
+        robot.train()
+    elif args.cmd == "upload":
+        return 0 if robot.upload(args.model) else 3
+    elif args.cmd == "guide":
+        robot.fetch_guide(args.round)
+    elif args.cmd == "transfer":
+        robot.transfer(unfreeze_last_block=args.unfreeze_last_block)
+    elif args.cmd == "evaluate":
+        from sim.cli import format_result  # noqa: PLC0415
+
+        d = robot.evaluate(args.model, args.eval_family, args.weather, args.severity, args.eval_seeds, args.starts)
+        print(json.dumps(d, indent=2) if args.json else format_result(d))
+    elif args.cmd == "run":
+        if args.mode == "offline":
+            run_offline(robot, wait_s=args.wait, evaluate=not args.no_evaluate)
+        else:
+            run_online(robot, args.every, args.epochs)
+    elif args.cmd == "outbox":
+        robot.outbox.flush(robot.client(), log=robot.log)
+        return 0 if not robot.outbox.pending() else 3
+    elif args.cmd == "plot":
+        out = Path(args.out) if args.out else robot.home / "curves.png"
+        print(f"wrote {plot_curves(robot.home / 'history', out, f'{args.sensor} robot in {args.family}')}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return _dispatch(args)
+    except CloudError as e:
+        hint = {401: " (is the token right? ask an operator for a new one)"}.get(e.status, "")
+        print(f"error: the cloud said {e.status} {e.code}: {e.message}{hint}", file=sys.stderr)
+        return 2
+    except CloudUnreachable as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except WireFormatError as e:
+        print(f"error: a model was refused [{e.code.value}]: {e}", file=sys.stderr)
+        return 2
+    except FilError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

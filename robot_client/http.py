@@ -1,0 +1,152 @@
+"""The robot's HTTP client for the cloud: retries with backoff, clear errors, no data ever sent.
+
+Connection errors and 5xx answers are retried with exponential backoff and jitter (urllib3's ``Retry``
+mounted on a requests session); a 4xx is never retried. POST is retried too because every upload
+carries an ``Idempotency-Key``: the server answers a replay with the first response and stores one row.
+The only bodies this client sends are a wire-format model (multipart, with small form fields) and small
+JSON; it has no method that takes a file path, an image or a dataset.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+
+import requests
+from requests.adapters import HTTPAdapter
+from urllib3.util.retry import Retry
+
+from fil.wire import policy_decode
+
+RETRY_STATUSES = (500, 502, 503, 504)
+
+
+class CloudError(Exception):
+    """The cloud answered with an error (4xx, or 5xx after the retries)."""
+
+    def __init__(self, status: int, code: str, message: str, url: str) -> None:
+        self.status, self.code, self.message, self.url = status, code, message, url
+        super().__init__(f"{status} {code}: {message} ({url})")
+
+
+class CloudUnreachable(Exception):
+    """No answer after the retries."""
+
+    def __init__(self, url: str, cause: Exception) -> None:
+        self.url = url
+        super().__init__(f"the cloud at {url} is unreachable after retries: {type(cause).__name__}: {cause}")
+
+
+class NoGuideYet(CloudError):
+    pass
+
+
+@dataclass(frozen=True)
+class Guide:
+    sensor: str
+    round: int
+    sha256: str
+    data: bytes | None  # None when unchanged since the ETag we had
+    meta: dict
+
+
+def _retry(total: int, backoff: float) -> Retry:
+    return Retry(
+        total=total,
+        connect=total,
+        read=total,
+        status=total,
+        other=0,
+        backoff_factor=backoff,
+        backoff_jitter=backoff,
+        backoff_max=30.0,
+        status_forcelist=RETRY_STATUSES,
+        allowed_methods=frozenset({"GET", "HEAD", "POST", "PUT", "PATCH", "DELETE"}),
+        raise_on_status=False,
+        respect_retry_after_header=True,
+    )
+
+
+class CloudClient:
+    def __init__(self, url: str, token: str | None, *, retries: int = 5, backoff: float = 0.5, timeout: float = 60):
+        self.url = url.rstrip("/")
+        self.timeout = timeout
+        self.session = requests.Session()
+        adapter = HTTPAdapter(max_retries=_retry(retries, backoff))
+        self.session.mount("http://", adapter)
+        self.session.mount("https://", adapter)
+        if token:
+            self.session.headers["Authorization"] = f"Bearer {token}"
+
+    # ---- plumbing ------------------------------------------------------------------------------------
+    def _request(self, method: str, path: str, **kw) -> requests.Response:
+        url = f"{self.url}/api/v1/{path.lstrip('/')}"
+        try:
+            resp = self.session.request(method, url, timeout=self.timeout, **kw)
+        except requests.exceptions.RetryError as e:  # 5xx until the retries ran out
+            raise CloudError(503, "unavailable", f"the cloud kept failing: {e}", url) from None
+        except requests.exceptions.ConnectionError as e:
+            raise CloudUnreachable(self.url, e) from None
+        except requests.exceptions.Timeout as e:
+            raise CloudUnreachable(self.url, e) from None
+        if resp.status_code >= 400:
+            try:
+                err = resp.json()["error"]
+                code, message = err.get("code", "error"), err.get("message", resp.reason)
+            except (ValueError, KeyError, TypeError):
+                code, message = "error", resp.text[:300] or resp.reason
+            cls = NoGuideYet if resp.status_code == 404 and path.startswith(("guides/", "rounds/")) else CloudError
+            raise cls(resp.status_code, code, message, url)
+        return resp
+
+    def _json(self, method: str, path: str, body: dict | None = None) -> dict:
+        kw = {}
+        if body is not None:
+            kw["data"] = json.dumps(body).encode()
+            kw["headers"] = {"Content-Type": "application/json"}
+        return self._request(method, path, **kw).json()
+
+    # ---- the API -------------------------------------------------------------------------------------
+    def me(self) -> dict:
+        return self._json("GET", "robots/me/")
+
+    def health(self) -> dict:
+        return self._json("GET", "health/")
+
+    def upload(self, model: bytes, *, sensor: str, preset: str, metrics: dict[str, float], key: str) -> dict:
+        """Send a model in the wire format (checked here first, so that nothing else can be sent)."""
+        policy_decode(model, expected_sensor=sensor, expected_preset=preset)
+        files = {"file": ("model.safetensors", model, "application/octet-stream")}
+        form = {"sensor": sensor, "preset": preset, "metrics": json.dumps(metrics)}
+        return self._request("POST", "uploads/", files=files, data=form, headers={"Idempotency-Key": key}).json()
+
+    def upload_get(self, upload_id: int) -> dict:
+        return self._json("GET", f"uploads/{upload_id}/")
+
+    def round_get(self, round_id: int) -> dict:
+        return self._json("GET", f"rounds/{round_id}/")
+
+    def guide_meta(self, sensor: str, round_id: int | None = None) -> dict:
+        path = f"rounds/{round_id}/guides/{sensor}/" if round_id else f"guides/{sensor}/"
+        try:
+            return self._json("GET", path)
+        except NoGuideYet as e:
+            message = f"no {sensor} guide published yet; run again after a fusion round ({e.message})"
+            raise NoGuideYet(e.status, e.code, message, e.url) from None
+
+    def guide_fetch(self, sensor: str, round_id: int | None = None, etag: str | None = None) -> Guide:
+        """The guide's weights, verified (sha256 and the strict decoder); data None if the ETag still holds."""
+        meta = self.guide_meta(sensor, round_id)
+        path = f"rounds/{meta['round']}/guides/{sensor}/weights/"
+        headers = {"If-None-Match": etag} if etag else {}
+        resp = self._request("GET", path, headers=headers)
+        if resp.status_code == 304:
+            return Guide(sensor, meta["round"], meta["sha256"], None, meta)
+        data = resp.content
+        sha = hashlib.sha256(data).hexdigest()
+        if sha != meta["sha256"] or resp.headers.get("ETag", "").strip('"') not in ("", sha):
+            raise CloudError(502, "sha256_mismatch", f"guide bytes hash to {sha}, the cloud said {meta['sha256']}",
+                             path)  # fmt: skip
+        policy_decode(data, expected_sensor=sensor)  # raises WireFormatError: the guide is refused, not kept
+        return Guide(sensor, meta["round"], sha, data, meta)

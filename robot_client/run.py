@@ -1,0 +1,84 @@
+"""The robot's two ways of taking part: offline FIL (four steps) and online FIL (the paper's Algorithm 1)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import torch
+
+from fil.policy import policy_build
+from fil.runtime import policy_save
+from fil.train import train_bc
+from fil.transfer import transfer
+from fil.wire import policy_encode
+from robot_client.http import NoGuideYet
+from robot_client.robot import Robot
+
+
+def run_offline(robot: Robot, wait_s: float = 1800, evaluate: bool = True) -> dict:
+    """Collect, train, upload, wait for a published round with our upload, fetch the guide, transfer, evaluate."""
+    robot.collect()
+    general = robot.train()
+    body = robot.upload("general")
+    if body is None:
+        raise SystemExit("error: the upload is in the outbox; run again when the cloud is reachable")
+    rid = robot.wait_for_round(body["id"], timeout=wait_s)
+    robot.fetch_guide(rid)
+    tuned = robot.transfer()
+    out = {
+        "upload": body["id"],
+        "round": rid,
+        "general_val_mae": general.best_val_mae,
+        "transferred_val_mae": tuned.best_val_mae,
+        "guide_val_mae_as_received": tuned.history[0].val_mae,
+    }
+    if evaluate:
+        for name in ("general", "transferred"):
+            out[f"{name}_eval"] = robot.evaluate(name)
+    (robot.home / "history" / "run-offline.json").write_text(json.dumps(out, indent=2))
+    robot.log(f"run: general {out['general_val_mae']:.4f}, transferred {out['transferred_val_mae']:.4f} val MAE")
+    return out
+
+
+def run_online(robot: Robot, every: int, epochs: int) -> dict:
+    """Algorithm 1: train; every ``every`` epochs upload the parameters; whenever the cloud has published a
+    newer guide, transfer onto it and go on training from there."""
+    if every < 1 or epochs < every:
+        raise SystemExit("error: --every must be at least 1 and at most --epochs")
+    torch.set_num_threads(robot.cfg.threads)
+    robot.collect()
+    train, val, k = robot.sources()
+    model = policy_build(robot.cfg.sensor, robot.cfg.preset, k, seed=robot.cfg.seed)
+    curve: list[dict] = []
+    events: list[dict] = []
+    last_round = robot.state().guide_round
+    for chunk in range(math.ceil(epochs / every)):
+        n = min(every, epochs - chunk * every)
+        res = train_bc(model, train, val, robot.cfg.train_config(n), desc=f"{robot.cfg.sensor} online", progress=True)
+        start = len(curve)
+        curve += [{"epoch": start + r.epoch, "val_mae": r.val_mae} for r in res.history[1:]]
+        robot.outbox.add(policy_encode(model), sensor=robot.cfg.sensor, preset=robot.cfg.preset,
+                                metrics={"val_mae": float(res.best_val_mae), "epoch": float(len(curve))})  # fmt: skip
+        sent = robot.outbox.flush(robot.client(), log=robot.log)
+        events.append({"epoch": len(curve), "event": "upload", "delivered": [b["id"] for b in sent]})
+        try:
+            meta = robot.client().guide_meta(robot.cfg.sensor)
+        except NoGuideYet:
+            continue
+        if last_round is None or meta["round"] > last_round:
+            robot.fetch_guide(meta["round"])
+            last_round = meta["round"]
+            guide = robot.load("guide")
+            model, tres = transfer(guide, train, val, robot.cfg.train_config(n), progress=True)
+            curve += [{"epoch": len(curve) + r.epoch, "val_mae": r.val_mae} for r in tres.train.history[1:]]
+            events.append({"epoch": len(curve), "event": "transfer", "round": meta["round"],
+                           "val_mae_as_received": tres.train.history[0].val_mae})  # fmt: skip
+            got, best = tres.train.history[0].val_mae, tres.train.best_val_mae
+            robot.log(
+                f"online: moved onto the round {meta['round']} guide (val MAE {got:.4f} as received -> {best:.4f})"
+            )
+    policy_save(model, robot.model_path("online"))
+    out = {"curve": curve, "events": events, "every": every, "epochs": epochs}
+    (robot.home / "history" / "online.json").write_text(json.dumps(out, indent=2))
+    return out
