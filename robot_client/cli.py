@@ -68,6 +68,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--every", type=int, default=2, help="online: upload every f epochs")
     p.add_argument("--wait", type=float, default=1800, help="offline: seconds to wait for a published round")
     p.add_argument("--no-evaluate", action="store_true")
+    p.add_argument("--wait-guide", type=float, default=0.0, help="online: wait this long for a first guide at the end")
     sub.add_parser("outbox", help="send the uploads that are waiting")
     p = sub.add_parser("plot", help="training curves of general vs transferred (PNG)")
     p.add_argument("--out", default=None)
@@ -106,7 +107,7 @@ def _dispatch(args: argparse.Namespace) -> int:
         if args.mode == "offline":
             run_offline(robot, wait_s=args.wait, evaluate=not args.no_evaluate)
         else:
-            run_online(robot, args.every, args.epochs)
+            run_online(robot, args.every, args.epochs, wait_guide_s=args.wait_guide)
     elif args.cmd == "outbox":
         robot.outbox.flush(robot.client(), log=robot.log)
         return 0 if not robot.outbox.pending() else 3

@@ -4,15 +4,16 @@ from __future__ import annotations
 
 import json
 import math
+import time
 
 import torch
 
-from fil.policy import policy_build
+from fil.policy import PolicyNet, policy_build
 from fil.runtime import policy_save
 from fil.train import train_bc
 from fil.transfer import transfer
 from fil.wire import policy_encode
-from robot_client.http import NoGuideYet
+from robot_client.http import CloudUnreachable, NoGuideYet
 from robot_client.robot import Robot
 
 
@@ -41,9 +42,10 @@ def run_offline(robot: Robot, wait_s: float = 1800, evaluate: bool = True) -> di
     return out
 
 
-def run_online(robot: Robot, every: int, epochs: int) -> dict:
+def run_online(robot: Robot, every: int, epochs: int, wait_guide_s: float = 0.0) -> dict:
     """Algorithm 1: train; every ``every`` epochs upload the parameters; whenever the cloud has published a
-    newer guide, transfer onto it and go on training from there."""
+    newer guide, transfer onto it and go on training from there. With ``wait_guide_s``, a robot that has
+    not received any guide by the end waits up to that long for one and transfers onto it."""
     if every < 1 or epochs < every:
         raise SystemExit("error: --every must be at least 1 and at most --epochs")
     torch.set_num_threads(robot.cfg.threads)
@@ -53,6 +55,28 @@ def run_online(robot: Robot, every: int, epochs: int) -> dict:
     curve: list[dict] = []
     events: list[dict] = []
     last_round = robot.state().guide_round
+
+    def newer_guide() -> dict | None:
+        try:
+            meta = robot.client().guide_meta(robot.cfg.sensor)
+        except NoGuideYet:
+            return None
+        except CloudUnreachable as e:  # keep training; the outbox holds the uploads until it is back
+            robot.log(f"online: {e}")
+            return None
+        return meta if last_round is None or meta["round"] > last_round else None
+
+    def move_onto(meta: dict, n: int) -> PolicyNet:
+        nonlocal last_round
+        robot.fetch_guide(meta["round"])
+        last_round = meta["round"]
+        tuned, tres = transfer(robot.load("guide"), train, val, robot.cfg.train_config(n), progress=True)
+        curve.extend({"epoch": len(curve) + r.epoch, "val_mae": r.val_mae} for r in tres.train.history[1:])
+        got, best = tres.train.history[0].val_mae, tres.train.best_val_mae
+        events.append({"epoch": len(curve), "event": "transfer", "round": meta["round"], "val_mae_as_received": got})
+        robot.log(f"online: moved onto the round {meta['round']} guide (val MAE {got:.4f} as received -> {best:.4f})")
+        return tuned
+
     for chunk in range(math.ceil(epochs / every)):
         n = min(every, epochs - chunk * every)
         res = train_bc(model, train, val, robot.cfg.train_config(n), desc=f"{robot.cfg.sensor} online", progress=True)
@@ -62,22 +86,17 @@ def run_online(robot: Robot, every: int, epochs: int) -> dict:
                                 metrics={"val_mae": float(res.best_val_mae), "epoch": float(len(curve))})  # fmt: skip
         sent = robot.outbox.flush(robot.client(), log=robot.log)
         events.append({"epoch": len(curve), "event": "upload", "delivered": [b["id"] for b in sent]})
-        try:
-            meta = robot.client().guide_meta(robot.cfg.sensor)
-        except NoGuideYet:
-            continue
-        if last_round is None or meta["round"] > last_round:
-            robot.fetch_guide(meta["round"])
-            last_round = meta["round"]
-            guide = robot.load("guide")
-            model, tres = transfer(guide, train, val, robot.cfg.train_config(n), progress=True)
-            curve += [{"epoch": len(curve) + r.epoch, "val_mae": r.val_mae} for r in tres.train.history[1:]]
-            events.append({"epoch": len(curve), "event": "transfer", "round": meta["round"],
-                           "val_mae_as_received": tres.train.history[0].val_mae})  # fmt: skip
-            got, best = tres.train.history[0].val_mae, tres.train.best_val_mae
-            robot.log(
-                f"online: moved onto the round {meta['round']} guide (val MAE {got:.4f} as received -> {best:.4f})"
-            )
+        meta = newer_guide()
+        if meta is not None:
+            model = move_onto(meta, n)
+    deadline = time.time() + wait_guide_s
+    while not any(e["event"] == "transfer" for e in events) and time.time() < deadline:
+        meta = newer_guide()
+        if meta is not None:
+            model = move_onto(meta, every)
+            break
+        robot.outbox.flush(robot.client(), log=robot.log)
+        time.sleep(1.0)
     policy_save(model, robot.model_path("online"))
     out = {"curve": curve, "events": events, "every": every, "epochs": epochs}
     (robot.home / "history" / "online.json").write_text(json.dumps(out, indent=2))
