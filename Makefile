@@ -4,7 +4,7 @@ PYTHON ?= python3
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: venv test lint demo bench clean system-deps
+.PHONY: venv test lint demo sim-demo bench clean system-deps
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -30,7 +30,11 @@ test: lint system-deps
 	trap 'scripts/services.sh stop '"$$svc" EXIT; \
 	$(BIN)/python -m pytest
 
+# the whole offline FIL pipeline: cloud (web + worker) and three robots, as processes talking HTTP
 demo: venv
+	$(BIN)/fil-demo --out results/demo $(DEMO_ARGS)
+
+sim-demo: venv
 	$(BIN)/fil-sim demo --out results/sim-demo
 
 bench: venv system-deps

@@ -7,7 +7,8 @@
     fil-robot ... plot                         (general vs transferred training curves, PNG)
 
 Flags fall back to the environment: FIL_SERVER_URL, FIL_TOKEN, FIL_SENSOR, FIL_FAMILY, FIL_ROBOT_HOME,
-FIL_SEEDS (comma-separated), FIL_FRAMES.
+FIL_SEEDS (comma-separated), FIL_FRAMES, FIL_TOKEN_FILE (a file holding the token, as a deployment's init
+step writes it).
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import argparse
 import json
 import os
 import sys
+import time
 from pathlib import Path
 
 from fil.errors import FilError, WireFormatError
@@ -32,12 +34,21 @@ def _seeds(text: str) -> tuple[int, ...]:
         raise argparse.ArgumentTypeError(f"seeds must be integers separated by commas, got {text!r}") from None
 
 
+def _models(text: str) -> list[str]:
+    names = [m for m in text.split(",") if m]
+    bad = [m for m in names if m not in MODELS]
+    if bad or not names:
+        raise argparse.ArgumentTypeError(f"unknown model {bad[0] if bad else text!r}; valid: {', '.join(MODELS)}")
+    return names
+
+
 def build_parser() -> argparse.ArgumentParser:
     env = os.environ.get
     ap = argparse.ArgumentParser(prog="fil-robot", description="a robot of the FIL federation")
     ap.add_argument("--home", default=env("FIL_ROBOT_HOME", "robot"), help="the robot's folder (data, models, ...)")
     ap.add_argument("--server", default=env("FIL_SERVER_URL"), help="the cloud's base URL")
     ap.add_argument("--token", default=env("FIL_TOKEN"), help="the robot's API token")
+    ap.add_argument("--token-file", default=env("FIL_TOKEN_FILE"), help="read the token from this file instead")
     ap.add_argument("--sensor", default=env("FIL_SENSOR"), choices=["rgb", "depth", "segmentation"])
     ap.add_argument("--family", default=env("FIL_FAMILY"), help="the robot's private environment family")
     ap.add_argument("--seeds", type=_seeds, default=_seeds(env("FIL_SEEDS", "1")), help="track seeds of its data")
@@ -55,10 +66,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--round", type=int, default=None)
     p = sub.add_parser("transfer", help="layer transfer of the guide onto the private data")
     p.add_argument("--unfreeze-last-block", action="store_true")
-    p = sub.add_parser("evaluate", help="closed-loop metrics of one of the robot's policies")
-    p.add_argument("--model", default="general", choices=MODELS)
+    p = sub.add_parser("evaluate", help="closed-loop metrics of the robot's policies (lists: comma-separated)")
+    p.add_argument("--model", default="general", type=_models, help=f"one or more of {', '.join(MODELS)}")
     p.add_argument("--eval-family", default=None, help="default: the robot's own family")
-    p.add_argument("--weather", default="normal")
+    p.add_argument("--weather", default="normal", help="one or more of normal, rain, snow, fog, dust")
     p.add_argument("--severity", type=float, default=0.6)
     p.add_argument("--eval-seeds", type=_seeds, default=(101, 102))
     p.add_argument("--starts", type=int, default=3)
@@ -76,6 +87,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _robot(args: argparse.Namespace) -> Robot:
+    if args.token_file and not args.token:
+        path = Path(args.token_file)
+        for _ in range(120):  # a deployment's init step may still be writing it
+            if path.exists() and path.read_text().strip():
+                break
+            time.sleep(1)
+        args.token = path.read_text().strip() if path.exists() else None
     if not args.sensor or not args.family:
         raise SystemExit("error: give --sensor and --family (or FIL_SENSOR, FIL_FAMILY)")
     cfg = RobotConfig(
@@ -101,8 +119,15 @@ def _dispatch(args: argparse.Namespace) -> int:
     elif args.cmd == "evaluate":
         from sim.cli import format_result  # noqa: PLC0415
 
-        d = robot.evaluate(args.model, args.eval_family, args.weather, args.severity, args.eval_seeds, args.starts)
-        print(json.dumps(d, indent=2) if args.json else format_result(d))
+        results = [
+            robot.evaluate(model, args.eval_family, weather, args.severity, args.eval_seeds, args.starts)
+            for model in args.model
+            for weather in args.weather.split(",")
+        ]
+        if args.json:
+            print(json.dumps(results[0] if len(results) == 1 else results, indent=2))
+        else:
+            print("\n".join(format_result(d) for d in results))
     elif args.cmd == "run":
         if args.mode == "offline":
             run_offline(robot, wait_s=args.wait, evaluate=not args.no_evaluate)

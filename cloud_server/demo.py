@@ -1,0 +1,237 @@
+"""``fil-demo``: the whole offline FIL pipeline on this machine, as separate processes talking HTTP.
+
+1. the cloud (gunicorn and a real Celery worker, embedded default: SQLite and the filesystem broker)
+   builds its scene database from several families (never the held-out one);
+2. three robots (rgb in town, depth in rural, segmentation in highway by default), each a ``fil-robot``
+   process, collect, train their general policies and upload their parameters;
+3. the operator (this script) starts a fusion round (median) that publishes one guide per sensor;
+4. the robots fetch their guides, transfer, and evaluate general, guide and transferred policies in the
+   held-out family, in normal weather and in rain, snow, fog and dust;
+5. the paper's Table 1 and Table 2 for this run, with challenge counts, and the training curves (Fig. 10)
+   are printed and written to the results folder; the admin stays up until Ctrl-C (or ``--no-serve``).
+
+Every process it starts is stopped on exit or Ctrl-C.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import requests
+
+from cloud_server.demo_report import write_report
+from cloud_server.stack import BIN, ROOT, LocalCloud
+
+WEATHERS = ("normal", "rain", "snow", "fog", "dust")
+DEFAULT_ROBOTS = "rgb:town,depth:rural,segmentation:highway"
+
+
+def say(msg: str) -> None:
+    print(f"[demo {time.strftime('%H:%M:%S')}] {msg}", flush=True)
+
+
+class Fleet:
+    """The robot processes, their output streamed with a prefix."""
+
+    def __init__(self) -> None:
+        self.procs: list[tuple[str, subprocess.Popen]] = []
+
+    def start(self, name: str, cmd: list[str], log: Path) -> subprocess.Popen:
+        p = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1,
+                             start_new_session=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})  # fmt: skip
+
+        def pump() -> None:
+            with open(log, "a") as f:
+                for raw in p.stdout:
+                    f.write(raw)
+                    line = raw.rstrip()
+                    if line and not line.startswith(("collect ", "pybullet build")):
+                        print(f"  [{name}] {line}", flush=True)
+
+        threading.Thread(target=pump, daemon=True).start()
+        self.procs.append((name, p))
+        return p
+
+    def wait(self, procs: list[tuple[str, subprocess.Popen]]) -> None:
+        for name, p in procs:
+            if p.wait() != 0:
+                raise SystemExit(f"error: robot {name} failed (exit {p.returncode}); see its log")
+
+    def stop(self) -> None:
+        for _, p in self.procs:
+            if p.poll() is None:
+                os.killpg(p.pid, signal.SIGTERM)
+        for _, p in self.procs:
+            try:
+                p.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+
+
+def _parse_robots(text: str, per_sensor: int) -> list[dict]:
+    out = []
+    for item in text.split(","):
+        sensor, family = item.split(":")
+        for i in range(per_sensor):
+            out.append({"name": f"{sensor}-{family}-{i + 1}", "sensor": sensor, "family": family, "seed": 1 + i})
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    out = Path(args.out).resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.time()
+    cloud = LocalCloud(out / "cloud", port=args.port, settings={
+        "FIL_GUIDE_EPOCHS": str(args.guide_epochs), "FIL_FUSION_RULE": args.rule, "FIL_TORCH_THREADS": "1",
+    })  # fmt: skip
+    fleet = Fleet()
+
+    def on_signal(signum, frame):  # Ctrl-C or a kill: stop everything we started
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, on_signal)
+    try:
+        say(f"step 1/5: the cloud, embedded default, data in {cloud.data_dir}")
+        cloud.setup()
+        families = args.scene_families
+        say(f"step 1/5: capturing the scene database: {args.scene_frames} scenes x {families} (all sensors)")
+        cloud.manage("collect_scenes", "--families", families, "--frames", str(args.scene_frames),
+                     "--audit-frames", str(args.audit_frames))  # fmt: skip
+        cloud.start()
+        say(f"step 1/5: cloud up at {cloud.url} (web: gunicorn, worker: celery)")
+
+        robots = _parse_robots(args.robots, args.robots_per_sensor)
+        staff = requests.Session()
+        staff.auth = cloud.staff
+        for r in robots:
+            resp = staff.post(
+                f"{cloud.url}/api/v1/robots/", json={"name": r["name"], "sensor": r["sensor"]}, timeout=60
+            )
+            resp.raise_for_status()
+            r["token"] = resp.json()["token"]
+            r["home"] = out / "robots" / r["name"]
+        say(f"step 2/5: {len(robots)} robots collect, train and upload: "
+            + ", ".join(f"{r['name']} ({r['sensor']} in {r['family']})" for r in robots))  # fmt: skip
+
+        def base(r: dict) -> list[str]:
+            return [str(BIN / "fil-robot"), "--home", str(r["home"]), "--server", cloud.url, "--token", r["token"],
+                    "--sensor", r["sensor"], "--family", r["family"], "--seeds", str(r["seed"]), "--frames",
+                    str(args.frames), "--epochs", str(args.epochs), "--transfer-epochs", str(args.transfer_epochs),
+                    "--threads", "1"]  # fmt: skip
+
+        runs = [(r["name"], fleet.start(r["name"], [*base(r), "run", "--mode", "offline", "--no-evaluate", "--wait",
+                                                     "3600"], out / f"{r['name']}.log")) for r in robots]  # fmt: skip
+        while True:  # the operator starts the round once every robot has uploaded
+            n = staff.get(f"{cloud.url}/api/v1/uploads/", timeout=60).json()["count"]
+            if n >= len(robots):
+                break
+            for name, p in runs:
+                if p.poll() not in (None, 0):
+                    raise SystemExit(f"error: robot {name} failed before uploading; see {out / (name + '.log')}")
+            time.sleep(1)
+        resp = staff.post(f"{cloud.url}/api/v1/rounds/", json={"rule": args.rule}, timeout=60)
+        resp.raise_for_status()
+        rid = resp.json()["id"]
+        say(f"step 3/5: fusion round {rid} ({args.rule} of {len(robots)} private models) started")
+        said = ""
+        while True:
+            d = staff.get(f"{cloud.url}/api/v1/rounds/{rid}/", timeout=60).json()
+            stage, frac = d["progress"].get("stage", ""), d["progress"].get("fraction", 0)
+            line = f"round {rid}: {d['state']}, {stage} {100 * frac:.0f}%"
+            if line != said:
+                say(f"step 3/5: {line}")
+                said = line
+            if d["state"] in ("published", "failed"):
+                break
+            time.sleep(1)
+        if d["state"] == "failed":
+            raise SystemExit(f"error: round {rid} failed: {d['error']}")
+        say(f"step 4/5: guides published for {', '.join(g['sensor'] for g in d['guides'])}; robots transfer")
+        fleet.wait(runs)
+
+        say(f"step 4/5: evaluating general, guide and transferred policies in {args.heldout} "
+            f"({', '.join(args.weathers.split(','))})")  # fmt: skip
+        evals = []
+        for r in robots:
+            cmd = [*base(r), "evaluate", "--model", "general,guide,transferred", "--eval-family", args.heldout,
+                   "--weather", args.weathers, "--eval-seeds", args.eval_seeds, "--starts", str(args.starts),
+                   "--json"]  # fmt: skip
+            evals.append((r, subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                                              text=True, start_new_session=True)))  # fmt: skip
+            fleet.procs.append((r["name"] + "-eval", evals[-1][1]))
+        results = {}
+        for r, p in evals:
+            stdout, _ = p.communicate()
+            if p.returncode != 0:
+                raise SystemExit(f"error: evaluating {r['name']} failed")
+            rows = json.loads(stdout)
+            results[r["name"]] = {"robot": {k: v for k, v in r.items() if k not in ("token", "home")},
+                                  "evaluations": rows if isinstance(rows, list) else [rows]}  # fmt: skip
+            say(f"step 4/5: {r['name']} evaluated ({len(results[r['name']]['evaluations'])} runs)")
+
+        say("step 5/5: tables and figures")
+        report = write_report(out, robots, results, d, cloud.url)
+        print(report["tables"], flush=True)
+        say(f"done in {time.time() - t0:.0f} s; results in {out} (results.md, results.json, curves.png)")
+        say(f"admin: {cloud.url}/admin/federation/fusionround/{rid}/change/  login {cloud.staff[0]} / "
+            f"{cloud.staff[1]}")  # fmt: skip
+        if not args.no_serve:
+            say("the cloud stays up for you to look around; Ctrl-C stops everything")
+            while True:
+                time.sleep(3600)
+    except KeyboardInterrupt:
+        say("stopping")
+    finally:
+        fleet.stop()
+        cloud.stop()
+        say("every process stopped")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="fil-demo", description="the whole offline FIL pipeline on this machine")
+    ap.add_argument("--out", default="results/demo")
+    ap.add_argument("--quick", action="store_true", help="small sizes: a few minutes")
+    ap.add_argument("--robots", default=DEFAULT_ROBOTS, help="sensor:family pairs")
+    ap.add_argument("--robots-per-sensor", type=int, default=1)
+    ap.add_argument("--rule", default="median", choices=["median", "mean", "trimmed_mean"])
+    ap.add_argument("--scene-families", default="industrial,coast,town,rural,highway")
+    ap.add_argument("--heldout", default="neighborhood")
+    ap.add_argument("--weathers", default=",".join(WEATHERS))
+    ap.add_argument("--scene-frames", type=int, default=None, help="cloud scenes per family")
+    ap.add_argument("--audit-frames", type=int, default=None)
+    ap.add_argument("--frames", type=int, default=None, help="demonstrations per robot")
+    ap.add_argument("--epochs", type=int, default=None)
+    ap.add_argument("--transfer-epochs", type=int, default=None)
+    ap.add_argument("--guide-epochs", type=int, default=None)
+    ap.add_argument("--eval-seeds", default="101")
+    ap.add_argument("--starts", type=int, default=None)
+    ap.add_argument("--port", type=int, default=None)
+    ap.add_argument("--no-serve", action="store_true", help="exit when done instead of keeping the admin up")
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    sizes = {  # (quick, default)
+        "scene_frames": (200, 800), "audit_frames": (60, 200), "frames": (800, 3000), "epochs": (4, 12),
+        "transfer_epochs": (4, 10), "guide_epochs": (3, 8), "starts": (1, 2),
+    }  # fmt: skip
+    for k, (quick, full) in sizes.items():
+        if getattr(args, k) is None:
+            setattr(args, k, quick if args.quick else full)
+    if not args.no_serve and not sys.stdin.isatty():
+        args.no_serve = True  # nobody to press Ctrl-C: do not hang a script or CI
+    return run(args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
