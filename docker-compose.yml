@@ -1,13 +1,136 @@
-# FIL Cloud services. At this stage only the simulated world exists, so compose runs its demo; the
-# deployment issue adds db (PostgreSQL), redis, web (gunicorn), worker (Celery), init, flower and robots.
+# FIL Cloud: the cloud (PostgreSQL, Redis, web, worker, init, flower) and one robot per sensor type.
+#
+#   cp .env.example .env            # set SECRET_KEY (and POSTGRES_PASSWORD); nothing else is required
+#   docker compose build --build-arg TORCH_INDEX_URL=<a package index of PyTorch's CPU-only wheels>
+#   docker compose up               # the cloud, then three robots running online FIL (Algorithm 1)
+#
+# More robots: copy a robot-* service with its own FIL_ROBOT_NAME (and add the name to init's --robots),
+# or `docker compose up --scale robot-rgb=1` per sensor; each robot keeps its data in its own volume.
+# The init service registers the robots and writes each token to the shared `tokens` volume, where the
+# robot reads it (FIL_TOKEN_FILE): no secret is copied by hand.
+
+x-fil-env: &fil-env
+  DEBUG: "0"
+  SECRET_KEY: ${SECRET_KEY:?set SECRET_KEY in .env}
+  ALLOWED_HOSTS: ${ALLOWED_HOSTS:-localhost,127.0.0.1,web}
+  DATABASE_URL: postgres://fil:${POSTGRES_PASSWORD:-fil}@db:5432/fil
+  CELERY_BROKER_URL: redis://redis:6379/0
+  FIL_DATA_DIR: /var/lib/fil
+  # plain HTTP inside the compose network; put a TLS proxy in front for anything else
+  SECURE_SSL_REDIRECT: ${SECURE_SSL_REDIRECT:-0}
+  SESSION_COOKIE_SECURE: ${SESSION_COOKIE_SECURE:-0}
+  CSRF_COOKIE_SECURE: ${CSRF_COOKIE_SECURE:-0}
+  SECURE_HSTS_SECONDS: ${SECURE_HSTS_SECONDS:-0}
+  FIL_ONLINE_EVERY: ${FIL_ONLINE_EVERY:-3}
+  FIL_GUIDE_EPOCHS: ${FIL_GUIDE_EPOCHS:-8}
+  FIL_TORCH_THREADS: ${FIL_TORCH_THREADS:-2}
+  MPLBACKEND: Agg
+
+x-robot: &robot
+  build: .
+  image: fil-cloud
+  command: ["fil-robot", "run", "--mode", "online", "--every", "2", "--epochs", "12", "--wait-guide", "900"]
+  depends_on:
+    init:
+      condition: service_completed_successfully
+  restart: on-failure
+
 services:
-  sim-demo:
-    build: .
-    command: ["fil-sim", "demo", "--out", "/results/sim-demo"]
+  db:
+    image: postgres:15
     environment:
-      MPLBACKEND: Agg
-    volumes:
-      - results:/results
+      POSTGRES_USER: fil
+      POSTGRES_PASSWORD: ${POSTGRES_PASSWORD:-fil}
+      POSTGRES_DB: fil
+    volumes: ["db-data:/var/lib/postgresql/data"]
+    healthcheck:
+      test: ["CMD-SHELL", "pg_isready -U fil -d fil"]
+      interval: 5s
+      timeout: 3s
+      retries: 20
+
+  redis:
+    image: redis:7
+    healthcheck:
+      test: ["CMD", "redis-cli", "ping"]
+      interval: 5s
+      timeout: 3s
+      retries: 20
+
+  web:
+    build: .
+    image: fil-cloud
+    command: ["sh", "-c", "python manage.py migrate --noinput && exec gunicorn cloud_server.wsgi --bind 0.0.0.0:8000 --workers 2 --timeout 300"]
+    environment: *fil-env
+    ports: ["8000:8000"]
+    volumes: ["fil-data:/var/lib/fil"]
+    depends_on:
+      db: {condition: service_healthy}
+      redis: {condition: service_healthy}
+    healthcheck:
+      test: ["CMD", "python", "-c", "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8000/api/v1/health/?scope=web', timeout=5)"]
+      interval: 10s
+      timeout: 8s
+      retries: 30
+
+  worker:
+    image: fil-cloud
+    command: ["celery", "-A", "cloud_server", "worker", "--loglevel", "INFO", "--concurrency", "2"]
+    environment: *fil-env
+    volumes: ["fil-data:/var/lib/fil"]
+    depends_on:
+      web: {condition: service_healthy}
+    healthcheck:
+      test: ["CMD", "python", "-c", "import urllib.request; urllib.request.urlopen('http://web:8000/api/v1/health/', timeout=5)"]
+      interval: 15s
+      timeout: 8s
+      retries: 20
+
+  init:
+    image: fil-cloud
+    command: ["python", "manage.py", "init_cloud", "--robots", "rgb-1:rgb,depth-1:depth,segmentation-1:segmentation",
+              "--token-dir", "/tokens", "--scene-frames", "1000", "--audit-frames", "200"]
+    environment:
+      <<: *fil-env
+      DJANGO_SUPERUSER_USERNAME: ${FIL_STAFF_USER:-operator}
+      DJANGO_SUPERUSER_PASSWORD: ${FIL_STAFF_PASSWORD:?set FIL_STAFF_PASSWORD in .env}
+      DJANGO_SUPERUSER_EMAIL: ${FIL_STAFF_EMAIL:-operator@localhost}
+    volumes: ["fil-data:/var/lib/fil", "tokens:/tokens"]
+    depends_on:
+      web: {condition: service_healthy}
+    restart: "no"
+
+  flower:
+    image: fil-cloud
+    command: ["celery", "-A", "cloud_server", "flower", "--port=5555"]
+    environment: *fil-env
+    ports: ["5555:5555"]
+    depends_on:
+      redis: {condition: service_healthy}
+
+  robot-rgb:
+    <<: *robot
+    environment: {FIL_SERVER_URL: "http://web:8000", FIL_TOKEN_FILE: /tokens/rgb-1.token, FIL_SENSOR: rgb,
+                  FIL_FAMILY: town, FIL_ROBOT_HOME: /robot, FIL_FRAMES: "${FIL_ROBOT_FRAMES:-3000}", MPLBACKEND: Agg}
+    volumes: ["tokens:/tokens:ro", "robot-rgb:/robot"]
+
+  robot-depth:
+    <<: *robot
+    environment: {FIL_SERVER_URL: "http://web:8000", FIL_TOKEN_FILE: /tokens/depth-1.token, FIL_SENSOR: depth,
+                  FIL_FAMILY: rural, FIL_ROBOT_HOME: /robot, FIL_FRAMES: "${FIL_ROBOT_FRAMES:-3000}", MPLBACKEND: Agg}
+    volumes: ["tokens:/tokens:ro", "robot-depth:/robot"]
+
+  robot-segmentation:
+    <<: *robot
+    environment: {FIL_SERVER_URL: "http://web:8000", FIL_TOKEN_FILE: /tokens/segmentation-1.token,
+                  FIL_SENSOR: segmentation, FIL_FAMILY: highway, FIL_ROBOT_HOME: /robot,
+                  FIL_FRAMES: "${FIL_ROBOT_FRAMES:-3000}", MPLBACKEND: Agg}
+    volumes: ["tokens:/tokens:ro", "robot-segmentation:/robot"]
 
 volumes:
-  results:
+  db-data:
+  fil-data:
+  tokens:
+  robot-rgb:
+  robot-depth:
+  robot-segmentation:

@@ -10,7 +10,7 @@ from django.db import connection
 from django.utils import timezone
 
 
-def health_check() -> dict:
+def health_check(web_only: bool = False) -> dict:
     out: dict = {}
     try:
         with connection.cursor() as c:
@@ -18,6 +18,9 @@ def health_check() -> dict:
         out["database"] = {"ok": True, "vendor": connection.vendor}
     except Exception as e:
         out["database"] = {"ok": False, "error": f"{type(e).__name__}: {e}"}
+    if web_only:
+        out["ok"] = out["database"]["ok"]
+        return out
     try:
         with current_app.connection_for_write() as conn:
             conn.ensure_connection(max_retries=1, timeout=2)

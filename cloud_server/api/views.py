@@ -237,7 +237,11 @@ class Health(APIView):
     permission_classes = [AllowAny]
     authentication_classes: list = []
 
-    @extend_schema(responses={200: HealthSerializer, 503: HealthSerializer})
+    @extend_schema(
+        parameters=[OpenApiParameter("scope", str, enum=["all", "web"], description="web: only this process and "
+                                     "its database (a container liveness check); all: database, broker, worker")],
+        responses={200: HealthSerializer, 503: HealthSerializer},
+    )  # fmt: skip
     def get(self, request):
-        body = health_check()
+        body = health_check(web_only=request.query_params.get("scope") == "web")
         return Response(body, status=200 if body["ok"] else 503)
