@@ -145,6 +145,27 @@ def bench_round(cloud: LocalCloud, scenes: int, epochs: int) -> dict:
     }
 
 
+def worker_peak_rss_mb(cloud: LocalCloud) -> float:
+    """The largest peak resident memory (VmHWM) among the Celery worker's processes, from /proc."""
+    root = cloud.procs["worker"].pid
+    pids, peak = {root}, 0.0
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == root:  # a child of the worker's main process (the prefork pool)
+            pids.add(int(stat.parent.name))
+    for pid in pids:
+        try:
+            for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+                if line.startswith("VmHWM:"):
+                    peak = max(peak, int(line.split()[1]) / 1024)
+        except OSError:
+            continue
+    return peak
+
+
 def _plot(res: dict, path: Path) -> None:
     import matplotlib  # noqa: PLC0415
 
@@ -213,12 +234,15 @@ def main(argv: list[str] | None = None) -> int:
             res["rounds"] = []
             for scenes in [1000] if args.quick else [1000, 10000]:
                 row = bench_round(cloud, scenes, epochs=2)
+                row["worker_peak_rss_mb"] = round(worker_peak_rss_mb(cloud), 1)  # since the worker started
                 res["rounds"].append(row)
                 guides = ", ".join(f"{k} {v:.1f} s" for k, v in sorted(row["guide_train_s"].items()))
-                print(f"round on {row['scenes']} scenes, {row['participants']} private models, "
-                      f"{len(row['guide_train_s'])} guides of {row['epochs']} epochs: "
-                      f"labelling {row['labelling_s']:.1f} s, guide training {guides} (in parallel), "
-                      f"total {row['total_s']:.1f} s")  # fmt: skip
+                print(
+                    f"round on {row['scenes']} scenes, {row['participants']} private models, "
+                    f"{len(row['guide_train_s'])} guides of {row['epochs']} epochs: "
+                    f"labelling {row['labelling_s']:.1f} s, guide training {guides} (in parallel), "
+                    f"total {row['total_s']:.1f} s; worker peak memory {row['worker_peak_rss_mb']:.0f} MB"
+                )
         finally:
             cloud.stop()
             if "FIL_TEST_POSTGRES_URL" not in os.environ:
