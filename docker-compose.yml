@@ -29,7 +29,7 @@ x-fil-env: &fil-env
 x-robot: &robot
   build: .
   image: fil-cloud
-  command: ["fil-robot", "run", "--mode", "online", "--every", "2", "--epochs", "12", "--wait-guide", "900"]
+  command: ["fil-robot", "--epochs", "12", "run", "--mode", "online", "--every", "2", "--wait-guide", "900"]
   depends_on:
     init:
       condition: service_completed_successfully

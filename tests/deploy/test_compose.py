@@ -84,10 +84,11 @@ def test_every_command_exists_in_the_project(services):
                 assert argv[1] == "manage.py" and argv[2] in commands, f"{name}: manage.py {argv[2]}?"
             if exe == "celery":
                 assert argv[1:3] == ["-A", "cloud_server"] and argv[3] in ("worker", "flower"), name
-            if exe == "fil-robot":
-                res = subprocess.run([str(BIN / exe), *argv[1:], "--help"], capture_output=True, text=True,
-                                     check=False)  # fmt: skip
-                assert res.returncode == 0, f"{name}: {res.stderr}"
+            if exe == "fil-robot":  # the arguments must parse as they stand (a --help would hide errors)
+                from robot_client.cli import build_parser  # noqa: PLC0415
+
+                args = build_parser().parse_args(argv[1:])
+                assert args.cmd == "run" and args.mode == "online", name
 
 
 def test_flower_is_installed_for_the_monitor():
