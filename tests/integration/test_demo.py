@@ -1,0 +1,35 @@
+"""The README's main command in a small but real form: fil-demo end to end, as processes over HTTP."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+
+from cloud_server.stack import BIN, ROOT
+
+
+def test_the_demo_runs_the_whole_pipeline_and_stops_everything(tmp_path):
+    out = tmp_path / "demo"
+    cmd = [str(BIN / "fil-demo"), "--quick", "--no-serve", "--out", str(out), "--scene-frames", "100",
+           "--audit-frames", "30", "--frames", "400", "--epochs", "2", "--transfer-epochs", "2", "--guide-epochs",
+           "2", "--weathers", "normal,fog", "--starts", "1"]  # fmt: skip
+    res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=900, stdin=subprocess.DEVNULL,
+                         check=False)  # fmt: skip
+    assert res.returncode == 0, res.stdout[-4000:] + res.stderr[-2000:]
+    for step in ("step 1/5", "step 2/5", "step 3/5", "step 4/5", "step 5/5", "every process stopped"):
+        assert step in res.stdout, step
+    assert "Table 1" in res.stdout and "Table 2" in res.stdout and "/admin/federation/fusionround/" in res.stdout
+    md = (out / "results.md").read_text()
+    assert md.count("| local (general) |") == 3 and md.count("| cloud guide |") == 3
+    assert "| normal | fog | mean |" in md
+    data = json.loads((out / "results.json").read_text())
+    assert data["round"]["state"] == "published" and len(data["results"]) == 3
+    for r in data["results"].values():
+        assert {(e["policy"], e["weather"]) for e in r["evaluations"]} == {
+            (m, w) for m in ("general", "guide", "transferred") for w in ("normal", "fog")
+        }
+        assert all(e["family"] == "neighborhood" for e in r["evaluations"])
+    assert (out / "curves.png").stat().st_size > 10_000
+    # nothing it started is left running
+    left = subprocess.run(["pgrep", "-f", str(out)], capture_output=True, text=True, check=False)
+    assert left.stdout.strip() == "", left.stdout
