@@ -25,6 +25,15 @@ class ReadOnlyAdmin(admin.ModelAdmin):
         return False
 
 
+def _table(headers: tuple[str, ...], rows, css: str = ""):
+    """An HTML table; every cell is escaped."""
+    head = format_html_join("", "<th>{}</th>", ((h,) for h in headers))
+    body = format_html_join(
+        "", "<tr>{}</tr>", ((format_html_join("", "<td>{}</td>", ((c,) for c in row)),) for row in rows)
+    )
+    return format_html('<table class="{}"><tr>{}</tr>{}</table>', css, head, body)
+
+
 def _img(uri: str | None, alt: str):
     return format_html('<img src="{}" alt="{}" class="fil-plot">', uri, alt) if uri else "-"
 
@@ -81,20 +90,13 @@ class FusionRoundAdmin(ReadOnlyAdmin):
 
     @admin.display(description="participating uploads")
     def participants_table(self, r: FusionRound):
-        rows = format_html_join(
-            "",
-            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td><code>{}</code></td><td>{}</td></tr>",
-            (
-                (u.id, u.robot.name, u.sensor, f"{u.size:,}", u.sha256[:16],
-                 ", ".join(f"{k}={v}" for k, v in u.metrics.items()) or "-")
-                for u in r.uploads.select_related("robot").order_by("id")
-            ),
-        )  # fmt: skip
-        return format_html(
-            '<table class="fil-participants"><tr><th>upload</th><th>robot</th><th>sensor</th><th>bytes</th>'
-            "<th>sha256</th><th>reported metrics</th></tr>{}</table>",
-            rows,
-        )
+        rows = [
+            (u.id, u.robot.name, u.sensor, f"{u.size:,}", u.sha256[:16],
+             ", ".join(f"{k}={v}" for k, v in u.metrics.items()) or "-")
+            for u in r.uploads.select_related("robot").order_by("id")
+        ]  # fmt: skip
+        headers = ("upload", "robot", "sensor", "bytes", "sha256", "reported metrics")
+        return _table(headers, rows, "fil-participants")
 
     @admin.display(description="labels")
     def label_summary(self, r: FusionRound) -> str:
@@ -120,18 +122,12 @@ class FusionRoundAdmin(ReadOnlyAdmin):
     @admin.display(description="private models")
     def models_table(self, r: FusionRound):
         audit = {m["upload"]: m["mae"] for m in r.stats.get("audit", {}).get("model_mae", [])}
-        rows = format_html_join(
-            "",
-            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
-            ((m["robot"], m["sensor"], f"{m['mae_to_label']:.4f}",
-              f"{audit[m['upload']]:.4f}" if m["upload"] in audit else "-")
-             for m in r.stats.get("models", [])),
-        )  # fmt: skip
-        return format_html(
-            "<table><tr><th>robot</th><th>sensor</th><th>mean |output - fused label|</th>"
-            "<th>MAE to audit labels</th></tr>{}</table>",
-            rows,
-        )
+        rows = [
+            (m["robot"], m["sensor"], f"{m['mae_to_label']:.4f}",
+             f"{audit[m['upload']]:.4f}" if m["upload"] in audit else "-")
+            for m in r.stats.get("models", [])
+        ]  # fmt: skip
+        return _table(("robot", "sensor", "mean |output - fused label|", "MAE to audit labels"), rows)
 
     @admin.display(description="fused label vs audit")
     def audit_plot(self, r: FusionRound):
@@ -139,18 +135,12 @@ class FusionRoundAdmin(ReadOnlyAdmin):
 
     @admin.display(description="guides")
     def guides_table(self, r: FusionRound):
-        rows = format_html_join(
-            "",
-            "<tr><td>{}</td><td>{}</td><td><code>{}</code></td><td>{}</td><td>{}</td></tr>",
-            ((g.sensor, g.preset, g.sha256[:16], f"{g.metrics.get('val_mae_to_fused', float('nan')):.4f}",
-              f"{g.metrics['audit_mae']:.4f}" if "audit_mae" in g.metrics else "-")
-             for g in r.guides.order_by("sensor")),
-        )  # fmt: skip
-        return format_html(
-            "<table><tr><th>sensor</th><th>preset</th><th>sha256</th><th>val MAE to fused</th>"
-            "<th>MAE to audit labels</th></tr>{}</table>",
-            rows,
-        )
+        rows = [
+            (g.sensor, g.preset, g.sha256[:16], f"{g.metrics.get('val_mae_to_fused', float('nan')):.4f}",
+             f"{g.metrics['audit_mae']:.4f}" if "audit_mae" in g.metrics else "-")
+            for g in r.guides.order_by("sensor")
+        ]  # fmt: skip
+        return _table(("sensor", "preset", "sha256", "val MAE to fused", "MAE to audit labels"), rows)
 
     @admin.display(description="training curves")
     def guides_plot(self, r: FusionRound):
