@@ -1,6 +1,6 @@
 # FIL Cloud: the cloud (PostgreSQL, Redis, web, worker, init, flower) and one robot per sensor type.
 #
-#   cp .env.example .env            # set SECRET_KEY (and POSTGRES_PASSWORD); nothing else is required
+#   cp .env.example .env            # set SECRET_KEY, FIL_STAFF_PASSWORD and POSTGRES_PASSWORD
 #   docker compose build --build-arg TORCH_INDEX_URL=<a package index of PyTorch's CPU-only wheels>
 #   docker compose up               # the cloud, then three robots running online FIL (Algorithm 1)
 #

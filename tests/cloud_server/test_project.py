@@ -32,11 +32,24 @@ def test_production_settings_pass_the_deploy_check_without_warnings(tmp_path):
     assert "no issues (0 silenced)" in res.stdout
 
 
+def _names(text: str) -> list[str]:
+    out = []
+    for line in text.splitlines():
+        body = line.removeprefix("# ") if line.startswith("# FIL_") else line
+        if "=" in body and not body.startswith("#"):
+            out.append(body.split("=", 1)[0].strip())
+    return out
+
+
 def test_the_env_example_names_only_settings_that_exist():
-    names = [line.split("=", 1)[0].lstrip("# ").strip() for line in (ROOT / ".env.example").read_text().splitlines()
-             if ("=" in line and not line.startswith("# ")) or line.startswith("# FIL_")]  # fmt: skip
+    text = (ROOT / ".env.example").read_text()
+    server, compose_only = text.split("# docker compose only")
     settings_src = (ROOT / "cloud_server" / "settings.py").read_text()
-    assert names and all(f'"{n}"' in settings_src for n in names), [n for n in names if f'"{n}"' not in settings_src]
+    compose_src = (ROOT / "docker-compose.yml").read_text()
+    names = _names(server)
+    assert names and [n for n in names if f'"{n}"' not in settings_src] == []
+    extra = _names(compose_only)
+    assert extra and [n for n in extra if "${" + n not in compose_src] == []
 
 
 def test_the_schema_validates_without_warnings(tmp_path):
