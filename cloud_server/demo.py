@@ -76,12 +76,17 @@ class Fleet:
                 os.killpg(p.pid, signal.SIGKILL)
 
 
-def _parse_robots(text: str, per_sensor: int) -> list[dict]:
+def _parse_robots(text: str, per_sensor: int, first_seed: int = 1) -> list[dict]:
+    """``sensor:family`` pairs; robot i of a pair drives track seed ``first_seed + i`` of its family."""
     out = []
     for item in text.split(","):
-        sensor, family = item.split(":")
+        try:
+            sensor, family = item.split(":")
+        except ValueError:
+            raise SystemExit(f"error: --robots takes sensor:family pairs, got {item!r}") from None
         for i in range(per_sensor):
-            out.append({"name": f"{sensor}-{family}-{i + 1}", "sensor": sensor, "family": family, "seed": 1 + i})
+            out.append({"name": f"{sensor}-{family}-{i + 1}", "sensor": sensor, "family": family,
+                        "seed": first_seed + i})  # fmt: skip
     return out
 
 
@@ -108,7 +113,7 @@ def run(args: argparse.Namespace) -> int:
         cloud.start()
         say(f"step 1/5: cloud up at {cloud.url} (web: gunicorn, worker: celery)")
 
-        robots = _parse_robots(args.robots, args.robots_per_sensor)
+        robots = _parse_robots(args.robots, args.robots_per_sensor, args.seed)
         staff = requests.Session()
         staff.auth = cloud.staff
         for r in robots:
@@ -202,6 +207,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--quick", action="store_true", help="small sizes: a few minutes")
     ap.add_argument("--robots", default=DEFAULT_ROBOTS, help="sensor:family pairs")
     ap.add_argument("--robots-per-sensor", type=int, default=1)
+    ap.add_argument("--seed", type=int, default=1, help="first track seed of the robots' private data")
     ap.add_argument("--rule", default="median", choices=["median", "mean", "trimmed_mean"])
     ap.add_argument("--scene-families", default="industrial,coast,town,rural,highway")
     ap.add_argument("--heldout", default="neighborhood")

@@ -9,6 +9,8 @@ from django.conf import settings
 from django.db import connection
 from django.utils import timezone
 
+from cloud_server.robots.models import WorkerHeartbeat
+
 
 def health_check(web_only: bool = False) -> dict:
     out: dict = {}
@@ -33,8 +35,6 @@ def health_check(web_only: bool = False) -> dict:
 
 
 def _worker() -> dict:
-    from cloud_server.robots.models import WorkerHeartbeat  # noqa: PLC0415
-
     try:
         since = timezone.now() - timedelta(seconds=settings.FIL_WORKER_STALE_S)
         alive = list(WorkerHeartbeat.objects.filter(last_seen__gte=since).values_list("hostname", flat=True))

@@ -9,7 +9,7 @@ from django.shortcuts import get_object_or_404
 from drf_spectacular.types import OpenApiTypes
 from drf_spectacular.utils import OpenApiParameter, OpenApiResponse, extend_schema
 from rest_framework import generics, status
-from rest_framework.exceptions import ValidationError
+from rest_framework.exceptions import NotFound, ValidationError
 from rest_framework.parsers import JSONParser, MultiPartParser
 from rest_framework.permissions import AllowAny
 from rest_framework.response import Response
@@ -141,8 +141,6 @@ class RoundRerun(APIView):
 
 def _sensor_or_404(sensor: str) -> None:
     if sensor not in SENSORS:
-        from rest_framework.exceptions import NotFound  # noqa: PLC0415
-
         raise NotFound(f"unknown sensor {sensor!r}; valid: {', '.join(SENSORS)}")
 
 
@@ -150,8 +148,6 @@ def _guide(sensor: str, round_id: int | None) -> Guide:
     _sensor_or_404(sensor)
     guide = guide_for_round(round_id, sensor) if round_id else guide_latest_for_sensor(sensor)
     if guide is None:
-        from rest_framework.exceptions import NotFound  # noqa: PLC0415
-
         where = f"in round {round_id}" if round_id else "yet"
         raise NotFound(f"no {sensor} guide published {where}; run again after a fusion round")
     return guide

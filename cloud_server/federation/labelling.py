@@ -12,6 +12,7 @@ from django.conf import settings
 from safetensors.numpy import save_file
 
 from cloud_server.federation.models import FusionRound, SceneCollection
+from cloud_server.federation.rounds import round_dir, round_progress
 from fil.dataset import ShardDataset
 from fil.fusion.label import fusion_label_batches
 from fil.runtime import policy_load
@@ -30,8 +31,6 @@ def scene_folders(audit: bool = False) -> list[str]:
 
 
 def round_label_scenes(r: FusionRound) -> dict:
-    from cloud_server.federation.rounds import round_dir, round_progress  # noqa: PLC0415 (rounds imports us lazily)
-
     torch.set_num_threads(settings.FIL_TORCH_THREADS)
     t0 = time.perf_counter()
     uploads = list(r.uploads.select_related("robot").order_by("id"))

@@ -115,7 +115,7 @@ def _enter(round_id: int, allowed: tuple[str, ...], new_state: str) -> FusionRou
 
 def round_label_run(round_id: int) -> bool:
     """Label the scenes with the round's fusion rule; then queue the guides. False if there was nothing to do."""
-    from cloud_server.federation.labelling import round_label_scenes  # noqa: PLC0415 (loads torch)
+    from cloud_server.federation.labelling import round_label_scenes  # noqa: PLC0415 (it imports this module)
 
     r = _enter(round_id, (RoundState.PENDING, RoundState.LABELLING), RoundState.LABELLING)
     if r is None:
@@ -140,7 +140,7 @@ def round_label_run(round_id: int) -> bool:
 
 def round_guide_run(round_id: int, sensor: str) -> bool:
     """Train the round's guide for one sensor (skipped if it exists), then publish if all are there."""
-    from cloud_server.guides.services import guide_train_for_round  # noqa: PLC0415 (loads torch)
+    from cloud_server.guides.services import guide_train_for_round  # noqa: PLC0415 (it imports this module)
 
     r = FusionRound.objects.get(pk=round_id)
     if r.state != RoundState.TRAINING:

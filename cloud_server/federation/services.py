@@ -11,6 +11,7 @@ from django.db import IntegrityError, transaction
 
 from cloud_server.federation.errors import IdempotencyConflict, InvalidMetrics, SensorNotAllowed
 from cloud_server.federation.models import OnlineCounter, RoundMode, Upload
+from cloud_server.federation.rounds import round_start
 from cloud_server.robots.models import Robot
 from fil.wire import policy_decode
 from sim.classes import NUM_CLASSES
@@ -101,7 +102,5 @@ def _online_count(upload: Upload) -> None:
     counter.uploads_since_round += 1
     if counter.uploads_since_round >= every:
         counter.uploads_since_round = 0
-        from cloud_server.federation.rounds import round_start  # noqa: PLC0415 (rounds import this module)
-
         round_start(mode=RoundMode.ONLINE, requested_by=f"online after upload {upload.pk}")
     counter.save()

@@ -12,7 +12,9 @@ from django.core.files.base import ContentFile
 from django.db import IntegrityError, transaction
 from safetensors.numpy import load_file
 
+from cloud_server.federation.labelling import scene_folders
 from cloud_server.federation.models import FusionRound
+from cloud_server.federation.rounds import round_dir, round_progress
 from cloud_server.guides.models import Guide
 from fil.dataset import ShardDataset
 from fil.guide import guide_train
@@ -22,9 +24,6 @@ from fil.wire import policy_encode
 
 
 def guide_train_for_round(r: FusionRound, sensor: str) -> Guide:
-    from cloud_server.federation.labelling import scene_folders  # noqa: PLC0415
-    from cloud_server.federation.rounds import round_dir, round_progress  # noqa: PLC0415
-
     torch.set_num_threads(settings.FIL_TORCH_THREADS)
     labels = load_file(str(round_dir(r.id) / "labels.safetensors"))["labels"].astype(np.float32)
     folders = r.stats.get("scene_folders") or scene_folders()
