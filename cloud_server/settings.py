@@ -109,12 +109,13 @@ FIL_WORKER_STALE_S = env.int("FIL_WORKER_STALE_S", default=30)  # a worker heart
 CELERY_BROKER_URL = env("CELERY_BROKER_URL", default="filesystem://")
 if CELERY_BROKER_URL.startswith("filesystem://"):
     _queue = DATA_DIR / "broker" / "queue"
-    for _d in (_queue, DATA_DIR / "broker" / "processed"):  # kombu expects its folders to exist
-        _d.mkdir(parents=True, exist_ok=True)
+    for _d in (_queue, DATA_DIR / "broker" / "processed", DATA_DIR / "broker" / "control"):
+        _d.mkdir(parents=True, exist_ok=True)  # kombu expects its folders to exist
     CELERY_BROKER_TRANSPORT_OPTIONS = {
         "data_folder_in": str(_queue),
         "data_folder_out": str(_queue),
         "processed_folder": str(DATA_DIR / "broker" / "processed"),
+        "control_folder": str(DATA_DIR / "broker" / "control"),  # else kombu writes ./control in the cwd
         "store_processed": False,
         "polling_interval": 0.5,
     }
