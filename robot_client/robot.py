@@ -26,7 +26,7 @@ from fil.sources import DatasetSource
 from fil.train import TrainConfig, TrainResult, mean_baseline_mae, train_bc
 from fil.transfer import transfer
 from fil.wire import policy_encode
-from robot_client.http import CloudClient, CloudUnreachable
+from robot_client.http import CloudClient
 from robot_client.outbox import Outbox
 
 MODELS = ("general", "guide", "transferred", "online")
@@ -172,11 +172,7 @@ class Robot:
             best = json.loads(hist.read_text()).get("best_val_mae") if hist.exists() else None
             metrics = {"val_mae": float(best)} if best is not None else {}
         pending = self.outbox.add(data, sensor=self.cfg.sensor, preset=model.preset.name, metrics=metrics)
-        try:
-            sent = self.outbox.flush(self.client(), log=self.log)
-        except CloudUnreachable as e:  # pragma: no cover - flush handles it; kept for clarity
-            self.log(str(e))
-            sent = []
+        sent = self.outbox.flush(self.client(), log=self.log)  # an unreachable cloud leaves it waiting
         mine = [b for b in sent if b.get("idempotency_key") == pending.key]
         if not mine:
             self.log(f"upload: the cloud could not be reached; the upload waits in {self.outbox.folder} "
