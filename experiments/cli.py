@@ -1,7 +1,13 @@
 """``fil-experiment``: the paper's experiment (``paper``) and the system's figures (``bench``).
 
-fil-experiment paper [--quick | --size smoke|quick|full] --out reports/paper [--seeds 1,2,3] [--fresh]
+fil-experiment paper [--quick | --size smoke|quick|full] --out reports/paper [--seeds 1,2,3,4] [--fresh]
+                     [--split test|validation] [--report-only]
 fil-experiment bench [--quick] [--out reports/bench]
+
+A run may be made in parts into one folder (``--seeds 1,2,3,4`` then ``--seeds 5,6,7,8``); the report
+covers every seed finished there. ``--split validation`` drives the policies in the validation family
+(for design choices) and reports into OUT/validation; the test family is driven only for the reported
+tables.
 """
 
 from __future__ import annotations
@@ -12,7 +18,10 @@ import shlex
 import sys
 from pathlib import Path
 
-from experiments.config import config_for
+from experiments.config import SPLITS, config_for
+
+# The paper's Table 1 and Table 2 as printed (a copy of the shared record), printed beside ours.
+PAPER_TABLES = Path(__file__).with_name("paper_tables.json")
 
 
 def _ints(text: str) -> tuple[int, ...]:
@@ -23,34 +32,49 @@ def _ints(text: str) -> tuple[int, ...]:
 
 
 def cmd_paper(args: argparse.Namespace) -> int:
+    from experiments.models import models_keep  # noqa: PLC0415
     from experiments.report import write_report  # noqa: PLC0415 (matplotlib only when reporting)
-    from experiments.run import run_experiment, say  # noqa: PLC0415
+    from experiments.run import ConfigMismatchError, collect_finished, parts_wall, run_experiment, say  # noqa: PLC0415
 
     size = "quick" if args.quick else args.size
     try:
         cfg = config_for(size, seeds=args.seeds, workers=args.workers, keep_data=args.keep_data or None)
+        cfg.eval_family(args.split)
     except ValueError as e:
         raise SystemExit(f"error: {e}") from None
-    paper = json.loads(Path(args.paper).read_text()) if args.paper else None
+    paper_path = Path(args.paper) if args.paper else PAPER_TABLES
+    paper = json.loads(paper_path.read_text())
     out = Path(args.out)
     work = Path(args.work) if args.work else out / "work"
-    say(f"{size} run: {len(cfg.seeds)} seeds, {cfg.robots_per_sensor} robots per sensor, results in {out}")
-    manifests, rows, wall = run_experiment(cfg, work, fresh=args.fresh)
+    report_dir = out if args.split == "test" else out / "validation"
+    if args.report_only:
+        manifests, rows = collect_finished(cfg, work, args.split)
+        if not manifests:
+            raise SystemExit(f"error: {work} holds no seed whose {args.split} evaluations are all done")
+    else:
+        say(
+            f"{size} run, {args.split} split: seeds {','.join(map(str, cfg.seeds))}, "
+            f"{cfg.robots_per_sensor} robots per sensor, results in {report_dir}"
+        )
+        try:
+            manifests, rows, wall = run_experiment(cfg, work, fresh=args.fresh, split=args.split)
+        except ConfigMismatchError as e:
+            raise SystemExit(f"error: {e}") from None
+        say(f"this part took {wall / 60:.1f} min for {len(cfg.seeds)} seed(s)")
+    total_wall, parts = parts_wall(work)
     command = (
         "fil-experiment " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if args.command is None else args.command
     )
-    res = write_report(cfg, size, manifests, rows, wall, out, command, paper)
-    print((out / "report.md").read_text())
-    say(f"done in {wall / 60:.1f} min: {out / 'report.md'}, results.json, table1.png, table2.png, fig10.png")
-    met = [
-        v["met"]
-        for group in ("guide_beats_local", "transferred_beats_general", "transfer_epochs")
-        for v in res["targets"][group].values()
-    ]
+    if args.split == "test":
+        models_keep(manifests, out / "models")
+    res = write_report(cfg, size, manifests, rows, total_wall, report_dir, command, paper, parts, args.split)
+    print((report_dir / "report.md").read_text())
     say(
-        f"targets met: {sum(bool(m) for m in met)} of {len(met)} per-sensor targets; mean relative reduction "
-        f"{100 * res['targets']['mean_relative_reduction']['mean']:.1f}%"
+        f"{len(manifests)} seed(s) reported, {total_wall / 60:.1f} min over {len(parts)} part(s): "
+        f"{report_dir / 'report.md'}, results.json and the figures"
     )
+    for ep in res["primary"]:
+        say(f"primary: {ep['name']}: {ep['summary']}")
     return 0
 
 
@@ -73,7 +97,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=None, help="processes (default 2)")
     p.add_argument("--fresh", action="store_true", help="discard what an earlier run in --work left")
     p.add_argument("--keep-data", action="store_true", help="keep the robots' frames and the cloud's scenes")
-    p.add_argument("--paper", default=None, help="JSON with the paper's numbers, printed beside ours")
+    p.add_argument("--paper", default=None, help="JSON with the paper's numbers (default: the copy in experiments/)")
+    p.add_argument("--split", default="test", choices=SPLITS, help="drive in the test or the validation family")
+    p.add_argument("--report-only", action="store_true", help="report the finished seeds in the folder, run nothing")
     p.add_argument("--command", default=None, help=argparse.SUPPRESS)
     p.set_defaults(fn=cmd_paper)
     b = sub.add_parser("bench", help="the system's figures beside their baselines, in one run")

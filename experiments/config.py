@@ -10,18 +10,61 @@ SENSORS = ("rgb", "depth", "segmentation")
 WEATHERS = ("normal", "rain", "snow", "fog", "dust")
 DEFAULT_ROBOTS = (("rgb", "town"), ("depth", "rural"), ("segmentation", "highway"))
 SCENE_FAMILIES = ("industrial", "coast", "town", "rural", "highway")
+SPLITS = ("test", "validation")  # which unseen family the policies are driven in
+
+# Declared before any number is looked at; the report prints these first, and every other comparison is
+# secondary. Differences are arm minus baseline, in points of challenges failed (negative: the arm fails less).
+PRIMARY_ENDPOINTS: tuple[dict, ...] = tuple(
+    ep
+    for sensor in SENSORS
+    for ep in (
+        {
+            "name": f"{sensor}: Table 1, guide vs local",
+            "sensor": sensor,
+            "arm": "guide-median",
+            "baseline": "local",
+            "weathers": "normal",
+        },
+        {
+            "name": f"{sensor}: Table 2 (informative weathers), transferred vs general",
+            "sensor": sensor,
+            "arm": "fil-median",
+            "baseline": "local",
+            "weathers": "informative",
+        },
+    )
+)
+# A weather is informative for a sensor when the two arms of its Table 2 endpoint, pooled (so that the
+# choice favours neither), fail at least this many points fewer challenges than the never-steering floor:
+# a cell where learned policies do no better than not steering measures the weather model, not FIL.
+INFORMATIVE_MARGIN_PP = 5.0
+
+# Which design choice was made on which split (the test family is driven only for the reported tables).
+CHOICES: dict[str, dict[str, str]] = {
+    "sizes (frames, epochs, scenes)": {
+        "split": "test",
+        "note": "set before the validation family existed, from the first full run's test-family results "
+        "(2026-12-12); to be revisited on the validation family",
+    },
+    "primary endpoints and informative-weather rule": {
+        "split": "none",
+        "note": "declared in experiments/config.py before the 8-seed run; the rule pools both arms",
+    },
+    "evaluation tracks, starts, severity": {"split": "none", "note": "kept from the first full run"},
+}
 
 
 @dataclass(frozen=True)
 class ExperimentConfig:
-    seeds: tuple[int, ...] = (1, 2, 3)
+    seeds: tuple[int, ...] = (1, 2, 3, 4, 5, 6, 7, 8)
     robots: tuple[tuple[str, str], ...] = DEFAULT_ROBOTS  # (sensor, private family)
     robots_per_sensor: int = 2  # FedAvg needs at least two robots of a sensor
     frames: int = 2000  # demonstrations per robot
     scene_families: tuple[str, ...] = SCENE_FAMILIES
     scene_frames: int = 800  # cloud scenes per family (unlabeled)
     audit_frames: int = 200  # expert-labelled scenes, only to measure label quality
-    heldout: str = "neighborhood"
+    heldout: str = "neighborhood"  # the test family: driven only for the reported tables
+    validation: str = "suburb"  # the validation family: driven only for design choices
     weathers: tuple[str, ...] = WEATHERS
     severity: float = 0.6
     eval_tracks: int = 2  # held-out tracks per experiment seed
@@ -48,8 +91,13 @@ class ExperimentConfig:
             raise ValueError("seeds must be distinct and at least one")
         if self.robots_per_sensor < 1 or not 1 <= self.eval_robots <= self.robots_per_sensor:
             raise ValueError("need robots_per_sensor >= 1 and 1 <= eval_robots <= robots_per_sensor")
-        if self.heldout in self.scene_families or self.heldout in {f for _, f in self.robots}:
-            raise ValueError(f"the held-out family {self.heldout!r} must not be a robot's or the cloud's")
+        for unseen in (self.heldout, self.validation):
+            if unseen in self.scene_families or unseen in {f for _, f in self.robots}:
+                raise ValueError(
+                    f"the unseen family {unseen!r} (held-out or validation) must not be a robot's or the cloud's"
+                )
+        if self.heldout == self.validation:
+            raise ValueError("the validation family must differ from the held-out test family")
         if "median" not in self.rules:
             raise ValueError("the rules must include the paper's median")
         if "normal" not in self.weathers:
@@ -64,6 +112,11 @@ class ExperimentConfig:
     def sensors(self) -> tuple[str, ...]:
         return tuple(dict.fromkeys(s for s, _ in self.robots))
 
+    def eval_family(self, split: str) -> str:
+        if split not in SPLITS:
+            raise ValueError(f"unknown split {split!r}; valid: {', '.join(SPLITS)}")
+        return self.heldout if split == "test" else self.validation
+
     def to_dict(self) -> dict:
         d = asdict(self)
         d.pop("extra")
@@ -72,14 +125,18 @@ class ExperimentConfig:
         return d
 
     def digest(self) -> str:
-        return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()[:16]
+        """What a seed's results depend on: everything but the seeds, so runs in parts share a folder."""
+        d = self.to_dict()
+        d.pop("seeds")
+        return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
 
 
 SIZES: dict[str, ExperimentConfig] = {
-    # the paper's experiment at the size this machine runs in well under 90 minutes
+    # the paper's experiment over 8 seeds (at about 18 minutes of this machine per seed: run it in parts)
     "full": ExperimentConfig(),
     # the same experiment, smaller: at most 15 minutes here
     "quick": ExperimentConfig(
+        seeds=(1, 2, 3),
         frames=800,
         scene_frames=300,
         audit_frames=100,

@@ -1,7 +1,10 @@
-"""Closed-loop evaluation jobs: one policy file, one weather, the seed's held-out tracks.
+"""Closed-loop evaluation jobs: one policy file, one weather, the seed's unseen tracks.
 
 A job reads its policy through the strict decoder (``fil.runtime.policy_load``) and drives it with
-``sim.evaluate.evaluate_policy``; its result is written to ``evals/<key>.json`` so that a rerun reuses it.
+``sim.evaluate.evaluate_policy``; its result, with every challenge's outcome, is written to
+``evals/<key>.json`` (``evals-validation/`` for the validation split) so that a rerun reuses it. Every
+policy of a seed drives the same tracks, starts and weather seeds, so every comparison is paired; the two
+reference rows (the expert, and ``straight``, which never steers) bound each table from both sides.
 """
 
 from __future__ import annotations
@@ -15,6 +18,8 @@ import torch
 from experiments.config import ExperimentConfig
 
 TABLE1_ONLY = ("guide-median", "guide-mean")  # cloud guides: Table 1 (normal weather) only
+REFERENCES = ("expert", "straight")  # the ceiling and the floor; they see no sensor, so one row serves all
+EVAL_DIRS = {"test": "evals", "validation": "evals-validation"}
 
 
 @dataclass(frozen=True)
@@ -38,18 +43,21 @@ class EvalJob:
         return f"seed {self.seed} {self.policy_id} {self.weather}"
 
 
-def eval_jobs(cfg: ExperimentConfig, manifest: dict, root: Path) -> list[EvalJob]:
+def eval_jobs(cfg: ExperimentConfig, manifest: dict, root: Path, split: str = "test") -> list[EvalJob]:
+    family = cfg.eval_family(split)
     keep = {r["name"] for r in manifest["robots"] if r["index"] < cfg.eval_robots}
     rows = [p for p in manifest["policies"] if p["robot"] is None or p["robot"] in keep]
-    rows += [{"id": f"expert/{s}", "method": "expert", "sensor": s, "robot": None, "path": None} for s in cfg.sensors]
+    # the references drive first: they are cheap and fix the challenge list every other policy must match
+    rows = [
+        *({"id": f"{m}/all", "method": m, "sensor": "all", "robot": None, "path": None} for m in REFERENCES),
+        *rows,
+    ]
     jobs = []
     for p in rows:
         for weather in cfg.weathers:
             if weather != "normal" and p["method"] in TABLE1_ONLY:
                 continue
-            if p["method"] == "expert" and p["sensor"] != cfg.sensors[0]:
-                continue  # the expert sees the world, not a sensor: one row serves every sensor
-            out = root / "evals" / f"{p['id'].replace('/', '_')}-{weather}.json"
+            out = root / EVAL_DIRS[split] / f"{p['id'].replace('/', '_')}-{weather}.json"
             jobs.append(
                 EvalJob(
                     manifest["seed"],
@@ -60,7 +68,7 @@ def eval_jobs(cfg: ExperimentConfig, manifest: dict, root: Path) -> list[EvalJob
                     p["path"],
                     weather,
                     0.0 if weather == "normal" else cfg.severity,
-                    cfg.heldout,
+                    family,
                     tuple(manifest["eval_tracks"]),
                     cfg.eval_track_length,
                     cfg.eval_starts,
@@ -73,12 +81,18 @@ def eval_jobs(cfg: ExperimentConfig, manifest: dict, root: Path) -> list[EvalJob
 def run_eval(job: EvalJob) -> dict:
     from fil.runtime import SteeringPolicy, policy_load  # noqa: PLC0415 (a fresh worker process)
     from sim.evaluate import EXPERT, evaluate_policy  # noqa: PLC0415
+    from sim.policies import builtin_policy  # noqa: PLC0415
 
     out = Path(job.out)
     if out.exists():
         return json.loads(out.read_text())
     torch.set_num_threads(1)
-    policy = EXPERT if job.path is None else SteeringPolicy(policy_load(job.path), name=job.policy_id)
+    if job.method == "expert":
+        policy = EXPERT
+    elif job.method == "straight":
+        policy = builtin_policy("straight")
+    else:
+        policy = SteeringPolicy(policy_load(job.path), name=job.policy_id)
     res = evaluate_policy(
         policy,
         job.family,
@@ -96,6 +110,7 @@ def run_eval(job: EvalJob) -> dict:
         "sensor": job.sensor,
         "robot": job.robot,
         "weather": job.weather,
+        "family": job.family,
         **{
             k: res[k]
             for k in (
@@ -110,6 +125,7 @@ def run_eval(job: EvalJob) -> dict:
                 "lane_departures_per_km",
                 "km",
                 "offline_steering_mae",
+                "outcomes",
             )
         },
     }

@@ -290,6 +290,7 @@ def run_seed(cfg: ExperimentConfig, work: Path, seed: int) -> dict:
         "fusion": fusion,
         "timings": timings,
     }
+    timings["train_total_s"] = time.time() - log.t0
     manifest_path.write_text(json.dumps(manifest, indent=1))
     log(f"trained everything in {time.time() - log.t0:.0f} s")
     return manifest

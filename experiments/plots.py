@@ -1,4 +1,5 @@
-"""The report's figures: Table 1 and Table 2 as charts with 95% intervals, and Fig. 10's curves."""
+"""The report's figures: the paired differences (primary endpoints first) with both intervals, Table 1
+and Table 2 as charts with 95% intervals, and Fig. 10's curves."""
 
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ from experiments.tables import METHODS
 
 COLOURS = {
     "expert": "#555555",
+    "straight": "#bbbbbb",
     "local": "#d62728",
     "guide-median": "#1f77b4",
     "guide-mean": "#aec7e8",
@@ -86,6 +88,33 @@ def plot_fig10(curves: dict, path: Path) -> None:
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel("validation MAE (mean, band = min..max)")
     axes[0][-1].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_differences(comparisons: list[dict], path: Path, title: str) -> None:
+    """A forest plot: each comparison's paired difference with its bootstrap and paired-t intervals."""
+    n = len(comparisons)
+    fig, ax = plt.subplots(figsize=(9, 0.42 * n + 1.4))
+    y = np.arange(n)[::-1]
+    for yi, c in zip(y, comparisons, strict=True):
+        lo, hi = c["bootstrap_ci"]
+        ax.plot(
+            [lo, hi], [yi + 0.12] * 2, color="#1f77b4", lw=2.5, label="hierarchical bootstrap" if yi == y[0] else None
+        )
+        if c["t_ci"] is not None:
+            lo, hi = c["t_ci"]
+            ax.plot(
+                [lo, hi], [yi - 0.12] * 2, color="#ff7f0e", lw=2.5, label="paired t over seeds" if yi == y[0] else None
+            )
+        ax.plot([c["diff_pp"]], [yi], "ko", ms=4)
+    ax.axvline(0, color="#555555", lw=1)
+    ax.set_yticks(y, [f"{c['name']} ({c['verdict']})" for c in comparisons], fontsize=7)
+    ax.set_xlabel("difference in challenges failed, arm minus baseline (percentage points; < 0: the arm fails less)")
+    ax.set_title(title, fontsize=9)
+    ax.grid(axis="x", alpha=0.3)
+    ax.legend(fontsize=7, loc="lower right")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

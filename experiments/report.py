@@ -1,5 +1,6 @@
-"""The report: ``report.md`` (tables with 95% intervals and challenge counts, targets, what we found),
-``results.json`` (every number) and the PNG figures, in one folder."""
+"""The report: ``report.md`` (the primary endpoints first, then the paper's tables beside the paper's
+numbers, the secondary paired comparisons, what we found in words taken from the intervals),
+``results.json`` (every number, with per-challenge outcomes) and the PNG figures, in one folder."""
 
 from __future__ import annotations
 
@@ -7,15 +8,25 @@ import json
 import math
 from pathlib import Path
 
-from experiments.config import ExperimentConfig
-from experiments.plots import plot_fig10, plot_table1, plot_table2
+from experiments.analysis import (
+    informative_weathers,
+    primary_endpoints,
+    relative_reduction,
+    secondary_comparisons,
+    seed_timings,
+)
+from experiments.config import CHOICES, INFORMATIVE_MARGIN_PP, ExperimentConfig
+from experiments.outcomes import compact
+from experiments.plots import plot_differences, plot_fig10, plot_table1, plot_table2
 from experiments.stats import fmt_ci
-from experiments.tables import METHODS, curves, epochs_to_reach, table1, table2, targets
+from experiments.tables import METHODS, curves, epochs_to_reach, table1, table2
 
-# The paper's own numbers are not available to this offline project (no copy of its tables is stored
-# here); the one figure we have is the issue's reading of its Table 2. ``--paper FILE`` takes a JSON of
-# the shape {"table1": {sensor: {method: {metric: value}}}, "table2": {sensor: {method: {weather: value}}}}.
-PAPER_SUMMARY = {"table2_mean_relative_reduction": 0.20}
+# the paper's rows that match ours: Table 1 compares local and cloud (guide) controllers, Table 2
+# general and transferred ones
+PAPER_ROWS = {
+    "table1": {"local": "local", "guide-median": "cloud"},
+    "table2": {"local": "general", "fil-median": "transferred"},
+}
 TABLE1_HEAD = "| policy | hit the obstacle % | missed turns % | mistakes in straight % | all challenges % |"
 FUSION_HEAD = "| rule | scenes | label std | spread between models (mean / p95) | fused vs expert MAE (audit) |"
 
@@ -35,71 +46,76 @@ def _cell(c: dict, counts: bool = True) -> str:
     return f"{s} ({c['failed']}/{c['total']})" if counts else s
 
 
-def _paper(paper: dict | None, *keys: str) -> str:
-    v = paper
-    for k in keys:
-        v = v.get(k) if isinstance(v, dict) else None
-    return "" if v is None else f" [paper {v}]"
+def _paper(paper: dict | None, table: str, sensor: str, method: str, column: str) -> str:
+    """The paper's number for a cell, as " [paper x]", where the paper has that row and column."""
+    if not paper or method not in PAPER_ROWS[table]:
+        return ""
+    t = paper.get(table, {})
+    cols = t.get("columns") if table == "table1" else t.get("weathers")
+    row = t.get(sensor, {}).get(PAPER_ROWS[table][method])
+    if not cols or row is None or column not in cols:
+        return ""
+    return f" [paper {row[cols.index(column)]:g}]"
 
 
-def _yes(b: bool | None) -> str:
-    return "n/a" if b is None else ("met" if b else "**not met**")
+def _ci(ci: list | None) -> str:
+    return "n/a" if ci is None else f"[{ci[0]:+.1f}, {ci[1]:+.1f}]"
 
 
-def _findings(cfg: ExperimentConfig, t1: dict, t2: dict, tg: dict, reach: dict, fusion: dict) -> list[str]:
-    out = []
-    for sensor in cfg.sensors:
-        loc, g = t1[sensor]["local"]["error_rate_pct"], t1[sensor]["guide-median"]["error_rate_pct"]
-        verdict = "lower" if g["mean"] < loc["mean"] else "not lower"
-        overlap = (
-            g["ci95"] is not None and loc["ci95"] is not None and abs(g["mean"] - loc["mean"]) < g["ci95"] + loc["ci95"]
-        )
-        out.append(
-            f"- **{sensor}, Table 1**: the median guide's error over all challenges is {verdict} than the "
-            f"local policy's ({fmt_ci(g)}% vs {fmt_ci(loc)}%)"
-            + ("; the 95% intervals overlap, so this run of seeds does not separate them." if overlap else ".")
-        )
-    for sensor in cfg.sensors:
-        gen, tr = t2[sensor]["local"]["mean"], t2[sensor]["fil-median"]["mean"]
-        blk = t2[sensor].get("fil-median-block", {}).get("mean")
-        line = (
-            f"- **{sensor}, Table 2**: averaged over the weathers, transferred (head only) {fmt_ci(tr)}% vs "
-            f"general {fmt_ci(gen)}%"
-        )
-        if blk:
-            line += f"; with the last conv block trained too {fmt_ci(blk)}%"
-        worse = [
-            w
-            for w in cfg.weathers
-            if t2[sensor]["fil-median"]["weathers"][w]["mean"] >= t2[sensor]["local"]["weathers"][w]["mean"]
-        ]
-        out.append(line + (f"; FIL did not help in {', '.join(worse)}." if worse else "; FIL helped in every weather."))
-    red = tg["mean_relative_reduction"]
-    out.append(
-        f"- Mean relative reduction of the error over the {len(red['cells'])} sensor × weather cells: "
-        f"{100 * red['mean']:.1f}% (target 30%; the paper about 20%)."
+def _mdd(c: dict) -> str:
+    m, n = c.get("mdd80_pp"), c.get("seeds_for_20pct")
+    return ("n/a" if m is None else f"{m:.1f}") + " / " + ("n/a" if n is None else str(n))
+
+
+COMPARE_HEAD = (
+    "| comparison | arm % | baseline % | difference (pp) | bootstrap 95% | paired t 95% | McNemar p | verdict |"
+)
+
+
+def _compare_row(c: dict) -> str:
+    if "skipped" in c:
+        return f"| {c['name']} | | | | | | | not computed: {c['skipped']} |"
+    return (
+        f"| {c['name']} | {c['arm_pct']:.1f} | {c['baseline_pct']:.1f} | {c['diff_pp']:+.1f} | "
+        f"{_ci(c['bootstrap_ci'])} | {_ci(c['t_ci'])} | {c['mcnemar_p']:.3g} | {c['verdict']} |"
     )
-    for sensor in cfg.sensors:
-        fa, orc = t2[sensor]["fedavg"]["mean"], t2[sensor]["oracle"]["mean"]
-        tr, gen = t2[sensor]["fil-median"]["mean"], t2[sensor]["local"]["mean"]
-        best = min(("FIL", tr["mean"]), ("FedAvg", fa["mean"]), ("local", gen["mean"]), key=lambda x: x[1])[0]
+
+
+def _findings(primary: list[dict], secondary: list[dict], info: dict, red: dict, fusion: dict) -> list[str]:
+    """Sentences whose words ("helps", "hurts", "within noise") come only from the paired intervals."""
+    out = []
+    for c in primary:
+        if not c.get("defined"):
+            out.append(f"- **{c['name']}**: {c['summary']}.")
+            continue
         out.append(
-            f"- **{sensor} baselines**: FedAvg {fmt_ci(fa)}%, oracle {fmt_ci(orc)}% (over weathers); of "
-            f"the privacy-keeping methods, {best} has the lowest mean error."
+            f"- **{c['name']}** ({', '.join(c['weathers'])}; {c['seeds']} seeds): {c['summary']}. With these "
+            f"seeds the paired t test would detect a true difference of {_mdd(c).split(' / ')[0]} pp with 80% power."
         )
-    for sensor, r in reach.items():
-        n = len(r["runs"])
-        if r["reached"] < n:
+    by_verdict: dict[str, list[str]] = {}
+    for c in secondary:
+        if "verdict" in c:
+            by_verdict.setdefault(c["verdict"], []).append(f"{c['name']} ({c['diff_pp']:+.1f} pp)")
+    for v in ("helps", "hurts"):
+        if v in by_verdict:
+            word = "fails fewer challenges (both intervals below 0)" if v == "helps" else "fails more (both above 0)"
+            out.append(f"- Secondary comparisons where the arm {word}: " + "; ".join(by_verdict[v]) + ".")
+    n_noise = len(by_verdict.get("within noise", [])) + len(by_verdict.get("unclear (the intervals disagree)", []))
+    out.append(f"- {n_noise} secondary comparisons are within noise or their two intervals disagree.")
+    for sensor, ws in info.items():
+        bad = [w for w, v in ws.items() if not v["informative"]]
+        if bad:
             out.append(
-                f"- **{sensor}, training efficiency**: the transferred policy never reached the general "
-                f"policy's final validation error in {n - r['reached']} of {n} runs."
+                f"- **{sensor}**: in {', '.join(bad)} the local and transferred policies together do no better "
+                f"than {INFORMATIVE_MARGIN_PP:g} points under never steering: those cells measure the weather "
+                "model, not FIL."
             )
-        else:
-            out.append(
-                f"- **{sensor}, training efficiency**: transferred reached the general policy's final "
-                f"validation error after {r['transfer_epochs_mean']:.1f} epochs on average, general needed "
-                f"{r['general_epochs_mean']:.1f}."
-            )
+    if red["mean"] is not None:
+        out.append(
+            f"- Mean relative reduction (transferred vs general) over the {red['defined']} cells where it is "
+            f"defined: {100 * red['mean']:.1f}% (the paper: {red['paper_pct']}%). A secondary figure, unstable "
+            "where a cell is near 0."
+        )
     if "mean" in fusion and "audit_fused_mae" in fusion.get("median", {}):
         out.append(
             f"- Label quality on the expert-labelled audit scenes: median labels MAE "
@@ -126,41 +142,81 @@ def write_report(
     out: Path,
     command: str,
     paper: dict | None = None,
+    parts: list[dict] | None = None,
+    split: str = "test",
 ) -> dict:
     out.mkdir(parents=True, exist_ok=True)
+    parts = parts or []
+    seeds = sorted(m["seed"] for m in manifests)
+    family = cfg.eval_family(split)
     t1, t2 = table1(cfg, rows), table2(cfg, rows)
     cv, reach = curves(cfg, manifests), epochs_to_reach(cfg, manifests)
-    tg = targets(cfg, t1, t2, reach, wall_s, size)
+    info = informative_weathers(cfg, rows)
+    primary = primary_endpoints(cfg, rows, info)
+    secondary = secondary_comparisons(cfg, rows, info)
+    red = relative_reduction(cfg, rows)
+    timing = seed_timings(manifests, parts)
     fusion = _fusion_summary(manifests)
+    plot_differences([c for c in primary if c.get("defined")], out / "endpoints.png", "Primary endpoints")
     plot_table1(t1, out / "table1.png")
     plot_table2(t2, cfg.weathers, out / "table2.png")
     plot_fig10(cv, out / "fig10.png")
 
-    n_eval = {s: len(t1[s]["local"]["error_rate_pct"]["per_seed"]) for s in cfg.sensors}
+    per_seed_machine = wall_s / len(seeds) if seeds else float("nan")
     md = [
-        f"# FIL experiments: the paper's tables over {len(cfg.seeds)} seeds ({size})",
+        f"# FIL experiments: the paper's tables over {len(seeds)} seeds ({size}, {split} split: `{family}`)",
         "",
-        f"Command: `{command}`. Wall time {wall_s / 60:.1f} min on this machine ({cfg.workers} processes).",
+        f"Command: `{command}`. Wall time {wall_s / 60:.1f} min on this machine over {len(parts)} part(s) "
+        f"({cfg.workers} processes), {per_seed_machine / 60:.1f} min of the machine per seed.",
         "",
         f"Robots: {cfg.robots_per_sensor} per sensor ({', '.join(f'{s} in {f}' for s, f in cfg.robots)}), "
         f"{cfg.frames} demonstrations each; cloud scenes: {cfg.scene_frames} per family from "
-        f"{', '.join(cfg.scene_families)}; evaluation in the held-out `{cfg.heldout}` family, "
+        f"{', '.join(cfg.scene_families)}; evaluation in the unseen `{family}` family, "
         f"{cfg.eval_tracks} track(s) of {cfg.eval_track_length:.0f} m per seed, {cfg.eval_starts} starts, "
         f"severity {cfg.severity} for rain/snow/fog/dust. Preset `{cfg.preset}`, {cfg.epochs} epochs local and FedAvg "
         f"({cfg.fedavg_local_epochs} per round), {cfg.oracle_epochs} oracle, {cfg.guide_epochs} guide, "
-        f"{cfg.transfer_epochs} transfer. Seeds {list(cfg.seeds)} "
-        "(tracks, scenes and training seeds all change with the seed).",
+        f"{cfg.transfer_epochs} transfer. Seeds {seeds} (tracks, scenes and training seeds all change with the seed). "
+        "Every policy of a seed drives the same challenges (same tracks, starts and weather seeds).",
         "",
-        "Cells: mean ± half-width of the 95% interval over seeds (Student's t), then (failed/total) "
-        f"challenges pooled over seeds and the {cfg.eval_robots} evaluated robot(s) per sensor. "
-        "Methods: *local only* = the robot's general policy from scratch; *FIL guide* = the cloud's guide "
-        "of the sensor (trained on the cloud's scenes labelled by the fused private models); *FIL "
-        "transferred* = the guide after layer transfer on the robot's data (head only, the paper; or "
-        "with the last conv block); *FedAvg* = federated averaging among the robots of the sensor; "
-        "*oracle* = one model trained on every robot's raw frames pooled (privacy-violating upper bound).",
+        "## Primary endpoints",
+        "",
+        "Declared in `experiments/config.py` before the run; differences are arm minus baseline in points of "
+        "challenges failed (negative: the arm fails fewer). Intervals: hierarchical bootstrap (seeds, robots "
+        "within a seed, tracks within a robot; 10,000 draws) and Student's t over the per-seed differences; a "
+        "word other than *within noise* needs both intervals on the same side of zero. MDD: the smallest true "
+        "difference the paired t test detects with 80% power at these seeds, from the measured spread; then "
+        "the seeds needed to detect a 20% relative reduction of the baseline.",
+        "",
+        "| endpoint | weathers | arm % | baseline % | difference (pp) | bootstrap 95% | paired t 95% | verdict "
+        "| MDD 80% (pp) / seeds for 20% |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for c in primary:
+        if not c.get("defined"):
+            md.append(f"| {c['name']} | none | | | | | | {c['summary']} | |")
+            continue
+        md.append(
+            f"| {c['name']} | {', '.join(c['weathers'])} | {c['arm_pct']:.1f} | {c['baseline_pct']:.1f} | "
+            f"{c['diff_pp']:+.1f} | {_ci(c['bootstrap_ci'])} | {_ci(c['t_ci'])} | **{c['verdict']}** | {_mdd(c)} |"
+        )
+    md += [
+        "",
+        "![Primary endpoints](endpoints.png)",
+        "",
+        "Cells below: mean ± half-width of the 95% interval over seeds (Student's t), then (failed/total) "
+        f"challenges pooled over seeds and the {cfg.eval_robots} evaluated robot(s) per sensor; "
+        "[paper x] is the paper's number for that cell (its Table 1 and Table 2 as printed; one run, no "
+        "intervals; AirSim, not this world). These marginal intervals are not the comparison: the paired "
+        "ones above and under *Secondary comparisons* are. Methods: *expert* = the privileged driver "
+        "(ceiling); *never steers* = constant steering 0 (floor); *local only* = the robot's general policy "
+        "from scratch; *FIL guide* = the cloud's guide of the sensor (trained on the cloud's scenes labelled "
+        "by the fused private models); *FIL transferred* = the guide after layer transfer on the robot's data "
+        "(head only, the paper; or with the last conv block); *FedAvg* = federated averaging among the robots "
+        "of the sensor; *oracle* = one model trained on every robot's raw frames pooled (privacy-violating).",
+        "",
+        f"## Table 1: local vs cloud, normal weather, `{family}`",
         "",
     ]
-    md += ["## Table 1: local vs cloud, normal weather, held-out family", ""]
     for sensor in cfg.sensors:
         md += [f"### {sensor}", "", TABLE1_HEAD, "|---|---|---|---|---|"]
         for m, row in t1[sensor].items():
@@ -173,12 +229,7 @@ def write_report(
                 + " |"
             )
         md.append("")
-    md += [
-        "![Table 1](table1.png)",
-        "",
-        "## Table 2: general vs transferred, error rate % by weather, held-out family",
-        "",
-    ]
+    md += ["![Table 1](table1.png)", "", f"## Table 2: general vs transferred, error rate % by weather, `{family}`", ""]
     for sensor in cfg.sensors:
         md += [
             f"### {sensor}",
@@ -200,68 +251,83 @@ def write_report(
         "",
         "![Fig. 10](fig10.png)",
         "",
+        "## Secondary comparisons (paired)",
+        "",
+        "Every other comparison the report makes, the same way as the primary endpoints. Table 1's kinds are "
+        "the guide against the local policy on obstacles, turns and straights alone.",
+        "",
+        COMPARE_HEAD,
+        "|---|---|---|---|---|---|---|---|",
+        *(_compare_row(c) for c in secondary),
+        "",
+        "## Informative weathers",
+        "",
+        f"A weather counts for a sensor's Table 2 endpoint when its two arms (local and transferred, pooled so "
+        f"that the choice favours neither) fail at least {INFORMATIVE_MARGIN_PP:g} points fewer challenges than "
+        "never steering.",
+        "",
+        "| sensor | " + " | ".join(cfg.weathers) + " |",
+        "|---|" + "---|" * len(cfg.weathers),
     ]
-    md += ["## Targets", "", "| target | measured | |", "|---|---|---|"]
-    for s, v in tg["guide_beats_local"].items():
+    for sensor, ws in info.items():
         md.append(
-            f"| {s}: guide error < local error (Table 1, all challenges) | {v['guide']:.1f}% vs {v['local']:.1f}% "
-            f"| {_yes(v['met'])} |"
+            f"| {sensor} | "
+            + " | ".join(
+                f"{v['arms_pooled_pct']:.1f} vs floor {v['floor_pct']:.1f}: {'yes' if v['informative'] else 'no'}"
+                for v in ws.values()
+            )
+            + " |"
         )
-    for s, v in tg["transferred_beats_general"].items():
-        md.append(
-            f"| {s}: transferred < general, mean over weathers | {v['transferred']:.1f}% vs {v['general']:.1f}% "
-            f"| {_yes(v['met'])} |"
-        )
-    red = tg["mean_relative_reduction"]
-    md.append(
-        f"| mean relative reduction over {len(red['cells'])} cells ≥ 30% (paper: about 20%) | "
-        f"{100 * red['mean']:.1f}% | {_yes(red['met'])} |"
-    )
-    for s, v in tg["transfer_epochs"].items():
-        te = "never" if v["transfer_epochs_mean"] is None else f"{v['transfer_epochs_mean']:.1f}"
-        md.append(
-            f"| {s}: transfer reaches general's final val error in ≤ 1/3 of its epochs | {te} vs "
-            f"{v['general_epochs_mean']:.1f} epochs (reached {v['reached']}) | {_yes(v['met'])} |"
-        )
-    rt = tg["runtime"]
-    limit = "n/a" if rt["limit_s"] is None else f"{rt['limit_s'] / 60:.0f} min"
-    md.append(f"| run time ≤ {limit} | {wall_s / 60:.1f} min | {_yes(rt['met'])} |")
-    md += [
-        "",
-        "## What we found",
-        "",
-        *_findings(cfg, t1, t2, tg, reach, fusion),
-        "",
-        f"Evaluated robot runs per sensor and seed: {cfg.eval_robots}; seeds per cell: "
-        f"{', '.join(f'{s} {n}' for s, n in n_eval.items())}. With this few seeds the intervals are wide: "
-        "read differences whose intervals overlap as not shown.",
-        "",
-        "The paper's per-cell numbers are not stored in this offline project, so they are not printed "
-        "beside ours; its Table 2's mean relative reduction (about 20%) is. `--paper FILE` adds them.",
-        "",
-    ]
+    md += ["", "## What we found", "", *_findings(primary, secondary, info, red, fusion), ""]
     md += ["## Fusion", "", FUSION_HEAD, "|---|---|---|---|---|"]
     for rule, f in fusion.items():
         md.append(
             f"| {rule} | {f['scenes']:.0f} | {f['label_std']:.3f} | {f['spread_mean']:.3f} / {f['spread_p95']:.3f} "
             f"| {f.get('audit_fused_mae', float('nan')):.4f} |"
         )
+    md += ["", "## Time per seed", "", "| seed | training (one process) | trained and evaluated, into its part |"]
+    md.append("|---|---|---|")
+    for s_, t in timing.items():
+        fin = "n/a" if t["finished_in_part_s"] is None else f"{t['finished_in_part_s'] / 60:.1f} min"
+        md.append(f"| {s_} | {t['train_s'] / 60:.1f} min | {fin} |")
+    md += ["", "## Design choices and their split", "", "| choice | split | note |", "|---|---|---|"]
+    md += [f"| {k} | {v['split']} | {v['note']} |" for k, v in CHOICES.items()]
+    if split == "test":
+        md += [
+            "",
+            "## Kept models",
+            "",
+            "Every trained policy is kept in `models/` (`models/index.json` lists path, sensor, family, seed, robot "
+            "and role); re-drive one with `fil-sim evaluate --policy models/seed-1/rgb-1/general.safetensors "
+            f"--family {family} --seeds {','.join(map(str, manifests[0]['eval_tracks']))} --starts {cfg.eval_starts} "
+            f"--track-length {cfg.eval_track_length:.0f}`.",
+        ]
     (out / "report.md").write_text("\n".join(md) + "\n")
+    challenges, compact_rows = compact(rows)
     result = _clean(
         {
             "size": size,
+            "split": split,
+            "family": family,
             "command": command,
-            "config": cfg.to_dict(),
+            "config": {**cfg.to_dict(), "seeds": seeds},
             "wall_s": wall_s,
+            "parts": parts,
+            "primary": primary,
+            "comparisons": secondary,
+            "informative_weathers": info,
             "table1": t1,
             "table2": t2,
             "fig10": cv,
             "epochs_to_reach": reach,
-            "targets": tg,
+            "relative_reduction": red,
             "fusion": fusion,
-            "paper": {"summary": PAPER_SUMMARY, "given": paper},
+            "paper": paper,
             "timings": {m["seed"]: m["timings"] for m in manifests},
-            "evaluations": rows,
+            "seed_timings": timing,
+            "choices": CHOICES,
+            "challenges": challenges,
+            "evaluations": compact_rows,
         }
     )
     (out / "results.json").write_text(json.dumps(result, indent=1, allow_nan=False))

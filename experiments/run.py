@@ -1,6 +1,11 @@
 """Running the experiment: seeds train in worker processes, then their evaluation jobs run in the same
-pool, so both cores stay busy; one line per finished step. Finished seeds and evaluations are reused when
-the same configuration runs again in the same folder."""
+pool, so both cores stay busy; one line per finished step.
+
+A run may be made in parts into one folder (``--seeds 1,2,3,4``, then ``--seeds 5,6,7,8``): the folder's
+configuration digest leaves the seeds out, finished seeds and evaluations are reused, every part's wall
+time is added to ``parts.json``, and the report covers every finished seed in the folder. The test split
+and the validation split share the trained policies and keep their evaluations apart.
+"""
 
 from __future__ import annotations
 
@@ -21,6 +26,10 @@ def say(msg: str) -> None:
     print(f"[experiment {time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr, flush=True)
 
 
+class ConfigMismatchError(ValueError):
+    """The work folder holds a run of another configuration."""
+
+
 def _prepare(cfg: ExperimentConfig, work: Path, fresh: bool) -> None:
     stamp = work / "config.json"
     if fresh and work.exists():
@@ -28,23 +37,68 @@ def _prepare(cfg: ExperimentConfig, work: Path, fresh: bool) -> None:
     if stamp.exists():
         old = json.loads(stamp.read_text())
         if old.get("digest") != cfg.digest():
-            raise SystemExit(f"error: {work} holds a run of another configuration; use --fresh or another --out")
+            raise ConfigMismatchError(f"{work} holds a run of another configuration; use --fresh or another --out")
     work.mkdir(parents=True, exist_ok=True)
-    stamp.write_text(json.dumps({"digest": cfg.digest(), "config": cfg.to_dict()}, indent=1))
+    d = cfg.to_dict()
+    d.pop("seeds")
+    stamp.write_text(json.dumps({"digest": cfg.digest(), "config": d}, indent=1))
 
 
-def run_experiment(cfg: ExperimentConfig, work: Path, fresh: bool = False) -> tuple[list[dict], list[dict], float]:
-    """Train every seed and evaluate everything; return (manifests, evaluation rows, wall seconds)."""
+def finished_seeds(work: Path) -> list[int]:
+    """Seeds whose training finished in ``work`` (a manifest is written last)."""
+    return sorted(int(p.parent.name.split("-", 1)[1]) for p in Path(work).glob("seed-*/manifest.json"))
+
+
+def collect_finished(cfg: ExperimentConfig, work: Path, split: str) -> tuple[list[dict], list[dict]]:
+    """Manifests and evaluation rows of every seed in ``work`` whose evaluations of ``split`` are all done."""
+    manifests, rows = [], []
+    for s in finished_seeds(work):
+        man = json.loads((seed_dir(work, s) / "manifest.json").read_text())
+        jobs = eval_jobs(cfg, man, seed_dir(work, s), split)
+        if not all(Path(j.out).exists() for j in jobs):
+            continue
+        manifests.append(man)
+        rows += [json.loads(Path(j.out).read_text()) for j in jobs]
+    return manifests, rows
+
+
+def _record_part(work: Path, part: dict) -> None:
+    """Add or update this part's entry in ``parts.json`` (updated as seeds finish, so a stopped part counts)."""
+    path = work / "parts.json"
+    parts = json.loads(path.read_text()) if path.exists() else []
+    parts = [p for p in parts if p.get("started") != part["started"]] + [part]
+    path.write_text(json.dumps(parts, indent=1))
+
+
+def run_experiment(
+    cfg: ExperimentConfig, work: Path, fresh: bool = False, split: str = "test"
+) -> tuple[list[dict], list[dict], float]:
+    """Train the config's seeds and evaluate them on ``split``; return (manifests, evaluation rows, wall
+    seconds) of every finished seed in ``work``, this part's and earlier parts'."""
     work = Path(work)
     _prepare(cfg, work, fresh)
     t0 = time.time()
     ctx = multiprocessing.get_context("spawn")  # no forked torch thread pools
-    manifests: dict[int, dict] = {}
-    rows: list[dict] = []
+    left: dict[int, int] = {}  # seed -> evaluations still running
+    seed_done: dict[int, float] = {}
+    part = {
+        "seeds": list(cfg.seeds),
+        "split": split,
+        "started": time.strftime("%Y-%m-%dT%H:%M:%S"),
+        "wall_s": 0.0,
+        "seed_done_s": {},
+    }
+    to_train = list(cfg.seeds)
     with ProcessPoolExecutor(max_workers=cfg.workers, mp_context=ctx) as pool:
         pending: dict[Future, tuple[str, object]] = {}
-        for s in cfg.seeds:
-            pending[pool.submit(run_seed, cfg, work, s)] = ("seed", s)
+
+        def train_next() -> None:
+            if to_train:
+                s = to_train.pop(0)
+                pending[pool.submit(run_seed, cfg, work, s)] = ("seed", s)
+
+        for _ in range(min(cfg.workers, len(to_train))):
+            train_next()
         total_evals, done_evals = 0, 0
         while pending:
             finished, _ = wait(pending, return_when=FIRST_COMPLETED)
@@ -57,19 +111,40 @@ def run_experiment(cfg: ExperimentConfig, work: Path, fresh: bool = False) -> tu
                         f.cancel()
                     raise
                 if kind == "seed":
-                    manifests[what] = result
-                    jobs = eval_jobs(cfg, result, seed_dir(work, what))
+                    jobs = eval_jobs(cfg, result, seed_dir(work, what), split)
                     total_evals += len(jobs)
+                    left[what] = len(jobs)
                     say(f"seed {what} trained ({len(result['policies'])} policies); {len(jobs)} evaluations queued")
+                    # evaluations go ahead of seeds still waiting to train: a stopped run keeps whole seeds
                     for job in jobs:
                         pending[pool.submit(run_eval, job)] = ("eval", job)
+                    train_next()
                 else:
                     job: EvalJob = what
-                    rows.append(result)
                     done_evals += 1
+                    left[job.seed] -= 1
                     c = result["challenges"]
                     say(
                         f"evaluation {done_evals}/{total_evals}: {job.key}: error {result['error_rate_pct']:.1f}% "
                         f"({c['failed']}/{c['total']} challenges); {time.time() - t0:.0f} s"
                     )
-    return [manifests[s] for s in cfg.seeds], rows, time.time() - t0
+                    if left[job.seed] == 0:
+                        seed_done[job.seed] = time.time() - t0
+                        say(
+                            f"seed {job.seed} finished (trained and evaluated) "
+                            f"{seed_done[job.seed]:.0f} s into this part"
+                        )
+                        part.update(wall_s=time.time() - t0, seed_done_s={str(k): v for k, v in seed_done.items()})
+                        _record_part(work, part)
+    wall = time.time() - t0
+    part["wall_s"] = wall
+    _record_part(work, part)
+    manifests, rows = collect_finished(cfg, work, split)
+    return manifests, rows, wall
+
+
+def parts_wall(work: Path) -> tuple[float, list[dict]]:
+    """Wall time added up over every part run in ``work``, and the parts."""
+    path = Path(work) / "parts.json"
+    parts = json.loads(path.read_text()) if path.exists() else []
+    return sum(p["wall_s"] for p in parts), parts

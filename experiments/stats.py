@@ -1,49 +1,18 @@
-"""Means with 95% confidence intervals over seeds (Student's t), and pooled challenge counts."""
+"""Means with 95% confidence intervals over seeds (Student's t, from scipy), and pooled challenge counts."""
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
 
-# two-sided 95% critical values of Student's t for 1..30 degrees of freedom (beyond: the normal's 1.96)
-_T975 = (
-    12.706,
-    4.303,
-    3.182,
-    2.776,
-    2.571,
-    2.447,
-    2.365,
-    2.306,
-    2.262,
-    2.228,
-    2.201,
-    2.179,
-    2.160,
-    2.145,
-    2.131,
-    2.120,
-    2.110,
-    2.101,
-    2.093,
-    2.086,
-    2.080,
-    2.074,
-    2.069,
-    2.064,
-    2.060,
-    2.056,
-    2.052,
-    2.048,
-    2.045,
-    2.042,
-)
+from scipy import stats
 
 
 def t_critical(df: int) -> float:
+    """Two-sided 95% critical value of Student's t with ``df`` degrees of freedom."""
     if df < 1:
         raise ValueError("a confidence interval needs at least two values")
-    return _T975[df - 1] if df <= len(_T975) else 1.96
+    return float(stats.t.ppf(0.975, df))
 
 
 def mean_ci(values: Sequence[float]) -> dict:

@@ -1,4 +1,4 @@
-"""From evaluation rows and training histories to the paper's tables, Fig. 10's curves and the targets.
+"""From evaluation rows and training histories to the paper's tables and Fig. 10's curves.
 
 A cell is first averaged over the evaluated robots of a seed, then over seeds (mean with a 95% interval,
 so the interval is between seeds); challenge counts are pooled over robots and seeds.
@@ -14,10 +14,12 @@ from pathlib import Path
 import numpy as np
 
 from experiments.config import ExperimentConfig
+from experiments.evaluation import REFERENCES
 from experiments.stats import mean_ci
 
 METHODS = {  # method -> name in the tables, in the order of the rows
-    "expert": "expert (reference)",
+    "expert": "expert (ceiling)",
+    "straight": "never steers (floor)",
     "local": "local only (general)",
     "guide-median": "FIL guide, median (paper)",
     "guide-mean": "FIL guide, mean",
@@ -28,7 +30,7 @@ METHODS = {  # method -> name in the tables, in the order of the rows
     "oracle": "oracle (pooled raw data)",
 }
 TABLE1_METHODS = tuple(METHODS)
-TABLE2_METHODS = ("expert", "local", "fil-median", "fil-median-block", "fil-mean", "fedavg", "oracle")
+TABLE2_METHODS = ("expert", "straight", "local", "fil-median", "fil-median-block", "fil-mean", "fedavg", "oracle")
 COLUMNS = {
     "hit_obstacle_pct": "obstacle",
     "missed_turns_pct": "turn",
@@ -42,7 +44,7 @@ def _finite(v: object) -> float:
 
 
 def _rows_for(rows: list[dict], method: str, sensor: str, weather: str) -> list[dict]:
-    s = None if method == "expert" else sensor  # one expert row serves every sensor
+    s = None if method in REFERENCES else sensor  # one reference row serves every sensor
     return [r for r in rows if r["method"] == method and r["weather"] == weather and (s is None or r["sensor"] == s)]
 
 
@@ -160,43 +162,4 @@ def epochs_to_reach(cfg: ExperimentConfig, manifests: list[dict], method: str = 
             "general_epochs_mean": float(np.mean([x["general_epochs"] for x in runs])) if runs else None,
             "transfer_epochs_mean": float(np.mean([x["transfer_epochs"] for x in ok])) if ok else None,
         }
-    return out
-
-
-def targets(cfg: ExperimentConfig, t1: dict, t2: dict, reach: dict, wall_s: float, size: str) -> dict:
-    out: dict = {"guide_beats_local": {}, "transferred_beats_general": {}}
-    for sensor in cfg.sensors:
-        g = t1[sensor]["guide-median"]["error_rate_pct"]["mean"]
-        loc = t1[sensor]["local"]["error_rate_pct"]["mean"]
-        out["guide_beats_local"][sensor] = {"guide": g, "local": loc, "met": g < loc}
-        tr = t2[sensor]["fil-median"]["mean"]["mean"]
-        gen = t2[sensor]["local"]["mean"]["mean"]
-        out["transferred_beats_general"][sensor] = {"transferred": tr, "general": gen, "met": tr < gen}
-    reductions = {}
-    for sensor in cfg.sensors:
-        for w in cfg.weathers:
-            gen = t2[sensor]["local"]["weathers"][w]["mean"]
-            tr = t2[sensor]["fil-median"]["weathers"][w]["mean"]
-            reductions[f"{sensor}/{w}"] = (gen - tr) / gen if gen else float("nan")
-    vals = [v for v in reductions.values() if not math.isnan(v)]
-    mean_red = float(np.mean(vals)) if vals else float("nan")
-    out["mean_relative_reduction"] = {
-        "cells": reductions,
-        "mean": mean_red,
-        "target": 0.30,
-        "paper_about": 0.20,
-        "met": mean_red >= 0.30,
-    }
-    out["transfer_epochs"] = {}
-    for sensor, r in reach.items():
-        n = len(r["runs"])
-        met = r["reached"] == n and n > 0 and r["transfer_epochs_mean"] <= r["general_epochs_mean"] / 3
-        out["transfer_epochs"][sensor] = {
-            "general_epochs_mean": r["general_epochs_mean"],
-            "transfer_epochs_mean": r["transfer_epochs_mean"],
-            "reached": f"{r['reached']}/{n}",
-            "met": bool(met),
-        }
-    limit = {"quick": 15 * 60, "full": 90 * 60}.get(size)
-    out["runtime"] = {"wall_s": wall_s, "limit_s": limit, "met": None if limit is None else wall_s <= limit}
     return out

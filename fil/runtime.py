@@ -13,9 +13,11 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+import torch
 
 from fil.errors import WireErrorCode, WireFormatError
 from fil.policy import PolicyNet
+from fil.sensors import preprocess
 from fil.wire import MAX_BYTES, DecodedPolicy, policy_decode, policy_encode
 
 
@@ -52,7 +54,11 @@ class SteeringPolicy:
         self.name = name or f"{model.sensor}-{model.preset.name}"
 
     def __call__(self, observation: np.ndarray) -> float:
-        return float(self.model.predict(np.asarray(observation)[None])[0])
+        # one frame per control step: a direct forward in inference mode (``predict``'s batching and
+        # train/eval toggling cost about 15% of a closed-loop evaluation)
+        x = preprocess(self.sensor, np.asarray(observation)[None], self.model.num_classes)
+        with torch.inference_mode():
+            return float(self.model(x)[0])
 
     @classmethod
     def from_file(cls, path: str | Path) -> SteeringPolicy:

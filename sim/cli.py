@@ -105,6 +105,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         args.severity,
         args.starts,
         _camera(args),
+        track_length=args.track_length,
         name=args.policy,
         progress=not args.json,
     )
@@ -160,7 +161,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--policy", default="expert", help=f"{', '.join(BUILTIN_POLICIES)} or a policy file")
     p.add_argument("--seeds", type=_seeds, default=[1, 2, 3])
     p.add_argument("--starts", type=int, default=3, help="start points (routes) per track")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--track-length", type=float, default=900.0, help="metres of scored track per seed")
+    p.add_argument("--json", action="store_true", help="print every number, each challenge's outcome included")
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("bench", help="frames/s of render, collection and env, in 1 and 2 processes")

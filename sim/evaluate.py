@@ -38,6 +38,24 @@ class Count:
         return 100.0 * self.failed / self.total if self.total else float("nan")
 
 
+@dataclass(frozen=True)
+class ChallengeOutcome:
+    """One challenge of one route, scored. ``s`` is where it starts, in metres from the route's start."""
+
+    track_seed: int
+    route: int
+    index: int  # order along the route
+    kind: str  # "obstacle" | "turn" | "straight"
+    detail: str  # the obstacle's kind, or the turn's direction ("" for straights)
+    s: float
+    passed: bool
+
+    @property
+    def key(self) -> tuple[int, int, int, str, str]:
+        """What identifies the challenge, whoever drove it (its outcome aside)."""
+        return (self.track_seed, self.route, self.index, self.kind, self.detail)
+
+
 @dataclass
 class EvaluationResult:
     policy: str
@@ -54,6 +72,7 @@ class EvaluationResult:
     frames: int = 0
     completion_sum: float = 0.0
     abs_error_sum: float = 0.0
+    outcomes: list[ChallengeOutcome] = field(default_factory=list)
 
     @property
     def hit_obstacle_pct(self) -> float:
@@ -101,6 +120,7 @@ class EvaluationResult:
             "routes": self.routes,
             "frames": self.frames,
             "offline_steering_mae": self.abs_error_sum / self.frames if self.frames else float("nan"),
+            "outcomes": [asdict(o) for o in self.outcomes],
         }
 
 
@@ -177,12 +197,14 @@ def _drive_route(
         for c in challenges:
             if status[id(c)] is None and c.s_end <= drive.s:
                 status[id(c)] = True
-    for c in challenges:
+    for index, c in enumerate(challenges):
         done = status[id(c)]
         if done is None:  # the route ran out of steps: whatever was left undone has failed
             done = False
         result.counts[c.kind].total += 1
         result.counts[c.kind].failed += 0 if done else 1
+        detail = track.obstacles[c.obstacle_index].kind if c.kind == "obstacle" else c.direction
+        result.outcomes.append(ChallengeOutcome(seed, route, index, c.kind, detail, round(c.s_start - s0, 1), done))
     reached = (first_failure if first_failure is not None else s1) - s0
     result.completion_sum += float(np.clip(reached / (s1 - s0), 0.0, 1.0))
     result.routes += 1

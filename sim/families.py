@@ -4,8 +4,9 @@ Families differ strongly in appearance (road, ground, marking and obstacle colou
 moderately in geometry (road width, turn radii, segment mix, obstacle shapes and density). Every family
 holds every kind of challenge (straights, left and right turns, obstacles), in different proportions.
 
-Roles: ``private`` families are where the robots live, ``heldout`` is never trained on (evaluation only),
-``cloud`` families exist only to widen the appearance variety of the cloud's scene database.
+Roles: ``private`` families are where the robots live, ``heldout`` is never trained on (the test family:
+driven only for the reported tables), ``validation`` is never trained on either and is driven only to make
+design choices, ``cloud`` families exist only to widen the appearance variety of the cloud's scene database.
 """
 
 from __future__ import annotations
@@ -198,6 +199,39 @@ _FAMILIES: tuple[Family, ...] = (
         ),
     ),
     Family(
+        "suburb",
+        "validation",
+        "dark tarmac between hedges and gravel verges, overcast morning; wheelie bins, cyclists and parked vans",
+        Look(
+            road=(62, 66, 74),
+            road_noise=0.16,
+            ground=(150, 138, 112),
+            ground_noise=0.2,
+            marking=(235, 235, 235),
+            centre_marking=(235, 235, 235),
+            curb=(160, 150, 140),
+            buildings=((200, 180, 160), (160, 70, 60), (110, 120, 110)),
+            trees=((40, 80, 40), (70, 100, 50)),
+            boxes=((30, 90, 40), (120, 120, 130)),
+            cars=((240, 240, 240), (60, 60, 150), (150, 30, 30)),
+            light_direction=(0.3, -0.8, 0.7),
+            light_ambient=0.55,
+            light_diffuse=0.35,
+        ),
+        Layout(
+            road_width=7.0,
+            straight_length=(25, 90),
+            turn_radius=(16, 40),
+            turn_angle=(40, 90),
+            segment_weights=(0.4, 0.3, 0.3),
+            obstacle_probability=0.7,
+            obstacle_kinds={"pedestrian": 0.3, "parked_car": 0.3, "box": 0.25, "cone": 0.15},
+            roadside_per_100m=1.2,
+            buildings_per_100m=2.0,
+            trees_per_100m=2.5,
+        ),
+    ),
+    Family(
         "industrial",
         "cloud",
         "pale concrete road between warehouses, flat noon light; pallets and vans",
@@ -269,7 +303,10 @@ FAMILIES: dict[str, Family] = {f.name: f for f in _FAMILIES}
 FAMILY_NAMES: tuple[str, ...] = tuple(FAMILIES)
 PRIVATE_FAMILIES: tuple[str, ...] = tuple(f.name for f in _FAMILIES if f.role == "private")
 HELDOUT_FAMILIES: tuple[str, ...] = tuple(f.name for f in _FAMILIES if f.role == "heldout")
-CLOUD_FAMILIES: tuple[str, ...] = tuple(f.name for f in _FAMILIES if f.role != "heldout")
+VALIDATION_FAMILIES: tuple[str, ...] = tuple(f.name for f in _FAMILIES if f.role == "validation")
+# families that no robot and no cloud scene may come from: evaluation only
+UNSEEN_FAMILIES: tuple[str, ...] = HELDOUT_FAMILIES + VALIDATION_FAMILIES
+CLOUD_FAMILIES: tuple[str, ...] = tuple(f.name for f in _FAMILIES if f.name not in UNSEEN_FAMILIES)
 OBSTACLE_KINDS: tuple[str, ...] = ("box", "parked_car", "pedestrian", "cone")
 
 

@@ -35,26 +35,44 @@ def _reject_constant(name: str):
     raise ValueError(f"results.json holds {name}, which is not JSON")
 
 
-@pytest.mark.slow
-def test_smoke_run_writes_a_complete_report_with_finite_numbers(tmp_path):
-    out = tmp_path / "paper"
-    res = subprocess.run(
-        [sys.executable, "-m", "experiments.cli", "paper", "--size", "smoke", "--out", str(out)],
+def _run(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "experiments.cli", "paper", "--size", "smoke", *args],
         cwd=ROOT, capture_output=True, text=True, timeout=900, check=False,
     )  # fmt: skip
-    assert res.returncode == 0, res.stderr[-4000:]
-    assert "evaluation 1/" in res.stderr and "trained everything" in res.stderr  # progress lines
+
+
+@pytest.mark.slow
+def test_smoke_run_in_two_parts_writes_a_complete_report_with_kept_models(tmp_path):
+    out = tmp_path / "paper"
     cfg = SIZES["smoke"]
+    first = _run("--out", str(out), "--seeds", str(cfg.seeds[0]))  # part 1
+    assert first.returncode == 0, first.stderr[-4000:]
+    assert "evaluation 1/" in first.stderr and "trained everything" in first.stderr  # progress lines
+    res = _run("--out", str(out))  # part 2: every seed of the size; the first one is reused, not retrained
+    assert res.returncode == 0, res.stderr[-4000:]
+    assert f"[seed {cfg.seeds[0]}" not in res.stderr and f"[seed {cfg.seeds[1]}" in res.stderr
+    parts = json.loads((out / "work" / "parts.json").read_text())
+    assert [p["seeds"] for p in parts] == [[cfg.seeds[0]], list(cfg.seeds)]
+
     data = json.loads((out / "results.json").read_text(), parse_constant=_reject_constant)
-    for png in ("table1.png", "table2.png", "fig10.png"):
+    for png in ("endpoints.png", "table1.png", "table2.png", "fig10.png"):
         assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     md = (out / "report.md").read_text()
-    for heading in ("## Table 1", "## Table 2", "## Fig. 10", "## Targets", "## What we found", "## Fusion"):
-        assert heading in md
+    headings = ["## Primary endpoints", "## Table 1", "## Table 2", "## Fig. 10", "## Secondary comparisons",
+                "## Informative weathers", "## What we found", "## Fusion", "## Time per seed",
+                "## Kept models"]  # fmt: skip
+    assert [md.index(h) for h in headings] == sorted(md.index(h) for h in headings)  # primary endpoints first
     for name in METHODS.values():
         assert name in md
+    assert "[paper 3.45]" in md  # the paper's Table 1 beside ours (rgb, local, obstacles)
 
     sensors = [s for s, _ in cfg.robots]
+    assert data["config"]["seeds"] == list(cfg.seeds)
+    assert [p["sensor"] for p in data["primary"]] == [s for s in sensors for _ in range(2)]
+    for p in data["primary"]:
+        if p["defined"]:
+            assert p["seeds"] == len(cfg.seeds) and p["t_ci"] is not None and len(p["bootstrap_ci"]) == 2
     assert set(data["table1"]) == set(sensors) == set(data["table2"])
     for s in sensors:
         assert set(data["table1"][s]) == set(METHODS)
@@ -67,17 +85,43 @@ def test_smoke_run_writes_a_complete_report_with_finite_numbers(tmp_path):
             assert set(row["weathers"]) == set(cfg.weathers) and set(cfg.weathers) <= set(WEATHERS)
         for m in ("local", "fil-median"):
             assert data["fig10"][s][m]["epoch"][0] == 0
-    # the expert is the reference row: it completes every challenge
+    # the references bound every table: the expert completes every challenge
     assert data["table1"]["rgb"]["expert"]["error_rate_pct"]["mean"] == 0.0
+    # every policy of a seed drove the same challenges: one table per seed, one outcome string per evaluation
     evals = data["evaluations"]
-    per_seed = len(evals) // len(cfg.seeds)
-    assert per_seed == len([e for e in evals if e["seed"] == cfg.seeds[0]])
-    # every number in the tables, curves and targets is finite (an interval may only be absent with n < 2)
-    for key in ("table1", "table2", "fig10", "targets", "fusion", "epochs_to_reach"):
+    for seed in cfg.seeds:
+        mine = [e for e in evals if e["seed"] == seed]
+        assert mine and {len(e["passed"]) for e in mine} == {len(data["challenges"][str(seed)])}
+        for e in mine:
+            assert e["passed"].count("0") == e["challenges"]["failed"]
+    for key in ("primary", "table1", "table2", "fig10", "fusion", "epochs_to_reach", "relative_reduction"):
         found = list(_numbers(data[key], key))
         assert found
         bad = [(p, v) for p, v in found if not math.isfinite(v)]
         assert not bad, bad[:5]
-    tg = data["targets"]
-    assert set(tg["guide_beats_local"]) == set(sensors)
-    assert len(tg["mean_relative_reduction"]["cells"]) == len(sensors) * len(cfg.weathers)
+
+    # kept models: the index matches the files, and a kept model re-driven gives the reported outcomes
+    index = json.loads((out / "models" / "index.json").read_text())["models"]
+    files = {p.relative_to(out / "models").as_posix() for p in (out / "models").rglob("*.safetensors")}
+    assert {m["path"] for m in index} == files
+    assert len(index) == sum(len(m["policies"]) for m in _manifests(out / "work", cfg.seeds))
+    general = next(m for m in index if m["role"] == "general" and m["seed"] == cfg.seeds[0] and m["sensor"] == "rgb")
+    assert general["family"] == "town"
+    row = next(e for e in evals if e["seed"] == general["seed"] and e["robot"] == general["robot"]
+               and e["method"] == "local" and e["weather"] == "normal")  # fmt: skip
+    tracks = ",".join(str(t) for t in dict.fromkeys(c[0] for c in data["challenges"][str(general["seed"])]))
+    drive = subprocess.run(
+        [sys.executable, "-m", "sim.cli", "evaluate", "--policy", str(out / "models" / general["path"]),
+         "--family", "neighborhood", "--seeds", tracks, "--starts", str(cfg.eval_starts),
+         "--track-length", str(cfg.eval_track_length), "--weather", "normal", "--json"],
+        cwd=ROOT, capture_output=True, text=True, timeout=300, check=True,
+    )  # fmt: skip
+    again = json.loads(drive.stdout)["outcomes"]
+    assert "".join("1" if o["passed"] else "0" for o in again) == row["passed"]
+
+    rep = _run("--out", str(out), "--report-only")  # a stopped run's finished seeds can be reported
+    assert rep.returncode == 0, rep.stderr[-2000:]
+
+
+def _manifests(work: Path, seeds) -> list[dict]:
+    return [json.loads((work / f"seed-{s}" / "manifest.json").read_text()) for s in seeds]

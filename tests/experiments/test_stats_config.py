@@ -24,16 +24,20 @@ def test_mean_ci_leaves_out_nan_and_handles_one_value():
     assert mean_ci([float("nan"), 5.0]) == {"mean": 5.0, "ci95": None, "n": 1}
     assert mean_ci([]) == {"mean": None, "ci95": None, "n": 0}
     assert fmt_ci(mean_ci([])) == "n/a"
-    assert t_critical(40) == 1.96
+    assert t_critical(2) == pytest.approx(4.303, abs=1e-3)
+    assert t_critical(40) == pytest.approx(2.021, abs=1e-3)  # scipy's t, no table cut-off at 30
     with pytest.raises(ValueError):
         t_critical(0)
 
 
-def test_sizes_are_valid_and_full_has_three_seeds_and_two_robots_per_sensor():
-    assert len(SIZES["full"].seeds) >= 3 and len(SIZES["quick"].seeds) >= 3
+def test_sizes_are_valid_and_full_has_eight_seeds_and_two_robots_per_sensor():
+    assert len(SIZES["full"].seeds) >= 8 and len(SIZES["quick"].seeds) >= 3
     assert SIZES["full"].robots_per_sensor == 2
     assert SIZES["quick"].digest() != SIZES["full"].digest()
     assert config_for("quick", seeds=(4, 5, 6)).seeds == (4, 5, 6)
+    # runs in parts share a folder: the digest leaves the seeds out, and nothing else
+    assert config_for("full", seeds=(1, 2)).digest() == config_for("full", seeds=(7,)).digest()
+    assert config_for("full", epochs=10).digest() != SIZES["full"].digest()
 
 
 @pytest.mark.parametrize(

@@ -1,11 +1,11 @@
-"""Aggregation of evaluation rows into the tables and targets, on hand-made rows (a unit test)."""
+"""Aggregation of evaluation rows into the tables, on hand-made rows (a unit test)."""
 
 from __future__ import annotations
 
 import pytest
 
 from experiments.config import config_for
-from experiments.tables import table1, table2, targets
+from experiments.tables import table1, table2
 
 
 def _row(seed, method, sensor, weather, failed, total=10, robot=None):
@@ -45,15 +45,8 @@ def test_cells_average_robots_within_a_seed_then_seeds_and_pool_counts(cfg):
     assert "guide-mean" not in t1["rgb"]  # nothing evaluated, no row
 
 
-def test_table2_and_targets_follow_the_numbers(cfg):
-    rows = _rows()
-    t1, t2 = table1(cfg, rows), table2(cfg, rows)
+def test_table2_averages_weathers_and_keeps_only_methods_evaluated_in_every_weather(cfg):
+    t2 = table2(cfg, _rows())
     assert t2["rgb"]["fil-median"]["mean"]["mean"] == pytest.approx(30.0)
-    assert set(t2["rgb"]) == {"local", "fil-median"}  # only methods evaluated in every weather
-    tg = targets(cfg, t1, t2, {}, wall_s=60.0, size="quick")
-    assert tg["guide_beats_local"]["rgb"]["met"]  # 40 < 60
-    assert tg["transferred_beats_general"]["rgb"]["met"]
-    assert tg["mean_relative_reduction"]["mean"] == pytest.approx(0.5)  # (60 - 30) / 60 in both weathers
-    assert tg["runtime"]["met"] is True and tg["runtime"]["limit_s"] == 900
-    worse = [r | {"error_rate_pct": 90.0} if r["method"] == "guide-median" else r for r in rows]
-    assert not targets(cfg, table1(cfg, worse), t2, {}, 60.0, "smoke")["guide_beats_local"]["rgb"]["met"]
+    assert t2["rgb"]["local"]["mean"]["per_seed"] == {1: 50.0, 2: 70.0}
+    assert set(t2["rgb"]) == {"local", "fil-median"}  # the guide is evaluated in normal weather only

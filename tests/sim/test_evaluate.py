@@ -1,11 +1,13 @@
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
 from sim.classes import CLASS_ID
 from sim.evaluate import evaluate_policy
-from sim.families import FAMILY_NAMES
+from sim.families import FAMILY_NAMES, OBSTACLE_KINDS
 from sim.policies import builtin_policy
 
 
@@ -66,3 +68,32 @@ def test_a_policy_that_returns_nan_is_refused_with_its_name():
 
     with pytest.raises(ValueError, match="'broken' returned a non-finite steering"):
         evaluate_policy(Broken(), "town", [1], starts=1, track_length=200.0)
+
+
+def test_every_challenge_kind_is_recorded_with_its_outcome_on_a_real_track():
+    res = evaluate_policy(builtin_policy("straight"), "neighborhood", [3], starts=2, track_length=400.0)
+    d = res.to_dict()
+    outs = d["outcomes"]
+    assert len(outs) == d["challenges"]["total"]
+    for kind in ("obstacle", "turn", "straight"):  # the counts are the outcomes, kind by kind
+        mine = [o for o in outs if o["kind"] == kind]
+        assert mine, kind
+        assert len(mine) == d["counts"][kind]["total"]
+        assert sum(not o["passed"] for o in mine) == d["counts"][kind]["failed"]
+    assert {o["detail"] for o in outs if o["kind"] == "obstacle"} <= set(OBSTACLE_KINDS)
+    assert {o["detail"] for o in outs if o["kind"] == "turn"} <= {"left", "right"}
+    assert {o["detail"] for o in outs if o["kind"] == "straight"} == {""}
+    assert {o["track_seed"] for o in outs} == {3} and {o["route"] for o in outs} == {0, 1}
+    for r in (0, 1):  # ordered along each route, distances from the route's start
+        route = [o for o in outs if o["route"] == r]
+        assert [o["index"] for o in route] == list(range(len(route)))
+        assert all(a["s"] <= b["s"] for a, b in itertools.pairwise(route))
+        assert route[0]["s"] >= -15.0
+    assert any(not o["passed"] for o in outs if o["kind"] == "turn")  # never steering misses turns
+
+
+def test_two_policies_on_the_same_tracks_drive_the_same_challenges():
+    a = evaluate_policy("expert", "suburb", [4], starts=2, track_length=300.0)
+    b = evaluate_policy(builtin_policy("always-left"), "suburb", [4], starts=2, track_length=300.0)
+    assert [o.key for o in a.outcomes] == [o.key for o in b.outcomes]
+    assert all(o.passed for o in a.outcomes) and not all(o.passed for o in b.outcomes)

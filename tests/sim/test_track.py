@@ -6,7 +6,15 @@ import numpy as np
 import pytest
 
 from sim.errors import UnknownNameError
-from sim.families import FAMILY_NAMES, HELDOUT_FAMILIES, PRIVATE_FAMILIES, family_get
+from sim.families import (
+    CLOUD_FAMILIES,
+    FAMILY_NAMES,
+    HELDOUT_FAMILIES,
+    PRIVATE_FAMILIES,
+    UNSEEN_FAMILIES,
+    VALIDATION_FAMILIES,
+    family_get,
+)
 from sim.generate import track_generate
 from sim.track import CAR_HALF_WIDTH
 
@@ -18,10 +26,13 @@ def test_same_seed_same_track_and_other_seed_other_track():
     assert a.xy.shape != c.xy.shape or not np.allclose(a.xy, c.xy)
 
 
-def test_roles_three_private_families_and_a_heldout_one():
+def test_roles_three_private_families_a_heldout_and_a_validation_one():
     assert len(PRIVATE_FAMILIES) == 3
     assert HELDOUT_FAMILIES == ("neighborhood",)
-    assert len(FAMILY_NAMES) >= 4
+    assert VALIDATION_FAMILIES == ("suburb",)
+    assert not set(UNSEEN_FAMILIES) & set(CLOUD_FAMILIES)  # the cloud's scenes never come from them
+    assert set(PRIVATE_FAMILIES) <= set(CLOUD_FAMILIES)
+    assert len(FAMILY_NAMES) >= 5
 
 
 @pytest.mark.parametrize("family", FAMILY_NAMES)

@@ -16,7 +16,7 @@ from django.core.management.base import BaseCommand, CommandError
 
 from cloud_server.federation.models import SceneCollection
 from sim.collect import CollectConfig, collect
-from sim.families import FAMILY_NAMES, HELDOUT_FAMILIES
+from sim.families import FAMILY_NAMES, HELDOUT_FAMILIES, VALIDATION_FAMILIES
 from sim.weather import WEATHERS
 
 
@@ -40,6 +40,8 @@ class Command(BaseCommand):
                 raise CommandError(f"unknown family {f!r}; valid: {', '.join(FAMILY_NAMES)}")
             if f in HELDOUT_FAMILIES:
                 raise CommandError(f"{f!r} is the held-out family: the cloud's scene database must never hold it")
+            if f in VALIDATION_FAMILIES:
+                raise CommandError(f"{f!r} is the validation family: the cloud's scene database must never hold it")
         for w in weathers:
             if w not in WEATHERS:
                 raise CommandError(f"unknown weather {w!r}; valid: {', '.join(WEATHERS)}")
