@@ -6,6 +6,7 @@ relative reduction over the cells where it is defined. Numbers only; ``report`` 
 from __future__ import annotations
 
 import math
+from collections import defaultdict
 
 import numpy as np
 
@@ -135,3 +136,26 @@ def seed_timings(manifests: list[dict], parts: list[dict]) -> dict:
         }
         for m in manifests
     }
+
+
+def _stage(key: str) -> str:
+    for prefix in ("guide_", "fedavg_", "oracle_"):
+        if key.startswith(prefix):
+            return prefix.rstrip("_")
+    return key.removesuffix("_s")
+
+
+def stage_profile(manifests: list[dict], rows: list[dict]) -> dict[str, float]:
+    """Mean process-seconds per seed by stage: training steps from the manifests, closed-loop evaluation
+    (by kind of policy) from the evaluation rows; evaluation rows from before timing was kept are left out."""
+    n = max(len(manifests), 1)
+    out: dict[str, float] = defaultdict(float)
+    for m in manifests:
+        for k, v in m["timings"].items():
+            if k != "train_total_s":
+                out[_stage(k)] += v / n
+    for r in rows:
+        if "wall_s" in r:
+            kind = "references" if r["method"] in ("expert", "straight") else r["method"]
+            out[f"evaluate {kind}"] += r["wall_s"] / n
+    return dict(sorted(out.items(), key=lambda kv: -kv[1]))

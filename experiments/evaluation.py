@@ -10,6 +10,7 @@ reference rows (the expert, and ``straight``, which never steers) bound each tab
 from __future__ import annotations
 
 import json
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -87,6 +88,7 @@ def run_eval(job: EvalJob) -> dict:
     if out.exists():
         return json.loads(out.read_text())
     torch.set_num_threads(1)
+    t0 = time.perf_counter()
     if job.method == "expert":
         policy = EXPERT
     elif job.method == "straight":
@@ -111,6 +113,7 @@ def run_eval(job: EvalJob) -> dict:
         "robot": job.robot,
         "weather": job.weather,
         "family": job.family,
+        "wall_s": time.perf_counter() - t0,
         **{
             k: res[k]
             for k in (

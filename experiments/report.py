@@ -14,6 +14,7 @@ from experiments.analysis import (
     relative_reduction,
     secondary_comparisons,
     seed_timings,
+    stage_profile,
 )
 from experiments.config import CHOICES, INFORMATIVE_MARGIN_PP, ExperimentConfig
 from experiments.outcomes import compact
@@ -156,6 +157,7 @@ def write_report(
     secondary = secondary_comparisons(cfg, rows, info)
     red = relative_reduction(cfg, rows)
     timing = seed_timings(manifests, parts)
+    profile = stage_profile(manifests, rows)
     fusion = _fusion_summary(manifests)
     plot_differences([c for c in primary if c.get("defined")], out / "endpoints.png", "Primary endpoints")
     plot_table1(t1, out / "table1.png")
@@ -290,6 +292,15 @@ def write_report(
     for s_, t in timing.items():
         fin = "n/a" if t["finished_in_part_s"] is None else f"{t['finished_in_part_s'] / 60:.1f} min"
         md.append(f"| {s_} | {t['train_s'] / 60:.1f} min | {fin} |")
+    total = sum(profile.values()) or 1.0
+    md += [
+        "",
+        "Where a seed's time goes (process-seconds per seed, mean over seeds; two processes share the machine):",
+        "",
+        "| stage | s per seed | share |",
+        "|---|---|---|",
+        *(f"| {k} | {v:.0f} | {100 * v / total:.0f}% |" for k, v in profile.items()),
+    ]
     md += ["", "## Design choices and their split", "", "| choice | split | note |", "|---|---|---|"]
     md += [f"| {k} | {v['split']} | {v['note']} |" for k, v in CHOICES.items()]
     if split == "test":
@@ -325,6 +336,7 @@ def write_report(
             "paper": paper,
             "timings": {m["seed"]: m["timings"] for m in manifests},
             "seed_timings": timing,
+            "stage_profile_s": profile,
             "choices": CHOICES,
             "challenges": challenges,
             "evaluations": compact_rows,
