@@ -25,6 +25,7 @@ import functools
 import hashlib
 import json
 import math
+import re
 import struct
 from dataclasses import dataclass, field
 
@@ -38,6 +39,7 @@ from fil.errors import WireFormatError
 from fil.policy import PolicyNet, TensorSpec, policy_spec, policy_spec_hash
 from fil.presets import PRESET_NAMES
 from fil.sensors import SENSOR_NAMES, sensor_channels
+from fil.strict_json import StrictJsonError, strict_loads
 
 FORMAT = "fil-policy"
 FORMAT_VERSION = "1"
@@ -45,6 +47,8 @@ MAX_BYTES = 64 * 1024 * 1024  # default size limit of one model (the paper prese
 MAX_HEADER_BYTES = 256 * 1024  # our headers are a few kB; safetensors itself allows 100 MB
 METADATA_KEYS = frozenset({"format", "format_version", "sensor", "preset", "num_classes", "spec_hash"})
 _ITEMSIZE = {"F64": 8, "F32": 4, "F16": 2, "BF16": 2, "I64": 8, "I32": 4, "I16": 2, "I8": 1, "U8": 1, "BOOL": 1}
+_CANONICAL_SMALL_INT = re.compile(r"0|[1-9][0-9]{0,3}", re.ASCII)
+_SHA256_HEX = re.compile(r"[0-9a-f]{64}", re.ASCII)
 _PICKLE_MAGIC = (b"PK\x03\x04", b"\x80\x02", b"\x80\x03", b"\x80\x04", b"\x80\x05")  # zip (torch.save), pickle
 
 
@@ -116,10 +120,10 @@ def _read_header(data: bytes, max_bytes: int) -> tuple[dict, int]:
     if 8 + n > len(data):
         raise _fail(Code.TRUNCATED, f"the header declares {n:,} bytes but only {len(data) - 8:,} follow")
     raw = data[8 : 8 + n]
-    try:
-        header = json.loads(raw.decode("utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise _fail(Code.BAD_HEADER, f"the header is not valid JSON: {e}") from None
+    try:  # duplicate names, NaN, out-of-range numbers, lone surrogates, deep nesting: all refused here
+        header = strict_loads(raw, max_depth=4)
+    except StrictJsonError as e:
+        raise _fail(Code.BAD_HEADER, f"the header is not strict JSON: {e}") from None
     if not isinstance(header, dict):
         raise _fail(Code.BAD_HEADER, "the header is not a JSON object")
     return header, 8 + n
@@ -146,8 +150,10 @@ def _check_metadata(meta: object) -> tuple[str, str, int, str]:
     if preset not in PRESET_NAMES:
         raise _fail(Code.UNKNOWN_PRESET, f"preset {preset!r} is not one of {', '.join(PRESET_NAMES)}")
     k = meta["num_classes"]
-    if not k.isdigit() or len(k) > 4:
-        raise _fail(Code.BAD_METADATA, f"num_classes must be a small non-negative integer; got {k!r}")
+    if not _CANONICAL_SMALL_INT.fullmatch(k):  # ASCII digits only: "٣" and "03" are not canonical
+        raise _fail(Code.BAD_METADATA, f"num_classes must be a small non-negative integer in ASCII; got {k[:16]!r}")
+    if not _SHA256_HEX.fullmatch(meta["spec_hash"]):
+        raise _fail(Code.BAD_METADATA, "spec_hash must be 64 lower-case hexadecimal ASCII characters")
     num_classes = int(k)
     if (sensor == "segmentation") != (num_classes > 0) or num_classes == 1:
         raise _fail(Code.BAD_METADATA, f"num_classes {num_classes} does not suit sensor {sensor!r}")

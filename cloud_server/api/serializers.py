@@ -45,7 +45,13 @@ class UploadCreateSerializer(serializers.Serializer):
     file = serializers.FileField(help_text="the model in the fil wire format (safetensors); never data")
     sensor = serializers.ChoiceField(choices=SENSOR_CHOICES)
     preset = serializers.ChoiceField(choices=PRESET_NAMES)
-    metrics = serializers.JSONField(required=False, help_text="local training metrics: a flat object of numbers")
+    # JSON text, parsed by the view with fil's strict parse (DRF's own parse has no depth bound)
+    metrics = serializers.CharField(
+        required=False,
+        max_length=16 * 1024,
+        trim_whitespace=False,
+        help_text="local training metrics as JSON text: a flat object of at most 50 names and numbers",
+    )
 
 
 class UploadSerializer(serializers.ModelSerializer):

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import json
+import re
 
 from django.http import FileResponse, HttpResponse
 from django.shortcuts import get_object_or_404
@@ -37,6 +37,10 @@ from cloud_server.guides.models import Guide
 from cloud_server.guides.selectors import guide_for_round, guide_latest_for_sensor
 from cloud_server.robots.models import SENSOR_CHOICES, Robot
 from cloud_server.robots.services import robot_create, token_issue, token_revoke
+from fil.strict_json import StrictJsonError, strict_loads
+
+METRICS_MAX_BYTES = 16 * 1024  # 50 short names and numbers fit in a few kB
+IDEMPOTENCY_KEY = re.compile(r"[\x21-\x7e]{1,200}")  # the Upload field holds 200 characters
 
 SENSORS = [c for c, _ in SENSOR_CHOICES]
 
@@ -72,18 +76,23 @@ class UploadListCreate(generics.ListAPIView):
         form = UploadCreateSerializer(data=request.data)
         form.is_valid(raise_exception=True)
         metrics = form.validated_data.get("metrics")
-        if isinstance(metrics, str):
-            try:
-                metrics = json.loads(metrics)
-            except json.JSONDecodeError:
-                raise ValidationError({"metrics": "not valid JSON"}) from None
+        if metrics is not None:
+            try:  # bounded and strict: no duplicate names, NaN, huge numbers, lone surrogates or deep nesting
+                metrics = strict_loads(metrics, max_bytes=METRICS_MAX_BYTES, max_depth=2)
+            except StrictJsonError as e:
+                raise ValidationError({"metrics": f"not valid JSON: {e}"}) from None
+        key = request.headers.get("Idempotency-Key")
+        if key is not None and not IDEMPOTENCY_KEY.fullmatch(key):
+            raise ValidationError(
+                {"Idempotency-Key": "must be 1 to 200 printable ASCII characters (a UUID is a good choice)"}
+            )
         upload, replayed = upload_create(
             robot=robot,
             data=form.validated_data["file"].read(),
             sensor=form.validated_data["sensor"],
             preset=form.validated_data["preset"],
             metrics=metrics,
-            idempotency_key=request.headers.get("Idempotency-Key"),
+            idempotency_key=key,
         )
         body = UploadSerializer(upload).data
         headers = {"Idempotent-Replayed": "true"} if replayed else {}

@@ -17,6 +17,7 @@ from fil.wire import policy_decode
 from sim.classes import NUM_CLASSES
 
 MAX_METRICS = 50
+MAX_METRIC = 2.0**53  # every metric must survive a round trip through a float (JSON in any database)
 
 
 def metrics_check(metrics: object) -> dict[str, float]:
@@ -29,8 +30,8 @@ def metrics_check(metrics: object) -> dict[str, float]:
     for k, v in metrics.items():
         if not isinstance(k, str) or not 0 < len(k) <= 64:
             raise InvalidMetrics("metric names must be strings of 1 to 64 characters")
-        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-            raise InvalidMetrics(f"metric {k!r} must be a finite number", field=k)
+        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or abs(v) > MAX_METRIC:
+            raise InvalidMetrics(f"metric {k[:64]!r} must be a finite number of at most {MAX_METRIC:.0e}", field=k[:64])
         out[k] = v
     return out
 

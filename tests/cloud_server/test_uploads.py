@@ -182,6 +182,40 @@ def test_missing_fields_and_bad_metrics_are_400(robots):
     assert not Upload.objects.exists()
 
 
+@pytest.mark.parametrize(
+    ("metrics", "reason"),
+    [
+        ('{"val_mae": 0.1, "val_mae": 0.2}', "duplicate key"),
+        ("[" * 5000 + "]" * 5000, "nested"),  # deeper than Python's recursion limit: was a 500
+        ('{"val_mae": NaN}', "NaN"),
+        ('{"val_mae": 1e999}', "out of range"),
+        ('{"epochs": ' + "9" * 400 + "}", "out of range"),
+        ('{"\\udc00": 1}', "lone surrogate"),
+        ('{"x": "' + "a" * 200_000 + '"}', "no more than 16384 characters"),  # refused without being echoed
+    ],
+)
+def test_metrics_that_only_a_lenient_parser_reads_are_400_and_nothing_is_stored(robots, settings, metrics, reason):
+    resp = _post(client_for(robots["rgb"][1]), model_bytes("rgb"), metrics=metrics)
+    body = _error(resp, 400, "invalid")
+    assert reason in json.dumps(body["fields"]["metrics"])
+    assert len(resp.content) < 2000
+    assert not Upload.objects.exists() and not _stored(settings)
+
+
+def test_metrics_beyond_a_floats_exact_range_are_refused(robots):
+    resp = _post(client_for(robots["rgb"][1]), model_bytes("rgb"), metrics=json.dumps({"epochs": 2**60}))
+    _error(resp, 400, "invalid_metrics")
+    assert not Upload.objects.exists()
+
+
+@pytest.mark.parametrize("key", ["k" * 201, "with space", "caf\u00e9"])
+def test_an_idempotency_key_is_checked_before_the_database_sees_it(robots, key):
+    resp = _post(client_for(robots["rgb"][1]), model_bytes("rgb"), key=key)
+    body = _error(resp, 400, "invalid")
+    assert "Idempotency-Key" in body["fields"] and key not in resp.content.decode()
+    assert not Upload.objects.exists()
+
+
 def test_robots_see_their_own_uploads_staff_see_all(robots, staff_client):
     for sensor in ("rgb", "depth"):
         assert _post(client_for(robots[sensor][1]), model_bytes(sensor), sensor=sensor).status_code == 201

@@ -266,3 +266,51 @@ def test_a_header_length_that_looks_like_pickle_magic_is_not_mistaken_for_pickle
     data = struct.pack("<Q", padded) + good[8 : 8 + n] + b" " * (padded - n) + good[8 + n :]
     assert data.startswith(b"\x80\x05")
     assert policy_decode(data).sensor == "depth"
+
+
+def _raw_header(text: str, body: bytes) -> bytes:
+    raw = text.encode("utf-8")
+    return struct.pack("<Q", len(raw)) + raw + body
+
+
+def test_a_header_that_names_a_tensor_twice_is_refused_before_anything_is_loaded(good):
+    header, body = _header(good)
+    name = next(k for k in header if k != "__metadata__")
+    entry = json.dumps(header[name])
+    text = json.dumps(header)
+    # the same name again, pointing at the same bytes: json.loads would keep one, another parser the other
+    twice = text[:-1] + f', "{name}": {entry}' + "}"
+    err = _refused(_raw_header(twice, body))
+    assert err.code is Code.BAD_HEADER and "duplicate key" in err.detail
+    meta_twice = text[:-1] + ', "__metadata__": {"format": "fil-policy"}}'
+    assert "duplicate key" in _refused(_raw_header(meta_twice, body)).detail
+
+
+@pytest.mark.parametrize(
+    ("text", "reason"),
+    [
+        ('{"a": ' * 5000 + "1" + "}" * 5000, "nested"),  # used to reach the interpreter's recursion limit
+        ('{"__metadata__": {"x": "\\ud800"}}', "surrogate"),
+        ('{"t": {"dtype": "F32", "shape": [NaN], "data_offsets": [0, 4]}}', "NaN"),
+        ('{"t": {"dtype": "F32", "shape": [1e999], "data_offsets": [0, 4]}}', "out of range"),
+        ('{"t": {"dtype": "F32", "shape": [' + "9" * 30 + '], "data_offsets": [0, 4]}}', "out of range"),
+    ],
+)
+def test_headers_only_a_lenient_parser_reads_are_refused_with_a_reason(text, reason):
+    err = _refused(_raw_header(text, b"\0" * 4))
+    assert err.code is Code.BAD_HEADER and reason in err.detail
+    assert len(err.detail) < 200  # the reason, not the input echoed back
+
+
+@pytest.mark.parametrize("k", ["\u0663", "03", "+3", " 3", "3 ", "\uff13", "12345"])
+def test_num_classes_must_be_canonical_ascii(depth_model, k):
+    meta = _meta(num_classes="0")
+    meta["num_classes"] = k
+    err = _refused(st_save(_tensors(depth_model), metadata=meta))
+    assert err.code is Code.BAD_METADATA and "num_classes" in err.detail
+
+
+def test_spec_hash_must_be_ascii_hex(depth_model):
+    meta = _meta()
+    meta["spec_hash"] = meta["spec_hash"].upper()
+    assert "spec_hash" in _refused(st_save(_tensors(depth_model), metadata=meta)).detail
