@@ -12,6 +12,7 @@ from __future__ import annotations
 import logging
 
 from django.core.exceptions import PermissionDenied as DjangoPermissionDenied
+from django.core.exceptions import RequestDataTooBig, TooManyFieldsSent, TooManyFilesSent
 from django.http import Http404
 from rest_framework import exceptions, status
 from rest_framework.response import Response
@@ -35,6 +36,20 @@ def _flatten(detail) -> str:
     return str(detail)
 
 
+def _request_limit(exc: BaseException) -> tuple[int, str, str] | None:
+    """Django's own request limits (raised while DRF parses the body, possibly wrapped) as 413 / 400."""
+    seen = 0
+    while exc is not None and seen < 5:
+        if isinstance(exc, RequestDataTooBig):
+            return 413, "too_large", "the request's form fields are larger than the server accepts (1 MiB)"
+        if isinstance(exc, TooManyFieldsSent):
+            return 400, "too_many_fields", "the request has more form fields than the server accepts"
+        if isinstance(exc, TooManyFilesSent):
+            return 400, "too_many_files", "the request has more files than the server accepts"
+        exc, seen = exc.__cause__ or exc.__context__, seen + 1
+    return None
+
+
 def exception_handler(exc, context):
     if isinstance(exc, WireFormatError):
         body = error_body(400, exc.code.value, exc.detail, tensor=exc.tensor)
@@ -43,6 +58,9 @@ def exception_handler(exc, context):
         return Response(error_body(exc.status, exc.code, exc.message, **exc.extra), status=exc.status)
     if isinstance(exc, UnknownNameError):
         return Response(error_body(400, "unknown_name", str(exc), valid=list(exc.valid)), status=400)
+    limit = _request_limit(exc)
+    if limit is not None:
+        return Response(error_body(*limit), status=limit[0])
     if isinstance(exc, Http404):
         exc = exceptions.NotFound()
     elif isinstance(exc, DjangoPermissionDenied):

@@ -9,6 +9,16 @@ from cloud_server.robots.models import SENSOR_CHOICES, Robot
 from fil.fusion import FUSION_RULE_NAMES
 from fil.presets import PRESET_NAMES
 
+MAX_ID = 2**63 - 1  # the largest 64-bit key; a bigger number is an input error, not a database fault
+
+
+def _choice(choices, **kw) -> serializers.ChoiceField:
+    """A choice field whose error lists the valid values and never echoes the input (which may be huge)."""
+    names = [c[0] if isinstance(c, tuple | list) else c for c in choices]
+    return serializers.ChoiceField(
+        choices=choices, error_messages={"invalid_choice": f"not one of: {', '.join(map(str, names))}"}, **kw
+    )
+
 
 class ErrorSerializer(serializers.Serializer):
     """The body of every error response."""
@@ -43,8 +53,8 @@ class TokenSerializer(serializers.Serializer):
 
 class UploadCreateSerializer(serializers.Serializer):
     file = serializers.FileField(help_text="the model in the fil wire format (safetensors); never data")
-    sensor = serializers.ChoiceField(choices=SENSOR_CHOICES)
-    preset = serializers.ChoiceField(choices=PRESET_NAMES)
+    sensor = _choice(SENSOR_CHOICES)
+    preset = _choice(PRESET_NAMES)
     # JSON text, parsed by the view with fil's strict parse (DRF's own parse has no depth bound)
     metrics = serializers.CharField(
         required=False,
@@ -109,15 +119,18 @@ class RoundDetailSerializer(RoundSerializer):
 
 
 class RoundCreateSerializer(serializers.Serializer):
-    rule = serializers.ChoiceField(choices=FUSION_RULE_NAMES, required=False)
+    rule = _choice(FUSION_RULE_NAMES, required=False)
     l2 = serializers.FloatField(min_value=0.0, max_value=1.0, required=False)
     epochs = serializers.IntegerField(min_value=1, max_value=500, required=False)
-    preset = serializers.ChoiceField(choices=PRESET_NAMES, required=False)
-    sensors = serializers.ListField(
-        child=serializers.ChoiceField(choices=SENSOR_CHOICES), required=False, allow_empty=False
+    preset = _choice(PRESET_NAMES, required=False)
+    sensors = serializers.ListField(child=_choice(SENSOR_CHOICES), required=False, allow_empty=False)
+    uploads = serializers.ListField(
+        child=serializers.IntegerField(min_value=1, max_value=MAX_ID),
+        required=False,
+        allow_empty=False,
+        max_length=1000,
     )
-    uploads = serializers.ListField(child=serializers.IntegerField(min_value=1), required=False, allow_empty=False)
-    mode = serializers.ChoiceField(choices=RoundMode.choices, default=RoundMode.OFFLINE)
+    mode = _choice(RoundMode.choices, default=RoundMode.OFFLINE)
 
 
 class HealthSerializer(serializers.Serializer):

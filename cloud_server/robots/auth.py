@@ -28,9 +28,10 @@ class RobotTokenAuthentication(authentication.BaseAuthentication):
 
     def authenticate(self, request):
         header = authentication.get_authorization_header(request).decode("latin-1")
-        if not header.startswith(self.keyword + " "):
+        scheme, _, token = header.partition(" ")
+        if scheme.lower() != self.keyword.lower():  # RFC 7235: the scheme is case-insensitive
             return None
-        token = header[len(self.keyword) + 1 :].strip()
+        token = token.strip()
         robot = token_authenticate(token)
         if robot is None:
             raise exceptions.AuthenticationFailed("invalid or revoked robot token")

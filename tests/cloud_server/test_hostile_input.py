@@ -1,0 +1,86 @@
+"""Hostile input across the API: every bad number, name, header or body is a 4xx with the API's error
+shape and a message that names the problem without echoing the input; nothing is stored."""
+
+from __future__ import annotations
+
+import pytest
+from django.core.files.uploadedfile import SimpleUploadedFile
+from rest_framework.test import APIClient
+
+from cloud_server.federation.models import FusionRound, Upload
+
+from .conftest import client_for, model_bytes
+
+HUGE = "9" * 40
+
+
+def _error(resp, status: int, code: str) -> dict:
+    assert resp.status_code == status, resp.content[:500]
+    body = resp.json()["error"]
+    assert body["status"] == status and body["code"] == code, body
+    assert "Traceback" not in resp.content.decode()
+    return body
+
+
+@pytest.mark.parametrize("scheme", ["bearer", "BEARER", "Bearer", "bEaReR"])
+def test_the_bearer_scheme_is_case_insensitive(robots, scheme):
+    c = APIClient()
+    c.credentials(HTTP_AUTHORIZATION=f"{scheme} {robots['rgb'][1]}")
+    assert c.get("/api/v1/robots/me/").status_code == 200
+
+
+@pytest.mark.parametrize(
+    "url",
+    [f"/api/v1/uploads/{HUGE}/", f"/api/v1/rounds/{HUGE}/", f"/api/v1/rounds/{HUGE}/guides/rgb/", "/api/v1/rounds/-1/"],
+)
+def test_ids_beyond_64_bits_are_404_not_500(robots, url):
+    _error(client_for(robots["rgb"][1]).get(url), 404, "not_found")
+
+
+@pytest.mark.parametrize(
+    ("query", "name"),
+    [(f"offset={HUGE}", "offset"), ("offset=-1", "offset"), (f"limit={HUGE}", "limit"), ("limit=\u0663", "limit")],
+)
+def test_limit_and_offset_out_of_range_are_400(robots, query, name):
+    body = _error(client_for(robots["rgb"][1]).get(f"/api/v1/uploads/?{query}"), 400, "invalid")
+    assert name in body["fields"]
+
+
+def test_a_huge_limit_is_capped_and_a_plain_one_works(robots):
+    c = client_for(robots["rgb"][1])
+    assert c.get("/api/v1/uploads/?limit=5&offset=0").status_code == 200
+    assert c.get("/api/v1/uploads/?limit=100000").status_code == 200
+
+
+def test_a_rounds_upload_list_out_of_range_is_400_and_no_round_is_left(db, staff_client):
+    for uploads in ([int(HUGE)], [0], list(range(1, 1500))):
+        resp = staff_client.post("/api/v1/rounds/", {"uploads": uploads}, format="json")
+        body = _error(resp, 400, "invalid")
+        assert "uploads" in body["fields"]
+    assert not FusionRound.objects.exists()
+
+
+def test_a_bad_choice_is_named_without_echoing_the_input(robots):
+    value = "x" * 200_000
+    form = {"file": SimpleUploadedFile("m.safetensors", model_bytes("rgb")), "sensor": value, "preset": "fast"}
+    resp = client_for(robots["rgb"][1]).post("/api/v1/uploads/", form, format="multipart")
+    body = _error(resp, 400, "invalid")
+    assert "not one of: rgb, depth, segmentation" in body["message"]
+    assert len(resp.content) < 2000 and not Upload.objects.exists()
+
+
+def test_djangos_request_limits_are_413_and_400_not_500(robots, settings):
+    c = client_for(robots["rgb"][1])
+    settings.DATA_UPLOAD_MAX_MEMORY_SIZE = 1000
+    form = {"file": SimpleUploadedFile("m.safetensors", model_bytes("rgb")), "sensor": "rgb", "preset": "fast",
+            "metrics": "{" + " " * 5000 + "}"}  # fmt: skip
+    _error(c.post("/api/v1/uploads/", form, format="multipart"), 413, "too_large")
+    settings.DATA_UPLOAD_MAX_MEMORY_SIZE = 1024 * 1024
+    settings.DATA_UPLOAD_MAX_NUMBER_FIELDS = 10
+    many = {f"f{i}": "1" for i in range(50)}
+    _error(c.post("/api/v1/uploads/", many, format="multipart"), 400, "too_many_fields")
+    settings.DATA_UPLOAD_MAX_NUMBER_FIELDS = 1000
+    settings.DATA_UPLOAD_MAX_NUMBER_FILES = 2
+    files = {f"f{i}": SimpleUploadedFile(f"{i}.bin", b"x") for i in range(5)}
+    _error(c.post("/api/v1/uploads/", files, format="multipart"), 400, "too_many_files")
+    assert not Upload.objects.exists()
