@@ -95,6 +95,7 @@ class GuideDetailSerializer(GuideSerializer):
 
 class RoundSerializer(serializers.ModelSerializer):
     participants = serializers.SerializerMethodField()
+    participant_count = serializers.SerializerMethodField()
     guides = GuideSerializer(many=True, read_only=True)
     duration_s = serializers.FloatField(read_only=True, allow_null=True)
 
@@ -103,14 +104,55 @@ class RoundSerializer(serializers.ModelSerializer):
         fields = [
             "id", "mode", "rule", "l2", "epochs", "preset", "sensors", "state", "progress", "attempts", "error",
             "requested_by", "created_at", "started_at", "labelled_at", "finished_at", "duration_s",
-            "participants", "guides",
+            "participants", "participant_count", "guides",
         ]  # fmt: skip
 
+    def _restricted(self) -> bool:
+        """A robot is asking (staff, and code that passes no request, see everything)."""
+        request = self.context.get("request")
+        return request is not None and not _staff(request)
+
+    def _robot(self):
+        return self.context["request"].auth if self._restricted() else None
+
     def get_participants(self, obj: FusionRound) -> list[dict]:
-        return [
-            {"upload": u.id, "robot": u.robot.name, "sensor": u.sensor, "sha256": u.sha256}
-            for u in obj.uploads.select_related("robot").order_by("id")
-        ]
+        """Staff see every participant; a robot sees its own uploads in the round, nobody else's."""
+        uploads = obj.uploads.select_related("robot").order_by("id")
+        robot = self._robot()
+        if robot is not None:
+            uploads = uploads.filter(robot=robot)
+        return [{"upload": u.id, "robot": u.robot.name, "sensor": u.sensor, "sha256": u.sha256} for u in uploads]
+
+    def get_participant_count(self, obj: FusionRound) -> int:
+        return obj.uploads.count()
+
+    def to_representation(self, obj: FusionRound) -> dict:
+        data = super().to_representation(obj)
+        if self._restricted():
+            data["requested_by"] = None
+            if data.get("error"):
+                data["error"] = "the round failed; an operator can see why"
+            if "stats" in data:
+                data["stats"] = _robot_stats(data["stats"] or {})
+        return data
+
+
+def _staff(request) -> bool:
+    return bool(getattr(request.user, "is_staff", False))
+
+
+ROBOT_STATS = ("scenes", "participants", "label", "spread", "timings")  # aggregates only: no paths, no models
+
+
+def _robot_stats(stats: dict) -> dict:
+    """What a robot may see of a round's statistics: aggregates of the fused labels, nothing that names
+    a file on the server or another robot's model."""
+    out = {k: stats[k] for k in ROBOT_STATS if k in stats}
+    if "by_sensor" in stats:
+        out["by_sensor"] = {s: {"models": v.get("models")} for s, v in stats["by_sensor"].items()}
+    if "audit" in stats:
+        out["audit"] = {k: stats["audit"][k] for k in ("scenes", "fused_mae") if k in stats["audit"]}
+    return out
 
 
 class RoundDetailSerializer(RoundSerializer):

@@ -9,7 +9,7 @@ from django.shortcuts import get_object_or_404
 from drf_spectacular.types import OpenApiTypes
 from drf_spectacular.utils import OpenApiParameter, OpenApiResponse, extend_schema
 from rest_framework import generics, status
-from rest_framework.exceptions import NotFound, ValidationError
+from rest_framework.exceptions import APIException, NotFound, ValidationError
 from rest_framework.parsers import JSONParser, MultiPartParser
 from rest_framework.permissions import AllowAny
 from rest_framework.response import Response
@@ -130,7 +130,7 @@ class RoundListCreate(generics.ListAPIView):
             mode=d["mode"], rule=d.get("rule"), l2=d.get("l2"), epochs=d.get("epochs"), preset=d.get("preset"),
             sensors=d.get("sensors"), upload_ids=d.get("uploads"), requested_by=request.user.get_username(),
         )  # fmt: skip
-        return Response(RoundDetailSerializer(r).data, status=status.HTTP_201_CREATED)
+        return Response(RoundDetailSerializer(r, context={"request": request}).data, status=status.HTTP_201_CREATED)
 
 
 class RoundDetail(generics.RetrieveAPIView):
@@ -145,7 +145,8 @@ class RoundRerun(APIView):
     @extend_schema(request=None, responses={202: RoundDetailSerializer, **_errors(401, 403, 404, 409)})
     def post(self, request, pk: int):
         get_object_or_404(FusionRound, pk=pk)
-        return Response(RoundDetailSerializer(round_rerun(pk)).data, status=status.HTTP_202_ACCEPTED)
+        body = RoundDetailSerializer(round_rerun(pk), context={"request": request}).data
+        return Response(body, status=status.HTTP_202_ACCEPTED)
 
 
 def _sensor_or_404(sensor: str) -> None:
@@ -239,8 +240,20 @@ class RobotToken(APIView):
 
 
 class Health(APIView):
+    """Without staff credentials: ok or not per component and nothing else (no vendor, transport or host
+    name); staff (session or Basic) see the details. Bad credentials are not an error here."""
+
     permission_classes = [AllowAny]
-    authentication_classes: list = []
+
+    def perform_authentication(self, request) -> None:  # authenticate lazily, and never refuse
+        pass
+
+    @staticmethod
+    def _is_staff(request) -> bool:
+        try:
+            return bool(getattr(request.user, "is_staff", False))
+        except APIException:
+            return False
 
     @extend_schema(
         parameters=[OpenApiParameter("scope", str, enum=["all", "web"], description="web: only this process and "
@@ -249,4 +262,7 @@ class Health(APIView):
     )  # fmt: skip
     def get(self, request):
         body = health_check(web_only=request.query_params.get("scope") == "web")
-        return Response(body, status=200 if body["ok"] else 503)
+        code = 200 if body["ok"] else 503
+        if not self._is_staff(request):
+            body = {k: ({"ok": v["ok"]} if isinstance(v, dict) else v) for k, v in body.items()}
+        return Response(body, status=code)

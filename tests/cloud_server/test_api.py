@@ -35,10 +35,23 @@ def test_rounds_list_and_detail(published, robots):
     listed = c.get("/api/v1/rounds/").json()["results"]
     assert [r["id"] for r in listed] == [published.id] and listed[0]["state"] == "published"
     d = c.get(f"/api/v1/rounds/{published.id}/").json()
-    assert {p["robot"] for p in d["participants"]} == {"rgb-robot", "depth-robot"}
+    assert [p["robot"] for p in d["participants"]] == ["rgb-robot"] and d["participant_count"] == 2  # own only
     assert {g["sensor"] for g in d["guides"]} == {"rgb", "depth"}
     assert d["stats"]["scenes"] == 160 and d["progress"]["stage"] == "published"
     _error(c.get("/api/v1/rounds/999/"), 404, "not_found")
+
+
+def test_a_robot_sees_only_its_own_part_of_a_round_and_staff_see_everything(published, robots, staff_client):
+    d = client_for(robots["segmentation"][1]).get(f"/api/v1/rounds/{published.id}/").json()
+    text = str(d)
+    assert d["participants"] == [] and d["participant_count"] == 2  # did not take part; the others unnamed
+    assert "depth-robot" not in text and "rgb-robot" not in text and "scene_folders" not in text
+    assert "/" not in str(d["stats"])  # no server path
+    assert "models" not in d["stats"] and "model_mae" not in text and d["requested_by"] is None
+    assert {"label", "spread", "scenes"} <= set(d["stats"])
+    staff = staff_client.get(f"/api/v1/rounds/{published.id}/").json()
+    assert {p["robot"] for p in staff["participants"]} == {"rgb-robot", "depth-robot"}
+    assert staff["stats"]["scene_folders"] and staff["stats"]["models"]
 
 
 def test_staff_start_offline_rounds_robots_cannot(robots, scenes, staff_client, django_capture_on_commit_callbacks):
@@ -107,11 +120,16 @@ def test_tokens_are_stored_only_as_hashes(robots):
     assert token not in (row.key_hash, row.prefix) and len(row.key_hash) == 64
 
 
-def test_health_reports_each_part(db):
+def test_health_reports_each_part_and_details_only_to_staff(db, staff_client, robots):
     resp = client_for(None).get("/api/v1/health/")
     body = resp.json()
-    assert body["database"]["ok"] is True
-    assert body["worker"]["ok"] is False and resp.status_code == 503  # no worker runs in unit tests
+    assert body["database"] == {"ok": True}  # no vendor, transport or worker host name without credentials
+    assert body["worker"] == {"ok": False} and resp.status_code == 503  # no worker runs in unit tests
+    assert set(body) == {"ok", "database", "broker", "worker"}
+    assert client_for(robots["rgb"][1]).get("/api/v1/health/").json()["database"] == {"ok": True}
+    assert client_for("not-a-token").get("/api/v1/health/").status_code == 503  # bad credentials: no 401 here
+    staff = staff_client.get("/api/v1/health/").json()
+    assert staff["database"]["vendor"] == "sqlite" and "alive" in staff["worker"]
 
 
 def test_schema_describes_every_endpoint_and_its_auth(client):
@@ -138,6 +156,8 @@ def test_staff_rerun_a_failed_round_over_the_api(robots, scenes, staff_client, d
     _error(staff_client.post(f"/api/v1/rounds/{r.id}/rerun/"), 409, "round_conflict")  # pending, not failed
     round_fail(r.id, "round_label failed: RuntimeError: boom")
     assert staff_client.get(f"/api/v1/rounds/{r.id}/").json()["error"].endswith("boom")
+    robot_view = client_for(robots["rgb"][1]).get(f"/api/v1/rounds/{r.id}/").json()
+    assert robot_view["error"] == "the round failed; an operator can see why"  # no exception text
     with django_capture_on_commit_callbacks() as queued:
         resp = staff_client.post(f"/api/v1/rounds/{r.id}/rerun/")
     assert resp.status_code == 202 and resp.json()["state"] == "pending" and len(queued) == 1

@@ -87,9 +87,11 @@ def test_a_full_round_through_the_worker(stack, trained_models):
                             headers={**h, "If-None-Match": w.headers["ETag"]})  # fmt: skip
         assert same.status_code == 304
 
-    health = requests.get(f"{stack.url}/api/v1/health/", timeout=10).json()
+    health = requests.get(f"{stack.url}/api/v1/health/", auth=stack.staff, timeout=10).json()
     vendor = "postgresql" if stack.backend == "production" else "sqlite"
-    assert health["ok"] and health["database"]["vendor"] == vendor
+    assert health["ok"] and health["database"]["vendor"] == vendor  # staff see the details
+    anonymous = requests.get(f"{stack.url}/api/v1/health/", timeout=10).json()
+    assert anonymous == {"database": {"ok": True}, "broker": {"ok": True}, "worker": {"ok": True}, "ok": True}
 
 
 def test_concurrent_retries_with_one_key_store_one_upload(stack, trained_models):
