@@ -73,6 +73,7 @@ class UploadListCreate(generics.ListAPIView):
         robot = robot_of(request)
         if robot is None:
             self.permission_denied(request, message=IsRobot.message)
+        _check_body_framing(request)
         form = UploadCreateSerializer(data=request.data)
         form.is_valid(raise_exception=True)
         metrics = form.validated_data.get("metrics")
@@ -97,6 +98,26 @@ class UploadListCreate(generics.ListAPIView):
         body = UploadSerializer(upload).data
         headers = {"Idempotent-Replayed": "true"} if replayed else {}
         return Response(body, status=status.HTTP_201_CREATED, headers=headers)
+
+
+class LengthRequired(APIException):
+    status_code = 411
+    default_code = "length_required"
+
+
+class UnsupportedEncoding(APIException):
+    status_code = 415
+    default_code = "unsupported_content_encoding"
+
+
+def _check_body_framing(request) -> None:
+    """Say what is wrong with a body Django cannot read as a form, before the form parser guesses."""
+    encoding = request.headers.get("Content-Encoding", "identity").strip().lower()
+    if encoding not in ("", "identity"):
+        raise UnsupportedEncoding("Content-Encoding is not accepted on uploads: send the multipart body as it is")
+    length = request.META.get("CONTENT_LENGTH") or ""
+    if not length.isdigit() or int(length) == 0:
+        raise LengthRequired("an upload needs a Content-Length header (a chunked body without one cannot be read here)")
 
 
 class UploadDetail(generics.RetrieveAPIView):

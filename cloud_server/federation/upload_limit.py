@@ -19,13 +19,18 @@ def _too_large(limit: int, seen: int) -> UploadTooLarge:
     return UploadTooLarge(f"the upload is larger than the limit of {limit:,} bytes (at least {seen:,} received)")
 
 
+def _declared_too_large(limit: int) -> UploadTooLarge:
+    # the declared length is not echoed: it is the client's claim, not what the server received
+    return UploadTooLarge(f"the request's Content-Length is more than the upload limit of {limit:,} bytes")
+
+
 class LimitedUploadHandler(MemoryFileUploadHandler):
     """Keeps the file in memory (models are small) and stops reading once it passes the limit."""
 
     def handle_raw_input(self, input_data, META, content_length, boundary, encoding=None):
         limit = settings.FIL_UPLOAD_MAX_BYTES
         if content_length and content_length > limit + MULTIPART_SLACK:
-            raise _too_large(limit, content_length)  # refused before a byte of the body is read
+            raise _declared_too_large(limit)  # refused before a byte of the body is read
         self.activated = True
         self.received = 0
 

@@ -84,3 +84,27 @@ def test_djangos_request_limits_are_413_and_400_not_500(robots, settings):
     files = {f"f{i}": SimpleUploadedFile(f"{i}.bin", b"x") for i in range(5)}
     _error(c.post("/api/v1/uploads/", files, format="multipart"), 400, "too_many_files")
     assert not Upload.objects.exists()
+
+
+def test_a_body_without_content_length_or_with_an_encoding_is_named_as_such(robots):
+    c = client_for(robots["rgb"][1])
+    boundary = "BoUnDaRy"
+    field = 'Content-Disposition: form-data; name="sensor"'
+    body = f"--{boundary}\r\n{field}\r\n\r\nrgb\r\n--{boundary}--\r\n".encode()
+    ctype = f"multipart/form-data; boundary={boundary}"
+    resp = c.generic("POST", "/api/v1/uploads/", body, content_type=ctype, HTTP_CONTENT_ENCODING="gzip")
+    _error(resp, 415, "unsupported_content_encoding")
+    resp = c.generic("POST", "/api/v1/uploads/", b"", content_type=ctype, HTTP_TRANSFER_ENCODING="chunked")
+    body = _error(resp, 411, "length_required")
+    assert "Content-Length" in body["message"]
+    assert not Upload.objects.exists()
+
+
+def test_a_lying_content_length_is_refused_without_being_echoed(robots, settings):
+    from cloud_server.federation.upload_limit import LimitedUploadHandler, UploadTooLarge  # noqa: PLC0415
+
+    h = LimitedUploadHandler()
+    with pytest.raises(UploadTooLarge) as info:
+        h.handle_raw_input(None, {}, 10**15, b"x")
+    assert str(10**15) not in str(info.value.detail) and "1,000,000,000,000,000" not in str(info.value.detail)
+    assert "Content-Length" in str(info.value.detail)
