@@ -121,6 +121,8 @@ if CELERY_BROKER_URL.startswith("filesystem://"):
     }
 else:
     CELERY_BROKER_TRANSPORT_OPTIONS = {"visibility_timeout": 3 * 3600}
+if CELERY_BROKER_URL.startswith(("redis://", "rediss://")):  # rate-limit counters shared by every web worker
+    CACHES = {"default": {"BACKEND": "django.core.cache.backends.redis.RedisCache", "LOCATION": CELERY_BROKER_URL}}
 CELERY_TASK_IGNORE_RESULT = True  # tasks report through the database, never through results
 CELERY_TASK_ACKS_LATE = True
 CELERY_TASK_REJECT_ON_WORKER_LOST = True
@@ -142,6 +144,11 @@ REST_FRAMEWORK = {
     "DEFAULT_PAGINATION_CLASS": "cloud_server.api.pagination.BoundedLimitOffsetPagination",
     "PAGE_SIZE": 50,
     "UNAUTHENTICATED_USER": None,
+}
+# per robot; see cloud_server/api/throttling.py
+FIL_THROTTLE_RATES = {
+    "uploads": env("FIL_THROTTLE_UPLOADS", default="60/min"),
+    "rounds": env("FIL_THROTTLE_ROUNDS", default="600/min"),
 }
 SPECTACULAR_SETTINGS = {
     "TITLE": "FIL Cloud API",

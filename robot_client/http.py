@@ -1,7 +1,8 @@
 """The robot's HTTP client for the cloud: retries with backoff, clear errors, no data ever sent.
 
-Connection errors and 5xx answers are retried with exponential backoff and jitter (urllib3's ``Retry``
-mounted on a requests session); a 4xx is never retried. POST is retried too because every upload
+Connection errors, 5xx answers and 429 (a rate limit) are retried with exponential backoff and jitter
+(urllib3's ``Retry`` mounted on a requests session), waiting at least what ``Retry-After`` says; any other
+4xx is never retried. POST is retried too because every upload
 carries an ``Idempotency-Key``: the server answers a replay with the first response and stores one row.
 The only bodies this client sends are a wire-format model (multipart, with small form fields) and small
 JSON; it has no method that takes a file path, an image or a dataset.
@@ -19,7 +20,7 @@ from urllib3.util.retry import Retry
 
 from fil.wire import policy_decode
 
-RETRY_STATUSES = (500, 502, 503, 504)
+RETRY_STATUSES = (429, 500, 502, 503, 504)  # 429: the cloud's rate limit; its Retry-After is honoured
 
 
 class CloudError(Exception):

@@ -11,8 +11,7 @@ MAX_OFFSET = 10**9
 
 
 class BoundedLimitOffsetPagination(LimitOffsetPagination):
-    default_limit = 100
-    max_limit = 1000
+    max_limit = 1000  # the default limit is PAGE_SIZE
 
     def _number(self, request, name: str, most: int) -> int | None:
         raw = request.query_params.get(name)

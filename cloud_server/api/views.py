@@ -30,6 +30,7 @@ from cloud_server.api.serializers import (
     UploadCreateSerializer,
     UploadSerializer,
 )
+from cloud_server.api.throttling import RoundThrottle, UploadThrottle
 from cloud_server.federation.models import FusionRound, Upload
 from cloud_server.federation.rounds import round_rerun, round_start
 from cloud_server.federation.services import upload_create
@@ -54,6 +55,7 @@ class UploadListCreate(generics.ListAPIView):
 
     serializer_class = UploadSerializer
     permission_classes = [IsRobotOrStaff]
+    throttle_classes = [UploadThrottle]
     parser_classes = [MultiPartParser]
 
     def get_queryset(self):
@@ -133,6 +135,7 @@ class UploadDetail(generics.RetrieveAPIView):
 class RoundListCreate(generics.ListAPIView):
     serializer_class = RoundSerializer
     permission_classes = [IsRobotOrStaff]
+    throttle_classes = [RoundThrottle]
     parser_classes = [JSONParser]
     queryset = FusionRound.objects.prefetch_related("guides")
 
@@ -157,6 +160,7 @@ class RoundListCreate(generics.ListAPIView):
 class RoundDetail(generics.RetrieveAPIView):
     serializer_class = RoundDetailSerializer
     permission_classes = [IsRobotOrStaff]
+    throttle_classes = [RoundThrottle]
     queryset = FusionRound.objects.prefetch_related("guides")
 
 

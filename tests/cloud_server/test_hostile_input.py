@@ -108,3 +108,28 @@ def test_a_lying_content_length_is_refused_without_being_echoed(robots, settings
         h.handle_raw_input(None, {}, 10**15, b"x")
     assert str(10**15) not in str(info.value.detail) and "1,000,000,000,000,000" not in str(info.value.detail)
     assert "Content-Length" in str(info.value.detail)
+
+
+def test_uploads_and_round_requests_are_rate_limited_per_robot_with_retry_after(robots, settings, staff_client):
+    from django.core.cache import cache  # noqa: PLC0415
+
+    cache.clear()
+    settings.FIL_THROTTLE_RATES = {"uploads": "2/min", "rounds": "3/min"}
+    rgb, depth = client_for(robots["rgb"][1]), client_for(robots["depth"][1])
+    for _ in range(2):
+        form = {"file": SimpleUploadedFile("m", model_bytes("rgb")), "sensor": "rgb", "preset": "fast"}
+        assert rgb.post("/api/v1/uploads/", form, format="multipart").status_code == 201
+    form = {"file": SimpleUploadedFile("m", model_bytes("rgb")), "sensor": "rgb", "preset": "fast"}
+    resp = rgb.post("/api/v1/uploads/", form, format="multipart")
+    _error(resp, 429, "throttled")
+    assert 1 <= int(resp.headers["Retry-After"]) <= 60
+    assert Upload.objects.count() == 2  # the refused one was not stored
+    assert rgb.get("/api/v1/uploads/").status_code == 200  # listing is not an upload
+    form = {"file": SimpleUploadedFile("m", model_bytes("depth")), "sensor": "depth", "preset": "fast"}
+    assert depth.post("/api/v1/uploads/", form, format="multipart").status_code == 201  # another robot's own rate
+    for _ in range(3):
+        assert depth.get("/api/v1/rounds/").status_code == 200
+    _error(depth.get("/api/v1/rounds/1/"), 429, "throttled")
+    for _ in range(5):  # staff are not limited
+        assert staff_client.get("/api/v1/rounds/").status_code == 200
+    cache.clear()

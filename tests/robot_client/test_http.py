@@ -36,6 +36,21 @@ def test_5xx_is_retried_until_it_works(fake_cloud):
     assert {r.headers["Idempotency-Key"] for r in cloud.requests} == {"k1"}  # every retry is the same upload
 
 
+def test_a_rate_limit_is_retried_after_the_wait_the_cloud_names(fake_cloud):
+    import time  # noqa: PLC0415
+
+    def script(seen):
+        if len(cloud.requests) == 1:
+            return json_reply(429, {"error": {"code": "throttled", "message": "slow down"}}, {"Retry-After": "1"})
+        return json_reply(201, UPLOADED)
+
+    cloud = fake_cloud(script)
+    t0 = time.monotonic()
+    body = _client(cloud).upload(MODEL, sensor="depth", preset="fast", metrics={}, key="k9")
+    assert body["id"] == 7 and len(cloud.requests) == 2
+    assert time.monotonic() - t0 >= 0.9  # waited as told (the backoff alone is 10 ms)
+
+
 def test_a_4xx_is_never_retried_and_its_message_is_kept(fake_cloud):
     cloud = fake_cloud(lambda s: json_reply(403, {"error": {"code": "sensor_not_allowed", "message": "not yours"}}))
     with pytest.raises(CloudError) as info:
