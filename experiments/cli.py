@@ -32,9 +32,16 @@ def _ints(text: str) -> tuple[int, ...]:
 
 
 def cmd_paper(args: argparse.Namespace) -> int:
-    from experiments.models import models_keep  # noqa: PLC0415
+    from experiments.models import models_keep, models_restore  # noqa: PLC0415
     from experiments.report import write_report  # noqa: PLC0415 (matplotlib only when reporting)
-    from experiments.run import ConfigMismatchError, collect_finished, parts_wall, run_experiment, say  # noqa: PLC0415
+    from experiments.run import (  # noqa: PLC0415
+        ConfigMismatchError,
+        collect_finished,
+        finished_manifests,
+        parts_wall,
+        run_experiment,
+        say,
+    )
 
     size = "quick" if args.quick else args.size
     try:
@@ -52,6 +59,9 @@ def cmd_paper(args: argparse.Namespace) -> int:
         if not manifests:
             raise SystemExit(f"error: {work} holds no seed whose {args.split} evaluations are all done")
     else:
+        restored = models_restore(finished_manifests(work), out / "models")
+        if restored:
+            say(f"restored {restored} kept models into {work} (a checkout without the work folder's models)")
         say(
             f"{size} run, {args.split} split: seeds {','.join(map(str, cfg.seeds))}, "
             f"{cfg.robots_per_sensor} robots per sensor, results in {report_dir}"

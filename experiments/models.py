@@ -30,6 +30,28 @@ def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
+def _kept_path(seed: int, p: dict) -> Path:
+    role = ROLES[p["method"]]
+    if p["robot"]:
+        return Path(f"seed-{seed}") / p["robot"] / f"{role}.safetensors"
+    return Path(f"seed-{seed}") / "cloud" / f"{role}-{p['sensor']}.safetensors"
+
+
+def models_restore(manifests: list[dict], root: Path) -> int:
+    """Put kept models back where a work folder's manifests expect them (a fresh checkout has the JSON of
+    the work folder but not its model files), so its seeds can be evaluated again, e.g. on another split.
+    Returns how many files were restored."""
+    n = 0
+    for man in manifests:
+        for p in man["policies"]:
+            src, dst = Path(root) / _kept_path(man["seed"], p), Path(p["path"])
+            if not dst.exists() and src.exists():
+                dst.parent.mkdir(parents=True, exist_ok=True)
+                shutil.copyfile(src, dst)
+                n += 1
+    return n
+
+
 def models_keep(manifests: list[dict], root: Path) -> Path:
     """Copy every policy of ``manifests`` under ``root`` and write ``root/index.json``; return its path."""
     root = Path(root)
@@ -39,11 +61,7 @@ def models_keep(manifests: list[dict], root: Path) -> Path:
         for p in man["policies"]:
             role = ROLES[p["method"]]
             robot = p["robot"]
-            rel = (
-                Path(f"seed-{man['seed']}") / robot / f"{role}.safetensors"
-                if robot
-                else Path(f"seed-{man['seed']}") / "cloud" / f"{role}-{p['sensor']}.safetensors"
-            )
+            rel = _kept_path(man["seed"], p)
             dst = root / rel
             src = Path(p["path"])
             if not dst.exists():

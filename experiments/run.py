@@ -49,6 +49,10 @@ def finished_seeds(work: Path) -> list[int]:
     return sorted(int(p.parent.name.split("-", 1)[1]) for p in Path(work).glob("seed-*/manifest.json"))
 
 
+def finished_manifests(work: Path) -> list[dict]:
+    return [json.loads((seed_dir(work, s) / "manifest.json").read_text()) for s in finished_seeds(work)]
+
+
 def collect_finished(cfg: ExperimentConfig, work: Path, split: str) -> tuple[list[dict], list[dict]]:
     """Manifests and evaluation rows of every seed in ``work`` whose evaluations of ``split`` are all done."""
     manifests, rows = [], []

@@ -10,7 +10,7 @@ import pytest
 import sim.evaluate
 from experiments.config import config_for
 from experiments.evaluation import eval_jobs, run_eval
-from experiments.models import models_keep
+from experiments.models import models_keep, models_restore
 
 MANIFEST = {
     "seed": 3,
@@ -75,3 +75,19 @@ def test_models_keep_writes_an_index_that_matches_the_files_and_never_rewrites(t
     Path(man["policies"][0]["path"]).write_bytes(b"retrained")
     with pytest.raises(ValueError, match="refusing to rewrite"):
         models_keep([man], tmp_path / "models")
+
+
+def test_kept_models_are_restored_where_a_fresh_checkouts_manifests_expect_them(tmp_path):
+    work = tmp_path / "work"
+    work.mkdir()
+    man = json.loads(json.dumps(MANIFEST))
+    for p in man["policies"]:
+        f = work / p["path"]
+        f.write_bytes(p["id"].encode())
+        p["path"] = str(f)
+    models_keep([man], tmp_path / "models")
+    for p in man["policies"]:  # a clone has the work folder's JSON, not its model files
+        Path(p["path"]).unlink()
+    assert models_restore([man], tmp_path / "models") == 3
+    assert Path(man["policies"][2]["path"]).read_bytes() == b"guide-median/rgb"
+    assert models_restore([man], tmp_path / "models") == 0
