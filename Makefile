@@ -41,7 +41,8 @@ sim-demo: venv
 bench: venv system-deps
 	$(BIN)/fil-experiment bench --out results/bench
 
-# the paper's Table 1, Table 2 and Fig. 10 over three seeds with the baselines (about 45 minutes here)
+# the paper's Table 1, Table 2 and Fig. 10 over eight seeds with the baselines and paired intervals (about 17
+# minutes of this machine per seed; in parts: make experiment EXPERIMENT_ARGS=--seeds=1,2,3,4, then 5,6,7,8)
 experiment: venv
 	$(BIN)/fil-experiment paper --out reports/paper $(EXPERIMENT_ARGS)
 
