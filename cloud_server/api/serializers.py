@@ -67,13 +67,19 @@ class UploadCreateSerializer(serializers.Serializer):
 class UploadSerializer(serializers.ModelSerializer):
     robot = serializers.CharField(source="robot.name")
     rounds = serializers.PrimaryKeyRelatedField(many=True, read_only=True)
+    exclusions = serializers.SerializerMethodField(help_text="rounds whose screening left this model out, and why")
 
     class Meta:
         model = Upload
         fields = [
             "id", "robot", "sensor", "preset", "num_classes", "spec_hash", "sha256", "size", "metrics",
-            "idempotency_key", "received_at", "rounds",
+            "idempotency_key", "received_at", "rounds", "exclusions",
         ]  # fmt: skip
+
+    def get_exclusions(self, obj: Upload) -> list[dict]:
+        return [
+            {"round": r.id, "reason": _excluded(r)[obj.id]} for r in obj.rounds.all() if obj.id in _excluded(r)
+        ]
 
 
 class GuideSerializer(serializers.ModelSerializer):
@@ -121,10 +127,15 @@ class RoundSerializer(serializers.ModelSerializer):
         robot = self._robot()
         if robot is not None:
             uploads = uploads.filter(robot=robot)
-        return [{"upload": u.id, "robot": u.robot.name, "sensor": u.sensor, "sha256": u.sha256} for u in uploads]
+        out = _excluded(obj)
+        return [
+            {"upload": u.id, "robot": u.robot.name, "sensor": u.sensor, "sha256": u.sha256, "excluded": out.get(u.id)}
+            for u in uploads
+        ]
 
     def get_participant_count(self, obj: FusionRound) -> int:
-        return obj.uploads.count()
+        """Models fused into the round's labels (uploads the screening left out do not count)."""
+        return obj.uploads.count() - len(_excluded(obj))
 
     def to_representation(self, obj: FusionRound) -> dict:
         data = super().to_representation(obj)
@@ -135,6 +146,11 @@ class RoundSerializer(serializers.ModelSerializer):
             if "stats" in data:
                 data["stats"] = _robot_stats(data["stats"] or {})
         return data
+
+
+def _excluded(r: FusionRound) -> dict[int, str]:
+    """Upload id -> why the round's screening left it out."""
+    return {e["upload"]: e["reason"] for e in (r.stats or {}).get("excluded", [])}
 
 
 def _staff(request) -> bool:

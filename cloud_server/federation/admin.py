@@ -90,12 +90,14 @@ class FusionRoundAdmin(ReadOnlyAdmin):
 
     @admin.display(description="participating uploads")
     def participants_table(self, r: FusionRound):
+        left_out = {e["upload"]: e["reason"] for e in (r.stats or {}).get("excluded", [])}
         rows = [
             (u.id, u.robot.name, u.sensor, f"{u.size:,}", u.sha256[:16],
-             ", ".join(f"{k}={v}" for k, v in u.metrics.items()) or "-")
+             ", ".join(f"{k}={v}" for k, v in u.metrics.items()) or "-",
+             f"left out: {left_out[u.id]}" if u.id in left_out else "fused")
             for u in r.uploads.select_related("robot").order_by("id")
         ]  # fmt: skip
-        headers = ("upload", "robot", "sensor", "bytes", "sha256", "reported metrics")
+        headers = ("upload", "robot", "sensor", "bytes", "sha256", "reported metrics", "screening")
         return _table(headers, rows, "fil-participants")
 
     @admin.display(description="labels")

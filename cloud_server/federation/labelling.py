@@ -15,9 +15,15 @@ from cloud_server.federation.models import FusionRound, SceneCollection
 from cloud_server.federation.rounds import round_dir, round_progress
 from fil.dataset import ShardDataset
 from fil.fusion.label import fusion_label_batches
+from fil.fusion.screen import screen_models
 from fil.runtime import policy_load
 
 BATCH = 256
+
+
+class NoUsableModels(ValueError):
+    """The screening left no model to fuse (the round fails with the reasons)."""
+
 AUDIT_SAMPLE = 500  # pairs of (fused, expert) label kept for the admin's scatter plot
 
 
@@ -36,10 +42,24 @@ def round_label_scenes(r: FusionRound) -> dict:
     uploads = list(r.uploads.select_related("robot").order_by("id"))
     models = [policy_load(u.file.path) for u in uploads]  # through the strict decoder again
     t_models = time.perf_counter() - t0
-    sensors = sorted({m.sensor for m in models})
     folders = scene_folders()
-    scenes = ShardDataset(folders, sensors, require_labels=False)
+    scenes = ShardDataset(folders, sorted({m.sensor for m in models}), require_labels=False)
     total = len(scenes)
+    # one pass to screen every model (finite, in range, not constant); a broken one is left out with its
+    # reason and the round goes on with the rest
+    round_progress(r.id, stage="screening", fraction=0.0)
+    verdicts = screen_models(models, scenes.all().batches(BATCH))
+    excluded = [
+        {"upload": u.id, "robot": u.robot.name, "sensor": u.sensor, "reason": v.reason, "screen": v.to_dict()}
+        for u, v in zip(uploads, verdicts, strict=True)
+        if not v.ok
+    ]
+    uploads = [u for u, v in zip(uploads, verdicts, strict=True) if v.ok]
+    models = [m for m, v in zip(models, verdicts, strict=True) if v.ok]
+    if not models:
+        reasons = "; ".join(f"upload {e['upload']}: {e['reason']}" for e in excluded)
+        raise NoUsableModels(f"every model of the round was left out by the screening ({reasons})")
+    sensors = sorted({m.sensor for m in models})
     labels, spread, dev = [], [], np.zeros(len(models))
     edges = np.linspace(-1.0, 1.0, 22)
     out_hist = {s: np.zeros(21, dtype=np.int64) for s in sensors}  # outputs of each sensor's models
@@ -76,6 +96,7 @@ def round_label_scenes(r: FusionRound) -> dict:
         "scenes": total,
         "scene_folders": folders,
         "participants": len(models),
+        "excluded": excluded,
         "label": {
             "mean": float(lab.mean()),
             "std": float(lab.std()),

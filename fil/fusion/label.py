@@ -53,6 +53,12 @@ def fusion_label_batches(
     if not models:
         raise ValueError("fusion needs at least one private model")
     fuse = fusion_rule_get(rule)
+    for outputs in model_outputs(models, scene_batches):
+        yield FusionBatch(outputs, fuse(outputs), outputs.max(0) - outputs.min(0), outputs.std(0))
+
+
+def model_outputs(models: Sequence[PolicyNet], scene_batches: Iterable[dict[str, np.ndarray]]) -> Iterator[np.ndarray]:
+    """Per batch, the (models, scenes) steering of each model on its own sensor's view (float64)."""
     for m in models:
         m.eval()
     for batch in scene_batches:
@@ -67,8 +73,7 @@ def fusion_label_batches(
                 if key not in inputs:
                     inputs[key] = preprocess(m.sensor, batch[m.sensor], m.num_classes)
                 rows.append(m(inputs[key]).reshape(-1).numpy())
-        outputs = np.stack(rows).astype(np.float64)
-        yield FusionBatch(outputs, fuse(outputs), outputs.max(0) - outputs.min(0), outputs.std(0))
+        yield np.stack(rows).astype(np.float64)
 
 
 def _cat(parts: list[np.ndarray]) -> np.ndarray:

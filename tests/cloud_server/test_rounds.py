@@ -138,3 +138,46 @@ def test_a_published_round_is_not_failed_by_a_late_duplicate(uploads, scenes):
     r = _run(round_start(epochs=1, sensors=["depth"]))
     round_fail(r.id, "a duplicate task failed late")
     assert FusionRound.objects.get(pk=r.id).state == RoundState.PUBLISHED
+
+
+def _huge_model_bytes(sensor: str) -> bytes:
+    import torch  # noqa: PLC0415
+
+    from fil.policy import policy_build  # noqa: PLC0415
+    from fil.wire import policy_encode  # noqa: PLC0415
+
+    m = policy_build(sensor, num_classes=9 if sensor == "segmentation" else 0, seed=11)
+    with torch.no_grad():
+        for p in m.parameters():
+            p.mul_(1e30)  # finite weights (the decoder accepts them), outputs that overflow
+    return policy_encode(m)
+
+
+def test_a_broken_model_is_left_out_with_its_reason_and_the_round_publishes(robots, scenes, uploads):
+    from cloud_server.robots.services import robot_create  # noqa: PLC0415
+
+    broken, token = robot_create(name="broken-depth", sensor="depth")
+    bad, _ = upload_create(robot=broken, data=_huge_model_bytes("depth"), sensor="depth", preset="fast")
+    r = _run(round_start(epochs=1))
+    assert r.state == RoundState.PUBLISHED, r.error
+    assert [e["upload"] for e in r.stats["excluded"]] == [bad.id]
+    assert "NaN or infinite" in r.stats["excluded"][0]["reason"]
+    assert r.stats["participants"] == 3 and bad.id not in {m["upload"] for m in r.stats["models"]}
+    # its owner learns why, in the upload's detail and in the round
+    owner = client_for(token)
+    mine = owner.get(f"/api/v1/uploads/{bad.id}/").json()
+    assert mine["exclusions"] == [{"round": r.id, "reason": r.stats["excluded"][0]["reason"]}]
+    seen = owner.get(f"/api/v1/rounds/{r.id}/").json()
+    assert {p["upload"]: p["excluded"] for p in seen["participants"]} == {bad.id: mine["exclusions"][0]["reason"]}
+    assert seen["participant_count"] == 3
+    # another robot learns nothing about it
+    other = client_for(robots["rgb"][1]).get(f"/api/v1/rounds/{r.id}/").json()
+    assert bad.id not in {p["upload"] for p in other["participants"]} and "excluded" not in other["stats"]
+    assert "NaN" not in str(other)
+
+
+def test_a_round_whose_every_model_is_broken_fails_with_the_reasons(robots, scenes):
+    upload_create(robot=robots["rgb"][0], data=_huge_model_bytes("rgb"), sensor="rgb", preset="fast")
+    r = round_start(epochs=1)
+    with pytest.raises(ValueError, match="every model of the round was left out"):
+        round_label_run(r.id)

@@ -83,3 +83,35 @@ def test_missing_view_is_a_clear_error(models):
         list(fusion_label_batches(models, [{"rgb": _scenes(2)["rgb"]}]))
     with pytest.raises(ValueError, match="at least one private model"):
         list(fusion_label_batches([], [_scenes(2)]))
+
+
+def _broken(sensor: str, how: str, k: int = 0):
+    import torch  # noqa: PLC0415
+
+    from fil.policy import policy_build  # noqa: PLC0415
+
+    m = policy_build(sensor, num_classes=k, seed=5)
+    with torch.no_grad():
+        if how == "huge":  # finite weights whose outputs overflow: the decoder accepts it
+            for p in m.parameters():
+                p.mul_(1e30)
+        elif how == "constant":  # a policy that ignores its input
+            last = [p for p in m.head.parameters()]
+            last[-2].zero_()
+            last[-1].fill_(0.7)
+    return m
+
+
+def test_screening_leaves_out_broken_models_with_their_reason_and_keeps_good_ones():
+    from fil.fusion.screen import screen_models  # noqa: PLC0415
+    from fil.policy import policy_build  # noqa: PLC0415
+
+    rng = np.random.default_rng(0)
+    batches = [{"rgb": rng.integers(0, 255, (16, 64, 64, 3), dtype=np.uint8)} for _ in range(3)]
+    models = [policy_build("rgb", seed=1), _broken("rgb", "huge"), _broken("rgb", "constant")]
+    good, huge, const = screen_models(models, batches)
+    assert good.ok and good.reason is None and good.scenes == 48 and good.std > 1e-6
+    assert not huge.ok and "NaN or infinite" in huge.reason and huge.non_finite > 0
+    assert not const.ok and "whatever it sees" in const.reason and "+0.604" in const.reason  # tanh(0.7)
+    assert screen_models(models[:1], [])[0].reason == "there were no scenes to check the model on"
+    assert huge.to_dict()["min"] is None or isinstance(huge.to_dict()["min"], float)  # JSON-safe
