@@ -211,8 +211,12 @@ def main(argv: list[str] | None = None) -> int:
         svc = Path(tempfile.mkdtemp(prefix="fil-services-"))  # its own folder: PostgreSQL runs as another user
         urls = _services(svc)
         db = _database(urls["FIL_TEST_POSTGRES_URL"])
-        settings = {"FIL_GUIDE_EPOCHS": "2", "FIL_TORCH_THREADS": "1", "FIL_UPLOAD_MAX_BYTES": str(8 << 20),
-                    "FIL_THROTTLE_UPLOADS": "1000000/min"}  # fmt: skip (it measures the server, not the limit)
+        settings = {
+            "FIL_GUIDE_EPOCHS": "2",
+            "FIL_TORCH_THREADS": "1",
+            "FIL_UPLOAD_MAX_BYTES": str(8 << 20),
+            "FIL_THROTTLE_UPLOADS": "1000000/min",
+        }  # fmt: skip (it measures the server, not the limit)
         cloud = LocalCloud(Path(tmp) / "cloud", database_url=db, broker_url=urls["FIL_TEST_REDIS_URL"] + "/3",
                            settings=settings)  # fmt: skip
         try:

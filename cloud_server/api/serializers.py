@@ -77,9 +77,7 @@ class UploadSerializer(serializers.ModelSerializer):
         ]  # fmt: skip
 
     def get_exclusions(self, obj: Upload) -> list[dict]:
-        return [
-            {"round": r.id, "reason": _excluded(r)[obj.id]} for r in obj.rounds.all() if obj.id in _excluded(r)
-        ]
+        return [{"round": r.id, "reason": _excluded(r)[obj.id]} for r in obj.rounds.all() if obj.id in _excluded(r)]
 
 
 class GuideSerializer(serializers.ModelSerializer):

@@ -24,6 +24,7 @@ BATCH = 256
 class NoUsableModels(ValueError):
     """The screening left no model to fuse (the round fails with the reasons)."""
 
+
 AUDIT_SAMPLE = 500  # pairs of (fused, expert) label kept for the admin's scatter plot
 
 
