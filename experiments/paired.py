@@ -176,8 +176,9 @@ def _power(delta: float, sd: float, n: int, alpha: float = 0.05) -> float:
     df = n - 1
     crit = stats.t.ppf(1 - alpha / 2, df)
     nc = delta * math.sqrt(n) / sd
-    p = float(stats.nct.sf(crit, df, nc) + stats.nct.cdf(-crit, df, nc))
-    return 1.0 if math.isnan(p) else p  # scipy's noncentral t gives NaN only far out in the tail
+    upper, lower = float(stats.nct.sf(crit, df, nc)), float(stats.nct.cdf(-crit, df, nc))
+    # scipy's noncentral t gives NaN for vanishing tail probabilities (the far tail against the effect)
+    return (0.0 if math.isnan(upper) else upper) + (0.0 if math.isnan(lower) else lower)
 
 
 def mdd(sd: float, n: int, power: float = 0.8) -> float | None:

@@ -169,3 +169,15 @@ def test_informative_weathers_and_relative_reduction_only_where_defined():
     assert red["cells"]["rgb/normal"] == pytest.approx(0.5)
     assert red["cells"]["rgb/fog"] == pytest.approx(0.0)
     assert red["defined"] == 2
+
+
+def test_power_matches_simulation_even_with_two_seeds():
+    from experiments.paired import _power  # noqa: PLC0415
+
+    rng = np.random.default_rng(0)
+    for delta, sd, n in ((14.2, 2.6, 2), (5.0, 8.0, 8)):
+        x = rng.normal(delta, sd, (40_000, n))
+        t = x.mean(1) / (x.std(1, ddof=1) / math.sqrt(n))
+        simulated = float((np.abs(t) > stats.t.ppf(0.975, n - 1)).mean())
+        assert _power(delta, sd, n) == pytest.approx(simulated, abs=0.01)
+    assert _power(mdd(2.6, 2), 2.6, 2) == pytest.approx(0.8, abs=1e-6)
