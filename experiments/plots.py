@@ -96,7 +96,7 @@ def plot_fig10(curves: dict, path: Path) -> None:
 def plot_differences(comparisons: list[dict], path: Path, title: str) -> None:
     """A forest plot: each comparison's paired difference with its bootstrap and paired-t intervals."""
     n = len(comparisons)
-    fig, ax = plt.subplots(figsize=(9, 0.42 * n + 1.4))
+    fig, ax = plt.subplots(figsize=(12, 0.42 * n + 1.6), layout="constrained")
     y = np.arange(n)[::-1]
     for yi, c in zip(y, comparisons, strict=True):
         lo, hi = c["bootstrap_ci"]
@@ -110,11 +110,11 @@ def plot_differences(comparisons: list[dict], path: Path, title: str) -> None:
             )
         ax.plot([c["diff_pp"]], [yi], "ko", ms=4)
     ax.axvline(0, color="#555555", lw=1)
+    ax.set_xlim(-100, 100)  # a difference of two rates lies within ±100 points; wider intervals run off the edge
     ax.set_yticks(y, [f"{c['name']} ({c['verdict']})" for c in comparisons], fontsize=7)
-    ax.set_xlabel("difference in challenges failed, arm minus baseline (percentage points; < 0: the arm fails less)")
+    ax.set_xlabel("arm minus baseline, points of challenges failed (< 0: the arm fails fewer)")
     ax.set_title(title, fontsize=9)
     ax.grid(axis="x", alpha=0.3)
     ax.legend(fontsize=7, loc="lower right")
-    fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
