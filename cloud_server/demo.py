@@ -29,6 +29,7 @@ import requests
 
 from cloud_server.demo_report import write_report
 from cloud_server.stack import BIN, ROOT, LocalCloud
+from fil.fusion import FUSION_RULE_NAMES
 
 WEATHERS = ("normal", "rain", "snow", "fog", "dust")
 DEFAULT_ROBOTS = "rgb:town,depth:rural,segmentation:highway"
@@ -208,7 +209,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--robots", default=DEFAULT_ROBOTS, help="sensor:family pairs")
     ap.add_argument("--robots-per-sensor", type=int, default=1)
     ap.add_argument("--seed", type=int, default=1, help="first track seed of the robots' private data")
-    ap.add_argument("--rule", default="median", choices=["median", "mean", "trimmed_mean"])
+    ap.add_argument("--rule", default="median", choices=FUSION_RULE_NAMES)
     ap.add_argument("--scene-families", default="industrial,coast,town,rural,highway")
     ap.add_argument("--heldout", default="neighborhood")
     ap.add_argument("--weathers", default=",".join(WEATHERS))

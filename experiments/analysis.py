@@ -84,15 +84,25 @@ SECONDARY: tuple[tuple[str, str, str, str | None], ...] = (
     ("oracle", "local", "informative", None),
     ("fil-median", "fedavg", "informative", None),
     ("straight", "local", "normal", None),
+    # the competence-aware rules and the deeper transfer (issue 13), where the config ran them
+    ("guide-sensor_median", "guide-median", "normal", None),
+    ("guide-error_weighted", "guide-median", "normal", None),
+    ("guide-sensor_median", "local", "normal", None),
+    ("guide-error_weighted", "local", "normal", None),
+    ("fil-median-all", "fil-median", "informative", None),
+    ("fil-sensor_median", "fil-median", "informative", None),
+    ("fil-error_weighted", "fil-median", "informative", None),
+    ("fil-median-all", "local", "informative", None),
 )
 
 
 def secondary_comparisons(cfg: ExperimentConfig, rows: list[dict], info: dict) -> list[dict]:
     out = []
+    ran = {r["method"] for r in rows}
     for sensor in cfg.sensors:
         for arm, base, spec, kind in SECONDARY:
             ws = _weathers(spec, sensor, cfg, info)
-            if not ws:
+            if not ws or arm not in ran or base not in ran:  # a method this config did not run
                 continue
             label = "informative weathers" if spec == "informative" else ("all weathers" if spec == "all" else spec)
             name = f"{sensor}: {METHODS[arm]} vs {METHODS[base]}, {label}" + (f", {kind}s" if kind else "")

@@ -2,6 +2,7 @@
 
 fil-experiment paper [--quick | --size smoke|quick|full] --out reports/paper [--seeds 1,2,3,4] [--fresh]
                      [--split test|validation] [--report-only]
+fil-experiment imitation [--smoke] --out reports/imitation [--seeds 1,2,3,4] [--recipes one-track,six-tracks]
 fil-experiment bench [--quick] [--out reports/bench]
 
 A run may be made in parts into one folder (``--seeds 1,2,3,4`` then ``--seeds 5,6,7,8``); the report
@@ -88,6 +89,27 @@ def cmd_paper(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_imitation(args: argparse.Namespace) -> int:
+    from experiments.imitation import RECIPES, SMOKE_RECIPES, StudyConfig, run_study  # noqa: PLC0415
+    from experiments.imitation_report import write_study_report  # noqa: PLC0415
+
+    table = SMOKE_RECIPES if args.smoke else RECIPES
+    recipes = tuple(args.recipes.split(",")) if args.recipes else tuple(table)[: 2 if args.smoke else 3]
+    try:
+        cfg = StudyConfig(
+            **({"seeds": args.seeds} if args.seeds else {"seeds": (1, 2)} if args.smoke else {}),
+            recipes=recipes,
+            smoke=args.smoke,
+            **({"eval_tracks": 1, "eval_track_length": 300.0, "eval_starts": 1} if args.smoke else {}),
+        )
+    except ValueError as e:
+        raise SystemExit(f"error: {e}") from None
+    res = run_study(cfg, Path(args.out), workers=args.workers or 2)
+    path = write_study_report(res, Path(args.out), "fil-experiment " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
+    print(path.read_text())
+    return 0
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     from experiments.bench import run_bench  # noqa: PLC0415
 
@@ -112,6 +134,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--report-only", action="store_true", help="report the finished seeds in the folder, run nothing")
     p.add_argument("--command", default=None, help=argparse.SUPPRESS)
     p.set_defaults(fn=cmd_paper)
+    m = sub.add_parser("imitation", help="the robots' own policies by recipe, on the validation and own families")
+    m.add_argument("--out", default="reports/imitation")
+    m.add_argument("--seeds", type=_ints, default=None, help="study seeds (default 1,2,3,4)")
+    m.add_argument("--recipes", default=None, help="comma-separated recipe names; the first is the baseline")
+    m.add_argument("--smoke", action="store_true", help="the smallest real run, for CI")
+    m.add_argument("--workers", type=int, default=None, help="processes (default 2)")
+    m.set_defaults(fn=cmd_imitation)
     b = sub.add_parser("bench", help="the system's figures beside their baselines, in one run")
     b.add_argument("--quick", action="store_true")
     b.add_argument("--out", default="reports/bench")

@@ -54,6 +54,17 @@ CHOICES: dict[str, dict[str, str]] = {
 }
 
 
+# transfer name -> (the guide's fusion rule, how deep the fine-tuning goes: fil.transfer.TRANSFER_LAYERS)
+TRANSFER_NAMES: dict[str, tuple[str, str]] = {
+    "median": ("median", "head"),  # the paper: frozen features, trained head
+    "median-block": ("median", "block"),
+    "median-all": ("median", "all"),
+    "mean": ("mean", "head"),
+    "sensor_median": ("sensor_median", "head"),
+    "error_weighted": ("error_weighted", "head"),
+}
+
+
 @dataclass(frozen=True)
 class ExperimentConfig:
     seeds: tuple[int, ...] = (1, 2, 3, 4, 5, 6, 7, 8)
@@ -82,6 +93,13 @@ class ExperimentConfig:
     lr: float = 1e-3
     l2: float = 1e-5
     rules: tuple[str, ...] = ("median", "mean")
+    # added 2026-12-16 (the imitation study, issue 13); at these defaults a config digests as it did before
+    robot_tracks: int = 1  # own-family tracks each robot demonstrates on, its frames spread over them
+    weighting: str = "none"  # BC loss weighting of local training (fil.weighting): none, steer
+    scene_tracks: int = 1  # tracks per family in the cloud's scene database
+    scene_weather_share: float = 0.0  # share of cloud scenes in bad weather, graded severities (sim.scenes)
+    transfers: tuple[str, ...] = ("median", "median-block", "mean")  # experiments.pipeline.TRANSFERS
+    own_family: bool = False  # also drive each local policy on unseen tracks of its own family
     workers: int = 2  # processes
     keep_data: bool = False
     extra: dict = field(default_factory=dict, compare=False, hash=False)
@@ -100,6 +118,25 @@ class ExperimentConfig:
             raise ValueError("the validation family must differ from the held-out test family")
         if "median" not in self.rules:
             raise ValueError("the rules must include the paper's median")
+        from fil.fusion import FUSION_RULE_NAMES  # noqa: PLC0415 (torch only when a config is checked)
+        from fil.weighting import WEIGHTINGS  # noqa: PLC0415
+
+        for rule in self.rules:
+            if rule not in FUSION_RULE_NAMES:
+                raise ValueError(f"unknown fusion rule {rule!r}; valid: {', '.join(FUSION_RULE_NAMES)}")
+        if "median" not in self.transfers:
+            raise ValueError("the transfers must include the paper's (median, head only)")
+        for t in self.transfers:
+            if t not in TRANSFER_NAMES:
+                raise ValueError(f"unknown transfer {t!r}; valid: {', '.join(TRANSFER_NAMES)}")
+            if TRANSFER_NAMES[t][0] not in self.rules:
+                raise ValueError(f"the transfer {t!r} needs the {TRANSFER_NAMES[t][0]!r} guides: add it to the rules")
+        if self.weighting not in WEIGHTINGS:
+            raise ValueError(f"unknown weighting {self.weighting!r}; valid: {', '.join(WEIGHTINGS)}")
+        if self.robot_tracks < 1 or self.frames < self.robot_tracks or self.scene_tracks < 1:
+            raise ValueError("robot_tracks and scene_tracks must be at least 1, and frames at least robot_tracks")
+        if not 0.0 <= self.scene_weather_share < 1.0:
+            raise ValueError("scene_weather_share must lie in [0, 1)")
         if "normal" not in self.weathers:
             raise ValueError("the weathers must include normal (Table 1 is in normal weather)")
         if self.epochs % self.fedavg_local_epochs:
@@ -125,11 +162,24 @@ class ExperimentConfig:
         return d
 
     def digest(self) -> str:
-        """What a seed's results depend on: everything but the seeds, so runs in parts share a folder."""
+        """What a seed's results depend on: everything but the seeds, so runs in parts share a folder.
+        Fields added after a run began are left out while at their defaults, so older runs stay readable."""
         d = self.to_dict()
         d.pop("seeds")
+        for k, v in ADDED_DEFAULTS.items():
+            if json.loads(json.dumps(d.get(k))) == v:
+                d.pop(k)
         return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
 
+
+ADDED_DEFAULTS = {
+    "robot_tracks": 1,
+    "weighting": "none",
+    "scene_tracks": 1,
+    "scene_weather_share": 0.0,
+    "transfers": ["median", "median-block", "mean"],
+    "own_family": False,
+}
 
 SIZES: dict[str, ExperimentConfig] = {
     # the paper's experiment over 8 seeds (at about 18 minutes of this machine per seed: run it in parts)
@@ -163,6 +213,15 @@ SIZES: dict[str, ExperimentConfig] = {
         guide_epochs=2,
         transfer_epochs=2,
         fedavg_local_epochs=1,
+        # every part of the pipeline, small: several tracks per robot and per scene family, weather in the
+        # cloud's scenes, every fusion rule and transfer depth, the own-family row
+        robot_tracks=2,
+        weighting="steer",
+        scene_tracks=2,
+        scene_weather_share=0.25,
+        rules=("median", "mean", "sensor_median", "error_weighted"),
+        transfers=("median", "median-block", "median-all", "mean", "sensor_median", "error_weighted"),
+        own_family=True,
     ),
 }
 

@@ -18,9 +18,11 @@ import torch
 
 from experiments.config import ExperimentConfig
 
-TABLE1_ONLY = ("guide-median", "guide-mean")  # cloud guides: Table 1 (normal weather) only
+TABLE1_ONLY = ("guide-median", "guide-mean", "guide-sensor_median", "guide-error_weighted")  # Table 1 only
 REFERENCES = ("expert", "straight")  # the ceiling and the floor; they see no sensor, so one row serves all
 EVAL_DIRS = {"test": "evals", "validation": "evals-validation"}
+OWN_FAMILY = "own-family"  # the method of a local policy driven on unseen tracks of its robot's own family
+OWN_DIR = "evals-own"
 
 
 @dataclass(frozen=True)
@@ -76,7 +78,24 @@ def eval_jobs(cfg: ExperimentConfig, manifest: dict, root: Path, split: str = "t
                     str(out),
                 )
             )
+    if cfg.own_family:  # each local policy at home: unseen tracks of its own family, normal weather
+        home = {r["name"]: r["family"] for r in manifest["robots"]}
+        tracks = own_track_seeds(cfg.eval_tracks, manifest["seed"])
+        for p in rows:
+            if p["method"] != "local":
+                continue
+            pid = f"{OWN_FAMILY}/{p['robot']}"
+            out = root / OWN_DIR / f"{pid.replace('/', '_')}.json"
+            job = EvalJob(manifest["seed"], pid, OWN_FAMILY, p["sensor"], p["robot"], p["path"], "normal", 0.0,
+                          home[p["robot"]], tracks, cfg.eval_track_length, cfg.eval_starts, str(out))  # fmt: skip
+            jobs.append(job)
     return jobs
+
+
+def own_track_seeds(tracks: int, seed: int) -> tuple[int, ...]:
+    """Unseen tracks of a robot's own family: clear of its demonstrations (experiments.pipeline.robot_tracks)
+    and of the cloud's scenes."""
+    return tuple(3000 + 10 * seed + j for j in range(tracks))
 
 
 def run_eval(job: EvalJob) -> dict:

@@ -14,7 +14,7 @@ import json
 import shutil
 from pathlib import Path
 
-ROLES = {  # experiment method -> role in the index
+ROLES = {  # experiment method -> role in the index (the names of the first kept run never change)
     "local": "general",
     "fil-median": "transferred",  # the paper's head-only transfer of the median guide
     "fil-median-block": "transferred-median-block",
@@ -26,12 +26,23 @@ ROLES = {  # experiment method -> role in the index
 }
 
 
+def role_of(method: str) -> str:
+    """The index role of a method: the fixed names above, else ``guide-<rule>`` / ``transferred-<name>``."""
+    if method in ROLES:
+        return ROLES[method]
+    if method.startswith("guide-"):
+        return method
+    if method.startswith("fil-"):
+        return "transferred-" + method[len("fil-") :]
+    raise ValueError(f"no kept-model role for method {method!r}")
+
+
 def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 def _kept_path(seed: int, p: dict) -> Path:
-    role = ROLES[p["method"]]
+    role = role_of(p["method"])
     if p["robot"]:
         return Path(f"seed-{seed}") / p["robot"] / f"{role}.safetensors"
     return Path(f"seed-{seed}") / "cloud" / f"{role}-{p['sensor']}.safetensors"
@@ -59,7 +70,7 @@ def models_keep(manifests: list[dict], root: Path) -> Path:
     for man in sorted(manifests, key=lambda m: m["seed"]):
         families = {r["name"]: r["family"] for r in man["robots"]}
         for p in man["policies"]:
-            role = ROLES[p["method"]]
+            role = role_of(p["method"])
             robot = p["robot"]
             rel = _kept_path(man["seed"], p)
             dst = root / rel

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from experiments.config import ExperimentConfig
+from experiments.config import TRANSFER_NAMES, ExperimentConfig
 from experiments.fedavg import fedavg_train
 from fil.dataset import ShardDataset
 from fil.fusion.label import fusion_label_batches
@@ -30,27 +30,32 @@ from fil.train import TrainConfig, evaluate_errors, mean_baseline_mae, train_bc
 from fil.transfer import transfer
 from robot_client.robot import Robot, RobotConfig
 from sim.collect import CollectConfig, collect
+from sim.scenes import scene_plan
 
 LABEL_BATCH = 256  # the cloud's labelling batch (cloud_server.federation.labelling.BATCH)
-TRANSFERS = {  # name -> (guide rule, unfreeze the last conv block)
-    "median": ("median", False),  # the paper: frozen features, trained head
-    "median-block": ("median", True),
-    "mean": ("mean", False),
-}
+
+
+def robot_tracks(seed: int, index: int, tracks: int) -> list[int]:
+    """The own-family tracks robot ``index`` demonstrates on: the first is ``10*seed + index`` (the one
+    track of a one-track robot); the rest never meet the cloud's scenes (1000+) or the evaluations."""
+    return [10 * seed + index] + [5000 + 100 * seed + 10 * index + t for t in range(1, tracks)]
 
 
 def robot_specs(cfg: ExperimentConfig, seed: int) -> list[dict]:
-    """Robot j of a sensor drives private track ``10*seed + j`` of its family; tracks differ per seed."""
+    """Robot j of a sensor demonstrates on ``cfg.robot_tracks`` private tracks of its family (the first
+    ``10*seed + j``); tracks differ per seed and per robot."""
     out = []
     for sensor, family in cfg.robots:
         for j in range(cfg.robots_per_sensor):
+            tracks = robot_tracks(seed, j, cfg.robot_tracks)
             out.append(
                 {
                     "name": f"{sensor}-{j + 1}",
                     "sensor": sensor,
                     "family": family,
                     "index": j,
-                    "track_seed": 10 * seed + j,
+                    "track_seed": tracks[0],
+                    "track_seeds": tracks,
                 }
             )
     return out
@@ -116,8 +121,8 @@ def run_seed(cfg: ExperimentConfig, work: Path, seed: int) -> dict:
             home=root / "robots" / r["name"],
             sensor=r["sensor"],
             family=r["family"],
-            seeds=(r["track_seed"],),
-            frames=cfg.frames,
+            seeds=tuple(r["track_seeds"]),
+            frames=cfg.frames // cfg.robot_tracks,  # per track
             preset=cfg.preset,
             epochs=cfg.epochs,
             transfer_epochs=cfg.transfer_epochs,
@@ -125,12 +130,14 @@ def run_seed(cfg: ExperimentConfig, work: Path, seed: int) -> dict:
             l2=cfg.l2,
             seed=seed,
             threads=1,
+            weighting=cfg.weighting,
         )
         r["robot"] = Robot(rc, log=log)
-        folder = r["robot"].data_folders()[0]
-        if not (folder / "meta.json").exists():
-            collect(CollectConfig(r["family"], r["track_seed"], cfg.frames), folder, progress=False)
-        log(f"collected {cfg.frames} frames for {r['name']} ({r['family']} track {r['track_seed']})")
+        for folder, track in zip(r["robot"].data_folders(), r["track_seeds"], strict=True):
+            if not (folder / "meta.json").exists():
+                collect(CollectConfig(r["family"], track, rc.frames), folder, progress=False)
+        where = ", ".join(map(str, r["track_seeds"]))
+        log(f"collected {cfg.frames} frames for {r['name']} ({r['family']} track(s) {where})")
     timings["collect_robots_s"] = time.perf_counter() - t
 
     # 2. local imitation learning (formulas 1-2): each robot's general policy, on its own sensor only
@@ -142,6 +149,7 @@ def run_seed(cfg: ExperimentConfig, work: Path, seed: int) -> dict:
         res = train_bc(model, train, val, _train_cfg(cfg, cfg.epochs, seed), desc=f"[seed {seed}] {r['name']} local")
         path = robot.model_path("general")
         policy_save(model, path)
+        r["val_mae"] = res.best_val_mae if np.isfinite(res.best_val_mae) else None  # reported with its upload
         hist = _history(
             robot.home / "history" / "general.json",
             {**res.to_dict(), "mean_baseline_mae": mean_baseline_mae(train, val) if val else None},
@@ -153,30 +161,44 @@ def run_seed(cfg: ExperimentConfig, work: Path, seed: int) -> dict:
     # plus a small expert-labelled audit subset that only measures label quality
     t = time.perf_counter()
     scene_folders, audit_folders = [], []
-    for i, family in enumerate(cfg.scene_families):
-        track = 1000 + 10 * seed + i
-        folder = root / "scenes" / f"{family}-{track}"
+    audit_family: list[str] = []  # the family of each audit folder
+    share = cfg.scene_weather_share
+    # family i's first track is 1000 + 10*seed + i (its audit 500 above), as a one-track database always had
+    plan = scene_plan(cfg.scene_families, cfg.scene_frames, cfg.scene_tracks, share, first_seed=1000 + 10 * seed)
+    for spec in plan:
+        folder = root / "scenes" / (f"{spec.family}-{spec.seed}" if spec.weather == "normal" else spec.name)
         if not (folder / "meta.json").exists():
-            collect(CollectConfig(family, track, cfg.scene_frames, unlabeled=True), folder, progress=False)
+            c = CollectConfig(spec.family, spec.seed, spec.frames, unlabeled=True, weather=spec.weather,
+                              severity=spec.severity)  # fmt: skip
+            collect(c, folder, progress=False)
         scene_folders.append(str(folder))
-        if cfg.audit_frames:
-            folder = root / "scenes" / f"audit-{family}-{track + 500}"
+    if cfg.audit_frames:
+        for spec in scene_plan(cfg.scene_families, cfg.audit_frames, cfg.scene_tracks, share,
+                               first_seed=1500 + 10 * seed):  # fmt: skip
+            name = f"audit-{spec.family}-{spec.seed}" if spec.weather == "normal" else f"audit-{spec.name}"
+            folder = root / "scenes" / name
             if not (folder / "meta.json").exists():
-                collect(CollectConfig(family, track + 500, cfg.audit_frames), folder, progress=False)
+                c = CollectConfig(spec.family, spec.seed, spec.frames, weather=spec.weather, severity=spec.severity)
+                collect(c, folder, progress=False)
             audit_folders.append(str(folder))
-    log(f"cloud scenes: {cfg.scene_frames} x {len(cfg.scene_families)} families, audit {cfg.audit_frames} each")
+            audit_family.append(spec.family)
+    log(
+        f"cloud scenes: {cfg.scene_frames} x {len(cfg.scene_families)} families over {cfg.scene_tracks} track(s) each, "
+        f"{share:.0%} in bad weather; audit {cfg.audit_frames} each"
+    )
     timings["collect_scenes_s"] = time.perf_counter() - t
 
     # 4. knowledge fusion (formulas 3-4): only the uploaded parameters reach the cloud, read through the
     # strict decoder as the server reads an upload
     uploads = [policy_load(robots[i]["robot"].model_path("general")) for i in range(len(robots))]
+    reported = [r["val_mae"] for r in robots]
     sensors = cfg.sensors
     scenes = ShardDataset(scene_folders, list(sensors), require_labels=False)
     audit = ShardDataset(audit_folders, list(sensors)) if audit_folders else None
     fusion: dict[str, dict] = {}
     for rule in cfg.rules:
         t = time.perf_counter()
-        parts = [fb for fb in fusion_label_batches(uploads, scenes.all().batches(LABEL_BATCH), rule)]
+        parts = list(fusion_label_batches(uploads, scenes.all().batches(LABEL_BATCH), rule, reported))
         labels = np.concatenate([fb.labels for fb in parts]).astype(np.float32)
         spread = np.concatenate([fb.spread for fb in parts])
         stats = {
@@ -187,12 +209,25 @@ def run_seed(cfg: ExperimentConfig, work: Path, seed: int) -> dict:
             "label_s": time.perf_counter() - t,
         }
         if audit is not None:
-            parts = list(fusion_label_batches(uploads, audit.all().batches(LABEL_BATCH), rule))
+            parts = list(fusion_label_batches(uploads, audit.all().batches(LABEL_BATCH), rule, reported))
             f = np.concatenate([fb.labels for fb in parts])
             e = audit.all().labels()  # the expert's steering, in the same (global) row order
-            per_model = np.abs(np.concatenate([fb.outputs for fb in parts], axis=1) - e).sum(axis=1)
+            outs = np.concatenate([fb.outputs for fb in parts], axis=1)
+            per_model = np.abs(outs - e).sum(axis=1)
             stats["audit_fused_mae"] = float(np.abs(f - e).mean())
             stats["audit_model_mae"] = {robots[i]["name"]: float(per_model[i] / len(f)) for i in range(len(robots))}
+            # label quality per scene family: who knows which scenes
+            fam = np.array(audit_family)[audit.folder_of_row[audit.all().rows]]
+            stats["audit_by_family"] = {
+                family: {
+                    "fused_mae": float(np.abs(f[fam == family] - e[fam == family]).mean()),
+                    "model_mae": {
+                        robots[i]["name"]: float(np.abs(outs[i, fam == family] - e[fam == family]).mean())
+                        for i in range(len(robots))
+                    },
+                }
+                for family in cfg.scene_families
+            }
         fusion[rule] = stats
         log(
             f"fusion {rule}: {len(labels)} scenes labelled, spread mean {stats['spread_mean']:.3f}"
@@ -241,7 +276,7 @@ def run_seed(cfg: ExperimentConfig, work: Path, seed: int) -> dict:
 
     # 7. the centralized oracle: every robot's raw frames and expert labels pooled, seen by this sensor
     # (the privacy-violating upper bound; a real fleet could not even do this, since each robot has one sensor)
-    folders = [r["robot"].data_folders()[0] for r in robots]
+    folders = [f for r in robots for f in r["robot"].data_folders()]
     for sensor in sensors:
         t = time.perf_counter()
         pooled = ShardDataset(folders, [sensor])
@@ -264,18 +299,17 @@ def run_seed(cfg: ExperimentConfig, work: Path, seed: int) -> dict:
     for r in robots:
         robot = r["robot"]
         train, val, _ = robot.sources()
-        for name, (rule, block) in TRANSFERS.items():
-            if rule not in cfg.rules:
-                continue
+        for name in cfg.transfers:
+            rule, layers = TRANSFER_NAMES[name]
             guide = policy_load(cloud / f"guide-{rule}-{r['sensor']}.safetensors", expected_sensor=r["sensor"])
             model, res = transfer(
-                guide, train, val, _train_cfg(cfg, cfg.transfer_epochs, seed), unfreeze_last_block=block, progress=False
+                guide, train, val, _train_cfg(cfg, cfg.transfer_epochs, seed), layers=layers, progress=False
             )
             path = robot.model_path(f"transferred-{name}")
             policy_save(model, path)
             hist = _history(robot.home / "history" / f"transfer-{name}.json", res.to_dict())
             add(f"fil-{name}", r["sensor"], path, r["name"], history=hist)
-        log(f"{r['name']}: transferred from the guides ({', '.join(TRANSFERS)})")
+        log(f"{r['name']}: transferred from the guides ({', '.join(cfg.transfers)})")
     timings["transfer_s"] = time.perf_counter() - t
 
     if not cfg.keep_data:  # the models and histories stay; the frames are easy to recapture

@@ -22,6 +22,11 @@ COLOURS = {
     "fil-median": "#2ca02c",
     "fil-median-block": "#98df8a",
     "fil-mean": "#bcbd22",
+    "guide-sensor_median": "#17becf",
+    "guide-error_weighted": "#9edae5",
+    "fil-median-all": "#006400",
+    "fil-sensor_median": "#8c564b",
+    "fil-error_weighted": "#c49c94",
     "fedavg": "#ff7f0e",
     "oracle": "#9467bd",
 }

@@ -18,6 +18,7 @@ from experiments.analysis import (
 )
 from experiments.config import CHOICES, INFORMATIVE_MARGIN_PP, ExperimentConfig
 from experiments.outcomes import compact
+from experiments.own_family import own_family_md, own_family_summary, split_rows
 from experiments.plots import plot_differences, plot_fig10, plot_table1, plot_table2
 from experiments.stats import fmt_ci
 from experiments.tables import METHODS, curves, epochs_to_reach, table1, table2
@@ -131,7 +132,49 @@ def _fusion_summary(manifests: list[dict]) -> dict:
     for rule in manifests[0]["fusion"]:
         keys = [k for k, v in manifests[0]["fusion"][rule].items() if isinstance(v, int | float)]
         out[rule] = {k: sum(m["fusion"][rule][k] for m in manifests) / len(manifests) for k in keys}
+        # label quality against the audit subset, per private model (by robot role) and per scene family
+        if all("audit_model_mae" in m["fusion"][rule] for m in manifests):
+            robots = list(manifests[0]["fusion"][rule]["audit_model_mae"])
+            out[rule]["audit_model_mae"] = {
+                r: sum(m["fusion"][rule]["audit_model_mae"][r] for m in manifests) / len(manifests) for r in robots
+            }
+        if all("audit_by_family" in m["fusion"][rule] for m in manifests):
+            fams = list(manifests[0]["fusion"][rule]["audit_by_family"])
+            out[rule]["audit_by_family"] = {
+                f: {
+                    "fused_mae": sum(m["fusion"][rule]["audit_by_family"][f]["fused_mae"] for m in manifests)
+                    / len(manifests),
+                    "model_mae": {
+                        r: sum(m["fusion"][rule]["audit_by_family"][f]["model_mae"][r] for m in manifests)
+                        / len(manifests)
+                        for r in manifests[0]["fusion"][rule]["audit_by_family"][f]["model_mae"]
+                    },
+                }
+                for f in fams
+            }
     return out
+
+
+def _label_quality_md(fusion: dict) -> list[str]:
+    """Audit MAE of the fused labels and of every private model, per scene family (mean over seeds)."""
+    rules = [r for r, f in fusion.items() if "audit_by_family" in f]
+    if not rules:
+        return []
+    first = fusion[rules[0]]["audit_by_family"]
+    robots = list(next(iter(first.values()))["model_mae"])
+    lines = [
+        "",
+        "Label quality per scene family: MAE against the expert on the audit subset (never trained on), of "
+        "the fused labels of each rule and of each private model on its own sensor's view (mean over seeds).",
+        "",
+        "| scene family | " + " | ".join(f"fused, {r}" for r in rules) + " | " + " | ".join(robots) + " |",
+        "|---|" + "---|" * (len(rules) + len(robots)),
+    ]
+    for fam in first:
+        fused = [f"{fusion[r]['audit_by_family'][fam]['fused_mae']:.4f}" for r in rules]
+        models = [f"{first[fam]['model_mae'][rb]:.4f}" for rb in robots]
+        lines.append(f"| {fam} | " + " | ".join(fused + models) + " |")
+    return lines
 
 
 def write_report(
@@ -148,6 +191,8 @@ def write_report(
 ) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     parts = parts or []
+    rows, own_rows = split_rows(rows)
+    own = own_family_summary(own_rows)
     seeds = sorted(m["seed"] for m in manifests)
     family = cfg.eval_family(split)
     t1, t2 = table1(cfg, rows), table2(cfg, rows)
@@ -172,8 +217,11 @@ def write_report(
         f"({cfg.workers} processes), {per_seed_machine / 60:.1f} min of the machine per seed.",
         "",
         f"Robots: {cfg.robots_per_sensor} per sensor ({', '.join(f'{s} in {f}' for s, f in cfg.robots)}), "
-        f"{cfg.frames} demonstrations each; cloud scenes: {cfg.scene_frames} per family from "
-        f"{', '.join(cfg.scene_families)}; evaluation in the unseen `{family}` family, "
+        f"{cfg.frames} demonstrations each over {cfg.robot_tracks} track(s) of its family (loss weighting "
+        f"{cfg.weighting}); cloud scenes: {cfg.scene_frames} per family over {cfg.scene_tracks} track(s), "
+        f"{cfg.scene_weather_share:.0%} in rain/snow/fog/dust at graded severities, from "
+        f"{', '.join(cfg.scene_families)}; fusion rules {', '.join(cfg.rules)}; transfers "
+        f"{', '.join(cfg.transfers)}; evaluation in the unseen `{family}` family, "
         f"{cfg.eval_tracks} track(s) of {cfg.eval_track_length:.0f} m per seed, {cfg.eval_starts} starts, "
         f"severity {cfg.severity} for rain/snow/fog/dust. Preset `{cfg.preset}`, {cfg.epochs} epochs local and FedAvg "
         f"({cfg.fedavg_local_epochs} per round), {cfg.oracle_epochs} oracle, {cfg.guide_epochs} guide, "
@@ -205,6 +253,7 @@ def write_report(
         "",
         "![Primary endpoints](endpoints.png)",
         "",
+        *own_family_md(own),
         "Cells below: mean ± half-width of the 95% interval over seeds (Student's t), then (failed/total) "
         f"challenges pooled over seeds and the {cfg.eval_robots} evaluated robot(s) per sensor; "
         "[paper x] is the paper's number for that cell (its Table 1 and Table 2 as printed; one run, no "
@@ -287,6 +336,7 @@ def write_report(
             f"| {rule} | {f['scenes']:.0f} | {f['label_std']:.3f} | {f['spread_mean']:.3f} / {f['spread_p95']:.3f} "
             f"| {f.get('audit_fused_mae', float('nan')):.4f} |"
         )
+    md += _label_quality_md(fusion)
     md += ["", "## Time per seed", "", "| seed | training (one process) | trained and evaluated, into its part |"]
     md.append("|---|---|---|")
     for s_, t in timing.items():
@@ -340,6 +390,10 @@ def write_report(
             "choices": CHOICES,
             "challenges": challenges,
             "evaluations": compact_rows,
+            "own_family": {
+                "summary": own,
+                "evaluations": [{k: v for k, v in r.items() if k != "outcomes"} for r in own_rows],
+            },
         }
     )
     (out / "results.json").write_text(json.dumps(result, indent=1, allow_nan=False))

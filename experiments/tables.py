@@ -23,14 +23,32 @@ METHODS = {  # method -> name in the tables, in the order of the rows
     "local": "local only (general)",
     "guide-median": "FIL guide, median (paper)",
     "guide-mean": "FIL guide, mean",
+    "guide-sensor_median": "FIL guide, median per sensor",
+    "guide-error_weighted": "FIL guide, error-weighted median",
     "fil-median": "FIL transferred, median (paper)",
     "fil-median-block": "FIL transferred, median, +last block",
+    "fil-median-all": "FIL transferred, median, all layers",
     "fil-mean": "FIL transferred, mean",
+    "fil-sensor_median": "FIL transferred, median per sensor",
+    "fil-error_weighted": "FIL transferred, error-weighted median",
     "fedavg": "FedAvg (same sensor)",
     "oracle": "oracle (pooled raw data)",
 }
 TABLE1_METHODS = tuple(METHODS)
-TABLE2_METHODS = ("expert", "straight", "local", "fil-median", "fil-median-block", "fil-mean", "fedavg", "oracle")
+TABLE2_METHODS = (
+    "expert",
+    "straight",
+    "local",
+    "fil-median",
+    "fil-median-block",
+    "fil-median-all",
+    "fil-mean",
+    "fil-sensor_median",
+    "fil-error_weighted",
+    "fedavg",
+    "oracle",
+)
+CURVE_METHODS = tuple(m for m in TABLE2_METHODS if m.startswith(("local", "fil-", "fedavg")))
 COLUMNS = {
     "hit_obstacle_pct": "obstacle",
     "missed_turns_pct": "turn",
@@ -108,7 +126,7 @@ def curves(cfg: ExperimentConfig, manifests: list[dict]) -> dict:
     out: dict = {}
     for sensor in cfg.sensors:
         out[sensor] = {}
-        for m in ("local", "fil-median", "fil-median-block", "fil-mean", "fedavg"):
+        for m in CURVE_METHODS:
             series, epochs = [], []
             for man in manifests:
                 for p in man["policies"]:

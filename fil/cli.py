@@ -31,13 +31,14 @@ from fil.runtime import policy_load, policy_read, policy_save
 from fil.sensors import SENSOR_NAMES
 from fil.sources import DatasetSource
 from fil.train import TrainConfig, mean_baseline_mae, train_bc
-from fil.transfer import transfer
+from fil.transfer import DEFAULT_FEATURE_LR_SCALE, TRANSFER_LAYERS, transfer
+from fil.weighting import WEIGHTINGS
 
 
 def _cfg(args: argparse.Namespace) -> TrainConfig:
     return TrainConfig(
         epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, l2=args.l2, patience=args.patience, seed=args.seed,
-        threads=args.threads,
+        threads=args.threads, weighting=args.weighting,
     )  # fmt: skip
 
 
@@ -70,7 +71,8 @@ def cmd_train(args: argparse.Namespace) -> int:
 def cmd_transfer(args: argparse.Namespace) -> int:
     guide = policy_load(args.guide)
     train, val, _ = _sources(args, guide.sensor)
-    model, res = transfer(guide, train, val, _cfg(args), unfreeze_last_block=args.unfreeze_last_block)
+    layers = "block" if args.unfreeze_last_block else args.layers
+    model, res = transfer(guide, train, val, _cfg(args), layers=layers, feature_lr_scale=args.feature_lr_scale)
     sha = policy_save(model, args.out)
     h = res.train.history
     print(
@@ -125,6 +127,7 @@ def _train_options(p: argparse.ArgumentParser, epochs: int = 30) -> None:
     p.add_argument("--patience", type=int, default=5)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=None)
+    p.add_argument("--weighting", default="none", choices=WEIGHTINGS, help="weight the loss by steering magnitude")
     p.add_argument("--val-fraction", type=float, default=0.2, help="share of episodes held out for validation")
     p.add_argument("--history", help="write the training history (JSON) here")
 
@@ -143,7 +146,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--guide", required=True)
     p.add_argument("--data", nargs="+", required=True)
     p.add_argument("--out", required=True)
-    p.add_argument("--unfreeze-last-block", action="store_true", help="also train the last conv block")
+    p.add_argument("--layers", default="head", choices=TRANSFER_LAYERS, help="head (the paper's), block or all")
+    p.add_argument("--feature-lr-scale", type=float, default=DEFAULT_FEATURE_LR_SCALE, help="--layers all: "
+                   "the features' learning rate as a share of the head's")  # fmt: skip
+    p.add_argument("--unfreeze-last-block", action="store_true", help="the same as --layers block")
     _train_options(p)
     p.set_defaults(fn=cmd_transfer)
     p = sub.add_parser("fuse", help="label unlabeled multi-sensor scenes with the fused outputs of models")

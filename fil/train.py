@@ -1,10 +1,11 @@
 """Behavioural cloning (the paper's formulas 1-2), one trainer for local policies, guides and transfer.
 
 The objective is the empirical risk of the steering plus L2 regularisation over the trained parameters,
-``mean((f(x) - y)^2) + ½ λ ||θ||²``, minimised with Adam (its coupled weight decay is that term's
-gradient). Training is seeded (initial weights come from :func:`fil.policy.policy_build`; shuffling and
-dropout from ``TrainConfig.seed``), stops early when the validation steering error has not improved for
-``patience`` epochs, and restores the best weights.
+``mean(w(y) (f(x) - y)^2) + ½ λ ||θ||²`` (w = 1 unless ``weighting`` names a scheme of
+:mod:`fil.weighting`, whose weights average 1 over the training set), minimised with Adam (its coupled
+weight decay is that term's gradient). Training is seeded (initial weights come from
+:func:`fil.policy.policy_build`; shuffling and dropout from ``TrainConfig.seed``), stops early when the
+validation steering error has not improved for ``patience`` epochs, and restores the best weights.
 The history holds one record per epoch, with epoch 0 the validation error before any training.
 """
 
@@ -22,6 +23,7 @@ import torch
 from torch import nn
 
 from fil.sources import BatchSource
+from fil.weighting import WEIGHTINGS, steering_weights
 
 
 @dataclass(frozen=True)
@@ -34,10 +36,13 @@ class TrainConfig:
     min_delta: float = 1e-4  # an improvement smaller than this does not count
     seed: int = 0
     threads: int | None = None  # torch intra-op threads (None: leave torch's setting alone)
+    weighting: str = "none"  # sample weights of the data loss (fil.weighting): none, or steer
 
     def __post_init__(self) -> None:
         if self.epochs < 1 or self.batch_size < 1:
             raise ValueError("epochs and batch_size must be at least 1")
+        if self.weighting not in WEIGHTINGS:
+            raise ValueError(f"unknown weighting {self.weighting!r}; valid: {', '.join(WEIGHTINGS)}")
         if self.lr <= 0 or self.l2 < 0 or self.patience < 1:
             raise ValueError("lr must be positive, l2 non-negative and patience at least 1")
 
@@ -48,7 +53,7 @@ DEFAULT_TRAIN = TrainConfig()
 @dataclass
 class EpochRecord:
     epoch: int
-    train_loss: float  # mean data loss (MSE) over the epoch's batches; NaN for epoch 0
+    train_loss: float  # mean data loss (MSE, weighted if the config says so) over the epoch; NaN for epoch 0
     l2_penalty: float  # ½ λ ||θ||² at the end of the epoch (the objective is train_loss + l2_penalty)
     val_mae: float  # mean absolute steering error on the validation set
     val_rmse: float
@@ -126,11 +131,14 @@ def train_bc(
     progress: bool = True,
     desc: str = "train",
     on_epoch: Callable[[EpochRecord], None] | None = None,
+    param_groups: list[dict] | None = None,
 ) -> TrainResult:
     """Train the parameters of ``model`` that require grad; return the history (best weights restored).
 
     Without a validation source, the training loss decides early stopping and the best epoch. With
     ``progress``, one line per epoch goes to stderr; ``on_epoch`` receives every record (epoch 0 included).
+    ``param_groups`` (Adam's groups, e.g. a smaller learning rate for some layers) replaces the one group
+    of every trainable parameter at ``cfg.lr``.
     """
     if len(train) == 0:
         raise ValueError("the training set is empty")
@@ -141,7 +149,8 @@ def train_bc(
         raise ValueError("the model has no trainable parameters")
     # Adam's (coupled) weight_decay adds λθ to each gradient: exactly the gradient of ½ λ ||θ||², so the
     # optimiser minimises formula 2 without the penalty being built into the graph of every batch.
-    opt = torch.optim.Adam(params, lr=cfg.lr, weight_decay=cfg.l2)
+    opt = torch.optim.Adam(param_groups or params, lr=cfg.lr, weight_decay=cfg.l2)
+    weights = steering_weights(train.targets(), cfg.weighting)
     result = TrainResult(train_samples=len(train), val_samples=len(val) if val is not None else 0)
     t0 = time.perf_counter()
 
@@ -165,7 +174,8 @@ def train_bc(
             loss_sum, seen = 0.0, 0
             for x, y in train.batches(cfg.batch_size, shuffle=True, seed=cfg.seed * 100003 + epoch):
                 opt.zero_grad(set_to_none=True)
-                data_loss = nn.functional.mse_loss(model(x).reshape(-1), y)
+                sq = (model(x).reshape(-1) - y) ** 2
+                data_loss = (sq * weights(y)).mean() if weights is not None else sq.mean()
                 data_loss.backward()
                 opt.step()
                 loss_sum += data_loss.item() * len(y)

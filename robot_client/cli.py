@@ -21,6 +21,8 @@ import time
 from pathlib import Path
 
 from fil.errors import FilError, WireFormatError
+from fil.transfer import TRANSFER_LAYERS
+from fil.weighting import WEIGHTINGS
 from robot_client.http import CloudError, CloudUnreachable
 from robot_client.plot import plot_curves
 from robot_client.robot import MODELS, Robot, RobotConfig
@@ -57,6 +59,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--epochs", type=int, default=15)
     ap.add_argument("--transfer-epochs", type=int, default=10)
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument(
+        "--weighting", default="none", choices=WEIGHTINGS, help="weight the BC loss by steering magnitude (steer)"
+    )
     sub = ap.add_subparsers(dest="cmd", required=True)
     sub.add_parser("collect", help="demonstrations in the private family (they never leave the robot)")
     sub.add_parser("train", help="BC from scratch: the general policy")
@@ -65,7 +70,12 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("guide", help="fetch the newest guide of this sensor (verified; unchanged ones not downloaded)")
     p.add_argument("--round", type=int, default=None)
     p = sub.add_parser("transfer", help="layer transfer of the guide onto the private data")
-    p.add_argument("--unfreeze-last-block", action="store_true")
+    p.add_argument(
+        "--layers", default="head", choices=TRANSFER_LAYERS,
+        help="how deep: head (the paper's: frozen features), block (the last conv block too), all (features at "
+        "a tenth of the learning rate)",
+    )  # fmt: skip
+    p.add_argument("--unfreeze-last-block", action="store_true", help="the same as --layers block")
     p = sub.add_parser("evaluate", help="closed-loop metrics of the robot's policies (lists: comma-separated)")
     p.add_argument("--model", default="general", type=_models, help=f"one or more of {', '.join(MODELS)}")
     p.add_argument("--eval-family", default=None, help="default: the robot's own family")
@@ -99,7 +109,7 @@ def _robot(args: argparse.Namespace) -> Robot:
     cfg = RobotConfig(
         home=Path(args.home), sensor=args.sensor, family=args.family, server_url=args.server, token=args.token,
         seeds=args.seeds, frames=args.frames, preset=args.preset, epochs=args.epochs,
-        transfer_epochs=args.transfer_epochs, threads=args.threads,
+        transfer_epochs=args.transfer_epochs, threads=args.threads, weighting=args.weighting,
     )  # fmt: skip
     return Robot(cfg, log=lambda m: print(m, flush=True))
 
@@ -115,7 +125,7 @@ def _dispatch(args: argparse.Namespace) -> int:
     elif args.cmd == "guide":
         robot.fetch_guide(args.round)
     elif args.cmd == "transfer":
-        robot.transfer(unfreeze_last_block=args.unfreeze_last_block)
+        robot.transfer(unfreeze_last_block=args.unfreeze_last_block, layers=args.layers)
     elif args.cmd == "evaluate":
         from sim.cli import format_result  # noqa: PLC0415
 

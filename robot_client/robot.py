@@ -49,10 +49,14 @@ class RobotConfig:
     seed: int = 0
     threads: int = 2
     val_fraction: float = 0.2
+    weighting: str = "none"  # sample weights of the BC loss (fil.weighting): none, or steer
 
     def train_config(self, epochs: int | None = None) -> TrainConfig:
         n = epochs or self.epochs
-        return TrainConfig(epochs=n, lr=self.lr, l2=self.l2, seed=self.seed, threads=self.threads, patience=max(5, n))
+        return TrainConfig(
+            epochs=n, lr=self.lr, l2=self.l2, seed=self.seed, threads=self.threads, patience=max(5, n),
+            weighting=self.weighting,
+        )  # fmt: skip
 
 
 @dataclass
@@ -146,17 +150,22 @@ class Robot:
                  f"{self.model_path('general')}")  # fmt: skip
         return res
 
-    def transfer(self, epochs: int | None = None, unfreeze_last_block: bool = False) -> TrainResult:
-        """Layer transfer of the guide onto the private data (frozen features, cached)."""
+    def transfer(
+        self, epochs: int | None = None, unfreeze_last_block: bool = False, layers: str = "head"
+    ) -> TrainResult:
+        """Layer transfer of the guide onto the private data: the head (the paper's; frozen features,
+        cached), the last block too, or all layers (features at a smaller learning rate)."""
         torch.set_num_threads(self.cfg.threads)
         guide = self.load("guide")
         train, val, _ = self.sources()
         cfg = self.cfg.train_config(epochs or self.cfg.transfer_epochs)
-        model, res = transfer(guide, train, val, cfg, unfreeze_last_block=unfreeze_last_block)
+        model, res = transfer(guide, train, val, cfg, layers="block" if unfreeze_last_block else layers)
         sha = policy_save(model, self.model_path("transferred"))
         st = self.state()
-        self._history("transfer", res.train, sha256=sha, guide_round=st.guide_round, cache_s=res.cache_s,
-                      unfrozen_last_block=unfreeze_last_block)  # fmt: skip
+        # the transferred model's record: which guide, how deep the fine-tuning went
+        self._history("transfer", res.train, sha256=sha, guide_round=st.guide_round, guide_sha256=st.guide_sha256,
+                      cache_s=res.cache_s, layers=res.layers, feature_lr_scale=res.feature_lr_scale,
+                      unfrozen_last_block=res.unfrozen_last_block, weighting=self.cfg.weighting)  # fmt: skip
         h = res.train.history
         self.log(f"transfer: validation MAE {h[0].val_mae:.4f} as received -> {res.train.best_val_mae:.4f} "
                  f"({res.trainable_params:,} parameters trained) -> {self.model_path('transferred')}")  # fmt: skip

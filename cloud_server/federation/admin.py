@@ -14,6 +14,31 @@ from cloud_server.federation.models import FusionRound, RoundState, SceneCollect
 from cloud_server.federation.rounds import round_rerun
 
 
+def scene_composition() -> dict | None:
+    rows = list(SceneCollection.objects.values_list("family", "seed", "weather", "severity", "frames", "audit"))
+    train = [r for r in rows if not r[5]]
+    if not train:
+        return None
+    weathers = sorted(
+        {f"{w} {s:g}" if w != "normal" else w for _, _, w, s, _, _ in train}, key=lambda x: (x != "normal", x)
+    )
+    families = sorted({r[0] for r in train})
+    table = []
+    for fam in families:
+        counts = dict.fromkeys(weathers, 0)
+        for f, _, w, s, n, _ in train:
+            if f == fam:
+                counts[f"{w} {s:g}" if w != "normal" else w] += n
+        table.append({"family": fam, "counts": list(counts.values()), "total": sum(counts.values())})
+    return {
+        "scenes": sum(r[4] for r in train),
+        "tracks": len({(r[0], r[1]) for r in train}),
+        "audit": sum(r[4] for r in rows if r[5]),
+        "weathers": weathers,
+        "rows": table,
+    }
+
+
 class ReadOnlyAdmin(admin.ModelAdmin):
     def has_add_permission(self, request) -> bool:
         return False
@@ -179,5 +204,9 @@ class UploadAdmin(ReadOnlyAdmin):
 
 @admin.register(SceneCollection)
 class SceneCollectionAdmin(ReadOnlyAdmin):
-    list_display = ("name", "family", "seed", "weather", "frames", "audit", "created_at")
-    list_filter = ("family", "audit", "weather")
+    list_display = ("name", "family", "seed", "weather", "severity", "frames", "audit", "created_at")
+    list_filter = ("family", "audit", "weather", "severity")
+
+    def changelist_view(self, request, extra_context=None):
+        """The list, headed by the database's composition: training scenes by family and weather."""
+        return super().changelist_view(request, {**(extra_context or {}), "composition": scene_composition()})

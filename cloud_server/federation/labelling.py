@@ -65,7 +65,8 @@ def round_label_scenes(r: FusionRound) -> dict:
     edges = np.linspace(-1.0, 1.0, 22)
     out_hist = {s: np.zeros(21, dtype=np.int64) for s in sensors}  # outputs of each sensor's models
     rows_of = {s: [i for i, m in enumerate(models) if m.sensor == s] for s in sensors}
-    for fb in fusion_label_batches(models, scenes.all().batches(BATCH), r.rule):
+    reported = reported_errors(uploads)
+    for fb in fusion_label_batches(models, scenes.all().batches(BATCH), r.rule, reported):
         labels.append(fb.labels.astype(np.float32))
         spread.append(fb.spread.astype(np.float32))
         dev += np.abs(fb.outputs - fb.labels).sum(axis=1)
@@ -87,6 +88,7 @@ def round_label_scenes(r: FusionRound) -> dict:
             "robot": u.robot.name,
             "sensor": u.sensor,
             "mae_to_label": round(float(dev[i] / total), 5),
+            "reported_val_mae": reported[i],
         }
         for i, u in enumerate(uploads)
     ]
@@ -122,7 +124,7 @@ def round_label_scenes(r: FusionRound) -> dict:
         },
     }
     t1 = time.perf_counter()
-    audit = _audit(models, uploads, r.rule)
+    audit = _audit(models, uploads, r.rule, reported)
     if audit:
         stats["audit"] = audit
     stats["timings"] = {"load_models_s": round(t_models, 3), "fusion_s": round(t_fusion, 3),
@@ -130,14 +132,23 @@ def round_label_scenes(r: FusionRound) -> dict:
     return stats
 
 
-def _audit(models, uploads, rule: str) -> dict | None:
+def reported_errors(uploads) -> list[float | None]:
+    """The validation error each upload reported (its ``val_mae`` metric), for the competence-aware rules."""
+    out: list[float | None] = []
+    for u in uploads:
+        v = (u.metrics or {}).get("val_mae")
+        out.append(float(v) if isinstance(v, int | float) and not isinstance(v, bool) and np.isfinite(v) else None)
+    return out
+
+
+def _audit(models, uploads, rule: str, reported: list[float | None]) -> dict | None:
     """Fused labels against the expert on the audit subset (never used for training)."""
     folders = scene_folders(audit=True)
     if not folders:
         return None
     ds = ShardDataset(folders, sorted({m.sensor for m in models}), require_labels=True)
     fused, expert, err = [], [], np.zeros(len(models))
-    for fb, batch in _zip_batches(models, ds, rule):
+    for fb, batch in _zip_batches(models, ds, rule, reported):
         fused.append(fb.labels)
         expert.append(batch)
         err += np.abs(fb.outputs - batch).sum(axis=1)
@@ -154,7 +165,7 @@ def _audit(models, uploads, rule: str) -> dict | None:
     }
 
 
-def _zip_batches(models, ds: ShardDataset, rule: str):
+def _zip_batches(models, ds: ShardDataset, rule: str, reported: list[float | None]):
     expert: list[np.ndarray] = []
 
     def batches():
@@ -162,5 +173,5 @@ def _zip_batches(models, ds: ShardDataset, rule: str):
             expert.append(b["steering"])
             yield b
 
-    for fb in fusion_label_batches(models, batches(), rule):
+    for fb in fusion_label_batches(models, batches(), rule, reported):
         yield fb, expert.pop(0)

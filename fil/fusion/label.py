@@ -16,6 +16,7 @@ import numpy as np
 import torch
 
 from fil.fusion import fusion_rule_get
+from fil.fusion.context import FusionContext
 from fil.policy import PolicyNet
 from fil.sensors import preprocess
 
@@ -48,13 +49,17 @@ def fusion_label_batches(
     models: Sequence[PolicyNet],
     scene_batches: Iterable[dict[str, np.ndarray]],
     rule: str = "median",
+    val_mae: Sequence[float | None] | None = None,
 ) -> Iterator[FusionBatch]:
-    """Fuse scene batch by scene batch; each batch is a dict of raw arrays keyed by sensor name."""
+    """Fuse scene batch by scene batch; each batch is a dict of raw arrays keyed by sensor name.
+    ``val_mae``: the validation error each model's upload reported (for the competence-aware rules)."""
     if not models:
         raise ValueError("fusion needs at least one private model")
     fuse = fusion_rule_get(rule)
+    ctx = FusionContext.of([m.sensor for m in models], val_mae)
+    ctx.check(len(models))
     for outputs in model_outputs(models, scene_batches):
-        yield FusionBatch(outputs, fuse(outputs), outputs.max(0) - outputs.min(0), outputs.std(0))
+        yield FusionBatch(outputs, fuse(outputs, ctx), outputs.max(0) - outputs.min(0), outputs.std(0))
 
 
 def model_outputs(models: Sequence[PolicyNet], scene_batches: Iterable[dict[str, np.ndarray]]) -> Iterator[np.ndarray]:
@@ -84,12 +89,13 @@ def fusion_label(
     models: Sequence[PolicyNet],
     scene_batches: Iterable[dict[str, np.ndarray]],
     rule: str = "median",
+    val_mae: Sequence[float | None] | None = None,
 ) -> FusionResult:
     """Labels for every scene, in the order the batches came, with the spread and per-model agreement."""
     labels, spread, std = [], [], []
     dev_sum = np.zeros(len(models))
     out_sum = np.zeros(len(models))
-    for fb in fusion_label_batches(models, scene_batches, rule):
+    for fb in fusion_label_batches(models, scene_batches, rule, val_mae):
         labels.append(fb.labels.astype(np.float32))
         spread.append(fb.spread.astype(np.float32))
         std.append(fb.std.astype(np.float32))

@@ -55,3 +55,19 @@ def test_rerun_action_requeues_failed_rounds(admin_client, finished, robots, dja
     assert failed.state == RoundState.PENDING and finished.state == RoundState.PUBLISHED
     assert len(queued) == 1
     assert b"only failed rounds are re-run" in resp.content
+
+
+def test_scene_collection_list_shows_the_databases_composition(admin_client, db):
+    from cloud_server.federation.models import SceneCollection  # noqa: PLC0415
+
+    for name, fam, seed, w, sev, n, audit in (("a", "coast", 1, "normal", 0.0, 30, False),
+                                              ("b", "coast", 1, "fog", 0.6, 10, False),
+                                              ("c", "town", 2, "normal", 0.0, 20, False),
+                                              ("d", "town", 3, "normal", 0.0, 7, True)):  # fmt: skip
+        SceneCollection.objects.create(name=name, family=fam, seed=seed, weather=w, severity=sev, frames=n,
+                                       folder=f"/x/{name}", audit=audit)  # fmt: skip
+    page = admin_client.get("/admin/federation/scenecollection/").content.decode()
+    assert "The scene database&#x27;s composition" in page or "The scene database's composition" in page
+    assert "60 training scenes over 2 tracks (7 audit scenes" in page
+    assert "<th>fog 0.6</th>" in page
+    assert "<tr><td>coast</td><td>30</td><td>10</td><td>40</td></tr>" in page

@@ -85,6 +85,18 @@ def test_smoke_run_in_two_parts_writes_a_complete_report_with_kept_models(tmp_pa
             assert set(row["weathers"]) == set(cfg.weathers) and set(cfg.weathers) <= set(WEATHERS)
         for m in ("local", "fil-median"):
             assert data["fig10"][s][m]["epoch"][0] == 0
+    # the own family: every evaluated robot's general policy at home, apart from the paired tables
+    own = data["own_family"]
+    assert set(own["summary"]) == set(sensors)
+    assert len(own["evaluations"]) == len(cfg.seeds) * len(sensors) * cfg.eval_robots
+    assert {e["family"] for e in own["evaluations"] if e["sensor"] == "rgb"} == {"town"}
+    assert "## Own family" in md and not any(e["method"] == "own-family" for e in data["evaluations"])
+    # label quality per scene family, and the cloud's database in every weather share it was asked for
+    for rule in cfg.rules:
+        per_family = data["fusion"][rule]["audit_by_family"]
+        assert set(per_family) == set(cfg.scene_families)
+        assert all(set(v["model_mae"]) == set(data["fusion"][rule]["audit_model_mae"]) for v in per_family.values())
+    assert "Label quality per scene family" in md
     # the references bound every table: the expert completes every challenge
     assert data["table1"]["rgb"]["expert"]["error_rate_pct"]["mean"] == 0.0
     # every policy of a seed drove the same challenges: one table per seed, one outcome string per evaluation

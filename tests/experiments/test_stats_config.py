@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import json
 import math
+from pathlib import Path
 
 import pytest
 import torch
@@ -10,6 +12,8 @@ import torch
 from experiments.config import SIZES, config_for
 from experiments.fedavg import weights_average
 from experiments.stats import fmt_ci, mean_ci, t_critical
+
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_mean_ci_matches_students_t():
@@ -40,6 +44,16 @@ def test_sizes_are_valid_and_full_has_eight_seeds_and_two_robots_per_sensor():
     assert config_for("full", epochs=10).digest() != SIZES["full"].digest()
 
 
+def test_fields_added_later_keep_an_older_runs_digest_until_they_change():
+    # the 8-seed run in reports/paper began before robot_tracks, weighting, the scene plan, the transfers
+    # and the own-family row existed; at their defaults the config still reads that run's folder
+    recorded = json.loads((ROOT / "reports" / "paper" / "work" / "config.json").read_text())["digest"]
+    assert SIZES["full"].digest() == recorded
+    for change in ({"robot_tracks": 6}, {"weighting": "steer"}, {"scene_weather_share": 0.3}, {"own_family": True},
+                   {"transfers": ("median", "median-all")}):  # fmt: skip
+        assert config_for("full", **change).digest() != recorded, change
+
+
 @pytest.mark.parametrize(
     ("overrides", "message"),
     [
@@ -49,6 +63,13 @@ def test_sizes_are_valid_and_full_has_eight_seeds_and_two_robots_per_sensor():
         ({"eval_robots": 3}, "eval_robots"),
         ({"epochs": 5, "fedavg_local_epochs": 2}, "multiple"),
         ({"seeds": (1, 1)}, "distinct"),
+        ({"rules": ("median", "max")}, "unknown fusion rule 'max'"),
+        ({"transfers": ("mean",)}, "the paper's"),
+        ({"transfers": ("median", "sensor_median")}, "needs the 'sensor_median' guides"),
+        ({"transfers": ("median", "deep")}, "unknown transfer 'deep'"),
+        ({"weighting": "obstacles"}, "unknown weighting"),
+        ({"robot_tracks": 0}, "robot_tracks"),
+        ({"scene_weather_share": 1.0}, "scene_weather_share"),
     ],
 )
 def test_bad_configuration_is_refused_with_a_reason(overrides, message):

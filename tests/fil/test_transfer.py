@@ -80,3 +80,33 @@ def test_epoch_zero_is_the_guide_on_local_data(sources):
 def test_a_guide_of_another_sensor_is_refused(sources):
     with pytest.raises(ValueError, match="a depth guide cannot be fine-tuned on rgb frames"):
         transfer(policy_build("depth"), *sources, progress=False)
+
+
+def test_all_layers_train_with_a_smaller_learning_rate_for_the_features(sources):
+    guide = policy_build("rgb", seed=0)
+    cfg = TrainConfig(epochs=1, patience=1, lr=1e-3)
+    model, res = transfer(guide, sources[0], None, cfg, layers="all", feature_lr_scale=0.1, progress=False)
+    changed = {k: not torch.equal(model.state_dict()[k], v) for k, v in guide.state_dict().items()}
+    assert all(changed.values())  # every layer moved
+    assert res.layers == "all" and res.feature_lr_scale == 0.1
+    assert res.frozen_params == 0 and res.trainable_params == sum(p.numel() for p in model.parameters())
+    assert res.to_dict()["layers"] == "all"
+    # the features' first step is ten times smaller than the head's: Adam's first update is lr * sign(g),
+    # so each parameter moves by about its group's learning rate
+    one, _ = transfer(
+        guide, sources[0], None, TrainConfig(epochs=1, patience=1, batch_size=10_000), layers="all", progress=False
+    )
+    feat = max(
+        float((one.state_dict()[k] - v).abs().max()) for k, v in guide.state_dict().items() if k.startswith("features.")
+    )
+    head = max(
+        float((one.state_dict()[k] - v).abs().max()) for k, v in guide.state_dict().items() if k.startswith("head.")
+    )
+    assert feat == pytest.approx(1e-4, rel=0.05) and head == pytest.approx(1e-3, rel=0.05)
+
+
+def test_unknown_transfer_layers_are_refused(sources):
+    with pytest.raises(ValueError, match="unknown transfer layers 'deep'"):
+        transfer(policy_build("rgb", seed=0), sources[0], None, layers="deep", progress=False)
+    with pytest.raises(ValueError, match="feature_lr_scale"):
+        transfer(policy_build("rgb", seed=0), sources[0], None, layers="all", feature_lr_scale=0.0, progress=False)

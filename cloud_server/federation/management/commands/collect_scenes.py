@@ -1,9 +1,13 @@
 """Capture the cloud's scene database in sim: unlabeled multi-sensor scenes in many environments.
 
     manage.py collect_scenes --families industrial,coast,town,rural,highway --frames 2000 [--audit-frames 300]
+                             [--tracks 4] [--weather-share 0.4 --weathers rain,snow,fog,dust --severities 0.3,0.6,0.9]
 
-Each family gets one collection (all three sensors from one render, weather drawn per collection from
---weathers). The held-out family is refused: the cloud must never see it. An optional audit subset is
+Every scene is captured with all three sensors from one render. Each family's scenes are spread over
+--tracks tracks; with --weather-share, that share of every track's scenes is captured in a bad weather,
+the weathers and graded severities taking turns (sim.scenes.scene_plan, the plan the experiment uses too).
+Without it, --weathers names one weather per family, cycled (the older form). The held-out and validation
+families are refused: the cloud must never see them. An optional audit subset, planned the same way, is
 expert-labelled and only measures label quality; it is never trained on.
 """
 
@@ -17,7 +21,15 @@ from django.core.management.base import BaseCommand, CommandError
 from cloud_server.federation.models import SceneCollection
 from sim.collect import CollectConfig, collect
 from sim.families import FAMILY_NAMES, HELDOUT_FAMILIES, VALIDATION_FAMILIES
+from sim.scenes import DEFAULT_SEVERITIES, SceneSpec, plan_summary, scene_plan
 from sim.weather import WEATHERS
+
+
+def _floats(text: str) -> tuple[float, ...]:
+    try:
+        return tuple(float(x) for x in text.split(",") if x)
+    except ValueError:
+        raise CommandError(f"expected comma-separated numbers, got {text!r}") from None
 
 
 class Command(BaseCommand):
@@ -29,7 +41,11 @@ class Command(BaseCommand):
         parser.add_argument("--audit-frames", type=int, default=0, help="expert-labelled audit scenes per family")
         parser.add_argument("--seed", type=int, default=1000, help="first track seed (robots use small seeds)")
         parser.add_argument("--weathers", default="normal", help="comma-separated weathers, cycled over families")
-        parser.add_argument("--severity", type=float, default=0.5)
+        parser.add_argument("--severity", type=float, default=0.5, help="without --weather-share: the severity")
+        parser.add_argument("--tracks", type=int, default=1, help="tracks per family, the scenes spread over them")
+        parser.add_argument("--weather-share", type=float, default=0.0, help="share of scenes in bad weather")
+        parser.add_argument("--severities", default=",".join(f"{s:g}" for s in DEFAULT_SEVERITIES),
+                            help="with --weather-share: graded severities, taking turns")  # fmt: skip
         parser.add_argument("--replace", action="store_true", help="recapture collections that exist")
 
     def handle(self, *args, **o) -> None:
@@ -45,28 +61,53 @@ class Command(BaseCommand):
         for w in weathers:
             if w not in WEATHERS:
                 raise CommandError(f"unknown weather {w!r}; valid: {', '.join(WEATHERS)}")
+        self.graded = o["weather_share"] > 0
+        plans = {False: self._plan(o, families, weathers, o["frames"], o["seed"])}
+        if o["audit_frames"] > 0:
+            plans[True] = self._plan(o, families, weathers, o["audit_frames"], o["seed"] + 500)
         root = Path(settings.FIL_SCENE_DIR)
-        for i, family in enumerate(families):
-            weather = weathers[i % len(weathers)]
-            seed = o["seed"] + i
-            for audit, frames in ((False, o["frames"]), (True, o["audit_frames"])):
-                if frames <= 0:
-                    continue
-                name = f"{'audit-' if audit else ''}{family}-{seed}-{weather}"
-                if SceneCollection.objects.filter(name=name).exists() and not o["replace"]:
-                    self.stdout.write(f"{name}: exists, kept (use --replace to recapture)")
-                    continue
-                folder = root / name
-                cfg = CollectConfig(
-                    family, seed + (500 if audit else 0), frames, unlabeled=not audit, weather=weather,
-                    severity=o["severity"] if weather != "normal" else 0.0,
-                )  # fmt: skip
-                stats = collect(cfg, folder)
-                SceneCollection.objects.update_or_create(
-                    name=name,
-                    defaults={
-                        "family": family, "seed": cfg.seed, "weather": weather, "severity": cfg.severity,
-                        "frames": stats.frames, "folder": str(folder), "audit": audit,
-                    },
-                )  # fmt: skip
-                self.stdout.write(f"{name}: {stats.frames} scenes in {folder}")
+        for audit, plan in plans.items():
+            summary = plan_summary(plan)
+            self.stdout.write(
+                f"{'audit' if audit else 'scene database'}: {summary['scenes']} scenes over {summary['tracks']} "
+                f"tracks; by weather {summary['by_weather']}"
+            )
+            for spec in plan:
+                self._collect(root, spec, audit, o["replace"])
+
+    def _plan(self, o: dict, families: list[str], weathers: list[str], frames: int, seed: int) -> list[SceneSpec]:
+        try:
+            if o["weather_share"] > 0:
+                bad = tuple(w for w in weathers if w != "normal") or tuple(w for w in WEATHERS if w != "normal")
+                return scene_plan(families, frames, o["tracks"], o["weather_share"], bad, _floats(o["severities"]),
+                                  seed)  # fmt: skip
+            plan = scene_plan(families, frames, o["tracks"], first_seed=seed)
+        except ValueError as e:
+            raise CommandError(str(e)) from None
+        # the older form: one weather per family, cycled over the families
+        index = {f: i for i, f in enumerate(families)}
+        out = []
+        for s in plan:
+            w = weathers[index[s.family] % len(weathers)]
+            out.append(SceneSpec(s.family, s.seed, w, o["severity"] if w != "normal" else 0.0, s.frames))
+        return out
+
+    def _collect(self, root: Path, spec: SceneSpec, audit: bool, replace: bool) -> None:
+        # graded weather scenes carry their severity in the name; the older one-weather form kept its names
+        base = spec.name if self.graded else f"{spec.family}-{spec.seed}-{spec.weather}"
+        name = f"{'audit-' if audit else ''}{base}"
+        if SceneCollection.objects.filter(name=name).exists() and not replace:
+            self.stdout.write(f"{name}: exists, kept (use --replace to recapture)")
+            return
+        folder = root / name
+        cfg = CollectConfig(spec.family, spec.seed, spec.frames, unlabeled=not audit, weather=spec.weather,
+                            severity=spec.severity)  # fmt: skip
+        stats = collect(cfg, folder)
+        SceneCollection.objects.update_or_create(
+            name=name,
+            defaults={
+                "family": spec.family, "seed": cfg.seed, "weather": spec.weather, "severity": cfg.severity,
+                "frames": stats.frames, "folder": str(folder), "audit": audit,
+            },
+        )  # fmt: skip
+        self.stdout.write(f"{name}: {stats.frames} scenes in {folder}")

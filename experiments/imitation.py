@@ -1,0 +1,318 @@
+"""The imitation study: which recipe makes a robot's own policy competent, chosen on the validation family.
+
+"Training alone" is only a fair baseline if the robot's own policy is as good as honest effort makes it.
+This study trains each robot's general policy under several named recipes (how many of its family's
+tracks it demonstrates on, how many frames, epochs, loss weighting) and drives every policy on the same
+challenges: unseen tracks of the VALIDATION family (never the test family) and unseen tracks of the
+robot's OWN family. Each recipe is compared with the first (the paper run's robots) by paired
+differences with the experiment's hierarchical bootstrap and per-seed t intervals
+(:mod:`experiments.paired`), overall and per challenge kind.
+
+Everything lands in ``OUT/work/seed-<s>/`` (data, models, histories, evaluations) and is reused by a
+rerun, so the study runs in parts; ``OUT/report.md``, ``results.json`` and ``imitation.png`` cover every
+finished seed.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from experiments.config import DEFAULT_ROBOTS, SIZES
+from experiments.evaluation import EvalJob, own_track_seeds, run_eval
+from experiments.paired import compare
+from experiments.pipeline import robot_tracks
+
+KINDS = ("obstacle", "turn", "straight")
+
+
+@dataclass(frozen=True)
+class Recipe:
+    tracks: int  # of the robot's own family, each demonstrated with frames // tracks frames
+    frames: int
+    epochs: int
+    weighting: str = "none"
+
+    @property
+    def label(self) -> str:
+        w = "" if self.weighting == "none" else f", {self.weighting}-weighted"
+        return f"{self.frames:,} frames over {self.tracks} track(s), {self.epochs} epochs{w}"
+
+
+RECIPES: dict[str, Recipe] = {
+    "one-track": Recipe(tracks=1, frames=2000, epochs=30),  # the full experiment's robots until 2026-12-16
+    "six-tracks": Recipe(tracks=6, frames=12000, epochs=10),
+    "six-tracks-steer": Recipe(tracks=6, frames=12000, epochs=10, weighting="steer"),
+    "twelve-tracks": Recipe(tracks=12, frames=24000, epochs=6),
+}
+SMOKE_RECIPES = {
+    "one-track": Recipe(tracks=1, frames=400, epochs=1),  # two episodes: one of them validates
+    "two-tracks-steer": Recipe(tracks=2, frames=800, epochs=1, weighting="steer"),
+}
+
+
+@dataclass(frozen=True)
+class StudyConfig:
+    seeds: tuple[int, ...] = (1, 2, 3, 4)
+    recipes: tuple[str, ...] = ("one-track", "six-tracks", "six-tracks-steer")
+    robots: tuple[tuple[str, str], ...] = DEFAULT_ROBOTS
+    family: str = SIZES["full"].validation  # the study drives only here and in the robots' own families
+    eval_tracks: int = 2
+    eval_track_length: float = 900.0
+    eval_starts: int = 3
+    preset: str = "fast"
+    lr: float = 1e-3
+    l2: float = 1e-5
+    smoke: bool = False
+
+    def recipe(self, name: str) -> Recipe:
+        table = SMOKE_RECIPES if self.smoke else RECIPES
+        if name not in table:
+            raise ValueError(f"unknown recipe {name!r}; valid: {', '.join(table)}")
+        return table[name]
+
+    def __post_init__(self) -> None:
+        if not self.recipes:
+            raise ValueError("give at least one recipe")
+        for name in self.recipes:
+            self.recipe(name)
+        if self.family == SIZES["full"].heldout:
+            raise ValueError("the imitation study chooses recipes: it must not drive in the test family")
+
+
+def own_eval_tracks(cfg: StudyConfig, seed: int) -> list[int]:
+    return list(own_track_seeds(cfg.eval_tracks, seed))
+
+
+def val_eval_tracks(cfg: StudyConfig, seed: int) -> list[int]:
+    return [100 + 10 * seed + j for j in range(cfg.eval_tracks)]
+
+
+def _log(seed: int, msg: str) -> None:
+    print(f"[imitation seed {seed}] {msg}", file=sys.stderr, flush=True)
+
+
+def train_robot(cfg: StudyConfig, root: Path, seed: int, sensor: str, family: str, index: int) -> list[dict]:
+    """Collect (once per track) and train one robot under every recipe; return the policies' rows."""
+    from fil.dataset import ShardDataset  # noqa: PLC0415 (a fresh worker process)
+    from fil.policy import policy_build  # noqa: PLC0415
+    from fil.runtime import policy_save  # noqa: PLC0415
+    from fil.sources import DatasetSource  # noqa: PLC0415
+    from fil.train import TrainConfig, mean_baseline_mae, train_bc  # noqa: PLC0415
+    from sim.collect import CollectConfig, collect  # noqa: PLC0415
+
+    torch.set_num_threads(1)
+    out = []
+    for name in cfg.recipes:
+        r = cfg.recipe(name)
+        path = root / name / f"{sensor}.safetensors"
+        hist_path = path.with_suffix(".json")
+        per_track = r.frames // r.tracks
+        folders = [root / "data" / f"{family}-{t}-{per_track}" for t in robot_tracks(seed, index, r.tracks)]
+        t0 = time.perf_counter()
+        for folder, track in zip(folders, robot_tracks(seed, index, r.tracks), strict=True):
+            if not (folder / "meta.json").exists():
+                collect(CollectConfig(family, track, per_track, sensors=(sensor,)), folder, progress=False)
+        collect_s = time.perf_counter() - t0
+        if not hist_path.exists():
+            ds = ShardDataset(folders, [sensor])
+            train, val = ds.split(0.2, seed=seed)
+            tr, va = DatasetSource(train, sensor), DatasetSource(val, sensor)
+            model = policy_build(sensor, cfg.preset, ds.num_classes, seed=seed * 100 + index)
+            tc = TrainConfig(
+                epochs=r.epochs,
+                lr=cfg.lr,
+                l2=cfg.l2,
+                seed=seed,
+                threads=1,
+                patience=r.epochs + 1,
+                weighting=r.weighting,
+            )
+            res = train_bc(model, tr, va, tc, progress=False)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            policy_save(model, path)
+            hist = {
+                **res.to_dict(),
+                "mean_baseline_mae": mean_baseline_mae(tr, va),
+                "recipe": asdict(r),
+                "collect_s": collect_s,
+                "frames": len(ds),
+            }
+            hist_path.write_text(json.dumps(hist, indent=1))
+            _log(seed, f"{sensor} {name}: {len(ds)} frames, val MAE {res.best_val_mae:.4f}, {res.wall_s:.0f} s")
+        out.append({"recipe": name, "sensor": sensor, "family": family, "path": str(path), "history": str(hist_path)})
+    return out
+
+
+def _jobs(cfg: StudyConfig, root: Path, seed: int, policies: list[dict]) -> list[EvalJob]:
+    jobs = []
+    families = {s: f for s, f in cfg.robots}
+    for where, family, tracks in (("validation", cfg.family, val_eval_tracks(cfg, seed)),):
+        for ref in ("expert", "straight"):
+            jobs.append(_job(cfg, root, seed, f"{ref}/all", ref, "all", None, None, family, tracks, where))
+        for p in policies:
+            jobs.append(
+                _job(
+                    cfg,
+                    root,
+                    seed,
+                    f"{p['recipe']}/{p['sensor']}",
+                    p["recipe"],
+                    p["sensor"],
+                    p["sensor"],
+                    p["path"],
+                    family,
+                    tracks,
+                    where,
+                )
+            )
+    for sensor, family in families.items():  # own family: the references drive each family once
+        tracks = own_eval_tracks(cfg, seed)
+        where = f"own-{sensor}"
+        for ref in ("expert", "straight"):
+            jobs.append(_job(cfg, root, seed, f"{ref}/all", ref, "all", None, None, family, tracks, where))
+        for p in policies:
+            if p["sensor"] == sensor:
+                jobs.append(
+                    _job(
+                        cfg,
+                        root,
+                        seed,
+                        f"{p['recipe']}/{sensor}",
+                        p["recipe"],
+                        sensor,
+                        sensor,
+                        p["path"],
+                        family,
+                        tracks,
+                        where,
+                    )
+                )
+    return jobs
+
+
+def _job(cfg, root, seed, pid, method, sensor, robot, path, family, tracks, where) -> EvalJob:
+    out = root / "evals" / where / f"{pid.replace('/', '_')}.json"
+    return EvalJob(
+        seed,
+        pid,
+        method,
+        sensor,
+        robot,
+        path,
+        "normal",
+        0.0,
+        family,
+        tuple(tracks),
+        cfg.eval_track_length,
+        cfg.eval_starts,
+        str(out),
+    )
+
+
+def run_study(cfg: StudyConfig, out: Path, workers: int = 2) -> dict:
+    work = out / "work"
+    (work).mkdir(parents=True, exist_ok=True)
+    (work / "config.json").write_text(json.dumps(asdict(cfg), indent=1))
+    ctx = multiprocessing.get_context("spawn")
+    t0 = time.time()
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        trains = {
+            (seed, sensor): pool.submit(train_robot, cfg, work / f"seed-{seed}", seed, sensor, family, 0)
+            for seed in cfg.seeds
+            for sensor, family in cfg.robots
+        }
+        evals = []
+        for seed in cfg.seeds:
+            policies = [p for sensor, _ in cfg.robots for p in trains[(seed, sensor)].result()]
+            for job in _jobs(cfg, work / f"seed-{seed}", seed, policies):
+                evals.append((job, pool.submit(run_eval, job)))
+            _log(seed, f"trained {len(policies)} policies; {len(evals)} evaluations queued so far")
+        rows = []
+        for i, (job, fut) in enumerate(evals, 1):
+            row = fut.result()
+            where = Path(job.out).parent.name
+            rows.append({**row, "where": where})
+            if i % 10 == 0 or i == len(evals):
+                print(f"[imitation] evaluation {i}/{len(evals)}, {time.time() - t0:.0f} s", file=sys.stderr)
+    return analyse(cfg, work, rows, time.time() - t0)
+
+
+def _rows(rows: list[dict], where: str) -> list[dict]:
+    return [r for r in rows if r["where"] == where]
+
+
+def analyse(cfg: StudyConfig, work: Path, rows: list[dict], wall_s: float) -> dict:
+    base = cfg.recipes[0]
+    wheres = ["validation", *(f"own-{s}" for s, _ in cfg.robots)]
+    cells: list[dict] = []
+    for where in wheres:
+        sub = _rows(rows, where)
+        for sensor, _ in cfg.robots:
+            if where.startswith("own-") and where != f"own-{sensor}":
+                continue
+            for name in (*cfg.recipes, "expert", "straight"):
+                sel = [r for r in sub if r["method"] == name and (r["sensor"] in (sensor, "all"))]
+                if not sel:
+                    continue
+                c = {"where": where, "sensor": sensor, "recipe": name, "seeds": len(sel)}
+                for metric in ("error_rate_pct", "hit_obstacle_pct", "missed_turns_pct", "straight_mistakes_pct"):
+                    v = np.array([r[metric] for r in sel if r[metric] is not None], dtype=float)
+                    c[metric] = float(v.mean()) if len(v) else None
+                cells.append(c)
+    comparisons = []
+    for where in wheres:
+        sub = _rows(rows, where)
+        for sensor, _ in cfg.robots:
+            if where.startswith("own-") and where != f"own-{sensor}":
+                continue
+            for name in cfg.recipes[1:]:
+                for kind in (None, *KINDS):
+                    label = f"{sensor}, {where}: {name} vs {base}" + (f" ({kind}s)" if kind else "")
+                    try:
+                        comparisons.append(
+                            {**compare(sub, name, base, sensor, ("normal",), label, kind), "where": where}
+                        )
+                    except ValueError as e:  # a kind the family lacks, or too few seeds
+                        comparisons.append(
+                            {
+                                "name": label,
+                                "where": where,
+                                "sensor": sensor,
+                                "arm": name,
+                                "kind": kind,
+                                "error": str(e),
+                            }
+                        )
+    histories = {}
+    for seed in cfg.seeds:
+        for name in cfg.recipes:
+            for sensor, _ in cfg.robots:
+                h = json.loads((work / f"seed-{seed}" / name / f"{sensor}.json").read_text())
+                histories.setdefault(name, {}).setdefault(sensor, []).append(
+                    {
+                        "seed": seed,
+                        "best_val_mae": h["best_val_mae"],
+                        "mean_baseline_mae": h["mean_baseline_mae"],
+                        "train_s": h["wall_s"],
+                        "collect_s": h["collect_s"],
+                        "frames": h["frames"],
+                    }
+                )
+    return {
+        "config": asdict(cfg),
+        "recipes": {n: {**asdict(cfg.recipe(n)), "label": cfg.recipe(n).label} for n in cfg.recipes},
+        "baseline": base,
+        "cells": cells,
+        "comparisons": comparisons,
+        "histories": histories,
+        "wall_s": wall_s,
+    }

@@ -1,0 +1,83 @@
+"""The imitation study: its tracks never meet the experiment's, it never drives in the test family, and its
+smallest real run (PyBullet demonstrations, torch training, closed-loop driving) writes a complete report."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from experiments.config import SIZES
+from experiments.imitation import RECIPES, StudyConfig, own_eval_tracks, val_eval_tracks
+from experiments.pipeline import eval_track_seeds, robot_tracks
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_recipes_share_their_first_tracks_and_never_meet_other_tracks():
+    cfg = SIZES["full"]
+    for seed in range(1, 30):
+        six = robot_tracks(seed, 0, 6)
+        assert robot_tracks(seed, 0, 1) == six[:1] == [10 * seed]  # the experiment's private track
+        assert robot_tracks(seed, 0, 12)[:6] == six  # more tracks extend the fewer
+        assert len(set(robot_tracks(seed, 0, 12))) == 12
+        cloud = {1000 + 10 * seed + i for i in range(len(cfg.scene_families))}
+        cloud |= {t + 500 for t in cloud}
+        study = StudyConfig()
+        for other in (cloud, set(own_eval_tracks(study, seed)), set(eval_track_seeds(cfg, seed))):
+            assert not set(robot_tracks(seed, 0, 12)) & other
+    other_seed = {t for s in range(1, 30) if s != 7 for t in robot_tracks(s, 0, 12)}
+    assert not set(robot_tracks(7, 0, 12)) & other_seed
+
+
+def test_the_study_drives_in_the_validation_family_never_the_test_family():
+    assert StudyConfig().family == SIZES["full"].validation
+    with pytest.raises(ValueError, match="must not drive in the test family"):
+        StudyConfig(family=SIZES["full"].heldout)
+    with pytest.raises(ValueError, match="unknown recipe 'huge'"):
+        StudyConfig(recipes=("one-track", "huge"))
+    assert val_eval_tracks(StudyConfig(), 3) == [130, 131]
+
+
+def test_the_recipes_keep_frames_per_track_whole():
+    for r in RECIPES.values():
+        assert r.frames % r.tracks == 0 and r.frames // r.tracks >= 1000
+
+
+@pytest.mark.slow
+def test_smoke_study_writes_a_report_with_paired_comparisons(tmp_path):
+    out = tmp_path / "imitation"
+    run = subprocess.run(
+        [sys.executable, "-m", "experiments.cli", "imitation", "--smoke", "--out", str(out)],
+        cwd=ROOT, capture_output=True, text=True, timeout=900, check=False,
+    )  # fmt: skip
+    assert run.returncode == 0, run.stderr[-4000:]
+    res = json.loads((out / "results.json").read_text())
+    assert (out / "imitation.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    text = (out / "report.md").read_text()
+    assert "## Validation family" in text and "### segmentation" in text
+    wheres = {c["where"] for c in res["cells"]}
+    assert wheres == {"validation", "own-rgb", "own-depth", "own-segmentation"}
+    # each robot's own family: the references and both recipes drove the same challenges
+    whole = [c for c in res["comparisons"] if c["kind"] is None]
+    assert len(whole) == 6 and all("error" not in c for c in whole), whole
+    for c in whole:
+        assert c["seeds"] == 2 and c["verdict"] in {
+            "helps",
+            "hurts",
+            "within noise",
+            "unclear (the intervals disagree)",
+        }
+        assert c["arm"] == "two-tracks-steer" and c["baseline"] == "one-track"
+    hist = res["histories"]["two-tracks-steer"]["rgb"]
+    assert [h["frames"] for h in hist] == [800, 800]
+    # a rerun reuses everything: nothing is collected, trained or driven again
+    again = subprocess.run(
+        [sys.executable, "-m", "experiments.cli", "imitation", "--smoke", "--out", str(out)],
+        cwd=ROOT, capture_output=True, text=True, timeout=900, check=False,
+    )  # fmt: skip
+    assert again.returncode == 0 and "val MAE" not in again.stderr
+    assert json.loads((out / "results.json").read_text())["cells"] == res["cells"]
