@@ -14,6 +14,10 @@ from cloud_server.federation.models import FusionRound, RoundState, SceneCollect
 from cloud_server.federation.rounds import round_rerun
 
 
+def _num(v: object) -> str:
+    return f"{v:.4f}" if isinstance(v, int | float) else "-"
+
+
 def scene_composition() -> dict | None:
     rows = list(SceneCollection.objects.values_list("family", "seed", "weather", "severity", "frames", "audit"))
     train = [r for r in rows if not r[5]]
@@ -163,8 +167,8 @@ class FusionRoundAdmin(ReadOnlyAdmin):
     @admin.display(description="guides")
     def guides_table(self, r: FusionRound):
         rows = [
-            (g.sensor, g.preset, g.sha256[:16], f"{g.metrics.get('val_mae_to_fused', float('nan')):.4f}",
-             f"{g.metrics['audit_mae']:.4f}" if "audit_mae" in g.metrics else "-")
+            (g.sensor, g.preset, g.sha256[:16], _num(g.metrics.get("val_mae_to_fused")),
+             _num(g.metrics.get("audit_mae")))
             for g in r.guides.order_by("sensor")
         ]  # fmt: skip
         return _table(("sensor", "preset", "sha256", "val MAE to fused", "MAE to audit labels"), rows)

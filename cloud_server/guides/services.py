@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import math
 import time
 
 import numpy as np
@@ -23,6 +24,11 @@ from fil.train import EpochRecord, TrainConfig, evaluate_errors
 from fil.wire import policy_encode
 
 
+def _finite(v: float) -> float | None:
+    """JSON fields take no NaN (PostgreSQL refuses it): a validation error over no frames is None."""
+    return float(v) if v is not None and math.isfinite(v) else None
+
+
 def guide_train_for_round(r: FusionRound, sensor: str) -> Guide:
     torch.set_num_threads(settings.FIL_TORCH_THREADS)
     labels = load_file(str(round_dir(r.id) / "labels.safetensors"))["labels"].astype(np.float32)
@@ -30,15 +36,16 @@ def guide_train_for_round(r: FusionRound, sensor: str) -> Guide:
     cfg = TrainConfig(epochs=r.epochs, l2=r.l2, seed=r.id)
 
     def on_epoch(rec: EpochRecord) -> None:
-        round_progress(r.id, **{f"guide_{sensor}": {"epoch": rec.epoch, "of": r.epochs, "val_mae": rec.val_mae}})
+        progress = {"epoch": rec.epoch, "of": r.epochs, "val_mae": _finite(rec.val_mae)}
+        round_progress(r.id, **{f"guide_{sensor}": progress})
 
     t0 = time.perf_counter()
     model, result = guide_train(folders, labels, sensor, r.preset, cfg, progress=False, on_epoch=on_epoch)
-    metrics = {"val_mae_to_fused": result.best_val_mae, "best_epoch": result.best_epoch, "train_s": 0.0}
+    metrics = {"val_mae_to_fused": _finite(result.best_val_mae), "best_epoch": result.best_epoch, "train_s": 0.0}
     audit = scene_folders(audit=True)
     if audit:
         ds = ShardDataset(audit, [sensor])
-        metrics["audit_mae"] = evaluate_errors(model, DatasetSource(ds.all(), sensor))[0]
+        metrics["audit_mae"] = _finite(evaluate_errors(model, DatasetSource(ds.all(), sensor))[0])
     metrics["train_s"] = round(time.perf_counter() - t0, 3)
     data = policy_encode(model)
     sha = hashlib.sha256(data).hexdigest()

@@ -6,13 +6,15 @@ tests/integration.
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 from django.core.files.uploadedfile import SimpleUploadedFile
 from safetensors.numpy import load_file
 
 from cloud_server.federation.errors import NoParticipants, NoScenes, RoundConflict
-from cloud_server.federation.models import FusionRound, RoundState, Upload
+from cloud_server.federation.models import FusionRound, RoundState, SceneCollection, Upload
 from cloud_server.federation.rounds import (
     round_dir,
     round_fail,
@@ -181,3 +183,21 @@ def test_a_round_whose_every_model_is_broken_fails_with_the_reasons(robots, scen
     r = round_start(epochs=1)
     with pytest.raises(ValueError, match="every model of the round was left out"):
         round_label_run(r.id)
+
+
+def test_a_scene_database_of_one_episode_publishes_with_no_validation_error(uploads, db, tmp_path):
+    # one collection of a single episode: the guide has no validation frames, so its validation error is
+    # undefined; JSON fields take no NaN (PostgreSQL refuses it), so it is stored as null
+    from sim.collect import CollectConfig, collect  # noqa: PLC0415
+
+    collect(CollectConfig("coast", 1001, 40, unlabeled=True, episode_frames=40), tmp_path / "one", progress=False)
+    SceneCollection.objects.create(name="one", family="coast", seed=1001, frames=40, folder=str(tmp_path / "one"))
+    r = round_start(epochs=1, sensors=["rgb"])
+    round_label_run(r.id)
+    round_guide_run(r.id, "rgb")
+    r.refresh_from_db()
+    assert r.state == RoundState.PUBLISHED
+    g = r.guides.get()
+    assert g.metrics["val_mae_to_fused"] is None and "audit_mae" not in g.metrics
+    assert r.progress["guide_rgb"]["val_mae"] is None
+    assert json.dumps(g.metrics, allow_nan=False) and json.dumps(r.progress, allow_nan=False)
