@@ -22,6 +22,7 @@ from experiments.own_family import own_family_md, own_family_summary, split_rows
 from experiments.plots import plot_differences, plot_fig10, plot_table1, plot_table2
 from experiments.stats import fmt_ci
 from experiments.tables import METHODS, curves, epochs_to_reach, table1, table2
+from experiments.targets import targets_md, targets_table
 
 # the paper's rows that match ours: Table 1 compares local and cloud (guide) controllers, Table 2
 # general and transferred ones
@@ -204,6 +205,7 @@ def write_report(
     timing = seed_timings(manifests, parts)
     profile = stage_profile(manifests, rows)
     fusion = _fusion_summary(manifests)
+    targets = targets_table(cfg, rows, manifests, info, primary, red, own)
     plot_differences([c for c in primary if c.get("defined")], out / "endpoints.png", "Primary endpoints")
     plot_table1(t1, out / "table1.png")
     plot_table2(t2, cfg.weathers, out / "table2.png")
@@ -253,6 +255,7 @@ def write_report(
         "",
         "![Primary endpoints](endpoints.png)",
         "",
+        *targets_md(targets),
         *own_family_md(own),
         "Cells below: mean ± half-width of the 95% interval over seeds (Student's t), then (failed/total) "
         f"challenges pooled over seeds and the {cfg.eval_robots} evaluated robot(s) per sensor; "
@@ -390,6 +393,7 @@ def write_report(
             "choices": CHOICES,
             "challenges": challenges,
             "evaluations": compact_rows,
+            "targets": targets,
             "own_family": {
                 "summary": own,
                 "evaluations": [{k: v for k, v in r.items() if k != "outcomes"} for r in own_rows],

@@ -97,6 +97,11 @@ def test_smoke_run_in_two_parts_writes_a_complete_report_with_kept_models(tmp_pa
         assert set(per_family) == set(cfg.scene_families)
         assert all(set(v["model_mae"]) == set(data["fusion"][rule]["audit_model_mae"]) for v in per_family.values())
     assert "Label quality per scene family" in md
+    # the targets table: every target met, missed or not defined, never silently absent
+    names = {t["target"].split(":")[0] for t in data["targets"]}
+    assert {"own family", "Table 1", "Table 2", "best FIL within 1.25x the oracle's error"} <= names
+    assert all(t["met"] in (True, False, None) and t["value"] for t in data["targets"])
+    assert md.index("## Targets") < md.index("## Own family") < md.index("## Table 1")
     # the references bound every table: the expert completes every challenge
     assert data["table1"]["rgb"]["expert"]["error_rate_pct"]["mean"] == 0.0
     # every policy of a seed drove the same challenges: one table per seed, one outcome string per evaluation
