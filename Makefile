@@ -4,7 +4,7 @@ PYTHON ?= python3
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: venv test lint demo sim-demo bench experiment experiment-quick clean system-deps
+.PHONY: venv test lint demo sim-demo bench experiment experiment-quick imitation clean system-deps
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -41,10 +41,15 @@ sim-demo: venv
 bench: venv system-deps
 	$(BIN)/fil-experiment bench --out results/bench
 
-# the paper's Table 1, Table 2 and Fig. 10 over eight seeds with the baselines and paired intervals (about 17
-# minutes of this machine per seed; in parts: make experiment EXPERIMENT_ARGS=--seeds=1,2,3,4, then 5,6,7,8)
+# the paper's Table 1, Table 2 and Fig. 10 over eight seeds with competent robots, the baselines and paired
+# intervals (about 35 minutes of this machine per seed, estimated; in parts: make experiment
+# EXPERIMENT_ARGS=--seeds=1,2 then 3,4 ...). The 8-seed run in reports/paper is --size paper-2026-12.
 experiment: venv
-	$(BIN)/fil-experiment paper --out reports/paper $(EXPERIMENT_ARGS)
+	$(BIN)/fil-experiment paper --out reports/fil $(EXPERIMENT_ARGS)
+
+# which recipe makes the robots' own policies competent, chosen on the validation family
+imitation: venv
+	$(BIN)/fil-experiment imitation --out reports/imitation $(IMITATION_ARGS)
 
 experiment-quick: venv
 	$(BIN)/fil-experiment paper --quick --out results/paper-quick $(EXPERIMENT_ARGS)

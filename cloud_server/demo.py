@@ -30,9 +30,14 @@ import requests
 from cloud_server.demo_report import write_report
 from cloud_server.stack import BIN, ROOT, LocalCloud
 from fil.fusion import FUSION_RULE_NAMES
+from fil.weighting import WEIGHTINGS
 
 WEATHERS = ("normal", "rain", "snow", "fog", "dust")
 DEFAULT_ROBOTS = "rgb:town,depth:rural,segmentation:highway"
+# the robots' recipe, from the imitation study on the validation family (reports/imitation: more tracks of
+# the robot's family is the lever; steering-weighted loss did not help), scaled to the demo's time budget
+DEMO_TRACKS = 6
+DEMO_WEIGHTING = "none"
 
 
 def say(msg: str) -> None:
@@ -77,8 +82,9 @@ class Fleet:
                 os.killpg(p.pid, signal.SIGKILL)
 
 
-def _parse_robots(text: str, per_sensor: int, first_seed: int = 1) -> list[dict]:
-    """``sensor:family`` pairs; robot i of a pair drives track seed ``first_seed + i`` of its family."""
+def _parse_robots(text: str, per_sensor: int, first_seed: int = 1, tracks: int = 1) -> list[dict]:
+    """``sensor:family`` pairs; robot i of a pair demonstrates on ``tracks`` tracks of its family, seeds
+    ``first_seed + 10 i + t``."""
     out = []
     for item in text.split(","):
         try:
@@ -86,8 +92,8 @@ def _parse_robots(text: str, per_sensor: int, first_seed: int = 1) -> list[dict]
         except ValueError:
             raise SystemExit(f"error: --robots takes sensor:family pairs, got {item!r}") from None
         for i in range(per_sensor):
-            out.append({"name": f"{sensor}-{family}-{i + 1}", "sensor": sensor, "family": family,
-                        "seed": first_seed + i})  # fmt: skip
+            seeds = ",".join(str(first_seed + 10 * i + t) for t in range(tracks))
+            out.append({"name": f"{sensor}-{family}-{i + 1}", "sensor": sensor, "family": family, "seed": seeds})
     return out
 
 
@@ -109,12 +115,16 @@ def run(args: argparse.Namespace) -> int:
         cloud.setup()
         families = args.scene_families
         say(f"step 1/5: capturing the scene database: {args.scene_frames} scenes x {families} (all sensors)")
-        cloud.manage("collect_scenes", "--families", families, "--frames", str(args.scene_frames),
-                     "--audit-frames", str(args.audit_frames))  # fmt: skip
+        captured = cloud.manage("collect_scenes", "--families", families, "--frames", str(args.scene_frames),
+                                "--audit-frames", str(args.audit_frames), "--tracks", str(args.scene_tracks),
+                                "--weather-share", str(args.weather_share))  # fmt: skip
+        for line in captured.splitlines():
+            if line.startswith("scene database:"):
+                say(f"step 1/5: {line}")
         cloud.start()
         say(f"step 1/5: cloud up at {cloud.url} (web: gunicorn, worker: celery)")
 
-        robots = _parse_robots(args.robots, args.robots_per_sensor, args.seed)
+        robots = _parse_robots(args.robots, args.robots_per_sensor, args.seed, args.tracks)
         staff = requests.Session()
         staff.auth = cloud.staff
         for r in robots:
@@ -129,9 +139,9 @@ def run(args: argparse.Namespace) -> int:
 
         def base(r: dict) -> list[str]:
             return [str(BIN / "fil-robot"), "--home", str(r["home"]), "--server", cloud.url, "--token", r["token"],
-                    "--sensor", r["sensor"], "--family", r["family"], "--seeds", str(r["seed"]), "--frames",
-                    str(args.frames), "--epochs", str(args.epochs), "--transfer-epochs", str(args.transfer_epochs),
-                    "--threads", "1"]  # fmt: skip
+                    "--sensor", r["sensor"], "--family", r["family"], "--seeds", r["seed"], "--frames",
+                    str(args.frames // args.tracks), "--epochs", str(args.epochs), "--transfer-epochs",
+                    str(args.transfer_epochs), "--threads", "1", "--weighting", args.weighting]  # fmt: skip
 
         runs = [(r["name"], fleet.start(r["name"], [*base(r), "run", "--mode", "offline", "--no-evaluate", "--wait",
                                                      "3600"], out / f"{r['name']}.log")) for r in robots]  # fmt: skip
@@ -209,6 +219,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--robots", default=DEFAULT_ROBOTS, help="sensor:family pairs")
     ap.add_argument("--robots-per-sensor", type=int, default=1)
     ap.add_argument("--seed", type=int, default=1, help="first track seed of the robots' private data")
+    ap.add_argument("--tracks", type=int, default=DEMO_TRACKS, help="tracks each robot demonstrates on")
+    ap.add_argument("--weighting", default=DEMO_WEIGHTING, choices=WEIGHTINGS, help="BC loss weighting")
+    ap.add_argument("--scene-tracks", type=int, default=1, help="tracks per family in the cloud's scenes")
+    ap.add_argument("--weather-share", type=float, default=0.0, help="share of cloud scenes in bad weather")
     ap.add_argument("--rule", default="median", choices=FUSION_RULE_NAMES)
     ap.add_argument("--scene-families", default="industrial,coast,town,rural,highway")
     ap.add_argument("--heldout", default="neighborhood")
@@ -229,7 +243,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     sizes = {  # (quick, default)
-        "scene_frames": (200, 800), "audit_frames": (60, 200), "frames": (800, 3000), "epochs": (4, 12),
+        "scene_frames": (200, 800), "audit_frames": (60, 200), "frames": (1200, 6000), "epochs": (4, 8),
         "transfer_epochs": (4, 10), "guide_epochs": (3, 8), "starts": (1, 2),
     }  # fmt: skip
     for k, (quick, full) in sizes.items():

@@ -1,6 +1,6 @@
 """``fil-experiment``: the paper's experiment (``paper``) and the system's figures (``bench``).
 
-fil-experiment paper [--quick | --size smoke|quick|full] --out reports/paper [--seeds 1,2,3,4] [--fresh]
+fil-experiment paper [--quick | --size smoke|quick|full|paper-2026-12] --out reports/fil [--seeds 1,2,3,4] [--fresh]
                      [--split test|validation] [--report-only]
 fil-experiment imitation [--smoke] --out reports/imitation [--seeds 1,2,3,4] [--recipes one-track,six-tracks]
 fil-experiment bench [--quick] [--out reports/bench]
@@ -19,7 +19,7 @@ import shlex
 import sys
 from pathlib import Path
 
-from experiments.config import SPLITS, config_for
+from experiments.config import SIZES, SPLITS, config_for
 
 # The paper's Table 1 and Table 2 as printed (a copy of the shared record), printed beside ours.
 PAPER_TABLES = Path(__file__).with_name("paper_tables.json")
@@ -121,7 +121,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="fil-experiment", description=__doc__.split("\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
     p = sub.add_parser("paper", help="Table 1, Table 2 and Fig. 10 over seeds, with baselines")
-    p.add_argument("--size", default="full", choices=["smoke", "quick", "full"])
+    p.add_argument("--size", default="full", choices=list(SIZES))
     p.add_argument("--quick", action="store_true", help="the same as --size quick (at most 15 minutes here)")
     p.add_argument("--out", default="reports/paper")
     p.add_argument("--work", default=None, help="where models and evaluations go (default OUT/work)")

@@ -1,4 +1,4 @@
-"""The experiment's configuration: one frozen dataclass, sized by name (smoke, quick, full)."""
+"""The experiment's configuration: one frozen dataclass, sized by name (smoke, quick, full, paper-2026-12)."""
 
 from __future__ import annotations
 
@@ -41,10 +41,19 @@ INFORMATIVE_MARGIN_PP = 5.0
 
 # Which design choice was made on which split (the test family is driven only for the reported tables).
 CHOICES: dict[str, dict[str, str]] = {
-    "sizes (frames, epochs, scenes)": {
+    "sizes (frames, epochs, scenes) of paper-2026-12": {
         "split": "test",
-        "note": "set before the validation family existed, from the first full run's test-family results "
-        "(2026-12-12); to be revisited on the validation family",
+        "note": "set before the validation family existed, from the first full run's test-family results (2026-12-12)",
+    },
+    "the robots' recipe of full (tracks, frames, epochs, loss weighting)": {
+        "split": "validation",
+        "note": "the imitation study, 4 seeds, reports/imitation (2026-12-16): twelve tracks beat one on the "
+        "validation family for depth and segmentation and in every robot's own family; steering weighting "
+        "did not help",
+    },
+    "the cloud's scene database of full (tracks, weather share, severities)": {
+        "split": "none",
+        "note": "from issue 13's text (the paper's database: many environments, bad weather); not tuned",
     },
     "primary endpoints and informative-weather rule": {
         "split": "none",
@@ -181,21 +190,48 @@ ADDED_DEFAULTS = {
     "own_family": False,
 }
 
+# issue 13's parts, as chosen: the robots' recipe on the validation family (reports/imitation: 24,000
+# frames over twelve tracks of the robot's family, 6 epochs, no loss weighting), the cloud's database as the
+# paper's (four tracks a family, 40% in graded bad weather), the competence-aware rules and every transfer
+# depth, and the own-family row. The oracle sees 6x the frames per epoch, so it gets 2 epochs (the same
+# updates as a robot's 12); FedAvg gets the robots' 6 epochs as 3 rounds of 2.
+COMPETENT = {
+    "frames": 24000,
+    "robot_tracks": 12,
+    "epochs": 6,
+    "oracle_epochs": 2,
+    "transfer_epochs": 6,
+    "scene_tracks": 4,
+    "scene_weather_share": 0.4,
+    "rules": ("median", "sensor_median", "error_weighted"),
+    "transfers": ("median", "median-block", "median-all", "sensor_median", "error_weighted"),
+    "own_family": True,
+}
+
 SIZES: dict[str, ExperimentConfig] = {
-    # the paper's experiment over 8 seeds (at about 18 minutes of this machine per seed: run it in parts)
-    "full": ExperimentConfig(),
-    # the same experiment, smaller: at most 15 minutes here
+    # the next full run: the paper's experiment over 8 seeds with competent robots and the cloud's weather
+    # (not yet run; estimated at about 35 minutes of this machine per seed: run it in parts)
+    "full": ExperimentConfig(**COMPETENT),
+    # the 8-seed run reported in reports/paper (2026-12-15/16): robots on one track, 2,000 frames, 30 epochs;
+    # the cloud's scenes one track a family in normal weather; median and mean
+    "paper-2026-12": ExperimentConfig(),
+    # the full experiment, smaller (its configuration changed on 2026-12-16 and it was not re-timed since)
     "quick": ExperimentConfig(
+        **{
+            **COMPETENT,
+            "frames": 4000,
+            "robot_tracks": 4,
+            "scene_tracks": 2,
+            "epochs": 6,
+            "oracle_epochs": 2,
+            "transfer_epochs": 6,
+        },
         seeds=(1, 2, 3),
-        frames=800,
         scene_frames=300,
         audit_frames=100,
         eval_tracks=1,
         eval_robots=1,
-        epochs=12,
-        oracle_epochs=6,
         guide_epochs=6,
-        transfer_epochs=8,
     ),
     # the smallest real run, for CI: checks the pipeline and the report's structure, not the claims
     "smoke": ExperimentConfig(

@@ -12,7 +12,8 @@ def test_the_demo_runs_the_whole_pipeline_and_stops_everything(tmp_path):
     out = tmp_path / "demo"
     cmd = [str(BIN / "fil-demo"), "--quick", "--no-serve", "--out", str(out), "--scene-frames", "100",
            "--audit-frames", "30", "--frames", "400", "--epochs", "2", "--transfer-epochs", "2", "--guide-epochs",
-           "2", "--weathers", "normal,fog", "--starts", "1"]  # fmt: skip
+           "2", "--weathers", "normal,fog", "--starts", "1", "--tracks", "2", "--weighting", "steer",
+           "--scene-tracks", "2", "--weather-share", "0.25"]  # fmt: skip
     res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=900, stdin=subprocess.DEVNULL,
                          check=False)  # fmt: skip
     assert res.returncode == 0, res.stdout[-4000:] + res.stderr[-2000:]
@@ -29,6 +30,9 @@ def test_the_demo_runs_the_whole_pipeline_and_stops_everything(tmp_path):
             (m, w) for m in ("general", "guide", "transferred") for w in ("normal", "fog")
         }
         assert all(e["family"] == "neighborhood" for e in r["evaluations"])
+        assert len(r["robot"]["seed"].split(",")) == 2  # each robot demonstrated on two tracks
+    # the cloud's scene database: two tracks a family, a quarter of the scenes in bad weather
+    assert "scene database: 500 scenes over 10 tracks" in res.stdout and "'normal': 380" in res.stdout
     assert (out / "curves.png").stat().st_size > 10_000
     # nothing it started is left running
     left = subprocess.run(["pgrep", "-f", str(out)], capture_output=True, text=True, check=False)
