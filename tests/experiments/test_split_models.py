@@ -9,7 +9,7 @@ import pytest
 
 import sim.evaluate
 from experiments.config import config_for
-from experiments.evaluation import eval_jobs, run_eval
+from experiments.evaluation import OWN_FAMILY, eval_jobs, run_eval
 from experiments.models import models_keep, models_restore
 
 MANIFEST = {
@@ -26,10 +26,16 @@ MANIFEST = {
 
 def test_validation_split_never_builds_a_test_family_track(tmp_path, monkeypatch):
     cfg = config_for("smoke", robots=(("rgb", "town"),), weathers=("normal", "fog"), eval_track_length=150.0)
-    jobs = eval_jobs(cfg, MANIFEST, tmp_path, "validation")
+    every = eval_jobs(cfg, MANIFEST, tmp_path, "validation")
+    assert "neighborhood" not in {j.family for j in every}
+    # the own-family row drives the robot's home family (the same jobs on either split); the rest is unseen
+    own = [j for j in every if j.method == OWN_FAMILY]
+    assert own and {j.family for j in own} == {"town"}
+    jobs = [j for j in every if j.method != OWN_FAMILY]
     assert {j.family for j in jobs} == {"suburb"}
     assert all(Path(j.out).parent.name == "evals-validation" for j in jobs)
-    assert {j.family for j in eval_jobs(cfg, MANIFEST, tmp_path, "test")} == {"neighborhood"}
+    test_jobs = eval_jobs(cfg, MANIFEST, tmp_path, "test")
+    assert {j.family for j in test_jobs if j.method != OWN_FAMILY} == {"neighborhood"}
     built: list[str] = []
     real = sim.evaluate.track_generate
 

@@ -66,7 +66,7 @@ def test_fields_added_later_keep_an_older_runs_digest_until_they_change():
         ({"seeds": (1, 1)}, "distinct"),
         ({"rules": ("median", "max")}, "unknown fusion rule 'max'"),
         ({"transfers": ("mean",)}, "the paper's"),
-        ({"transfers": ("median", "sensor_median")}, "needs the 'sensor_median' guides"),
+        ({"rules": ("median",), "transfers": ("median", "sensor_median")}, "needs the 'sensor_median' guides"),
         ({"transfers": ("median", "deep")}, "unknown transfer 'deep'"),
         ({"weighting": "obstacles"}, "unknown weighting"),
         ({"robot_tracks": 0}, "robot_tracks"),
