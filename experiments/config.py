@@ -215,23 +215,21 @@ SIZES: dict[str, ExperimentConfig] = {
     # the 8-seed run reported in reports/paper (2026-12-15/16): robots on one track, 2,000 frames, 30 epochs;
     # the cloud's scenes one track a family in normal weather; median and mean
     "paper-2026-12": ExperimentConfig(),
-    # the full experiment, smaller (its configuration changed on 2026-12-16 and it was not re-timed since)
+    # the 8-seed run's experiment, smaller: 15.7 minutes here on 2026-12-16 (target 15; two starts instead of
+    # three also took 15.7, so the starts stay). (A small form of full with every rule and
+    # transfer depth took 9 minutes to train its first two seeds alone, so it would not fit: smoke is the
+    # small form of full.)
     "quick": ExperimentConfig(
-        **{
-            **COMPETENT,
-            "frames": 4000,
-            "robot_tracks": 4,
-            "scene_tracks": 2,
-            "epochs": 6,
-            "oracle_epochs": 2,
-            "transfer_epochs": 6,
-        },
         seeds=(1, 2, 3),
+        frames=800,
         scene_frames=300,
         audit_frames=100,
         eval_tracks=1,
         eval_robots=1,
+        epochs=12,
+        oracle_epochs=6,
         guide_epochs=6,
+        transfer_epochs=8,
     ),
     # the smallest real run, for CI: checks the pipeline and the report's structure, not the claims
     "smoke": ExperimentConfig(
