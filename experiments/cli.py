@@ -122,7 +122,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="cmd", required=True)
     p = sub.add_parser("paper", help="Table 1, Table 2 and Fig. 10 over seeds, with baselines")
     p.add_argument("--size", default="full", choices=list(SIZES))
-    p.add_argument("--quick", action="store_true", help="the same as --size quick (at most 15 minutes here)")
+    p.add_argument("--quick", action="store_true", help="the same as --size quick (about 16 minutes here)")
     p.add_argument("--out", default="reports/paper")
     p.add_argument("--work", default=None, help="where models and evaluations go (default OUT/work)")
     p.add_argument("--seeds", type=_ints, default=None, help="experiment seeds, e.g. 1,2,3")
