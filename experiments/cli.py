@@ -110,6 +110,24 @@ def cmd_imitation(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_weather(args: argparse.Namespace) -> int:
+    from experiments.weather_check import WeatherCheckConfig, run_check, write_report  # noqa: PLC0415
+
+    small = {"frames": 400, "epochs": 1, "train_tracks": 1, "eval_tracks": 1, "eval_track_length": 300.0}
+    try:
+        cfg = WeatherCheckConfig(
+            **({"seeds": args.seeds} if args.seeds else {"seeds": (1,)} if args.smoke else {}),
+            **({"weathers": tuple(args.weathers.split(","))} if args.weathers else {}),
+            **({**small, "eval_starts": 1, "weathers": ("normal", "fog")} if args.smoke else {}),
+        )
+    except ValueError as e:
+        raise SystemExit(f"error: {e}") from None
+    res = run_check(cfg, Path(args.out), workers=args.workers or 2)
+    path = write_report(res, Path(args.out), "fil-experiment " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
+    print(path.read_text())
+    return 0
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     from experiments.bench import run_bench  # noqa: PLC0415
 
@@ -141,6 +159,13 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--smoke", action="store_true", help="the smallest real run, for CI")
     m.add_argument("--workers", type=int, default=None, help="processes (default 2)")
     m.set_defaults(fn=cmd_imitation)
+    w = sub.add_parser("weather", help="which sensor-weather cells a policy trained on that weather can clear")
+    w.add_argument("--out", default="reports/weather")
+    w.add_argument("--seeds", type=_ints, default=None, help="study seeds (default 1,2)")
+    w.add_argument("--weathers", default=None, help="comma-separated weathers (default all, normal the control)")
+    w.add_argument("--smoke", action="store_true", help="the smallest real run, for CI")
+    w.add_argument("--workers", type=int, default=None, help="processes (default 2)")
+    w.set_defaults(fn=cmd_weather)
     b = sub.add_parser("bench", help="the system's figures beside their baselines, in one run")
     b.add_argument("--quick", action="store_true")
     b.add_argument("--out", default="reports/bench")

@@ -10,6 +10,7 @@ SENSORS = ("rgb", "depth", "segmentation")
 WEATHERS = ("normal", "rain", "snow", "fog", "dust")
 DEFAULT_ROBOTS = (("rgb", "town"), ("depth", "rural"), ("segmentation", "highway"))
 SCENE_FAMILIES = ("industrial", "coast", "town", "rural", "highway")
+WEATHER_MODEL = "physical-2026-12-16"  # sim.weather.WEATHER_MODEL, without importing the world (a test pins it)
 SPLITS = ("test", "validation")  # which unseen family the policies are driven in
 
 # Declared before any number is looked at; the report prints these first, and every other comparison is
@@ -109,6 +110,9 @@ class ExperimentConfig:
     scene_weather_share: float = 0.0  # share of cloud scenes in bad weather, graded severities (sim.scenes)
     transfers: tuple[str, ...] = ("median", "median-block", "mean")  # experiments.pipeline.TRANSFERS
     own_family: bool = False  # also drive each local policy on unseen tracks of its own family
+    # the weather model a run is made under (sim.weather.WEATHER_MODEL); the 8-seed run of 2026-12 had the
+    # one before, so its config names that one and this checkout only reports it
+    weather_model: str = "haze-2026-12"
     workers: int = 2  # processes
     keep_data: bool = False
     extra: dict = field(default_factory=dict, compare=False, hash=False)
@@ -188,6 +192,7 @@ ADDED_DEFAULTS = {
     "scene_weather_share": 0.0,
     "transfers": ["median", "median-block", "mean"],
     "own_family": False,
+    "weather_model": "haze-2026-12",
 }
 
 # issue 13's parts, as chosen: the robots' recipe on the validation family (reports/imitation: 24,000
@@ -206,6 +211,7 @@ COMPETENT = {
     "rules": ("median", "sensor_median", "error_weighted"),
     "transfers": ("median", "median-block", "median-all", "sensor_median", "error_weighted"),
     "own_family": True,
+    "weather_model": WEATHER_MODEL,
 }
 
 SIZES: dict[str, ExperimentConfig] = {
@@ -220,6 +226,7 @@ SIZES: dict[str, ExperimentConfig] = {
     # transfer depth took 9 minutes to train its first two seeds alone, so it would not fit: smoke is the
     # small form of full.)
     "quick": ExperimentConfig(
+        weather_model=WEATHER_MODEL,  # a rerun in this checkout's world
         seeds=(1, 2, 3),
         frames=800,
         scene_frames=300,
@@ -256,6 +263,7 @@ SIZES: dict[str, ExperimentConfig] = {
         rules=("median", "mean", "sensor_median", "error_weighted"),
         transfers=("median", "median-block", "median-all", "mean", "sensor_median", "error_weighted"),
         own_family=True,
+        weather_model=WEATHER_MODEL,
     ),
 }
 

@@ -17,7 +17,7 @@ import time
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from pathlib import Path
 
-from experiments.config import ExperimentConfig
+from experiments.config import WEATHER_MODEL, ExperimentConfig
 from experiments.evaluation import EvalJob, eval_jobs, run_eval
 from experiments.pipeline import run_seed, seed_dir
 
@@ -80,6 +80,11 @@ def run_experiment(
     """Train the config's seeds and evaluate them on ``split``; return (manifests, evaluation rows, wall
     seconds) of every finished seed in ``work``, this part's and earlier parts'."""
     work = Path(work)
+    if cfg.weather_model != WEATHER_MODEL:
+        raise ConfigMismatchError(
+            f"this size was run under the weather model {cfg.weather_model!r} and this checkout simulates "
+            f"{WEATHER_MODEL!r}: report it with --report-only, or rerun it from the commit that had its model"
+        )
     _prepare(cfg, work, fresh)
     t0 = time.time()
     ctx = multiprocessing.get_context("spawn")  # no forked torch thread pools

@@ -32,7 +32,7 @@ def cmd_render(args: argparse.Namespace) -> int:
     from sim.driving import Drive  # noqa: PLC0415
     from sim.generate import track_generate  # noqa: PLC0415
     from sim.visualise import render_png  # noqa: PLC0415
-    from sim.weather import apply_weather  # noqa: PLC0415
+    from sim.weather import apply_weather, conditions  # noqa: PLC0415
 
     track = track_generate(args.family, args.seed)
     drive = Drive(track, _camera(args))
@@ -43,7 +43,8 @@ def cmd_render(args: argparse.Namespace) -> int:
             frame, args.weather, args.severity, np.random.default_rng(args.seed), drive.world.camera.depth_max
         )
         w = drive.world
-        title = f"{args.family} seed {args.seed}, s = {args.s:.0f} m, {args.weather} (severity {args.severity})"
+        physical = conditions(args.weather, args.severity).describe()
+        title = f"{args.family} seed {args.seed}, s = {args.s:.0f} m, {args.weather} ({physical})"
         path = render_png(frame, track, (w.x, w.y, w.yaw), args.out, title)
     finally:
         drive.close()

@@ -12,6 +12,7 @@ from cloud_server.federation import plots
 from cloud_server.federation.errors import FederationError
 from cloud_server.federation.models import FusionRound, RoundState, SceneCollection, Upload
 from cloud_server.federation.rounds import round_rerun
+from sim.weather import conditions
 
 
 def _num(v: object) -> str:
@@ -19,6 +20,7 @@ def _num(v: object) -> str:
 
 
 def scene_composition() -> dict | None:
+    """Training scenes by family and weather, and what each weather's severity means in physical units."""
     rows = list(SceneCollection.objects.values_list("family", "seed", "weather", "severity", "frames", "audit"))
     train = [r for r in rows if not r[5]]
     if not train:
@@ -40,6 +42,10 @@ def scene_composition() -> dict | None:
         "audit": sum(r[4] for r in rows if r[5]),
         "weathers": weathers,
         "rows": table,
+        "conditions": [
+            {"weather": key, "physical": conditions(w, sev).describe()}
+            for key, w, sev in sorted({(f"{w} {s:g}", w, s) for _, _, w, s, _, _ in train if w != "normal"})
+        ],
     }
 
 

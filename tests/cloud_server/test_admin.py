@@ -71,3 +71,4 @@ def test_scene_collection_list_shows_the_databases_composition(admin_client, db)
     assert "60 training scenes over 2 tracks (7 audit scenes" in page
     assert "<th>fog 0.6</th>" in page
     assert "<tr><td>coast</td><td>30</td><td>10</td><td>40</td></tr>" in page
+    assert "<li>fog 0.6: visibility 76 m</li>" in page  # the severity in physical units
