@@ -10,7 +10,7 @@ from collections import defaultdict
 
 import numpy as np
 
-from experiments.config import INFORMATIVE_MARGIN_PP, PRIMARY_ENDPOINTS, ExperimentConfig
+from experiments.config import INFORMATIVE_MARGIN_PP, PRIMARY_ENDPOINTS, WEATHER_CHECK_MAX_PCT, ExperimentConfig
 from experiments.paired import compare, paired_units
 from experiments.tables import METHODS
 
@@ -30,18 +30,26 @@ def _pooled_pct(rows: list[dict], methods: tuple[str, ...], sensor: str, weather
 
 def informative_weathers(cfg: ExperimentConfig, rows: list[dict]) -> dict[str, dict]:
     """Per sensor and weather: the never-steering floor, the two Table 2 arms pooled, and whether the
-    weather is informative (the pooled arms beat the floor by ``INFORMATIVE_MARGIN_PP``)."""
+    weather is informative. With the config's weather check, a bad weather is informative when the check's
+    own-weather policy cleared ``WEATHER_CHECK_MAX_PCT`` (its error is ``check_pct``); without it, when the
+    pooled arms beat the floor by ``INFORMATIVE_MARGIN_PP``. Normal weather is informative either way."""
+    checked = {(s, w): pct for s, w, pct in cfg.weather_check}
     out: dict[str, dict] = {}
     for sensor in cfg.sensors:
         out[sensor] = {}
         for w in cfg.weathers:
             floor = _pooled_pct(rows, ("straight",), sensor, w)
             arms = _pooled_pct(rows, ("local", "fil-median"), sensor, w)
-            out[sensor][w] = {
-                "floor_pct": floor,
-                "arms_pooled_pct": arms,
-                "informative": bool(arms <= floor - INFORMATIVE_MARGIN_PP),
-            }
+            cell = {"floor_pct": floor, "arms_pooled_pct": arms}
+            if cfg.weather_check and w != "normal":
+                pct = checked.get((sensor, w))
+                cell["check_pct"] = pct
+                cell["informative"] = pct is not None and pct <= WEATHER_CHECK_MAX_PCT
+            elif cfg.weather_check:
+                cell["informative"] = True
+            else:
+                cell["informative"] = bool(arms <= floor - INFORMATIVE_MARGIN_PP)
+            out[sensor][w] = cell
     return out
 
 

@@ -39,6 +39,11 @@ PRIMARY_ENDPOINTS: tuple[dict, ...] = tuple(
 # choice favours neither), fail at least this many points fewer challenges than the never-steering floor:
 # a cell where learned policies do no better than not steering measures the weather model, not FIL.
 INFORMATIVE_MARGIN_PP = 5.0
+# Where a config carries the weather check (``fil-experiment weather``: on the validation family, a policy
+# of each sensor trained on each weather's own data, driven in it), a bad weather is informative for a
+# sensor when that policy failed at most this share of challenges: a cell that even it cannot clear
+# measures the weather model, not FIL, and is left out of the headline whatever the arms do.
+WEATHER_CHECK_MAX_PCT = 25.0
 
 # Which design choice was made on which split (the test family is driven only for the reported tables).
 CHOICES: dict[str, dict[str, str]] = {
@@ -113,6 +118,9 @@ class ExperimentConfig:
     # the weather model a run is made under (sim.weather.WEATHER_MODEL); the 8-seed run of 2026-12 had the
     # one before, so its config names that one and this checkout only reports it
     weather_model: str = "haze-2026-12"
+    # the weather check's measured error, (sensor, weather, % failed), of every checked cell; empty: the
+    # floor rule (INFORMATIVE_MARGIN_PP) decides, as in the 8-seed run
+    weather_check: tuple[tuple[str, str, float], ...] = ()
     workers: int = 2  # processes
     keep_data: bool = False
     extra: dict = field(default_factory=dict, compare=False, hash=False)
@@ -154,6 +162,9 @@ class ExperimentConfig:
             raise ValueError("the weathers must include normal (Table 1 is in normal weather)")
         if self.epochs % self.fedavg_local_epochs:
             raise ValueError("epochs must be a multiple of fedavg_local_epochs (FedAvg gets the same epochs)")
+        for cell in self.weather_check:
+            if len(cell) != 3 or cell[0] not in SENSORS or cell[1] not in WEATHERS or not 0 <= cell[2] <= 100:
+                raise ValueError(f"a weather check cell is (sensor, weather, % failed); got {cell!r}")
         for s, _ in self.robots:
             if s not in SENSORS:
                 raise ValueError(f"unknown sensor {s!r}; valid: {', '.join(SENSORS)}")
@@ -193,6 +204,7 @@ ADDED_DEFAULTS = {
     "transfers": ["median", "median-block", "mean"],
     "own_family": False,
     "weather_model": "haze-2026-12",
+    "weather_check": [],
 }
 
 # issue 13's parts, as chosen: the robots' recipe on the validation family (reports/imitation: 24,000

@@ -16,7 +16,7 @@ from experiments.analysis import (
     seed_timings,
     stage_profile,
 )
-from experiments.config import CHOICES, INFORMATIVE_MARGIN_PP, ExperimentConfig
+from experiments.config import CHOICES, INFORMATIVE_MARGIN_PP, WEATHER_CHECK_MAX_PCT, ExperimentConfig
 from experiments.outcomes import compact
 from experiments.own_family import own_family_md, own_family_summary, split_rows
 from experiments.plots import plot_differences, plot_fig10, plot_table1, plot_table2
@@ -84,6 +84,11 @@ def _compare_row(c: dict) -> str:
     )
 
 
+def _check_text(cell: dict) -> str:
+    pct = cell.get("check_pct")
+    return "not checked" if pct is None else f"{pct:.1f}% failed when trained on it"
+
+
 def _findings(primary: list[dict], secondary: list[dict], info: dict, red: dict, fusion: dict) -> list[str]:
     """Sentences whose words ("helps", "hurts", "within noise") come only from the paired intervals."""
     out = []
@@ -107,7 +112,14 @@ def _findings(primary: list[dict], secondary: list[dict], info: dict, red: dict,
     out.append(f"- {n_noise} secondary comparisons are within noise or their two intervals disagree.")
     for sensor, ws in info.items():
         bad = [w for w, v in ws.items() if not v["informative"]]
-        if bad:
+        if bad and any("check_pct" in v for v in ws.values()):
+            why = ", ".join(f"{w} ({_check_text(ws[w])})" for w in bad)
+            out.append(
+                f"- **{sensor}**: {why} left out of the headline: on the validation family even a policy trained "
+                f"on that weather's own data failed more than {WEATHER_CHECK_MAX_PCT:g}% of challenges, so those "
+                "cells measure the weather model, not FIL."
+            )
+        elif bad:
             out.append(
                 f"- **{sensor}**: in {', '.join(bad)} the local and transferred policies together do no better "
                 f"than {INFORMATIVE_MARGIN_PP:g} points under never steering: those cells measure the weather "
@@ -316,9 +328,21 @@ def write_report(
         "",
         "## Informative weathers",
         "",
-        f"A weather counts for a sensor's Table 2 endpoint when its two arms (local and transferred, pooled so "
-        f"that the choice favours neither) fail at least {INFORMATIVE_MARGIN_PP:g} points fewer challenges than "
-        "never steering.",
+        *(
+            [
+                "A bad weather counts for a sensor's Table 2 endpoint when the weather check (`fil-experiment "
+                "weather`, on the validation family, declared in the config before this run) found that a policy "
+                f"trained on that weather's own data fails at most {WEATHER_CHECK_MAX_PCT:g}% of its challenges; "
+                "normal weather always counts. Each cell: the arms pooled vs the never-steering floor here, and "
+                "the check's error.",
+            ]
+            if cfg.weather_check
+            else [
+                "A weather counts for a sensor's Table 2 endpoint when its two arms (local and transferred, pooled "
+                f"so that the choice favours neither) fail at least {INFORMATIVE_MARGIN_PP:g} points fewer "
+                "challenges than never steering.",
+            ]
+        ),
         "",
         "| sensor | " + " | ".join(cfg.weathers) + " |",
         "|---|" + "---|" * len(cfg.weathers),
@@ -327,7 +351,9 @@ def write_report(
         md.append(
             f"| {sensor} | "
             + " | ".join(
-                f"{v['arms_pooled_pct']:.1f} vs floor {v['floor_pct']:.1f}: {'yes' if v['informative'] else 'no'}"
+                f"{v['arms_pooled_pct']:.1f} vs floor {v['floor_pct']:.1f}"
+                + ("" if v.get("check_pct") is None else f", check {v['check_pct']:.1f}")
+                + f": {'yes' if v['informative'] else 'no'}"
                 for v in ws.values()
             )
             + " |"

@@ -171,6 +171,26 @@ def test_informative_weathers_and_relative_reduction_only_where_defined():
     assert red["defined"] == 2
 
 
+def test_with_a_weather_check_a_cell_counts_only_if_a_policy_trained_on_its_weather_cleared_it():
+    cfg = config_for(
+        "smoke", robots=(("rgb", "town"), ("depth", "rural")), weathers=("normal", "fog", "rain"),
+        weather_check=(("rgb", "fog", 12.0), ("rgb", "rain", 25.0), ("depth", "fog", 40.0)),
+    )  # fmt: skip
+    rows = []
+    for sensor in ("rgb", "depth"):
+        for w in cfg.weathers:  # arms far below the floor everywhere: the floor rule would count every cell
+            rows += [_row(1, "local", f"{sensor}-1", [True] * 2 + [False] * 10, w, sensor=sensor),
+                     _row(1, "fil-median", f"{sensor}-1", [True] * 2 + [False] * 10, w, sensor=sensor),
+                     _row(1, "straight", None, [True] * 12, w, sensor="all")]  # fmt: skip
+    info = informative_weathers(cfg, rows)
+    assert {s: [w for w, v in ws.items() if v["informative"]] for s, ws in info.items()} == {
+        "rgb": ["normal", "fog", "rain"],  # 25% is at the threshold: it counts
+        "depth": ["normal"],  # fog failed 40% when trained on fog; rain was never checked
+    }
+    assert info["depth"]["fog"]["check_pct"] == 40.0 and info["depth"]["rain"]["check_pct"] is None
+    assert config_for("paper-2026-12").weather_check == ()  # the 8-seed run keeps the floor rule
+
+
 def test_power_matches_simulation_even_with_two_seeds():
     from experiments.paired import _power  # noqa: PLC0415
 
