@@ -61,6 +61,11 @@ CHOICES: dict[str, dict[str, str]] = {
         "split": "none",
         "note": "from issue 13's text (the paper's database: many environments, bad weather); not tuned",
     },
+    "the informative weathers of full (the weather check)": {
+        "split": "validation",
+        "note": "reports/weather (2026-12-16, 2 seeds): a policy trained on each weather's own data, driven in it; "
+        "depth in rain (33.2%) and snow (32.8%) failed more than 25%, so those cells are left out of full's headline",
+    },
     "primary endpoints and informative-weather rule": {
         "split": "none",
         "note": "declared in experiments/config.py before the 8-seed run; the rule pools both arms",
@@ -207,6 +212,15 @@ ADDED_DEFAULTS = {
     "weather_check": [],
 }
 
+# The weather check of 2026-12-16 (reports/weather: `fil-experiment weather`, 2 seeds, validation family,
+# severity 0.6): % of challenges failed by a policy trained on 8,000 frames of each weather, driven in it.
+WEATHER_CHECK_2026_12_16: tuple[tuple[str, str, float], ...] = (
+    ("rgb", "rain", 19.9), ("depth", "rain", 33.2), ("segmentation", "rain", 3.3),
+    ("rgb", "snow", 17.5), ("depth", "snow", 32.8), ("segmentation", "snow", 4.1),
+    ("rgb", "fog", 17.5), ("depth", "fog", 12.7), ("segmentation", "fog", 5.0),
+    ("rgb", "dust", 18.3), ("depth", "dust", 8.4), ("segmentation", "dust", 5.0),
+)  # fmt: skip
+
 # issue 13's parts, as chosen: the robots' recipe on the validation family (reports/imitation: 24,000
 # frames over twelve tracks of the robot's family, 6 epochs, no loss weighting), the cloud's database as the
 # paper's (four tracks a family, 40% in graded bad weather), the competence-aware rules and every transfer
@@ -224,6 +238,7 @@ COMPETENT = {
     "transfers": ("median", "median-block", "median-all", "sensor_median", "error_weighted"),
     "own_family": True,
     "weather_model": WEATHER_MODEL,
+    "weather_check": WEATHER_CHECK_2026_12_16,
 }
 
 SIZES: dict[str, ExperimentConfig] = {
