@@ -5,6 +5,8 @@
 ``code`` is stable and machine-readable: the fil decoder's codes for a refused model, ``not_authenticated``,
 ``authentication_failed``, ``permission_denied``, ``sensor_not_allowed``, ``not_found``,
 ``idempotency_conflict``, ``too_large``, ``unsupported_media_type``, ``invalid`` (with ``fields``), ...
+A dependency that is down (the database, the broker) is ``503`` with ``Retry-After``: ``database_unavailable``
+or ``broker_unavailable``; ``500 server_error`` is left for real faults of the server's own.
 """
 
 from __future__ import annotations
@@ -13,7 +15,10 @@ import logging
 
 from django.core.exceptions import PermissionDenied as DjangoPermissionDenied
 from django.core.exceptions import RequestDataTooBig, TooManyFieldsSent, TooManyFilesSent
+from django.db import InterfaceError as DatabaseInterfaceError
+from django.db import OperationalError as DatabaseOperationalError
 from django.http import Http404
+from kombu.exceptions import OperationalError as BrokerOperationalError
 from rest_framework import exceptions, status
 from rest_framework.response import Response
 from rest_framework.views import exception_handler as drf_handler
@@ -50,6 +55,18 @@ def _request_limit(exc: BaseException) -> tuple[int, str, str] | None:
     return None
 
 
+RETRY_AFTER_S = 5  # what a client is told to wait when a dependency is down
+
+
+def _dependency_down(exc: BaseException) -> tuple[str, str] | None:
+    """The database or the broker is unreachable: the request may succeed later, so 503, not 500."""
+    if isinstance(exc, DatabaseOperationalError | DatabaseInterfaceError):
+        return "database_unavailable", "the database is unavailable; retry later (an idempotency key makes it safe)"
+    if isinstance(exc, BrokerOperationalError):
+        return "broker_unavailable", "the task broker is unavailable; retry later (an idempotency key makes it safe)"
+    return None
+
+
 def exception_handler(exc, context):
     if isinstance(exc, WireFormatError):
         body = error_body(400, exc.code.value, exc.detail, tensor=exc.tensor)
@@ -65,6 +82,10 @@ def exception_handler(exc, context):
         exc = exceptions.NotFound()
     elif isinstance(exc, DjangoPermissionDenied):
         exc = exceptions.PermissionDenied()
+    down = _dependency_down(exc)
+    if down is not None:
+        log.warning("dependency down in %s: %s", context.get("view"), type(exc).__name__)
+        return Response(error_body(503, *down), status=503, headers={"Retry-After": str(RETRY_AFTER_S)})
     response = drf_handler(exc, context)
     if response is None:  # an unexpected error: log it, say nothing of its insides
         log.exception("unhandled error in %s", context.get("view"))

@@ -6,10 +6,10 @@ import hashlib
 import math
 
 from django.conf import settings
-from django.core.files.base import ContentFile
 from django.db import IntegrityError, transaction
 
 from cloud_server.federation.errors import IdempotencyConflict, InvalidMetrics, SensorNotAllowed
+from cloud_server.federation.files import dated_folder, discard, write_whole
 from cloud_server.federation.models import OnlineCounter, RoundMode, Upload
 from cloud_server.federation.rounds import round_start
 from cloud_server.robots.models import Robot
@@ -68,6 +68,8 @@ def upload_create(
         expected_preset=preset,
         expected_num_classes=NUM_CLASSES if sensor == "segmentation" else 0,
     )
+    # the whole file first, under a name of its own; the row after it, so a row always finds its file
+    name = write_whole(dated_folder("uploads"), f"{sha256}.safetensors", data)
     try:
         with transaction.atomic():
             upload = Upload(
@@ -81,15 +83,18 @@ def upload_create(
                 metrics=clean_metrics,
                 idempotency_key=idempotency_key or None,
             )
-            upload.file.save(f"{sha256}.safetensors", ContentFile(data), save=False)
+            upload.file.name = name
             upload.save()
             _online_count(upload)
     except IntegrityError:
-        upload.file.delete(save=False)
+        discard(name)
         if idempotency_key:  # a concurrent retry with the same key won the race
             existing = _replay(robot, idempotency_key, sha256)
             if existing is not None:
                 return existing, True
+        raise
+    except BaseException:  # the database went away, the request was cut off...: no row, so no file
+        discard(name)
         raise
     return upload, False
 

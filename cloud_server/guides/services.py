@@ -9,10 +9,10 @@ import time
 import numpy as np
 import torch
 from django.conf import settings
-from django.core.files.base import ContentFile
 from django.db import IntegrityError, transaction
 from safetensors.numpy import load_file
 
+from cloud_server.federation.files import discard, write_whole
 from cloud_server.federation.labelling import scene_folders
 from cloud_server.federation.models import FusionRound
 from cloud_server.federation.rounds import round_dir, round_progress
@@ -59,11 +59,14 @@ def guide_train_for_round(r: FusionRound, sensor: str) -> Guide:
         history=result.to_dict(),
         metrics=metrics,
     )
-    guide.file.save(f"round{r.id}-{sensor}-{sha[:12]}.safetensors", ContentFile(data), save=False)
+    guide.file.name = write_whole("guides", f"round{r.id}-{sensor}-{sha[:12]}.safetensors", data)
     try:
         with transaction.atomic():
             guide.save()
     except IntegrityError:  # a duplicate task finished first: keep its guide
-        guide.file.delete(save=False)
+        discard(guide.file.name)
         return Guide.objects.get(round=r, sensor=sensor)
+    except BaseException:
+        discard(guide.file.name)
+        raise
     return guide

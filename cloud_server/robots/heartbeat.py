@@ -1,14 +1,17 @@
-"""Worker heartbeats: each Celery worker process writes its row every few seconds from a thread."""
+"""Worker heartbeats: each Celery worker process writes its row every few seconds from a thread, and
+every few minutes sweeps the files that no row references (:func:`cloud_server.federation.files.sweep_orphans`)."""
 
 from __future__ import annotations
 
 import threading
+import time
 
 from celery.signals import worker_ready, worker_shutdown
 from django.db import close_old_connections
 from django.utils import timezone
 
 INTERVAL_S = 5.0
+SWEEP_EVERY_S = 300.0
 _stop = threading.Event()
 
 
@@ -19,9 +22,15 @@ def heartbeat_write(hostname: str) -> None:
 
 
 def _loop(hostname: str) -> None:
+    from cloud_server.federation.files import sweep_orphans  # noqa: PLC0415
+
+    last_sweep = 0.0
     while not _stop.is_set():
         try:
             heartbeat_write(hostname)
+            if time.monotonic() - last_sweep >= SWEEP_EVERY_S:
+                last_sweep = time.monotonic()
+                sweep_orphans()
         except Exception:  # the database may be briefly away; the next beat tries again
             pass
         finally:

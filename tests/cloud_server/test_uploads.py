@@ -224,3 +224,64 @@ def test_robots_see_their_own_uploads_staff_see_all(robots, staff_client):
     assert staff_client.get(URL).json()["count"] == 2
     other = Upload.objects.get(robot__name="depth-robot")
     _error(client_for(robots["rgb"][1]).get(f"{URL}{other.id}/"), 404, "not_found")
+
+
+def test_an_upload_whose_commit_fails_leaves_no_file_and_its_retry_is_stored_once(robots, settings, monkeypatch):
+    from django.db import OperationalError  # noqa: PLC0415
+
+    from cloud_server.federation import services  # noqa: PLC0415
+
+    c = client_for(robots["rgb"][1])
+    data = model_bytes("rgb", seed=3)
+
+    def database_gone(upload):
+        raise OperationalError("server closed the connection unexpectedly")
+
+    monkeypatch.setattr(services, "_online_count", database_gone)  # fails inside the row's transaction
+    c.raise_request_exception = False
+    resp = _post(c, data, key="retry-1")
+    body = _error(resp, 503, "database_unavailable")  # the robot may retry: the key makes that safe
+    assert resp["Retry-After"] == "5" and "retry later" in body["message"]
+    assert not Upload.objects.exists() and _stored(settings) == []  # neither row nor file
+    monkeypatch.undo()
+    again = _post(c, data, key="retry-1")
+    assert again.status_code == 201, again.content
+    replay = _post(c, data, key="retry-1")
+    assert replay.status_code == 201 and replay.json()["id"] == again.json()["id"]  # the same answer again
+    assert Upload.objects.count() == 1 and len(_stored(settings)) == 1
+    assert Upload.objects.get().file.read() == data
+
+
+def test_every_row_has_its_own_whole_file(robots, settings):
+    c1, c2 = client_for(robots["rgb"][1]), client_for(robots["rgb"][1])
+    data = model_bytes("rgb", seed=4)
+    a, b = _post(c1, data).json(), _post(c2, data).json()  # the same bytes twice, no key: two rows
+    files = [Upload.objects.get(pk=x["id"]).file for x in (a, b)]
+    assert files[0].name != files[1].name and all(f.read() == data for f in files)
+    assert not [p for p in _stored(settings) if ".part-" in p.name]  # no temporary file left behind
+
+
+def test_the_sweep_removes_old_orphans_and_stray_parts_and_keeps_what_rows_reference(robots, settings):
+    import os  # noqa: PLC0415
+    import time  # noqa: PLC0415
+
+    from django.core.management import call_command  # noqa: PLC0415
+
+    from cloud_server.federation.files import GRACE_S, sweep_orphans  # noqa: PLC0415
+
+    kept = Upload.objects.get(pk=_post(client_for(robots["rgb"][1]), model_bytes("rgb")).json()["id"])
+    folder = settings.MEDIA_ROOT / "uploads" / "2026" / "01" / "01"
+    folder.mkdir(parents=True)
+    orphan, part, young = folder / "a-1.safetensors", folder / "b-2.safetensors.part-ff", folder / "c-3.safetensors"
+    old = time.time() - GRACE_S - 60
+    for p in (orphan, part, young):
+        p.write_bytes(b"x")
+    for p in (orphan, part):
+        os.utime(p, (old, old))
+    os.utime(kept.file.path, (old, old))  # old, but a row references it
+    res = sweep_orphans()
+    assert sorted(res.removed) == ["uploads/2026/01/01/a-1.safetensors", "uploads/2026/01/01/b-2.safetensors.part-ff"]
+    assert young.exists() and kept.file.read() == model_bytes("rgb")  # too young to judge; referenced
+    out = io.StringIO()
+    call_command("sweep_files", "--grace-s", "0", stdout=out)
+    assert "removed uploads/2026/01/01/c-3.safetensors" in out.getvalue() and "1 removed, 1 kept" in out.getvalue()
