@@ -159,6 +159,8 @@ class ExperimentConfig:
                 raise ValueError(f"the transfer {t!r} needs the {TRANSFER_NAMES[t][0]!r} guides: add it to the rules")
         if self.weighting not in WEIGHTINGS:
             raise ValueError(f"unknown weighting {self.weighting!r}; valid: {', '.join(WEIGHTINGS)}")
+        if self.robot_tracks > 1 and (self.robot_tracks > 50 or self.robots_per_sensor > 2):
+            raise ValueError("robots with several tracks: at most 50 tracks each and 2 robots a sensor (their tracks)")
         if self.robot_tracks < 1 or self.frames < self.robot_tracks or self.scene_tracks < 1:
             raise ValueError("robot_tracks and scene_tracks must be at least 1, and frames at least robot_tracks")
         if not 0.0 <= self.scene_weather_share < 1.0:

@@ -37,8 +37,15 @@ LABEL_BATCH = 256  # the cloud's labelling batch (cloud_server.federation.labell
 
 def robot_tracks(seed: int, index: int, tracks: int) -> list[int]:
     """The own-family tracks robot ``index`` demonstrates on: the first is ``10*seed + index`` (the one
-    track of a one-track robot); the rest never meet the cloud's scenes (1000+) or the evaluations."""
-    return [10 * seed + index] + [5000 + 100 * seed + 10 * index + t for t in range(1, tracks)]
+    track of a one-track robot); the rest, ``5000 + 100*seed + 50*index + t``, never meet another robot's,
+    the cloud's scenes (1000+) or the evaluations' (up to two robots a sensor with up to 50 tracks each:
+    the config checks that)."""
+    if tracks > 1 and (tracks > MAX_ROBOT_TRACKS or index >= 2):
+        raise ValueError(f"robots with several tracks: at most {MAX_ROBOT_TRACKS} tracks and two robots a sensor")
+    return [10 * seed + index] + [5000 + 100 * seed + 50 * index + t for t in range(1, tracks)]
+
+
+MAX_ROBOT_TRACKS = 50
 
 
 def robot_specs(cfg: ExperimentConfig, seed: int) -> list[dict]:

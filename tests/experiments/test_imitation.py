@@ -29,8 +29,12 @@ def test_recipes_share_their_first_tracks_and_never_meet_other_tracks():
         study = StudyConfig()
         for other in (cloud, set(own_eval_tracks(study, seed)), set(eval_track_seeds(cfg, seed))):
             assert not set(robot_tracks(seed, 0, 12)) & other
-    other_seed = {t for s in range(1, 30) if s != 7 for t in robot_tracks(s, 0, 12)}
-    assert not set(robot_tracks(7, 0, 12)) & other_seed
+    other_seed = {t for s in range(1, 30) if s != 7 for j in (0, 1) for t in robot_tracks(s, j, 50)}
+    assert not set(robot_tracks(7, 0, 50)) & other_seed
+    for seed in range(1, 30):  # the two robots of a sensor never share a track
+        assert not set(robot_tracks(seed, 0, 50)) & set(robot_tracks(seed, 1, 50))
+    with pytest.raises(ValueError, match="two robots a sensor"):
+        robot_tracks(1, 2, 12)
 
 
 def test_the_study_drives_in_the_validation_family_never_the_test_family():
