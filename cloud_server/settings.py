@@ -101,6 +101,9 @@ FIL_FUSION_L2 = env.float("FIL_FUSION_L2", default=1e-5)
 FIL_GUIDE_EPOCHS = env.int("FIL_GUIDE_EPOCHS", default=10)
 FIL_GUIDE_PRESET = env("FIL_GUIDE_PRESET", default="fast")
 FIL_GUIDE_SENSORS = env.list("FIL_GUIDE_SENSORS", default=["rgb", "depth", "segmentation"])
+# a pending or running round that has not advanced for this long is re-sent by the workers' sweep (its
+# labelling and guide training report progress every batch and epoch, far more often than this)
+FIL_ROUND_STALE_S = env.int("FIL_ROUND_STALE_S", default=600)
 FIL_ONLINE_EVERY = env.int("FIL_ONLINE_EVERY", default=0)  # f of Algorithm 1: a round after every f uploads; 0: off
 FIL_TORCH_THREADS = env.int("FIL_TORCH_THREADS", default=2)
 FIL_WORKER_STALE_S = env.int("FIL_WORKER_STALE_S", default=30)  # a worker heartbeat older than this is down

@@ -108,7 +108,7 @@ class RoundSerializer(serializers.ModelSerializer):
         fields = [
             "id", "mode", "rule", "l2", "epochs", "preset", "sensors", "state", "progress", "attempts", "error",
             "requested_by", "created_at", "started_at", "labelled_at", "finished_at", "duration_s",
-            "participants", "participant_count", "guides",
+            "active_at", "sent_at", "participants", "participant_count", "guides",
         ]  # fmt: skip
 
     def _restricted(self) -> bool:

@@ -11,7 +11,7 @@ from django.utils.html import format_html, format_html_join
 from cloud_server.federation import plots
 from cloud_server.federation.errors import FederationError
 from cloud_server.federation.models import FusionRound, RoundState, SceneCollection, Upload
-from cloud_server.federation.rounds import round_rerun
+from cloud_server.federation.rounds import round_is_stale, round_rerun
 from sim.weather import conditions
 
 
@@ -183,11 +183,11 @@ class FusionRoundAdmin(ReadOnlyAdmin):
     def guides_plot(self, r: FusionRound):
         return _img(plots.plot_guides(r.guides.order_by("sensor")), "guide training curves")
 
-    @admin.action(description="Re-run the selected failed rounds")
+    @admin.action(description="Re-run the selected failed or stale rounds")
     def rerun_failed(self, request, queryset) -> None:
         for r in queryset:
-            if r.state != RoundState.FAILED:
-                message = f"round {r.id} is {r.state}; only failed rounds are re-run"
+            if r.state != RoundState.FAILED and not round_is_stale(r):
+                message = f"round {r.id} is {r.state}; only failed rounds, and stale ones, are re-run"
                 self.message_user(request, message, messages.WARNING)
                 continue
             try:

@@ -86,6 +86,10 @@ class FusionRound(models.Model):
     started_at = models.DateTimeField(null=True, blank=True)
     labelled_at = models.DateTimeField(null=True, blank=True)
     finished_at = models.DateTimeField(null=True, blank=True)
+    # the last time the round advanced (a state or progress change): the sweep re-sends a round that
+    # stopped advancing; and when its current task was handed to the broker (null: queued, not sent)
+    active_at = models.DateTimeField(null=True, blank=True)
+    sent_at = models.DateTimeField(null=True, blank=True)
 
     class Meta:
         ordering = ["-created_at", "-id"]

@@ -1,22 +1,31 @@
 """Fusion round services: start, label, train guides, publish, fail, re-run.
 
 State machine: pending -> labelling -> training -> published, or -> failed from any running state; a
-failed round can be re-run (back to pending). Every step takes the round's row lock and checks the state
-first, so running a task twice does no harm: a labelled round is not labelled again, a sensor whose guide
-exists is not trained again, and publishing happens once.
+failed round can be re-run (back to pending), and so can a stale one. Every step takes the round's row lock
+and checks the state first, so running a task twice does no harm: a labelled round is not labelled again,
+a sensor whose guide exists is not trained again, and publishing happens once.
+
+Rounds always finish. A task is handed to the broker after the commit; if the broker is down the round
+stays "queued, not sent" (``sent_at`` is null) and the request that made it still succeeds. The sweep
+(:func:`round_sweep`, run by every worker each minute) sends what was not sent and re-sends the task of a
+round that has not advanced (``active_at``) for ``FIL_ROUND_STALE_S``: a worker killed mid-round leaves
+its message unacknowledged in the broker, and the sweep does not wait for the broker's visibility timeout.
+A re-sent task that meets a round already further along does nothing.
 """
 
 from __future__ import annotations
 
 import logging
 import time
+from datetime import timedelta
 from pathlib import Path
 
-from celery import current_app, group
+from celery import current_app
 from django.conf import settings
 from django.db import transaction
 from django.db.models import Max
 from django.utils import timezone
+from kombu.exceptions import OperationalError as KombuOperationalError
 
 from cloud_server.federation.errors import NoParticipants, NoScenes, RoundConflict
 from cloud_server.federation.models import FusionRound, RoundMode, RoundState, SceneCollection, Upload
@@ -86,8 +95,28 @@ def round_start(
         progress={"stage": "queued", "fraction": 0.0},
     )
     r.uploads.set(uploads)
-    transaction.on_commit(lambda: current_app.send_task(LABEL_TASK, args=[r.id]))
+    transaction.on_commit(lambda: _send(r.id, LABEL_TASK, [r.id]))
     return r
+
+
+BROKER_DOWN = (OSError, KombuOperationalError)  # what a send raises when the broker cannot be reached
+
+
+def _send(round_id: int, name: str, args: list) -> bool:
+    """Hand a round's task to the broker; on failure leave the round "queued, not sent" for the sweep."""
+    try:
+        current_app.send_task(name, args=args)
+    except BROKER_DOWN as e:
+        log.warning("round %s: %s not sent (%s: %s); the sweep sends it", round_id, name, type(e).__name__, e)
+        FusionRound.objects.filter(pk=round_id).update(sent_at=None)
+        return False
+    FusionRound.objects.filter(pk=round_id).update(sent_at=timezone.now())
+    return True
+
+
+def _send_guides(round_id: int, sensors: list[str]) -> None:
+    for s in sensors:  # the guides train in parallel, one task per sensor
+        _send(round_id, GUIDE_TASK, [round_id, s])
 
 
 def round_progress(round_id: int, **progress: object) -> None:
@@ -95,7 +124,7 @@ def round_progress(round_id: int, **progress: object) -> None:
     with transaction.atomic():
         r = FusionRound.objects.select_for_update().get(pk=round_id)
         r.progress = {**r.progress, **progress}
-        FusionRound.objects.filter(pk=round_id).update(progress=r.progress)
+        FusionRound.objects.filter(pk=round_id).update(progress=r.progress, active_at=timezone.now())
 
 
 def _enter(round_id: int, allowed: tuple[str, ...], new_state: str) -> FusionRound | None:
@@ -104,12 +133,12 @@ def _enter(round_id: int, allowed: tuple[str, ...], new_state: str) -> FusionRou
         if r.state not in allowed:
             log.info("round %s is %s: nothing to do for %s", round_id, r.state, new_state)
             return None
-        if r.state != new_state:
-            r.state = new_state
-            if new_state == RoundState.LABELLING:
-                r.attempts += 1
-                r.started_at = r.started_at or timezone.now()
-            r.save(update_fields=["state", "attempts", "started_at"])
+        if new_state == RoundState.LABELLING:  # every delivery that starts labelling counts, re-deliveries too
+            r.attempts += 1
+            r.started_at = r.started_at or timezone.now()
+        r.state = new_state
+        r.active_at = timezone.now()
+        r.save(update_fields=["state", "attempts", "started_at", "active_at"])
         return r
 
 
@@ -131,10 +160,10 @@ def round_label_run(round_id: int) -> bool:
         r.labelled_at = timezone.now()
         r.stats = stats
         r.progress = {**r.progress, "stage": "training", "fraction": 0.5}
-        r.save(update_fields=["state", "labelled_at", "stats", "progress"])
+        r.active_at = timezone.now()
+        r.save(update_fields=["state", "labelled_at", "stats", "progress", "active_at"])
         sensors = list(r.sensors)
-        guides = group(current_app.signature(GUIDE_TASK, args=[round_id, s]) for s in sensors)
-        transaction.on_commit(guides.apply_async)  # the guides train in parallel, one task per sensor
+        transaction.on_commit(lambda: _send_guides(round_id, sensors))
     return True
 
 
@@ -163,7 +192,8 @@ def round_publish_if_complete(round_id: int) -> bool:
         timings["total_s"] = round((r.finished_at - r.started_at).total_seconds(), 3) if r.started_at else None
         r.stats = {**r.stats, "timings": timings}
         r.progress = {**r.progress, "stage": "published", "fraction": 1.0}
-        r.save(update_fields=["state", "finished_at", "stats", "progress"])
+        r.active_at = r.finished_at
+        r.save(update_fields=["state", "finished_at", "stats", "progress", "active_at"])
     log.info("round %s published guides for %s", round_id, ", ".join(sorted(done)))
     return True
 
@@ -181,16 +211,67 @@ def round_fail(round_id: int, error: str) -> None:
     log.error("round %s failed: %s", round_id, error)
 
 
+def round_is_stale(r: FusionRound, now=None) -> bool:
+    """A pending or running round that has not advanced for ``FIL_ROUND_STALE_S``."""
+    if r.state not in RUNNING:
+        return False
+    last = r.active_at or r.created_at
+    return (now or timezone.now()) - last > timedelta(seconds=settings.FIL_ROUND_STALE_S)
+
+
+RUNNING = (RoundState.PENDING, RoundState.LABELLING, RoundState.TRAINING)
+
+
 @transaction.atomic
 def round_rerun(round_id: int) -> FusionRound:
-    """Run a failed round again through the same tasks; guides it already made are kept."""
+    """Run a failed or stale round again through the same tasks; guides it already made are kept."""
     r = FusionRound.objects.select_for_update().get(pk=round_id)
-    if r.state != RoundState.FAILED:
-        raise RoundConflict(f"round {round_id} is {r.state}; only a failed round can be re-run")
+    if r.state != RoundState.FAILED and not round_is_stale(r):
+        raise RoundConflict(
+            f"round {round_id} is {r.state}; only a failed round, or one that has not advanced for "
+            f"{settings.FIL_ROUND_STALE_S} s, can be re-run"
+        )
+    if r.state == RoundState.TRAINING:  # keep the labels and the guides it made; train the missing ones
+        r.active_at = timezone.now()
+        r.save(update_fields=["active_at"])
+        missing = [s for s in r.sensors if s not in set(r.guides.values_list("sensor", flat=True))]
+        transaction.on_commit(lambda: _send_guides(round_id, missing))
+        return r
     r.state = RoundState.PENDING
     r.error = ""
     r.finished_at = None
+    r.active_at = timezone.now()
     r.progress = {"stage": "queued", "fraction": 0.0}
-    r.save(update_fields=["state", "error", "finished_at", "progress"])
-    transaction.on_commit(lambda: current_app.send_task(LABEL_TASK, args=[round_id]))
+    r.save(update_fields=["state", "error", "finished_at", "progress", "active_at"])
+    transaction.on_commit(lambda: _send(round_id, LABEL_TASK, [round_id]))
     return r
+
+
+UNSENT_GRACE_S = 30  # a round's first send happens on commit; the sweep leaves it this long to do so
+
+
+def round_sweep(now=None) -> list[tuple[int, str]]:
+    """Send what was not sent, re-send what stopped advancing; returns (round id, what was done)."""
+    now = now or timezone.now()
+    done = []
+    for candidate in FusionRound.objects.filter(state__in=RUNNING).order_by("id"):
+        last = candidate.active_at or candidate.created_at
+        unsent = candidate.sent_at is None and now - last > timedelta(seconds=UNSENT_GRACE_S)
+        if not (unsent or round_is_stale(candidate, now)):
+            continue
+        with transaction.atomic():
+            r = FusionRound.objects.select_for_update().get(pk=candidate.pk)
+            if r.state not in RUNNING:
+                continue
+            FusionRound.objects.filter(pk=r.pk).update(active_at=now)  # one re-send per deadline
+            why = "not sent" if unsent else "stale"
+            rid = r.pk
+            if r.state == RoundState.TRAINING:
+                missing = [s for s in r.sensors if s not in set(r.guides.values_list("sensor", flat=True))]
+                transaction.on_commit(lambda rid=rid, missing=missing: _send_guides(rid, missing))
+                done.append((rid, f"{why}: guide tasks re-sent for {', '.join(missing) or 'no sensor'}"))
+            else:
+                transaction.on_commit(lambda rid=rid: _send(rid, LABEL_TASK, [rid]))
+                done.append((rid, f"{why}: label task re-sent"))
+        log.warning("round sweep: round %s %s", rid, done[-1][1])
+    return done

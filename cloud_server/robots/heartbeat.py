@@ -1,8 +1,11 @@
-"""Worker heartbeats: each Celery worker process writes its row every few seconds from a thread, and
-every few minutes sweeps the files that no row references (:func:`cloud_server.federation.files.sweep_orphans`)."""
+"""Worker heartbeats: each Celery worker process writes its row every few seconds from a thread; each
+minute it sweeps the rounds (:func:`cloud_server.federation.rounds.round_sweep`: sends what was not sent,
+re-sends what stopped advancing) and every few minutes the files that no row references
+(:func:`cloud_server.federation.files.sweep_orphans`)."""
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 
@@ -10,8 +13,10 @@ from celery.signals import worker_ready, worker_shutdown
 from django.db import close_old_connections
 from django.utils import timezone
 
+log = logging.getLogger(__name__)
 INTERVAL_S = 5.0
-SWEEP_EVERY_S = 300.0
+ROUND_SWEEP_EVERY_S = 60.0
+FILE_SWEEP_EVERY_S = 300.0
 _stop = threading.Event()
 
 
@@ -23,16 +28,19 @@ def heartbeat_write(hostname: str) -> None:
 
 def _loop(hostname: str) -> None:
     from cloud_server.federation.files import sweep_orphans  # noqa: PLC0415
+    from cloud_server.federation.rounds import round_sweep  # noqa: PLC0415
 
-    last_sweep = 0.0
+    last = {"rounds": 0.0, "files": 0.0}
+    sweeps = (("rounds", ROUND_SWEEP_EVERY_S, round_sweep), ("files", FILE_SWEEP_EVERY_S, sweep_orphans))
     while not _stop.is_set():
         try:
             heartbeat_write(hostname)
-            if time.monotonic() - last_sweep >= SWEEP_EVERY_S:
-                last_sweep = time.monotonic()
-                sweep_orphans()
-        except Exception:  # the database may be briefly away; the next beat tries again
-            pass
+            for name, every, sweep in sweeps:
+                if time.monotonic() - last[name] >= every:
+                    last[name] = time.monotonic()
+                    sweep()
+        except Exception:  # the database or the broker may be briefly away; the next beat tries again
+            log.warning("heartbeat or sweep failed; retrying in %s s", INTERVAL_S, exc_info=True)
         finally:
             close_old_connections()
         _stop.wait(INTERVAL_S)

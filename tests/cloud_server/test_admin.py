@@ -54,7 +54,7 @@ def test_rerun_action_requeues_failed_rounds(admin_client, finished, robots, dja
     finished.refresh_from_db()
     assert failed.state == RoundState.PENDING and finished.state == RoundState.PUBLISHED
     assert len(queued) == 1
-    assert b"only failed rounds are re-run" in resp.content
+    assert b"only failed rounds, and stale ones, are re-run" in resp.content
 
 
 def test_scene_collection_list_shows_the_databases_composition(admin_client, db):

@@ -201,3 +201,116 @@ def test_a_scene_database_of_one_episode_publishes_with_no_validation_error(uplo
     assert g.metrics["val_mae_to_fused"] is None and "audit_mae" not in g.metrics
     assert r.progress["guide_rgb"]["val_mae"] is None
     assert json.dumps(g.metrics, allow_nan=False) and json.dumps(r.progress, allow_nan=False)
+
+
+class _Broker:
+    """Stands in for the broker: records what is sent, or refuses like a broker that is down."""
+
+    def __init__(self):
+        self.sent, self.down = [], False
+
+    def send_task(self, name, args):
+        if self.down:
+            from kombu.exceptions import OperationalError  # noqa: PLC0415
+
+            raise OperationalError("Error 111 connecting to 127.0.0.1:6390. Connection refused.")
+        self.sent.append((name, list(args)))
+
+
+@pytest.fixture
+def broker(monkeypatch):
+    from cloud_server.federation import rounds  # noqa: PLC0415
+
+    b = _Broker()
+    monkeypatch.setattr(rounds.current_app, "send_task", b.send_task)
+    return b
+
+
+def _age(r: FusionRound, seconds: float) -> None:
+    from datetime import timedelta  # noqa: PLC0415
+
+    from django.utils import timezone  # noqa: PLC0415
+
+    then = timezone.now() - timedelta(seconds=seconds)
+    FusionRound.objects.filter(pk=r.pk).update(active_at=then, created_at=then)
+
+
+def test_a_round_made_while_the_broker_is_down_is_kept_and_sent_by_the_sweep(
+    uploads, scenes, broker, django_capture_on_commit_callbacks
+):
+    from cloud_server.federation.rounds import LABEL_TASK, round_sweep  # noqa: PLC0415
+
+    broker.down = True
+    with django_capture_on_commit_callbacks(execute=True):
+        r = round_start(epochs=1, sensors=["rgb"])  # no exception: the round is stored, not sent
+    r.refresh_from_db()
+    assert r.state == RoundState.PENDING and r.sent_at is None and broker.sent == []
+    assert round_sweep() == []  # within the grace of its own send on commit
+    _age(r, 60)
+    with django_capture_on_commit_callbacks(execute=True):
+        assert round_sweep() == [(r.id, "not sent: label task re-sent")]  # still down: stays unsent
+    assert FusionRound.objects.get(pk=r.id).sent_at is None
+    broker.down = False
+    _age(r, 60)
+    with django_capture_on_commit_callbacks(execute=True):
+        round_sweep()
+    assert broker.sent == [(LABEL_TASK, [r.id])] and FusionRound.objects.get(pk=r.id).sent_at is not None
+    assert _run(FusionRound.objects.get(pk=r.id)).state == RoundState.PUBLISHED
+
+
+def test_an_upload_that_starts_an_online_round_while_the_broker_is_down_is_stored(
+    robots, scenes, settings, broker, django_capture_on_commit_callbacks
+):
+    settings.FIL_ONLINE_EVERY = 1
+    broker.down = True
+    form = {"file": SimpleUploadedFile("m", model_bytes("rgb", 9)), "sensor": "rgb", "preset": "fast"}
+    with django_capture_on_commit_callbacks(execute=True):
+        resp = client_for(robots["rgb"][1]).post("/api/v1/uploads/", form, format="multipart")
+    assert resp.status_code == 201, resp.content
+    r = FusionRound.objects.get()
+    assert r.mode == "online" and r.state == RoundState.PENDING and r.sent_at is None
+
+
+def test_the_sweep_resends_a_stalled_round_once_per_deadline_and_only_the_missing_guides(
+    uploads, scenes, broker, settings, django_capture_on_commit_callbacks
+):
+    from cloud_server.federation.rounds import GUIDE_TASK, LABEL_TASK, round_sweep  # noqa: PLC0415
+
+    settings.FIL_ROUND_STALE_S = 600
+    with django_capture_on_commit_callbacks(execute=True):
+        r = round_start(epochs=1, sensors=["rgb", "depth"])
+        assert round_label_run(r.id)  # labelled; the worker then dies before any guide is trained
+        round_guide_run(r.id, "rgb")
+    broker.sent.clear()
+    assert round_sweep() == []  # it advanced a moment ago
+    _age(r, 601)
+    with django_capture_on_commit_callbacks(execute=True):
+        assert round_sweep() == [(r.id, "stale: guide tasks re-sent for depth")]
+        assert round_sweep() == []  # the re-send counts as activity: no second send before the deadline
+    assert broker.sent == [(GUIDE_TASK, [r.id, "depth"])]
+    round_guide_run(r.id, "depth")
+    assert FusionRound.objects.get(pk=r.id).state == RoundState.PUBLISHED
+    # a stalled labelling is re-sent as a label task, and the re-delivery counts as an attempt
+    with django_capture_on_commit_callbacks(execute=True):
+        s = round_start(epochs=1, sensors=["rgb"])
+    FusionRound.objects.filter(pk=s.pk).update(state=RoundState.LABELLING, attempts=1)
+    _age(s, 601)
+    broker.sent.clear()
+    with django_capture_on_commit_callbacks(execute=True):
+        assert round_sweep() == [(s.id, "stale: label task re-sent")]
+    assert broker.sent == [(LABEL_TASK, [s.id])]
+    assert round_label_run(s.id) and FusionRound.objects.get(pk=s.id).attempts == 2
+
+
+def test_a_stale_round_can_be_rerun_a_fresh_one_cannot(uploads, scenes, broker, django_capture_on_commit_callbacks):
+    from cloud_server.federation.rounds import LABEL_TASK  # noqa: PLC0415
+
+    with django_capture_on_commit_callbacks(execute=True):
+        r = round_start(epochs=1, sensors=["rgb"])
+    with pytest.raises(RoundConflict, match="has not advanced for 600 s"):
+        round_rerun(r.id)
+    _age(r, 601)
+    broker.sent.clear()
+    with django_capture_on_commit_callbacks(execute=True):
+        assert round_rerun(r.id).state == RoundState.PENDING
+    assert broker.sent == [(LABEL_TASK, [r.id])]
