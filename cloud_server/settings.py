@@ -104,6 +104,7 @@ FIL_GUIDE_SENSORS = env.list("FIL_GUIDE_SENSORS", default=["rgb", "depth", "segm
 # a pending or running round that has not advanced for this long is re-sent by the workers' sweep (its
 # labelling and guide training report progress every batch and epoch, far more often than this)
 FIL_ROUND_STALE_S = env.int("FIL_ROUND_STALE_S", default=600)
+FIL_ROUND_SWEEP_S = env.int("FIL_ROUND_SWEEP_S", default=60)  # how often each worker sweeps the rounds
 FIL_ONLINE_EVERY = env.int("FIL_ONLINE_EVERY", default=0)  # f of Algorithm 1: a round after every f uploads; 0: off
 FIL_TORCH_THREADS = env.int("FIL_TORCH_THREADS", default=2)
 FIL_WORKER_STALE_S = env.int("FIL_WORKER_STALE_S", default=30)  # a worker heartbeat older than this is down

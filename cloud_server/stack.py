@@ -92,15 +92,24 @@ class LocalCloud:
         return self.manage("create_robot", "--name", name, "--sensor", sensor).strip()
 
     def _spawn(self, name: str, cmd: list[str]) -> None:
-        log = open(self.data_dir / f"{name}.log", "w")  # noqa: SIM115 (open for the process's lifetime)
+        log = open(self.data_dir / f"{name}.log", "a")  # noqa: SIM115 (open for the process's lifetime)
         self.procs[name] = subprocess.Popen(cmd, cwd=ROOT, env=self.env, stdout=log, stderr=subprocess.STDOUT,
                                             start_new_session=True)  # fmt: skip
 
-    def start(self, timeout: float = 180) -> None:
-        """Start the worker and the web server; return when the health endpoint reports all parts ok."""
+    def start_worker(self) -> None:
         worker = [str(BIN / "celery"), "-A", "cloud_server", "worker", "--loglevel", "INFO"]
         worker += ["--concurrency", str(self.worker_concurrency), "-n", f"fil-{self.port}@%h"]
         self._spawn("worker", worker)
+
+    def kill_worker(self) -> None:
+        """SIGKILL the worker's whole process group, as a crash or an OOM kill would: nothing acknowledges."""
+        p = self.procs.pop("worker")
+        os.killpg(p.pid, signal.SIGKILL)
+        p.wait(timeout=30)
+
+    def start(self, timeout: float = 180) -> None:
+        """Start the worker and the web server; return when the health endpoint reports all parts ok."""
+        self.start_worker()
         web = [str(BIN / "gunicorn"), "cloud_server.wsgi", "-b", f"127.0.0.1:{self.port}"]
         web += ["--workers", str(self.web_workers), "--timeout", "300"]
         self._spawn("web", web)

@@ -24,6 +24,7 @@ from django.utils import timezone
 
 TMP_MARK = ".part-"
 GRACE_S = 15 * 60  # far longer than any upload's transaction
+MAX_NAME = 100  # Django's FileField max_length, which the models keep
 
 
 def write_whole(folder: str, filename: str, data: bytes) -> str:
@@ -32,6 +33,8 @@ def write_whole(folder: str, filename: str, data: bytes) -> str:
     base = Path(settings.MEDIA_ROOT)
     stem, dot, ext = filename.rpartition(".")
     name = f"{folder.strip('/')}/{stem}-{secrets.token_hex(4)}{dot}{ext}"
+    if len(name) > MAX_NAME:  # a FileField's column; SQLite would not say, PostgreSQL would refuse the row
+        raise ValueError(f"file name {name!r} is longer than {MAX_NAME} characters")
     final = base / name
     final.parent.mkdir(parents=True, exist_ok=True)
     tmp = final.with_name(f"{final.name}{TMP_MARK}{secrets.token_hex(4)}")

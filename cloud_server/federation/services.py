@@ -69,7 +69,7 @@ def upload_create(
         expected_num_classes=NUM_CLASSES if sensor == "segmentation" else 0,
     )
     # the whole file first, under a name of its own; the row after it, so a row always finds its file
-    name = write_whole(dated_folder("uploads"), f"{sha256}.safetensors", data)
+    name = write_whole(dated_folder("uploads"), f"{sha256[:32]}.safetensors", data)
     try:
         with transaction.atomic():
             upload = Upload(

@@ -10,6 +10,7 @@ import threading
 import time
 
 from celery.signals import worker_ready, worker_shutdown
+from django.conf import settings
 from django.db import close_old_connections
 from django.utils import timezone
 
@@ -31,7 +32,8 @@ def _loop(hostname: str) -> None:
     from cloud_server.federation.rounds import round_sweep  # noqa: PLC0415
 
     last = {"rounds": 0.0, "files": 0.0}
-    sweeps = (("rounds", ROUND_SWEEP_EVERY_S, round_sweep), ("files", FILE_SWEEP_EVERY_S, sweep_orphans))
+    every = float(getattr(settings, "FIL_ROUND_SWEEP_S", ROUND_SWEEP_EVERY_S))
+    sweeps = (("rounds", every, round_sweep), ("files", FILE_SWEEP_EVERY_S, sweep_orphans))
     while not _stop.is_set():
         try:
             heartbeat_write(hostname)

@@ -258,6 +258,7 @@ def test_every_row_has_its_own_whole_file(robots, settings):
     a, b = _post(c1, data).json(), _post(c2, data).json()  # the same bytes twice, no key: two rows
     files = [Upload.objects.get(pk=x["id"]).file for x in (a, b)]
     assert files[0].name != files[1].name and all(f.read() == data for f in files)
+    assert all(len(f.name) <= Upload._meta.get_field("file").max_length for f in files)  # PostgreSQL checks it
     assert not [p for p in _stored(settings) if ".part-" in p.name]  # no temporary file left behind
 
 

@@ -1,0 +1,53 @@
+"""Faults on the real stack (gunicorn, a Celery worker process; PostgreSQL and Redis in CI): a worker
+whose whole process group is killed mid-round, and the round still publishes exactly one guide per sensor,
+with nothing lost and nothing doubled."""
+
+from __future__ import annotations
+
+import time
+import uuid
+
+import requests
+
+from .test_round_end_to_end import PRIVATE, _upload, trained_models  # noqa: F401 (the fixture)
+
+
+def _round(stack, rid: int) -> dict:
+    return requests.get(f"{stack.url}/api/v1/rounds/{rid}/", auth=stack.staff, timeout=30).json()
+
+
+def _wait(stack, rid: int, states: tuple[str, ...], timeout: float) -> dict:
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        r = _round(stack, rid)
+        if r["state"] in states:
+            return r
+        time.sleep(0.5)
+    raise AssertionError(f"round {rid} never reached {states}: {r['state']}\n{stack.logs()}")
+
+
+def test_a_round_whose_worker_is_killed_mid_training_still_publishes_once(stack, trained_models):  # noqa: F811
+    tokens = {s: stack.create_robot(f"crash-{s}-{stack.backend}", s) for s in PRIVATE}
+    for sensor, data in trained_models.items():
+        up = _upload(stack, tokens[sensor], sensor, data, str(uuid.uuid4()))
+        assert up.status_code == 201, f"{up.text}\n{stack.logs()}"
+    # enough epochs that the guides are still training when the worker dies
+    resp = requests.post(f"{stack.url}/api/v1/rounds/", json={"epochs": 40}, auth=stack.staff, timeout=30)
+    assert resp.status_code == 201, resp.text
+    rid = resp.json()["id"]
+    before = _wait(stack, rid, ("training", "published", "failed"), 300)
+    assert before["state"] == "training", before
+    t_kill = time.time()
+    stack.kill_worker()  # SIGKILL to the process group: the tasks in flight are never acknowledged
+    stack.start_worker()
+    after = _wait(stack, rid, ("published", "failed"), 600)
+    recovery_s = time.time() - t_kill
+    assert after["state"] == "published", f"{after.get('error')}\n{stack.logs()}"
+    assert sorted(g["sensor"] for g in after["guides"]) == sorted(after["sensors"])  # one guide per sensor
+    assert after["attempts"] == 1  # labelling was not repeated: only the missing guides were re-sent
+    print(f"[{stack.backend}] killed in training, published {recovery_s:.0f} s later")
+    for sensor in after["sensors"]:
+        g = requests.get(f"{stack.url}/api/v1/rounds/{rid}/guides/{sensor}/", auth=stack.staff, timeout=30)
+        assert g.status_code == 200 and g.json()["round"] == rid
+    health = requests.get(f"{stack.url}/api/v1/health/", timeout=10).json()
+    assert health["ok"], health
