@@ -51,3 +51,46 @@ def test_a_round_whose_worker_is_killed_mid_training_still_publishes_once(stack,
         assert g.status_code == 200 and g.json()["round"] == rid
     health = requests.get(f"{stack.url}/api/v1/health/", timeout=10).json()
     assert health["ok"], health
+
+
+def _redis(stack, action: str) -> None:
+    import subprocess  # noqa: PLC0415
+    from urllib.parse import urlsplit  # noqa: PLC0415
+
+    port = str(urlsplit(stack.env["CELERY_BROKER_URL"]).port)
+    if action == "stop":
+        subprocess.run(["redis-cli", "-p", port, "shutdown", "nosave"], check=False, capture_output=True, timeout=30)
+    else:
+        subprocess.run(["redis-server", "--bind", "127.0.0.1", "--port", port, "--daemonize", "yes", "--save", "",
+                        "--appendonly", "no"], check=True, capture_output=True, timeout=30)  # fmt: skip
+        for _ in range(100):
+            if subprocess.run(["redis-cli", "-p", port, "ping"], capture_output=True, timeout=5).returncode == 0:
+                return
+            time.sleep(0.1)
+
+
+def test_a_broker_outage_loses_no_upload_and_no_round(stack, trained_models):  # noqa: F811
+    import pytest  # noqa: PLC0415
+
+    if stack.backend != "production":
+        pytest.skip("the embedded broker is a folder: it cannot go down apart from the disk")
+    tokens = {s: stack.create_robot(f"outage-{s}", s) for s in PRIVATE}
+    _redis(stack, "stop")
+    try:
+        for sensor, data in trained_models.items():  # uploads need no broker
+            up = _upload(stack, tokens[sensor], sensor, data, str(uuid.uuid4()))
+            assert up.status_code == 201, up.text
+        resp = requests.post(f"{stack.url}/api/v1/rounds/", json={"epochs": 2}, auth=stack.staff, timeout=60)
+        assert resp.status_code == 201, f"{resp.text}\n{stack.logs()}"  # stored, queued, not sent
+        rid = resp.json()["id"]
+        r = _round(stack, rid)
+        assert r["state"] == "pending" and r["sent_at"] is None
+        health = requests.get(f"{stack.url}/api/v1/health/", timeout=30).json()
+        assert not health["ok"] and not health["broker"]["ok"]
+    finally:
+        _redis(stack, "start")
+    t0 = time.time()
+    after = _wait(stack, rid, ("published", "failed"), 600)
+    assert after["state"] == "published", f"{after.get('error')}\n{stack.logs()}"
+    assert sorted(g["sensor"] for g in after["guides"]) == sorted(after["sensors"])
+    print(f"[{stack.backend}] broker back, round published {time.time() - t0:.0f} s later")
