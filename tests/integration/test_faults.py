@@ -64,7 +64,8 @@ def _redis(stack, action: str) -> None:
         subprocess.run(["redis-server", "--bind", "127.0.0.1", "--port", port, "--daemonize", "yes", "--save", "",
                         "--appendonly", "no"], check=True, capture_output=True, timeout=30)  # fmt: skip
         for _ in range(100):
-            if subprocess.run(["redis-cli", "-p", port, "ping"], capture_output=True, timeout=5).returncode == 0:
+            ping = subprocess.run(["redis-cli", "-p", port, "ping"], check=False, capture_output=True, timeout=5)
+            if ping.returncode == 0:
                 return
             time.sleep(0.1)
 
