@@ -26,10 +26,14 @@ start)
   for _ in $(seq 50); do redis-cli -p "$redis_port" ping >/dev/null 2>&1 && break; sleep 0.1; done
   echo "export FIL_TEST_POSTGRES_URL=postgres://fil@127.0.0.1:$pg_port/postgres"
   echo "export FIL_TEST_REDIS_URL=redis://127.0.0.1:$redis_port"
+  echo "export FIL_TEST_SERVICES_DIR=$root"
+  ;;
+restart-pg)  # the fault tests restart PostgreSQL under load (same port and options: pg_ctl keeps them)
+  as_pg "$pgbin/pg_ctl" -D "$root/pg" -m fast -w restart >/dev/null
   ;;
 stop)
   as_pg "$pgbin/pg_ctl" -D "$root/pg" -m fast stop >/dev/null 2>&1 || true
   [ -f "$root/redis.pid" ] && kill "$(cat "$root/redis.pid")" 2>/dev/null || true
   ;;
-*) echo "usage: $0 start|stop [folder]" >&2; exit 2 ;;
+*) echo "usage: $0 start|stop|restart-pg [folder]" >&2; exit 2 ;;
 esac

@@ -95,3 +95,55 @@ def test_a_broker_outage_loses_no_upload_and_no_round(stack, trained_models):  #
     assert after["state"] == "published", f"{after.get('error')}\n{stack.logs()}"
     assert sorted(g["sensor"] for g in after["guides"]) == sorted(after["sensors"])
     print(f"[{stack.backend}] broker back, round published {time.time() - t0:.0f} s later")
+
+
+def test_a_database_restart_under_uploads_stores_each_upload_exactly_once(stack, trained_models):  # noqa: F811
+    import hashlib  # noqa: PLC0415
+    import os  # noqa: PLC0415
+    import subprocess  # noqa: PLC0415
+    import threading  # noqa: PLC0415
+    from pathlib import Path  # noqa: PLC0415
+
+    import pytest  # noqa: PLC0415
+    import torch  # noqa: PLC0415
+
+    from fil.wire import policy_decode, policy_encode  # noqa: PLC0415
+    from robot_client.http import CloudClient  # noqa: PLC0415
+
+    if stack.backend != "production" or not os.environ.get("FIL_TEST_SERVICES_DIR"):
+        pytest.skip("restarts the PostgreSQL server that scripts/services.sh started")
+    token = stack.create_robot(f"restart-{uuid.uuid4().hex[:6]}", "rgb")
+    client = CloudClient(stack.url, token, retries=10, backoff=0.5)
+    model = policy_decode(trained_models["rgb"]).to_model()
+    blobs = []
+    for i in range(8):  # eight distinct models: each upload is told apart by its bytes and its key
+        with torch.no_grad():
+            model.head[-2].bias.fill_(0.001 * i)
+        blobs.append(policy_encode(model))
+    results, errors = {}, []
+
+    def robot() -> None:
+        for i, blob in enumerate(blobs):
+            try:
+                results[i] = client.upload(blob, sensor="rgb", preset="fast", metrics={"i": i}, key=f"restart-{i}")
+            except Exception as e:  # reported below
+                errors.append(f"upload {i}: {e}")
+            time.sleep(0.3)
+
+    t = threading.Thread(target=robot)
+    t.start()
+    time.sleep(0.8)  # a couple of uploads in, the database goes away and comes back
+    root = Path(__file__).resolve().parents[2]
+    subprocess.run([str(root / "scripts" / "services.sh"), "restart-pg", os.environ["FIL_TEST_SERVICES_DIR"]],
+                   check=True, timeout=120)  # fmt: skip
+    t.join(timeout=600)
+    assert not errors, f"{errors}\n{stack.logs()}"
+    mine = client._json("GET", "uploads/?limit=100")
+    rows = mine["results"]
+    assert mine["count"] == len(blobs) and len({r["sha256"] for r in rows}) == len(blobs)  # none lost or doubled
+    assert sorted(r["id"] for r in results.values()) == sorted(r["id"] for r in rows)
+    assert {hashlib.sha256(b).hexdigest() for b in blobs} == {r["sha256"] for r in rows}
+    # every file on disk belongs to a row: no upload left a file behind when its transaction failed
+    on_disk = [p for p in (stack.data_dir / "media" / "uploads").rglob("*") if p.is_file()]
+    staff_rows = requests.get(f"{stack.url}/api/v1/uploads/?limit=1000", auth=stack.staff, timeout=30).json()
+    assert len(on_disk) == staff_rows["count"], (on_disk, staff_rows["count"])
