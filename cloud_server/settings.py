@@ -107,6 +107,9 @@ FIL_ROUND_STALE_S = env.int("FIL_ROUND_STALE_S", default=600)
 FIL_ROUND_SWEEP_S = env.int("FIL_ROUND_SWEEP_S", default=60)  # how often each worker sweeps the rounds
 FIL_ONLINE_EVERY = env.int("FIL_ONLINE_EVERY", default=0)  # f of Algorithm 1: a round after every f uploads; 0: off
 FIL_TORCH_THREADS = env.int("FIL_TORCH_THREADS", default=2)
+FIL_WORKER_CONSUME_S = env.int(
+    "FIL_WORKER_CONSUME_S", default=60
+)  # a worker that took no message for this long (and runs nothing) is down
 FIL_WORKER_STALE_S = env.int("FIL_WORKER_STALE_S", default=30)  # a worker heartbeat older than this is down
 
 # ---- Celery: a broker server in production, the filesystem on the embedded default

@@ -1,4 +1,7 @@
-"""Health: is the database reachable, the broker reachable, and a worker alive (recent heartbeat)?"""
+"""Health: is the database reachable, the broker reachable, and a worker alive (recent heartbeat) AND
+consuming (it took its own ping task within ``FIL_WORKER_CONSUME_S``, or has tasks running)? A worker
+whose heartbeat thread runs while it cannot take messages (the broker is away, its consumer hangs) is
+reported down."""
 
 from __future__ import annotations
 
@@ -36,8 +39,18 @@ def health_check(web_only: bool = False) -> dict:
 
 def _worker() -> dict:
     try:
-        since = timezone.now() - timedelta(seconds=settings.FIL_WORKER_STALE_S)
-        alive = list(WorkerHeartbeat.objects.filter(last_seen__gte=since).values_list("hostname", flat=True))
+        now = timezone.now()
+        since = now - timedelta(seconds=settings.FIL_WORKER_STALE_S)
+        consumed_since = now - timedelta(seconds=settings.FIL_WORKER_CONSUME_S)
+        beats = list(WorkerHeartbeat.objects.filter(last_seen__gte=since))
     except Exception as e:
         return {"ok": False, "error": f"{type(e).__name__}: {e}"}
-    return {"ok": bool(alive), "alive": alive, "stale_after_s": settings.FIL_WORKER_STALE_S}
+    alive = [b.hostname for b in beats]
+    consuming = [b.hostname for b in beats if b.busy or (b.consumed_at is not None and b.consumed_at >= consumed_since)]
+    return {
+        "ok": bool(consuming),
+        "alive": alive,
+        "consuming": consuming,
+        "stale_after_s": settings.FIL_WORKER_STALE_S,
+        "consume_within_s": settings.FIL_WORKER_CONSUME_S,
+    }

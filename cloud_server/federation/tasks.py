@@ -37,4 +37,10 @@ def round_train_guide(round_id: int, sensor: str) -> bool:
     return rounds.round_guide_run(round_id, sensor)
 
 
-from cloud_server.robots import heartbeat  # noqa: E402, F401  (connects the worker's heartbeat signals)
+@shared_task(bind=True, name="robots.worker_ping", ignore_result=True, acks_late=False)
+def worker_ping(self) -> None:
+    """Sent by each worker's heartbeat; whichever worker consumes it records that it consumes."""
+    heartbeat.consumed(self.request.hostname or "worker")
+
+
+from cloud_server.robots import heartbeat  # noqa: E402  (connects the worker's heartbeat signals)

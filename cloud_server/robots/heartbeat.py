@@ -21,22 +21,49 @@ FILE_SWEEP_EVERY_S = 300.0
 _stop = threading.Event()
 
 
-def heartbeat_write(hostname: str) -> None:
+PING_TASK = "robots.worker_ping"
+PING_EVERY_S = 10.0
+
+
+def heartbeat_write(hostname: str, busy: bool = False) -> None:
     from cloud_server.robots.models import WorkerHeartbeat  # noqa: PLC0415 (apps are ready only in the worker)
 
-    WorkerHeartbeat.objects.update_or_create(hostname=hostname, defaults={"last_seen": timezone.now()})
+    WorkerHeartbeat.objects.update_or_create(hostname=hostname, defaults={"last_seen": timezone.now(), "busy": busy})
+
+
+def consumed(hostname: str) -> None:
+    """A worker consumed a message: what its ping task records (for health: alive AND consuming)."""
+    from cloud_server.robots.models import WorkerHeartbeat  # noqa: PLC0415
+
+    WorkerHeartbeat.objects.filter(hostname=hostname).update(consumed_at=timezone.now())
+
+
+def _busy() -> bool:
+    from celery.worker import state  # noqa: PLC0415
+
+    return bool(state.active_requests)
+
+
+def _ping() -> None:
+    from celery import current_app  # noqa: PLC0415
+
+    current_app.send_task(PING_TASK, expires=PING_EVERY_S * 6)  # a ping nobody took in a minute is dropped
 
 
 def _loop(hostname: str) -> None:
     from cloud_server.federation.files import sweep_orphans  # noqa: PLC0415
     from cloud_server.federation.rounds import round_sweep  # noqa: PLC0415
 
-    last = {"rounds": 0.0, "files": 0.0}
+    last = {"ping": 0.0, "rounds": 0.0, "files": 0.0}
     every = float(getattr(settings, "FIL_ROUND_SWEEP_S", ROUND_SWEEP_EVERY_S))
-    sweeps = (("rounds", every, round_sweep), ("files", FILE_SWEEP_EVERY_S, sweep_orphans))
+    sweeps = (
+        ("ping", PING_EVERY_S, _ping),
+        ("rounds", every, round_sweep),
+        ("files", FILE_SWEEP_EVERY_S, sweep_orphans),
+    )
     while not _stop.is_set():
         try:
-            heartbeat_write(hostname)
+            heartbeat_write(hostname, busy=_busy())
             for name, every, sweep in sweeps:
                 if time.monotonic() - last[name] >= every:
                     last[name] = time.monotonic()

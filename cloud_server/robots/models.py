@@ -39,3 +39,7 @@ class WorkerHeartbeat(models.Model):
 
     hostname = models.CharField(max_length=200, unique=True)
     last_seen = models.DateTimeField()
+    # the last time this worker consumed a message (its own ping task, sent by its heartbeat), and whether
+    # it had tasks running at its last beat: alive is not enough, health wants a worker that consumes
+    consumed_at = models.DateTimeField(null=True, blank=True)
+    busy = models.BooleanField(default=False)

@@ -132,6 +132,27 @@ def test_health_reports_each_part_and_details_only_to_staff(db, staff_client, ro
     assert staff["database"]["vendor"] == "sqlite" and "alive" in staff["worker"]
 
 
+def test_a_worker_that_beats_but_does_not_consume_is_reported_down(db, staff_client):
+    from datetime import timedelta  # noqa: PLC0415
+
+    from django.utils import timezone  # noqa: PLC0415
+
+    from cloud_server.robots.heartbeat import consumed, heartbeat_write  # noqa: PLC0415
+    from cloud_server.robots.models import WorkerHeartbeat  # noqa: PLC0415
+
+    heartbeat_write("w1@host")  # its heartbeat thread runs, but it has taken no message
+    worker = staff_client.get("/api/v1/health/").json()["worker"]
+    assert worker["alive"] == ["w1@host"] and worker["consuming"] == [] and not worker["ok"]
+    consumed("w1@host")  # it took its ping
+    resp = staff_client.get("/api/v1/health/")
+    assert resp.json()["worker"]["consuming"] == ["w1@host"] and resp.json()["worker"]["ok"]
+    old = timezone.now() - timedelta(seconds=120)
+    WorkerHeartbeat.objects.filter(hostname="w1@host").update(consumed_at=old)  # a minute with no message...
+    assert not staff_client.get("/api/v1/health/").json()["worker"]["ok"]
+    heartbeat_write("w1@host", busy=True)  # ...is fine while it runs a long task (it consumed that one)
+    assert staff_client.get("/api/v1/health/").json()["worker"]["ok"]
+
+
 def test_schema_describes_every_endpoint_and_its_auth(client):
     resp = client.get("/api/v1/schema/", HTTP_ACCEPT="application/vnd.oai.openapi+json")
     assert resp.status_code == 200

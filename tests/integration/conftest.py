@@ -19,9 +19,9 @@ from cloud_server.stack import LocalCloud
 HAVE_PRODUCTION = bool(os.environ.get("FIL_TEST_POSTGRES_URL") and os.environ.get("FIL_TEST_REDIS_URL"))
 # in CI the production configuration must run: a missing server is a failure there, not a skip
 BACKENDS = ["embedded"] + (["production"] if HAVE_PRODUCTION or os.environ.get("CI") == "true" else [])
-# a round that has not advanced for 30 s is re-sent, swept every 5 s: the fault tests' recovery in seconds
+# a round that has not advanced for 20 s is re-sent, swept every 5 s: the fault tests' recovery in seconds
 SETTINGS = {"FIL_GUIDE_EPOCHS": "2", "FIL_TORCH_THREADS": "1", "FIL_WORKER_STALE_S": "20",
-            "FIL_ROUND_STALE_S": "30", "FIL_ROUND_SWEEP_S": "5"}  # fmt: skip
+            "FIL_ROUND_STALE_S": "20", "FIL_ROUND_SWEEP_S": "5"}  # fmt: skip
 
 
 def _fresh_postgres() -> tuple[str, str]:

@@ -32,7 +32,7 @@ def test_a_round_whose_worker_is_killed_mid_training_still_publishes_once(stack,
         up = _upload(stack, tokens[sensor], sensor, data, str(uuid.uuid4()))
         assert up.status_code == 201, f"{up.text}\n{stack.logs()}"
     # enough epochs that the guides are still training when the worker dies
-    resp = requests.post(f"{stack.url}/api/v1/rounds/", json={"epochs": 40}, auth=stack.staff, timeout=30)
+    resp = requests.post(f"{stack.url}/api/v1/rounds/", json={"epochs": 20}, auth=stack.staff, timeout=30)
     assert resp.status_code == 201, resp.text
     rid = resp.json()["id"]
     before = _wait(stack, rid, ("training", "published", "failed"), 300)
