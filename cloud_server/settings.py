@@ -107,9 +107,8 @@ FIL_ROUND_STALE_S = env.int("FIL_ROUND_STALE_S", default=600)
 FIL_ROUND_SWEEP_S = env.int("FIL_ROUND_SWEEP_S", default=60)  # how often each worker sweeps the rounds
 FIL_ONLINE_EVERY = env.int("FIL_ONLINE_EVERY", default=0)  # f of Algorithm 1: a round after every f uploads; 0: off
 FIL_TORCH_THREADS = env.int("FIL_TORCH_THREADS", default=2)
-FIL_WORKER_CONSUME_S = env.int(
-    "FIL_WORKER_CONSUME_S", default=60
-)  # a worker that took no message for this long (and runs nothing) is down
+# a worker that took no message (its own pings, every 10 s) for this long and runs nothing is down
+FIL_WORKER_CONSUME_S = env.int("FIL_WORKER_CONSUME_S", default=60)
 FIL_WORKER_STALE_S = env.int("FIL_WORKER_STALE_S", default=30)  # a worker heartbeat older than this is down
 
 # ---- Celery: a broker server in production, the filesystem on the embedded default
@@ -127,6 +126,9 @@ if CELERY_BROKER_URL.startswith("filesystem://"):
         "polling_interval": 0.5,
     }
 else:
+    # kept above the task time limit, so that Redis never hands a task that is still running to a second
+    # worker; recovery from a dead worker does not wait for it: the workers' round sweep re-sends a round
+    # that stopped advancing (FIL_ROUND_STALE_S), and a late duplicate of a finished step does nothing
     CELERY_BROKER_TRANSPORT_OPTIONS = {"visibility_timeout": 3 * 3600}
 if CELERY_BROKER_URL.startswith(("redis://", "rediss://")):  # rate-limit counters shared by every web worker
     CACHES = {"default": {"BACKEND": "django.core.cache.backends.redis.RedisCache", "LOCATION": CELERY_BROKER_URL}}
