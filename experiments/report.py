@@ -16,7 +16,7 @@ from experiments.analysis import (
     seed_timings,
     stage_profile,
 )
-from experiments.config import CHOICES, INFORMATIVE_MARGIN_PP, WEATHER_CHECK_MAX_PCT, ExperimentConfig
+from experiments.config import CHOICES, INFORMATIVE_MARGIN_PP, WEATHER_CHECK_MAX_PCT, WEATHER_MODEL, ExperimentConfig
 from experiments.outcomes import compact
 from experiments.own_family import own_family_md, own_family_summary, split_rows
 from experiments.plots import plot_differences, plot_fig10, plot_table1, plot_table2
@@ -82,6 +82,17 @@ def _compare_row(c: dict) -> str:
         f"| {c['name']} | {c['arm_pct']:.1f} | {c['baseline_pct']:.1f} | {c['diff_pp']:+.1f} | "
         f"{_ci(c['bootstrap_ci'])} | {_ci(c['t_ci'])} | {c['mcnemar_p']:.3g} | {c['verdict']} |"
     )
+
+
+def _weather_line(cfg: ExperimentConfig) -> str:
+    """What the bad weathers of Table 2 are, in physical units (the weather model of this checkout)."""
+    if cfg.weather_model != WEATHER_MODEL:
+        return f"Weather model `{cfg.weather_model}` (an earlier one), severity {cfg.severity}."
+    from sim.weather import conditions  # noqa: PLC0415 (the world only where a report names its weather)
+
+    bad = [w for w in cfg.weathers if w != "normal"]
+    parts = "; ".join(f"{w}: {conditions(w, cfg.severity).describe()}" for w in bad)
+    return f"Weather model `{cfg.weather_model}`, severity {cfg.severity}: {parts}."
 
 
 def _check_text(cell: dict) -> str:
@@ -296,6 +307,7 @@ def write_report(
             )
         md.append("")
     md += ["![Table 1](table1.png)", "", f"## Table 2: general vs transferred, error rate % by weather, `{family}`", ""]
+    md += [_weather_line(cfg), ""]
     for sensor in cfg.sensors:
         md += [
             f"### {sensor}",
