@@ -94,6 +94,14 @@ def _history(path: Path, d: dict) -> str:
     return str(path)
 
 
+def _done(model: Path, history: Path) -> dict | None:
+    """The history of a model an interrupted run of this seed already trained (its history is written
+    after the model, so both there means it finished), else None: a seed resumes where it stopped."""
+    if model.exists() and history.exists():
+        return json.loads(history.read_text())
+    return None
+
+
 def run_seed(cfg: ExperimentConfig, work: Path, seed: int) -> dict:
     """Train everything of one seed; return (and write) its manifest."""
     torch.set_num_threads(1)
@@ -151,17 +159,20 @@ def run_seed(cfg: ExperimentConfig, work: Path, seed: int) -> dict:
     t = time.perf_counter()
     for r in robots:
         robot: Robot = r["robot"]
-        train, val, k = robot.sources()
-        model = policy_build(r["sensor"], cfg.preset, k, seed=seed * 100 + r["index"])
-        res = train_bc(model, train, val, _train_cfg(cfg, cfg.epochs, seed), desc=f"[seed {seed}] {r['name']} local")
-        path = robot.model_path("general")
-        policy_save(model, path)
-        r["val_mae"] = res.best_val_mae if np.isfinite(res.best_val_mae) else None  # reported with its upload
-        hist = _history(
-            robot.home / "history" / "general.json",
-            {**res.to_dict(), "mean_baseline_mae": mean_baseline_mae(train, val) if val else None},
-        )
-        add("local", r["sensor"], path, r["name"], history=hist)
+        path, hist_path = robot.model_path("general"), robot.home / "history" / "general.json"
+        done = _done(path, hist_path)
+        if done is None:
+            train, val, k = robot.sources()
+            model = policy_build(r["sensor"], cfg.preset, k, seed=seed * 100 + r["index"])
+            res = train_bc(
+                model, train, val, _train_cfg(cfg, cfg.epochs, seed), desc=f"[seed {seed}] {r['name']} local"
+            )
+            policy_save(model, path)
+            done = {**res.to_dict(), "mean_baseline_mae": mean_baseline_mae(train, val) if val else None}
+            _history(hist_path, done)
+        best = done.get("best_val_mae")
+        r["val_mae"] = best if best is not None and np.isfinite(best) else None  # reported with its upload
+        add("local", r["sensor"], path, r["name"], history=str(hist_path))
     timings["local_s"] = time.perf_counter() - t
 
     # 3. the cloud's own scene database: unlabeled multi-sensor scenes, never of the held-out family,
@@ -205,6 +216,14 @@ def run_seed(cfg: ExperimentConfig, work: Path, seed: int) -> dict:
     fusion: dict[str, dict] = {}
     for rule in cfg.rules:
         t = time.perf_counter()
+        stats_path = cloud / f"fusion-{rule}.json"
+        guide_files = [(cloud / f"guide-{rule}-{s}.safetensors", cloud / f"guide-{rule}-{s}.json") for s in sensors]
+        if stats_path.exists() and all(_done(m, h) is not None for m, h in guide_files):
+            fusion[rule] = json.loads(stats_path.read_text())  # labelled and guided before an interruption
+            for sensor, (m, h) in zip(sensors, guide_files, strict=True):
+                add(f"guide-{rule}", sensor, m, history=str(h))
+            log(f"fusion {rule}: reused from an interrupted run of this seed")
+            continue
         parts = list(fusion_label_batches(uploads, scenes.all().batches(LABEL_BATCH), rule, reported))
         labels = np.concatenate([fb.labels for fb in parts]).astype(np.float32)
         spread = np.concatenate([fb.spread for fb in parts])
@@ -236,6 +255,7 @@ def run_seed(cfg: ExperimentConfig, work: Path, seed: int) -> dict:
                 for family in cfg.scene_families
             }
         fusion[rule] = stats
+        stats_path.write_text(json.dumps(stats, indent=1))
         log(
             f"fusion {rule}: {len(labels)} scenes labelled, spread mean {stats['spread_mean']:.3f}"
             + (f", fused labels vs expert (audit) MAE {stats['audit_fused_mae']:.4f}" if audit else "")
@@ -244,6 +264,10 @@ def run_seed(cfg: ExperimentConfig, work: Path, seed: int) -> dict:
         # 5. guides (formula 5), one per sensor type, with the function the cloud's guide task calls
         for sensor in sensors:
             t = time.perf_counter()
+            path, hist_path = cloud / f"guide-{rule}-{sensor}.safetensors", cloud / f"guide-{rule}-{sensor}.json"
+            if _done(path, hist_path) is not None:
+                add(f"guide-{rule}", sensor, path, history=str(hist_path))
+                continue
             gcfg = TrainConfig(
                 epochs=cfg.guide_epochs, lr=cfg.lr, l2=cfg.l2, seed=seed, threads=1, patience=cfg.guide_epochs + 1
             )
@@ -261,6 +285,10 @@ def run_seed(cfg: ExperimentConfig, work: Path, seed: int) -> dict:
     # 6. FedAvg among the robots of each sensor type (the same epochs as local training)
     for sensor in sensors:
         t = time.perf_counter()
+        path, hist_path = cloud / f"fedavg-{sensor}.safetensors", cloud / f"fedavg-{sensor}.json"
+        if _done(path, hist_path) is not None:
+            add("fedavg", sensor, path, history=str(hist_path))
+            continue
         mine = [r for r in robots if r["sensor"] == sensor]
         sources = [r["robot"].sources() for r in mine]
         clients = [(train, val) for train, val, _ in sources]
@@ -286,6 +314,10 @@ def run_seed(cfg: ExperimentConfig, work: Path, seed: int) -> dict:
     folders = [f for r in robots for f in r["robot"].data_folders()]
     for sensor in sensors:
         t = time.perf_counter()
+        path, hist_path = cloud / f"oracle-{sensor}.safetensors", cloud / f"oracle-{sensor}.json"
+        if _done(path, hist_path) is not None:
+            add("oracle", sensor, path, history=str(hist_path))
+            continue
         pooled = ShardDataset(folders, [sensor])
         tr, va = pooled.split(0.2, seed=seed)
         model = policy_build(sensor, cfg.preset, pooled.num_classes, seed=seed * 100 + 99)
@@ -307,6 +339,11 @@ def run_seed(cfg: ExperimentConfig, work: Path, seed: int) -> dict:
         robot = r["robot"]
         train, val, _ = robot.sources()
         for name in cfg.transfers:
+            path = robot.model_path(f"transferred-{name}")
+            hist_path = robot.home / "history" / f"transfer-{name}.json"
+            if _done(path, hist_path) is not None:
+                add(f"fil-{name}", r["sensor"], path, r["name"], history=str(hist_path))
+                continue
             rule, layers = TRANSFER_NAMES[name]
             guide = policy_load(cloud / f"guide-{rule}-{r['sensor']}.safetensors", expected_sensor=r["sensor"])
             model, res = transfer(

@@ -139,6 +139,22 @@ def test_smoke_run_in_two_parts_writes_a_complete_report_with_kept_models(tmp_pa
     rep = _run("--out", str(out), "--report-only")  # a stopped run's finished seeds can be reported
     assert rep.returncode == 0, rep.stderr[-2000:]
 
+    # a seed stopped before its manifest resumes where it stopped: only what is missing is trained again
+    from experiments.pipeline import run_seed, seed_dir  # noqa: PLC0415
+
+    root = seed_dir(out / "work", cfg.seeds[0])
+    before = json.loads((root / "manifest.json").read_text())
+    (root / "manifest.json").unlink()
+    victim = next(p for p in before["policies"] if p["method"] == "fil-median")
+    Path(victim["path"]).unlink()
+    Path(victim["history"]).unlink()
+    kept = {p["path"]: Path(p["path"]).stat().st_mtime_ns for p in before["policies"] if p is not victim}
+    after = run_seed(cfg, out / "work", cfg.seeds[0])
+    assert [p["id"] for p in after["policies"]] == [p["id"] for p in before["policies"]]
+    assert Path(victim["path"]).exists()
+    assert {p: Path(p).stat().st_mtime_ns for p in kept} == kept  # nothing else was trained again
+    assert after["fusion"].keys() == before["fusion"].keys()
+
 
 def _manifests(work: Path, seeds) -> list[dict]:
     return [json.loads((work / f"seed-{s}" / "manifest.json").read_text()) for s in seeds]
