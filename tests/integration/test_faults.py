@@ -145,5 +145,7 @@ def test_a_database_restart_under_uploads_stores_each_upload_exactly_once(stack,
     assert {hashlib.sha256(b).hexdigest() for b in blobs} == {r["sha256"] for r in rows}
     # every file on disk belongs to a row: no upload left a file behind when its transaction failed
     on_disk = [p for p in (stack.data_dir / "media" / "uploads").rglob("*") if p.is_file()]
-    staff_rows = requests.get(f"{stack.url}/api/v1/uploads/?limit=1000", auth=stack.staff, timeout=30).json()
-    assert len(on_disk) == staff_rows["count"], (on_disk, staff_rows["count"])
+    # a plain request with no retry, after the restart: persistent connections were checked, none is dead
+    staff = requests.get(f"{stack.url}/api/v1/uploads/?limit=100", auth=stack.staff, timeout=30)
+    assert staff.status_code == 200, staff.text
+    assert len(on_disk) == staff.json()["count"], (on_disk, staff.json()["count"])
