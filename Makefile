@@ -4,7 +4,7 @@ PYTHON ?= python3
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: venv test lint demo sim-demo bench experiment experiment-quick imitation clean system-deps
+.PHONY: venv test lint compose-test demo sim-demo bench experiment experiment-quick imitation clean system-deps
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -29,6 +29,11 @@ test: lint system-deps
 	urls=$$(scripts/services.sh start $$svc); eval "$$urls"; \
 	trap 'scripts/services.sh stop '"$$svc" EXIT; \
 	$(BIN)/python -m pytest
+
+# docker compose up for real: the whole docker-compose.yml in containers, built from Debian's packages on a
+# Docker daemon of its own (scripts/docker-local.sh, as root), checked from the host, then down
+compose-test: venv
+	scripts/docker-local.sh compose-test
 
 # the whole offline FIL pipeline: cloud (web + worker) and three robots, as processes talking HTTP
 demo: venv

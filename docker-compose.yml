@@ -1,8 +1,12 @@
 # FIL Cloud: the cloud (PostgreSQL, Redis, web, worker, init, flower) and one robot per sensor type.
 #
-#   cp .env.example .env            # set SECRET_KEY, FIL_STAFF_PASSWORD and POSTGRES_PASSWORD
-#   docker compose build --build-arg TORCH_INDEX_URL=<a package index of PyTorch's CPU-only wheels>
-#   docker compose up               # the cloud, then three robots running online FIL (Algorithm 1)
+#   cp .env.example .env   # set SECRET_KEY, FIL_STAFF_PASSWORD, FIL_FLOWER_PASSWORD, POSTGRES_PASSWORD and
+#                          # TORCH_INDEX_URL (the package index of PyTorch's CPU-only wheels)
+#   docker compose build
+#   docker compose up      # the cloud, then three robots running online FIL (Algorithm 1)
+#
+# Machines that cannot pull public images: scripts/docker-local.sh builds the images from Debian's packages
+# and adds docker-compose.local.yml (make compose-test runs this whole file that way and checks it).
 #
 # More robots: copy a robot-* service with its own FIL_ROBOT_NAME (and add the name to init's --robots),
 # or `docker compose up --scale robot-rgb=1` per sensor; each robot keeps its data in its own volume.
@@ -26,10 +30,17 @@ x-fil-env: &fil-env
   FIL_TORCH_THREADS: ${FIL_TORCH_THREADS:-2}
   MPLBACKEND: Agg
 
+x-build: &build
+  context: .
+  args:
+    BASE_IMAGE: ${FIL_BASE_IMAGE:-python:3.11-slim}
+    TORCH_INDEX_URL: ${TORCH_INDEX_URL:-}
+
 x-robot: &robot
-  build: .
+  build: *build
   image: fil-cloud
-  command: ["fil-robot", "--epochs", "12", "run", "--mode", "online", "--every", "2", "--wait-guide", "900"]
+  command: ["fil-robot", "--epochs", "${FIL_ROBOT_EPOCHS:-12}", "run", "--mode", "online",
+            "--every", "${FIL_ROBOT_EVERY:-2}", "--wait-guide", "${FIL_ROBOT_WAIT_GUIDE:-900}"]
   depends_on:
     init:
       condition: service_completed_successfully
@@ -58,11 +69,11 @@ services:
       retries: 20
 
   web:
-    build: .
+    build: *build
     image: fil-cloud
     command: ["sh", "-c", "python manage.py migrate --noinput && exec gunicorn cloud_server.wsgi --bind 0.0.0.0:8000 --workers 2 --timeout 300"]
     environment: *fil-env
-    ports: ["8000:8000"]
+    ports: ["${FIL_WEB_PORT:-8000}:8000"]
     volumes: ["fil-data:/var/lib/fil"]
     depends_on:
       db: {condition: service_healthy}
@@ -75,21 +86,24 @@ services:
 
   worker:
     image: fil-cloud
-    command: ["celery", "-A", "cloud_server", "worker", "--loglevel", "INFO", "--concurrency", "2"]
+    command: ["celery", "-A", "cloud_server", "worker", "--hostname", "worker@%h", "--loglevel", "INFO",
+              "--concurrency", "2"]
     environment: *fil-env
     volumes: ["fil-data:/var/lib/fil"]
     depends_on:
       web: {condition: service_healthy}
-    healthcheck:
-      test: ["CMD", "python", "-c", "import urllib.request; urllib.request.urlopen('http://web:8000/api/v1/health/', timeout=5)"]
-      interval: 15s
-      timeout: 8s
-      retries: 20
+    healthcheck:  # this worker answers a ping over the broker (not the web service, not another worker)
+      test: ["CMD-SHELL", "celery -A cloud_server inspect ping --timeout 10 -d worker@$$HOSTNAME"]
+      interval: 30s
+      timeout: 25s
+      retries: 5
+      start_period: 30s
 
   init:
     image: fil-cloud
     command: ["python", "manage.py", "init_cloud", "--robots", "rgb-1:rgb,depth-1:depth,segmentation-1:segmentation",
-              "--token-dir", "/tokens", "--scene-frames", "1000", "--audit-frames", "200"]
+              "--token-dir", "/tokens", "--scene-frames", "${FIL_SCENE_FRAMES:-1000}",
+              "--audit-frames", "${FIL_AUDIT_FRAMES:-200}"]
     environment:
       <<: *fil-env
       DJANGO_SUPERUSER_USERNAME: ${FIL_STAFF_USER:-operator}
@@ -103,8 +117,10 @@ services:
   flower:
     image: fil-cloud
     command: ["celery", "-A", "cloud_server", "flower", "--port=5555"]
-    environment: *fil-env
-    ports: ["5555:5555"]
+    environment:
+      <<: *fil-env
+      FLOWER_BASIC_AUTH: ${FIL_FLOWER_USER:-operator}:${FIL_FLOWER_PASSWORD:?set FIL_FLOWER_PASSWORD in .env}
+    ports: ["${FIL_FLOWER_PORT:-5555}:5555"]
     depends_on:
       redis: {condition: service_healthy}
 

@@ -9,11 +9,12 @@ import sys
 from pathlib import Path
 
 import pytest
+import yaml
 
 from .compose_file import ROOT, compose
 
 BIN = Path(sys.executable).parent
-ENV = {"SECRET_KEY": "x" * 50, "FIL_STAFF_PASSWORD": "pw"}
+ENV = {"SECRET_KEY": "x" * 50, "FIL_STAFF_PASSWORD": "pw", "FIL_FLOWER_PASSWORD": "fpw"}
 CLOUD = ("web", "worker", "init", "flower")
 ROBOTS = ("robot-rgb", "robot-depth", "robot-segmentation")
 
@@ -28,7 +29,7 @@ def test_the_services_a_deployment_needs(services):
     assert services["db"]["image"].startswith("postgres:") and services["redis"]["image"].startswith("redis:")
     for name in (*CLOUD, *ROBOTS):
         assert services[name].get("image") == "fil-cloud" or services[name].get("build"), name
-    assert services["web"]["build"] == "." and (ROOT / "Dockerfile").exists()
+    assert services["web"]["build"]["context"] == "." and (ROOT / "Dockerfile").exists()
 
 
 def test_start_order_waits_on_health(services):
@@ -51,7 +52,9 @@ def test_volumes_and_configuration_from_the_environment(services):
         assert env["DATABASE_URL"].startswith("postgres://") and env["CELERY_BROKER_URL"].startswith("redis://")
         assert "fil-data:/var/lib/fil" in services[name]["volumes"]
     with pytest.raises(KeyError, match="SECRET_KEY"):  # no default secret
-        compose({"FIL_STAFF_PASSWORD": "pw"})
+        compose({"FIL_STAFF_PASSWORD": "pw", "FIL_FLOWER_PASSWORD": "fpw"})
+    with pytest.raises(KeyError, match="FIL_FLOWER_PASSWORD"):  # Flower is never published without a password
+        compose({"SECRET_KEY": "x" * 50, "FIL_STAFF_PASSWORD": "pw"})
     for r in ROBOTS:
         env = services[r]["environment"]
         assert env["FIL_TOKEN_FILE"].startswith("/tokens/") and "tokens:/tokens:ro" in services[r]["volumes"]
@@ -95,3 +98,64 @@ def test_flower_is_installed_for_the_monitor():
     res = subprocess.run([str(BIN / "celery"), "-A", "cloud_server", "flower", "--help"], cwd=ROOT,
                          capture_output=True, text=True, check=False)  # fmt: skip
     assert res.returncode == 0 and "monitoring" in res.stdout
+
+
+def test_the_worker_healthcheck_pings_that_worker_and_flower_asks_for_credentials(services):
+    worker = services["worker"]
+    cmd = worker["command"]
+    assert cmd[cmd.index("--hostname") + 1] == "worker@%h"  # a node name the healthcheck can address
+    test = worker["healthcheck"]["test"]
+    assert test[0] == "CMD-SHELL" and "inspect ping" in test[1] and "-d worker@$$HOSTNAME" in test[1]
+    assert "web:8000" not in " ".join(test)  # not the web service's health
+    assert services["flower"]["environment"]["FLOWER_BASIC_AUTH"] == "operator:fpw"
+
+
+def test_every_image_builds_from_one_dockerfile_on_a_chosen_base(services):
+    for name in ("web", *ROBOTS):
+        build = services[name]["build"]
+        assert build["context"] == "." and set(build["args"]) == {"BASE_IMAGE", "TORCH_INDEX_URL"}, name
+        assert build["args"]["BASE_IMAGE"] == "python:3.11-slim"
+    text = (ROOT / "Dockerfile").read_text()
+    assert "ARG BASE_IMAGE=python:3.11-slim" in text and "FROM ${BASE_IMAGE}" in text
+    assert '"torch==2.13.0+cpu"' in text  # the CPU build or nothing, never a CUDA wheel of several GB
+    assert "python3 -m venv /opt/venv" in text and "COPY experiments experiments" in text
+    ignored = set((ROOT / ".dockerignore").read_text().split())
+    assert {".venv", ".git", "results", "reports", ".env"} <= ignored
+
+
+def test_the_local_override_replaces_only_the_public_images():
+    raw = yaml.safe_load((ROOT / "docker-compose.local.yml").read_text())
+    assert set(raw["services"]) == {"db", "redis"}
+    assert {s["image"] for s in raw["services"].values()} == {"fil-local/postgres:15", "fil-local/redis:7"}
+    for f in ("postgres.Dockerfile", "redis.Dockerfile", "postgres-entrypoint.sh"):
+        assert (ROOT / "docker" / "local" / f).exists(), f
+
+
+@pytest.mark.skipif(shutil.which("docker-compose") is None, reason="Debian's docker-compose is not installed")
+def test_docker_compose_itself_reads_the_file_and_the_local_override(tmp_path):
+    env = tmp_path / "compose.env"
+    env.write_text("".join(f"{k}={v}\n" for k, v in ENV.items()))
+    res = subprocess.run(["docker-compose", "--env-file", str(env), "-f", "docker-compose.yml", "-f",
+                          "docker-compose.local.yml", "config"], cwd=ROOT, capture_output=True, text=True,
+                         check=False)  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    merged = yaml.safe_load(res.stdout)["services"]
+    assert merged["db"]["image"] == "fil-local/postgres:15" and merged["web"]["image"] == "fil-cloud"
+    assert merged["worker"]["healthcheck"]["test"][1].endswith("-d worker@$$HOSTNAME")
+
+
+def test_the_wheel_carries_every_file_the_packages_read(tmp_path):
+    """The image installs the project from a wheel, not in place: templates and data must be in it."""
+    import zipfile  # noqa: PLC0415
+
+    res = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
+                          "-w", str(tmp_path), str(ROOT)], capture_output=True, text=True, check=False)  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    (wheel,) = tmp_path.glob("fil_cloud-*.whl")
+    names = set(zipfile.ZipFile(wheel).namelist())
+    wanted = set()
+    for pkg in ("sim", "fil", "robot_client", "cloud_server", "experiments"):
+        for f in (ROOT / pkg).rglob("*"):
+            if f.is_file() and "__pycache__" not in f.parts and f.suffix != ".pyc":
+                wanted.add(f.relative_to(ROOT).as_posix())
+    assert wanted - names == set()

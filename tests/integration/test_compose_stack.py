@@ -39,6 +39,7 @@ def test_compose_services_run_online_fil(tmp_path):
         pytest.skip("needs PostgreSQL and Redis (make test starts them)")
     staff_pw = secrets.token_urlsafe(10)
     settings = {"SECRET_KEY": secrets.token_urlsafe(50), "FIL_STAFF_PASSWORD": staff_pw, "FIL_ONLINE_EVERY": "3",
+                "FIL_FLOWER_PASSWORD": secrets.token_urlsafe(10),
                 "FIL_GUIDE_EPOCHS": "2", "FIL_ROBOT_FRAMES": "400"}  # fmt: skip
     services = compose(settings)["services"]
     database, db_url = _fresh_postgres()

@@ -1,0 +1,240 @@
+"""`docker compose up` for real, checked from the host: the project's docker-compose.yml (plus an override
+such as docker-compose.local.yml) with small robot settings, against a Docker engine that already has the
+images (scripts/docker-local.sh compose-test builds them and runs this).
+
+It waits until the three robots have uploaded, a round has published a guide for every sensor and each
+robot has transferred onto a guide (every robot container exits 0 having done so, without a restart), then
+checks through the published ports: health, rounds and guides over the API, the admin login page, Flower
+with its basic auth, and the worker's own healthcheck. On failure it shows each service's state and last log
+lines. Always ends with `docker compose down -v`. Prints the time to the first published guide.
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+import os
+import secrets
+import socket
+import subprocess
+import sys
+import tarfile
+import tempfile
+import time
+from pathlib import Path
+
+import requests
+
+ROOT = Path(__file__).resolve().parents[1]
+ROBOTS = ("robot-rgb", "robot-depth", "robot-segmentation")
+SENSORS = {"rgb", "depth", "segmentation"}
+# small enough for a CI run on 2 cores, large enough for every step to be real
+SMALL = {
+    "FIL_ROBOT_FRAMES": "400",
+    "FIL_ROBOT_EPOCHS": "3",
+    "FIL_ROBOT_EVERY": "1",
+    "FIL_ROBOT_WAIT_GUIDE": "900",
+    "FIL_ONLINE_EVERY": "3",
+    "FIL_GUIDE_EPOCHS": "2",
+    "FIL_SCENE_FRAMES": "150",
+    "FIL_AUDIT_FRAMES": "40",
+    "FIL_TORCH_THREADS": "1",
+}
+
+
+def log(msg: str) -> None:
+    print(f"[compose-test {time.strftime('%H:%M:%S')}] {msg}", flush=True)
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Compose:
+    def __init__(self, files: list[Path], project: str, env_file: Path) -> None:
+        self.base = ["docker-compose", "-p", project, "--env-file", str(env_file)]
+        for f in files:
+            self.base += ["-f", str(f)]
+        self.docker = "/usr/bin/docker" if Path("/usr/bin/docker").exists() else "docker"
+
+    def run(self, *args: str, timeout: float = 600, check: bool = True) -> str:
+        res = subprocess.run(
+            [*self.base, *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout, check=False
+        )
+        if check and res.returncode != 0:
+            raise RuntimeError(f"docker-compose {' '.join(args)} failed ({res.returncode}):\n{res.stderr[-3000:]}")
+        return res.stdout
+
+    def container(self, service: str) -> str | None:
+        ids = self.run("ps", "-q", service, check=False).split()
+        return ids[0] if ids else None
+
+    def inspect(self, service: str) -> dict:
+        cid = self.container(service)
+        if cid is None:
+            return {}
+        out = subprocess.run([self.docker, "inspect", cid], capture_output=True, text=True, check=True).stdout
+        return json.loads(out)[0]
+
+    def state(self, service: str) -> str:
+        info = self.inspect(service)
+        if not info:
+            return "not created"
+        st = info["State"]
+        health = st.get("Health", {}).get("Status")
+        text = st["Status"] + (f" ({health})" if health else "")
+        if st["Status"] == "exited":
+            text += f" {st['ExitCode']}"
+        if info.get("RestartCount"):
+            text += f", {info['RestartCount']} restart(s)"
+        return text
+
+    def read_file(self, service: str, path: str) -> bytes:
+        cid = self.container(service)
+        res = subprocess.run([self.docker, "cp", f"{cid}:{path}", "-"], capture_output=True, check=True)
+        with tarfile.open(fileobj=io.BytesIO(res.stdout)) as tar:
+            member = tar.getmembers()[0]
+            return tar.extractfile(member).read()  # type: ignore[union-attr]
+
+    def services(self) -> list[str]:
+        return self.run("config", "--services").split()
+
+    def report(self) -> str:
+        lines = []
+        for s in self.services():
+            lines.append(f"--- {s}: {self.state(s)}")
+            lines.append(self.run("logs", "--no-color", "--tail", "25", s, check=False).rstrip())
+        return "\n".join(lines)
+
+
+class Failed(Exception):
+    pass
+
+
+def check(cond: bool, what: str) -> None:
+    if not cond:
+        raise Failed(what)
+    log(f"ok: {what}")
+
+
+def wait_for_fleet(c: Compose, url: str, auth: tuple[str, str], timeout: float, t_up: float) -> float:
+    """Until every robot has exited 0; returns the seconds from `up` to the first published guide."""
+    first_guide = None
+    last_line = 0.0
+    while True:
+        now = time.time()
+        if first_guide is None:
+            try:
+                rounds = requests.get(f"{url}/api/v1/rounds/", auth=auth, timeout=10).json()["results"]
+                if any(r["state"] == "published" for r in rounds):
+                    first_guide = now - t_up
+                    log(f"first round published {first_guide:.0f} s after up")
+            except (requests.RequestException, ValueError, KeyError):
+                pass
+        states = {r: c.state(r) for r in ROBOTS}
+        for r, st in states.items():
+            if "restart" in st or (st.startswith("exited") and not st.endswith(" 0")):
+                raise Failed(f"{r} failed: {st}")
+        if all(st == "exited 0" for st in states.values()):
+            if first_guide is None:
+                raise Failed("the robots finished but no round was ever seen published")
+            return first_guide
+        if now - t_up > timeout:
+            raise Failed(f"the fleet did not finish in {timeout:.0f} s: {states}")
+        if now - last_line > 30:
+            cloud = {s: c.state(s) for s in ("web", "worker", "init", "flower")}
+            log(f"{now - t_up:4.0f} s: " + ", ".join(f"{k} {v}" for k, v in {**cloud, **states}.items()))
+            last_line = now
+        time.sleep(5)
+
+
+def check_fleet(c: Compose, url: str, flower: str, auth: tuple[str, str], flower_auth: tuple[str, str]) -> None:
+    health = requests.get(f"{url}/api/v1/health/", timeout=10)
+    check(
+        health.status_code == 200 and health.json()["ok"] is True,
+        f"health (database, broker, worker) is ok: {health.text[:200]}",
+    )
+    rounds = requests.get(f"{url}/api/v1/rounds/", auth=auth, timeout=10).json()["results"]
+    published = [r for r in rounds if r["state"] == "published"]
+    check(bool(published) and all(r["mode"] == "online" for r in rounds), f"{len(published)} online round(s) published")
+    check({g["sensor"] for g in published[0]["guides"]} == SENSORS, "a published round has a guide for every sensor")
+    for sensor in sorted(SENSORS):
+        g = requests.get(f"{url}/api/v1/guides/{sensor}/", auth=auth, timeout=10)
+        w = requests.get(f"{url}/api/v1/guides/{sensor}/weights/", auth=auth, timeout=60)
+        check(g.status_code == 200 and w.status_code == 200 and len(w.content) > 1000,
+              f"the {sensor} guide and its weights are served ({len(w.content)} bytes)")  # fmt: skip
+    for r in ROBOTS:
+        online = json.loads(c.read_file(r, "/robot/history/online.json"))
+        kinds = [e["event"] for e in online["events"]]
+        check(kinds.count("upload") >= 1 and "transfer" in kinds,
+              f"{r} uploaded {kinds.count('upload')} time(s) and transferred")  # fmt: skip
+        check(len(c.read_file(r, "/robot/models/online.safetensors")) > 1000, f"{r} kept its transferred model")
+    admin = requests.get(f"{url}/admin/login/", timeout=10)
+    check(admin.status_code == 200 and "csrfmiddlewaretoken" in admin.text, "the admin login page is served")
+    check(requests.get(flower, timeout=10).status_code == 401, "Flower refuses a request without credentials")
+    workers = requests.get(f"{flower}/api/workers", params={"refresh": "1"}, auth=flower_auth, timeout=30)
+    check(workers.status_code == 200 and any(w.startswith("worker@") for w in workers.json()),
+          f"Flower, with its credentials, sees the worker: {sorted(workers.json())}")  # fmt: skip
+    check(c.state("worker").startswith("running (healthy)"), f"the worker's own healthcheck: {c.state('worker')}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--override", action="append", default=[], help="a compose file on top of docker-compose.yml")
+    ap.add_argument("--timeout", type=float, default=1800, help="seconds for the fleet to finish")
+    ap.add_argument("--build-seconds", type=float, default=None, help="how long the images took (printed)")
+    ap.add_argument("--keep", action="store_true", help="leave the services up (for a look); down -v by hand")
+    args = ap.parse_args(argv)
+
+    web_port, flower_port = free_port(), free_port()
+    staff = ("operator", secrets.token_urlsafe(12))
+    flower_auth = ("operator", secrets.token_urlsafe(12))
+    settings = {
+        "SECRET_KEY": secrets.token_urlsafe(50),
+        "POSTGRES_PASSWORD": secrets.token_urlsafe(12),
+        "FIL_STAFF_USER": staff[0],
+        "FIL_STAFF_PASSWORD": staff[1],
+        "FIL_FLOWER_USER": flower_auth[0],
+        "FIL_FLOWER_PASSWORD": flower_auth[1],
+        "FIL_WEB_PORT": str(web_port),
+        "FIL_FLOWER_PORT": str(flower_port),
+        **SMALL,
+    }
+    tmp = Path(tempfile.mkdtemp(prefix="fil-compose-test."))
+    env_file = tmp / "compose.env"
+    env_file.write_text("".join(f"{k}={v}\n" for k, v in settings.items()))
+    os.chmod(env_file, 0o600)
+    project = f"filtest{secrets.token_hex(3)}"
+    c = Compose([ROOT / "docker-compose.yml", *map(Path, args.override)], project, env_file)
+    url, flower = f"http://127.0.0.1:{web_port}", f"http://127.0.0.1:{flower_port}"
+    ok = False
+    t_up = time.time()
+    try:
+        log(f"docker-compose up -d (project {project}; services: {', '.join(c.services())})")
+        c.run("up", "-d", "--no-build", timeout=900)
+        log(f"up returned after {time.time() - t_up:.0f} s (init done: scenes collected, robots registered)")
+        first_guide = wait_for_fleet(c, url, staff, args.timeout, t_up)
+        log(f"every robot finished {time.time() - t_up:.0f} s after up")
+        check_fleet(c, url, flower, staff, flower_auth)
+        ok = True
+        if args.build_seconds is not None:
+            log(f"build {args.build_seconds:.0f} s")
+        log(f"time to the first published guide: {first_guide:.0f} s after up; whole run {time.time() - t_up:.0f} s")
+    except (Failed, RuntimeError, requests.RequestException, subprocess.TimeoutExpired) as e:
+        log(f"FAILED: {e}")
+        print(c.report(), flush=True)
+    finally:
+        if not args.keep:
+            c.run("down", "-v", "--remove-orphans", timeout=300, check=False)
+            log("down -v")
+        env_file.unlink(missing_ok=True)
+        tmp.rmdir()
+    log("passed" if ok else "failed")
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
