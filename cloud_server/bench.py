@@ -128,11 +128,11 @@ def bench_round(cloud: LocalCloud, scenes: int, epochs: int) -> dict:
     rid = r.json()["id"]
     while True:
         d = requests.get(f"{cloud.url}/api/v1/rounds/{rid}/", auth=cloud.staff, timeout=60).json()
-        if d["state"] in ("published", "failed"):
+        if d["state"] in ("published", "failed", "degraded"):
             break
         time.sleep(1)
     if d["state"] != "published":
-        raise RuntimeError(f"round {rid} failed: {d['error']}")
+        raise RuntimeError(f"round {rid} {d['state']}: {d['error'] or d['degraded_reason']}")
     guides = {g["sensor"]: g["metrics"]["train_s"] for g in d["guides"]}
     return {
         "scenes": d["stats"]["scenes"],
@@ -216,6 +216,9 @@ def main(argv: list[str] | None = None) -> int:
             "FIL_TORCH_THREADS": "1",
             "FIL_UPLOAD_MAX_BYTES": str(8 << 20),
             "FIL_THROTTLE_UPLOADS": "1000000/min",
+            # its models are untrained (it measures the server, not learning): no collapse check
+            "FIL_DEGRADED_LABEL_STD": "0",
+            "FIL_DEGRADED_MODEL_STD": "0",
         }  # fmt: skip (it measures the server, not the limit)
         cloud = LocalCloud(Path(tmp) / "cloud", database_url=db, broker_url=urls["FIL_TEST_REDIS_URL"] + "/3",
                            settings=settings)  # fmt: skip

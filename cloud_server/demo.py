@@ -165,11 +165,16 @@ def run(args: argparse.Namespace) -> int:
             if line != said:
                 say(f"step 3/5: {line}")
                 said = line
-            if d["state"] in ("published", "failed"):
+            if d["state"] in ("published", "failed", "degraded"):
                 break
             time.sleep(1)
         if d["state"] == "failed":
             raise SystemExit(f"error: round {rid} failed: {d['error']}")
+        if d["state"] == "degraded":
+            raise SystemExit(
+                f"error: round {rid} is degraded and published no guide: {d['degraded_reason']}. The robots' "
+                "models are too little trained to teach anything: give them more --frames or --epochs"
+            )
         say(f"step 4/5: guides published for {', '.join(g['sensor'] for g in d['guides'])}; robots transfer")
         fleet.wait(runs)
 

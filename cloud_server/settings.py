@@ -104,6 +104,12 @@ FIL_FUSION_L2 = env.float("FIL_FUSION_L2", default=1e-5)
 FIL_GUIDE_EPOCHS = env.int("FIL_GUIDE_EPOCHS", default=10)
 FIL_GUIDE_PRESET = env("FIL_GUIDE_PRESET", default="fast")
 FIL_GUIDE_SENSORS = env.list("FIL_GUIDE_SENSORS", default=["rgb", "depth", "segmentation"])
+# a round whose fused labels have collapsed (fil.fusion.collapse: label spread across scenes, or most
+# private models near-constant, below these) is marked degraded; its guides are trained and published only
+# with FIL_PUBLISH_DEGRADED, and then every robot is told (the guide says degraded, with the reason)
+FIL_DEGRADED_LABEL_STD = env.float("FIL_DEGRADED_LABEL_STD", default=0.02)
+FIL_DEGRADED_MODEL_STD = env.float("FIL_DEGRADED_MODEL_STD", default=0.02)
+FIL_PUBLISH_DEGRADED = env.bool("FIL_PUBLISH_DEGRADED", default=False)
 # a pending or running round that has not advanced for this long is re-sent by the workers' sweep (its
 # labelling and guide training report progress every batch and epoch, far more often than this)
 FIL_ROUND_STALE_S = env.int("FIL_ROUND_STALE_S", default=600)

@@ -62,6 +62,12 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument(
         "--weighting", default="none", choices=WEIGHTINGS, help="weight the BC loss by steering magnitude (steer)"
     )
+    ap.add_argument(
+        "--accept-degraded",
+        action="store_true",
+        default=env("FIL_ACCEPT_DEGRADED", "0") == "1",
+        help="move onto a guide of a degraded round (collapsed labels; refused by default)",
+    )
     sub = ap.add_subparsers(dest="cmd", required=True)
     sub.add_parser("collect", help="demonstrations in the private family (they never leave the robot)")
     sub.add_parser("train", help="BC from scratch: the general policy")
@@ -110,6 +116,7 @@ def _robot(args: argparse.Namespace) -> Robot:
         home=Path(args.home), sensor=args.sensor, family=args.family, server_url=args.server, token=args.token,
         seeds=args.seeds, frames=args.frames, preset=args.preset, epochs=args.epochs,
         transfer_epochs=args.transfer_epochs, threads=args.threads, weighting=args.weighting,
+        accept_degraded=args.accept_degraded,
     )  # fmt: skip
     return Robot(cfg, log=lambda m: print(m, flush=True))
 

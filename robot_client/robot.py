@@ -50,6 +50,7 @@ class RobotConfig:
     threads: int = 2
     val_fraction: float = 0.2
     weighting: str = "none"  # sample weights of the BC loss (fil.weighting): none, or steer
+    accept_degraded: bool = False  # move onto a guide of a degraded round (the cloud says why it is degraded)
 
     def train_config(self, epochs: int | None = None) -> TrainConfig:
         n = epochs or self.epochs
@@ -196,8 +197,27 @@ class Robot:
                  f"{'round ' + ', '.join(map(str, rounds)) if rounds else 'not in a round yet'}")  # fmt: skip
         return body
 
+    def degraded_refusal(self, meta: dict) -> str | None:
+        """Why this robot will not move onto the guide ``meta`` describes, or None (it is not degraded, or
+        the robot was told to accept degraded guides)."""
+        if not meta.get("degraded") or self.cfg.accept_degraded:
+            return None
+        why = meta.get("degraded_reason") or "no reason given"
+        return (
+            f"the {self.cfg.sensor} guide of round {meta['round']} is degraded: {why}. It was not taken; "
+            "run with --accept-degraded (FIL_ACCEPT_DEGRADED=1) to move onto it anyway"
+        )
+
     def fetch_guide(self, round_id: int | None = None) -> bool:
-        """Get the newest guide for this sensor (or a round's); returns True if a new one was stored."""
+        """Get the newest guide for this sensor (or a round's); returns True if a new one was stored. A
+        degraded guide is refused unless the robot accepts them (``accept_degraded``)."""
+        meta = self.client().guide_meta(self.cfg.sensor, round_id)
+        refusal = self.degraded_refusal(meta)
+        if refusal:
+            raise SystemExit(f"error: {refusal}")
+        if meta.get("degraded"):
+            self.log(f"guide: round {meta['round']}'s guide is degraded ({meta.get('degraded_reason')}); "
+                     "taking it as told (--accept-degraded)")  # fmt: skip
         st = self.state()
         etag = f'"{st.guide_sha256}"' if st.guide_sha256 and self.model_path("guide").exists() else None
         g = self.client().guide_fetch(self.cfg.sensor, round_id, etag=None if round_id else etag)
@@ -230,6 +250,10 @@ class Robot:
                     return rid
                 if r["state"] == "failed":
                     raise SystemExit(f"error: round {rid} failed: {r['error']}")
+                if r["state"] == "degraded":
+                    raise SystemExit(
+                        f"error: round {rid} is degraded, so the cloud trained no guide: {r['degraded_reason']}"
+                    )
             if not rounds and said != "none":
                 self.log("wait: upload not in a fusion round yet (an operator starts one, or the cloud's online mode)")
                 said = "none"

@@ -57,6 +57,7 @@ def run_online(robot: Robot, every: int, epochs: int, wait_guide_s: float = 0.0)
     last_round = robot.state().guide_round
 
     def newer_guide() -> dict | None:
+        nonlocal last_round
         try:
             meta = robot.client().guide_meta(robot.cfg.sensor)
         except NoGuideYet:
@@ -64,7 +65,15 @@ def run_online(robot: Robot, every: int, epochs: int, wait_guide_s: float = 0.0)
         except CloudUnreachable as e:  # keep training; the outbox holds the uploads until it is back
             robot.log(f"online: {e}")
             return None
-        return meta if last_round is None or meta["round"] > last_round else None
+        if last_round is not None and meta["round"] <= last_round:
+            return None
+        refusal = robot.degraded_refusal(meta)
+        if refusal:  # told once per round; training goes on from the robot's own policy
+            last_round = meta["round"]
+            events.append({"epoch": len(curve), "event": "refused_degraded", "round": meta["round"]})
+            robot.log(f"online: {refusal}")
+            return None
+        return meta
 
     def move_onto(meta: dict, n: int) -> PolicyNet:
         nonlocal last_round

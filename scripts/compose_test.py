@@ -29,9 +29,11 @@ import requests
 ROOT = Path(__file__).resolve().parents[1]
 ROBOTS = ("robot-rgb", "robot-depth", "robot-segmentation")
 SENSORS = {"rgb", "depth", "segmentation"}
-# small enough for a CI run on 2 cores, large enough for every step to be real
+# small enough for a CI run on 2 cores, large enough for every step to be real: robots trained just enough
+# that their last round is not degraded (400 frames and 3 epochs give models whose outputs vary by about
+# 0.001, and every round collapses; 2,000 frames and 3 epochs 0.03 to 0.10); three uploads each
 SMALL = {
-    "FIL_ROBOT_FRAMES": "400",
+    "FIL_ROBOT_FRAMES": "2000",
     "FIL_ROBOT_EPOCHS": "3",
     "FIL_ROBOT_EVERY": "1",
     "FIL_ROBOT_WAIT_GUIDE": "900",
@@ -161,6 +163,8 @@ def check_fleet(c: Compose, url: str, flower: str, auth: tuple[str, str], flower
     published = [r for r in rounds if r["state"] == "published"]
     check(bool(published) and all(r["mode"] == "online" for r in rounds), f"{len(published)} online round(s) published")
     check({g["sensor"] for g in published[0]["guides"]} == SENSORS, "a published round has a guide for every sensor")
+    degraded = [r["id"] for r in rounds if r["degraded"]]
+    check(not published[0]["degraded"], f"its labels did not collapse (degraded rounds: {degraded or 'none'})")
     for sensor in sorted(SENSORS):
         g = requests.get(f"{url}/api/v1/guides/{sensor}/", auth=auth, timeout=10)
         w = requests.get(f"{url}/api/v1/guides/{sensor}/weights/", auth=auth, timeout=60)

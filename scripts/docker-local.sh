@@ -159,11 +159,12 @@ compose() {
     exec docker-compose -f "$ROOT/docker-compose.yml" -f "$ROOT/docker-compose.local.yml" "$@"
 }
 
+TEST_DIR=""
 compose_test() {
-    local dir python build_s status=0
-    dir=$(mktemp -d /tmp/fil-docker.XXXXXX)
-    trap 'stop_daemon "$dir"' EXIT
-    eval "$(start_daemon "$dir")"
+    local python build_s status=0
+    TEST_DIR=$(mktemp -d /tmp/fil-docker.XXXXXX)
+    trap 'stop_daemon "$TEST_DIR"' EXIT
+    eval "$(start_daemon "$TEST_DIR")"
     export DOCKER_HOST
     build_s=$(build_images | tail -1)
     python=$ROOT/.venv/bin/python

@@ -82,11 +82,14 @@ class UploadSerializer(serializers.ModelSerializer):
 
 class GuideSerializer(serializers.ModelSerializer):
     weights_url = serializers.SerializerMethodField()
+    # a guide of a degraded round (published only with FIL_PUBLISH_DEGRADED) says so, to every robot
+    degraded = serializers.BooleanField(source="round.degraded", read_only=True)
+    degraded_reason = serializers.CharField(source="round.degraded_reason", read_only=True)
 
     class Meta:
         model = Guide
         fields = ["id", "sensor", "round", "preset", "num_classes", "sha256", "size", "metrics", "created_at",
-                  "weights_url"]  # fmt: skip
+                  "weights_url", "degraded", "degraded_reason"]  # fmt: skip
 
     def get_weights_url(self, obj: Guide) -> str:
         return reverse("api:round-guide-weights", args=[obj.round_id, obj.sensor])
@@ -108,7 +111,7 @@ class RoundSerializer(serializers.ModelSerializer):
         fields = [
             "id", "mode", "rule", "l2", "epochs", "preset", "sensors", "state", "progress", "attempts", "error",
             "requested_by", "created_at", "started_at", "labelled_at", "finished_at", "duration_s",
-            "active_at", "sent_at", "participants", "participant_count", "guides",
+            "active_at", "sent_at", "degraded", "degraded_reason", "participants", "participant_count", "guides",
         ]  # fmt: skip
 
     def _restricted(self) -> bool:

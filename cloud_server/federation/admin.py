@@ -73,15 +73,16 @@ def _img(uri: str | None, alt: str):
     return format_html('<img src="{}" alt="{}" class="fil-plot">', uri, alt) if uri else "-"
 
 
-STATE_FIELDS = ("state", "progress_text", "attempts", "error", "created_at", "started_at", "labelled_at",
-                "finished_at", "duration", "timings")  # fmt: skip
+STATE_FIELDS = ("state", "degraded_text", "progress_text", "attempts", "error", "created_at", "started_at",
+                "labelled_at", "finished_at", "duration", "timings")  # fmt: skip
 LABEL_FIELDS = ("label_summary", "labels_plot", "spread_plot", "models_table", "audit_plot")
 
 
 @admin.register(FusionRound)
 class FusionRoundAdmin(ReadOnlyAdmin):
-    list_display = ("id", "state", "mode", "rule", "participant_count", "scenes", "duration", "created_at")
-    list_filter = ("state", "mode", "rule")
+    list_display = ("id", "state", "degraded", "mode", "rule", "participant_count", "scenes", "duration",
+                    "created_at")  # fmt: skip
+    list_filter = ("state", "degraded", "mode", "rule")
     actions = ["rerun_failed"]
     fieldsets = (
         ("Round", {"fields": ("mode", "rule", "l2", "epochs", "preset", "sensors", "requested_by")}),
@@ -91,7 +92,8 @@ class FusionRoundAdmin(ReadOnlyAdmin):
         ("Guides", {"fields": ("guides_table", "guides_plot")}),
     )
     readonly_fields = (
-        "mode", "rule", "l2", "epochs", "preset", "sensors", "requested_by", "state", "progress_text", "attempts",
+        "mode", "rule", "l2", "epochs", "preset", "sensors", "requested_by", "state", "degraded_text",
+        "progress_text", "attempts",
         "error", "created_at", "started_at", "labelled_at", "finished_at", "duration", "timings",
         "participants_table", "label_summary", "labels_plot", "spread_plot", "models_table", "audit_plot",
         "guides_table", "guides_plot",
@@ -111,6 +113,13 @@ class FusionRoundAdmin(ReadOnlyAdmin):
     @admin.display(description="duration")
     def duration(self, r: FusionRound) -> str:
         return f"{r.duration_s:.1f} s" if r.duration_s is not None else "-"
+
+    @admin.display(description="degraded")
+    def degraded_text(self, r: FusionRound) -> str:
+        if not r.degraded:
+            return "no" if r.labelled_at else "-"
+        published = "its guides were published as degraded" if r.state == RoundState.PUBLISHED else "no guides"
+        return f"yes ({published}): {r.degraded_reason}"
 
     @admin.display(description="progress")
     def progress_text(self, r: FusionRound) -> str:

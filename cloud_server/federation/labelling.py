@@ -14,6 +14,7 @@ from safetensors.numpy import save_file
 from cloud_server.federation.models import FusionRound, SceneCollection
 from cloud_server.federation.rounds import round_dir, round_progress
 from fil.dataset import ShardDataset
+from fil.fusion.collapse import label_collapse
 from fil.fusion.label import fusion_label_batches
 from fil.fusion.screen import screen_models
 from fil.runtime import policy_load
@@ -123,6 +124,7 @@ def round_label_scenes(r: FusionRound) -> dict:
             for s, v in by_sensor.items()
         },
     }
+    stats["collapse"] = _collapse(float(lab.std()), [v.std for v in verdicts if v.ok])
     t1 = time.perf_counter()
     audit = _audit(models, uploads, r.rule, reported)
     if audit:
@@ -130,6 +132,21 @@ def round_label_scenes(r: FusionRound) -> dict:
     stats["timings"] = {"load_models_s": round(t_models, 3), "fusion_s": round(t_fusion, 3),
                         "audit_s": round(time.perf_counter() - t1, 3)}  # fmt: skip
     return stats
+
+
+def _collapse(label_std: float, model_stds: list[float]) -> dict:
+    """Whether the round's labels collapsed (fil.fusion.collapse), with the figures and thresholds."""
+    lo_label, lo_model = settings.FIL_DEGRADED_LABEL_STD, settings.FIL_DEGRADED_MODEL_STD
+    reason = label_collapse(label_std, model_stds, lo_label, lo_model)
+    return {
+        "degraded": reason is not None,
+        "reason": reason,
+        "label_std": label_std,
+        "label_std_min": lo_label,
+        "near_constant_models": sum(1 for v in model_stds if not v >= lo_model),
+        "model_std_min": lo_model,
+        "model_std": [round(float(v), 6) for v in model_stds],
+    }
 
 
 def reported_errors(uploads) -> list[float | None]:

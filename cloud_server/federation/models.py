@@ -60,6 +60,7 @@ class RoundState(models.TextChoices):
     TRAINING = "training"
     PUBLISHED = "published"
     FAILED = "failed"
+    DEGRADED = "degraded"  # labelled, but the labels collapsed: no guides (unless FIL_PUBLISH_DEGRADED)
 
 
 class RoundMode(models.TextChoices):
@@ -81,6 +82,10 @@ class FusionRound(models.Model):
     stats = models.JSONField(default=dict, blank=True)  # label statistics, spread, audit comparison, timings
     attempts = models.PositiveIntegerField(default=0)
     error = models.TextField(blank=True, default="")
+    # the fused labels collapsed (fil.fusion.collapse): the reason; a degraded round ends in its own state,
+    # or, with FIL_PUBLISH_DEGRADED, publishes guides that say they are degraded
+    degraded = models.BooleanField(default=False)
+    degraded_reason = models.TextField(blank=True, default="")
     requested_by = models.CharField(max_length=150, blank=True, default="")
     created_at = models.DateTimeField(auto_now_add=True)
     started_at = models.DateTimeField(null=True, blank=True)

@@ -1,7 +1,10 @@
 """Fusion round services: start, label, train guides, publish, fail, re-run.
 
 State machine: pending -> labelling -> training -> published, or -> failed from any running state; a
-failed round can be re-run (back to pending), and so can a stale one. Every step takes the round's row lock
+failed round can be re-run (back to pending), and so can a stale one. A round whose fused labels collapsed
+(fil.fusion.collapse) is degraded: it ends labelling -> degraded with the reason and trains no guide, or,
+with ``FIL_PUBLISH_DEGRADED``, goes on to publish guides that say they are degraded. Re-running a degraded
+round would fuse the same models into the same labels, so it is not offered. Every step takes the round's row lock
 and checks the state first, so running a task twice does no harm: a labelled round is not labelled again,
 a sensor whose guide exists is not trained again, and publishing happens once.
 
@@ -152,18 +155,30 @@ def round_label_run(round_id: int) -> bool:
     t0 = time.perf_counter()
     stats = round_label_scenes(r)
     stats["timings"] = {**stats.get("timings", {}), "labelling_s": round(time.perf_counter() - t0, 3)}
+    reason = (stats.get("collapse") or {}).get("reason")
     with transaction.atomic():
         r = FusionRound.objects.select_for_update().get(pk=round_id)
         if r.state != RoundState.LABELLING:
             return False
-        r.state = RoundState.TRAINING
         r.labelled_at = timezone.now()
         r.stats = stats
-        r.progress = {**r.progress, "stage": "training", "fraction": 0.5}
         r.active_at = timezone.now()
-        r.save(update_fields=["state", "labelled_at", "stats", "progress", "active_at"])
+        r.degraded, r.degraded_reason = reason is not None, reason or ""
+        fields = ["state", "labelled_at", "stats", "progress", "active_at", "degraded", "degraded_reason"]
+        if reason is not None and not settings.FIL_PUBLISH_DEGRADED:
+            r.state = RoundState.DEGRADED  # labelled, judged, ended: no guide is trained on collapsed labels
+            r.finished_at = r.labelled_at
+            r.progress = {**r.progress, "stage": "degraded", "fraction": 1.0}
+            r.save(update_fields=[*fields, "finished_at"])
+            log.warning("round %s is degraded, no guides (FIL_PUBLISH_DEGRADED is off): %s", round_id, reason)
+            return True
+        r.state = RoundState.TRAINING
+        r.progress = {**r.progress, "stage": "training", "fraction": 0.5}
+        r.save(update_fields=fields)
         sensors = list(r.sensors)
         transaction.on_commit(lambda: _send_guides(round_id, sensors))
+    if reason is not None:
+        log.warning("round %s is degraded; its guides are published as degraded: %s", round_id, reason)
     return True
 
 
@@ -201,7 +216,7 @@ def round_publish_if_complete(round_id: int) -> bool:
 def round_fail(round_id: int, error: str) -> None:
     with transaction.atomic():
         r = FusionRound.objects.select_for_update().get(pk=round_id)
-        if r.state in (RoundState.PUBLISHED, RoundState.FAILED):
+        if r.state in (RoundState.PUBLISHED, RoundState.FAILED, RoundState.DEGRADED):
             return
         r.state = RoundState.FAILED
         r.error = error[:5000]

@@ -14,6 +14,11 @@ def _media(settings, tmp_path):
     settings.MEDIA_ROOT = tmp_path / "media"
     settings.FIL_SCENE_DIR = tmp_path / "scenes"
     settings.FIL_ONLINE_EVERY = 0
+    # the fixture models are untrained (fresh weights vary by about 1e-4 over the scenes), so every round
+    # of theirs would be degraded: the collapse check is off here except in the tests of it, which set
+    # the thresholds back (tests/cloud_server/test_degraded.py)
+    settings.FIL_DEGRADED_LABEL_STD = 0.0
+    settings.FIL_DEGRADED_MODEL_STD = 0.0
 
 
 @pytest.fixture

@@ -20,8 +20,12 @@ HAVE_PRODUCTION = bool(os.environ.get("FIL_TEST_POSTGRES_URL") and os.environ.ge
 # in CI the production configuration must run: a missing server is a failure there, not a skip
 BACKENDS = ["embedded"] + (["production"] if HAVE_PRODUCTION or os.environ.get("CI") == "true" else [])
 # a round that has not advanced for 20 s is re-sent, swept every 5 s: the fault tests' recovery in seconds
+# The stack's tests fuse untrained or barely trained models (they test the system, not learning), whose
+# labels collapse: the collapse check is off (tests/cloud_server/test_degraded.py tests it; the compose
+# tests run it with robots trained enough).
 SETTINGS = {"FIL_GUIDE_EPOCHS": "2", "FIL_TORCH_THREADS": "1", "FIL_WORKER_STALE_S": "20",
-            "FIL_ROUND_STALE_S": "20", "FIL_ROUND_SWEEP_S": "5"}  # fmt: skip
+            "FIL_ROUND_STALE_S": "20", "FIL_ROUND_SWEEP_S": "5", "FIL_DEGRADED_LABEL_STD": "0",
+            "FIL_DEGRADED_MODEL_STD": "0"}  # fmt: skip
 
 
 def _fresh_postgres() -> tuple[str, str]:

@@ -21,6 +21,9 @@ from ..deploy.compose_file import compose
 from .conftest import HAVE_PRODUCTION, _drop_postgres, _fresh_postgres
 
 ROBOTS = ("robot-rgb", "robot-depth", "robot-segmentation")
+# robots trained just enough that their last round is not degraded (400 frames and 3 epochs give models
+# whose outputs vary by about 0.001, and every round collapses; 2,000 frames and 3 epochs 0.03 to 0.10);
+# three uploads each
 SMALL = {"--every": "1", "--epochs": "3", "--wait-guide": "300", "--scene-frames": "150", "--audit-frames": "40"}
 
 
@@ -40,7 +43,7 @@ def test_compose_services_run_online_fil(tmp_path):
     staff_pw = secrets.token_urlsafe(10)
     settings = {"SECRET_KEY": secrets.token_urlsafe(50), "FIL_STAFF_PASSWORD": staff_pw, "FIL_ONLINE_EVERY": "3",
                 "FIL_FLOWER_PASSWORD": secrets.token_urlsafe(10),
-                "FIL_GUIDE_EPOCHS": "2", "FIL_ROBOT_FRAMES": "400"}  # fmt: skip
+                "FIL_GUIDE_EPOCHS": "2", "FIL_ROBOT_FRAMES": "2000"}  # fmt: skip
     services = compose(settings)["services"]
     database, db_url = _fresh_postgres()
     port = free_port()
@@ -106,6 +109,7 @@ def test_compose_services_run_online_fil(tmp_path):
         published = [r for r in rounds if r["state"] == "published"]
         assert published, logs()
         assert {g["sensor"] for g in published[0]["guides"]} == {"rgb", "depth", "segmentation"}
+        assert not published[0]["degraded"], published[0]["degraded_reason"]  # the robots learnt something
         for r in ROBOTS:
             online = json.loads((tmp_path / r / "history" / "online.json").read_text())
             uploads = [e for e in online["events"] if e["event"] == "upload"]
