@@ -110,6 +110,14 @@ FIL_GUIDE_SENSORS = env.list("FIL_GUIDE_SENSORS", default=["rgb", "depth", "segm
 FIL_DEGRADED_LABEL_STD = env.float("FIL_DEGRADED_LABEL_STD", default=0.02)
 FIL_DEGRADED_MODEL_STD = env.float("FIL_DEGRADED_MODEL_STD", default=0.02)
 FIL_PUBLISH_DEGRADED = env.bool("FIL_PUBLISH_DEGRADED", default=False)
+# disagreement screening (fil.fusion.disagreement): each upload's disagreement with the fused labels in
+# median absolute deviations, this round (FIL_FUSION_SCREEN_Z) and over its robot's recent rounds
+# (FIL_FUSION_SCREEN_HISTORY_Z); off, flag (recorded for staff), or exclude (fuse again without the flagged)
+FIL_FUSION_SCREEN = env("FIL_FUSION_SCREEN", default="flag")
+if FIL_FUSION_SCREEN not in ("off", "flag", "exclude"):
+    raise ImproperlyConfigured(f"FIL_FUSION_SCREEN must be off, flag or exclude, not {FIL_FUSION_SCREEN!r}")
+FIL_FUSION_SCREEN_Z = env.float("FIL_FUSION_SCREEN_Z", default=3.5)
+FIL_FUSION_SCREEN_HISTORY_Z = env.float("FIL_FUSION_SCREEN_HISTORY_Z", default=2.0)
 # a pending or running round that has not advanced for this long is re-sent by the workers' sweep (its
 # labelling and guide training report progress every batch and epoch, far more often than this)
 FIL_ROUND_STALE_S = env.int("FIL_ROUND_STALE_S", default=600)

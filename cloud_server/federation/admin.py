@@ -168,12 +168,23 @@ class FusionRoundAdmin(ReadOnlyAdmin):
     @admin.display(description="private models")
     def models_table(self, r: FusionRound):
         audit = {m["upload"]: m["mae"] for m in r.stats.get("audit", {}).get("model_mae", [])}
+        screen = {e["upload"]: e for e in (r.stats.get("screen") or {}).get("uploads", [])}
+
+        def flag(e: dict | None) -> str:
+            if e is None:
+                return "-"
+            return f"{e['score']:+.1f} (record {e['history_mean']:+.1f} over {e['rounds']})" + (
+                f", flagged: {e['reason']}" if e["flagged"] else ""
+            )
+
         rows = [
             (m["robot"], m["sensor"], f"{m['mae_to_label']:.4f}",
-             f"{audit[m['upload']]:.4f}" if m["upload"] in audit else "-")
+             f"{audit[m['upload']]:.4f}" if m["upload"] in audit else "-", flag(screen.get(m["upload"])))
             for m in r.stats.get("models", [])
         ]  # fmt: skip
-        return _table(("robot", "sensor", "mean |output - fused label|", "MAE to audit labels"), rows)
+        headers = ("robot", "sensor", "mean |output - fused label|", "MAE to audit labels",
+                   "disagreement score (MADs)")  # fmt: skip
+        return _table(headers, rows)
 
     @admin.display(description="fused label vs audit")
     def audit_plot(self, r: FusionRound):

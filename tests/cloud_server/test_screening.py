@@ -1,0 +1,94 @@
+"""Disagreement screening in a round (issue 16, item 4): each upload's score against the fused labels, shown
+to staff; FIL_FUSION_SCREEN=exclude fuses again without the flagged upload, whose robot learns why."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from safetensors.numpy import load_file
+
+from cloud_server.federation.models import RoundState
+from cloud_server.federation.rounds import round_dir, round_guide_run, round_label_run, round_start
+from cloud_server.federation.services import upload_create
+from cloud_server.robots.services import robot_create
+from fil.policy import policy_build
+from fil.wire import policy_encode
+
+from .conftest import client_for, model_bytes
+
+
+def _steers_left(sensor: str) -> bytes:
+    """A valid, varying model (the screening passes it) that steers hard left whatever it sees."""
+    m = policy_build(sensor, num_classes=9 if sensor == "segmentation" else 0, seed=5)
+    with torch.no_grad():
+        m.head[-2].bias.fill_(2.0)  # the last Linear before tanh: outputs about +0.96
+    return policy_encode(m)
+
+
+@pytest.fixture
+def fleet(robots):
+    honest = [upload_create(robot=robots[s][0], data=model_bytes(s, seed=i), sensor=s, preset="fast")[0]
+              for i, s in enumerate(("rgb", "depth", "segmentation"))]  # fmt: skip
+    bad_robot, token = robot_create(name="left-depth", sensor="depth")
+    bad, _ = upload_create(robot=bad_robot, data=_steers_left("depth"), sensor="depth", preset="fast")
+    return honest, bad, token
+
+
+def _label():
+    r = round_start(epochs=1, sensors=["depth"])
+    assert round_label_run(r.id)
+    r.refresh_from_db()
+    return r
+
+
+def test_flag_records_every_score_and_flags_the_outlier(fleet, scenes, settings, staff_client, client):
+    settings.FIL_FUSION_SCREEN = "flag"
+    honest, bad, _ = fleet
+    r = _label()
+    screen = {e["upload"]: e for e in r.stats["screen"]["uploads"]}
+    assert set(screen) == {u.id for u in [*honest, bad]} and r.stats["participants"] == 4
+    assert screen[bad.id]["flagged"] and screen[bad.id]["score"] > 3.5 and not screen[bad.id]["excluded"]
+    assert not any(screen[u.id]["flagged"] for u in honest)
+    seen = staff_client.get(f"/api/v1/rounds/{r.id}/").json()
+    assert seen["stats"]["screen"]["uploads"][-1]["flagged"] is True  # staff see the scores
+    assert "screen" not in client_for(fleet[2]).get(f"/api/v1/rounds/{r.id}/").json()["stats"]  # robots do not
+
+
+def test_exclude_fuses_again_without_it_and_its_robot_learns_why(fleet, scenes, settings, django_user_model, client):
+    settings.FIL_FUSION_SCREEN = "exclude"
+    _, bad, token = fleet
+    r = _label()
+    assert r.stats["participants"] == 3 and bad.id not in {m["upload"] for m in r.stats["models"]}
+    (entry,) = [e for e in r.stats["excluded"] if e["upload"] == bad.id]
+    assert entry["reason"].startswith("the disagreement screening flagged it")
+    assert {e["upload"]: e["excluded"] for e in r.stats["screen"]["uploads"]}[bad.id] is True
+    # the labels are the honest models' median, as if the outlier had never uploaded
+    labels = load_file(str(round_dir(r.id) / "labels.safetensors"))["labels"]
+    assert np.abs(labels).max() < 0.5
+    mine = client_for(token).get(f"/api/v1/uploads/{bad.id}/").json()
+    assert mine["exclusions"] == [{"round": r.id, "reason": entry["reason"]}]
+    round_guide_run(r.id, "depth")
+    r.refresh_from_db()
+    assert r.state == RoundState.PUBLISHED
+    # the operator sees the scores in the admin
+    client.force_login(django_user_model.objects.create_superuser("admin", "a@example.org", "pw"))
+    page = client.get(f"/admin/federation/fusionround/{r.id}/change/").content.decode()
+    assert "disagreement score (MADs)" in page and "the disagreement screening flagged it" in page
+
+
+def test_off_records_nothing(fleet, scenes, settings):
+    settings.FIL_FUSION_SCREEN = "off"
+    r = _label()
+    assert r.stats["screen"] is None and r.stats["participants"] == 4
+
+
+def test_the_robots_record_over_rounds_is_carried_into_the_next_round(fleet, scenes, settings):
+    settings.FIL_FUSION_SCREEN = "flag"
+    _, bad, _ = fleet
+    first = _label()
+    second = _label()
+    e1 = {e["upload"]: e for e in first.stats["screen"]["uploads"]}[bad.id]
+    e2 = {e["upload"]: e for e in second.stats["screen"]["uploads"]}[bad.id]
+    assert e1["rounds"] == 1 and e2["rounds"] == 2
+    assert e2["history_mean"] == pytest.approx((e1["score"] + e2["score"]) / 2, rel=1e-3)
