@@ -51,6 +51,25 @@ def test_one_arbitrarily_bad_model_cannot_move_the_median_beyond_the_good_ones(a
     assert min(a, b) <= label <= max(a, b)
 
 
+@given(
+    st.integers(2, 9).flatmap(
+        lambda honest: st.tuples(
+            arrays(np.float64, (honest, 6), elements=steer),
+            arrays(np.float64, (honest - 1, 6), elements=st.floats(min_value=-1e6, max_value=1e6, allow_nan=False)),
+            st.integers(0, honest - 1),
+        )
+    ),
+    st.randoms(use_true_random=False),
+)
+def test_with_fewer_than_half_faulty_the_median_stays_within_the_honest_models_spread(case, rnd):
+    """Planted outliers: any number fewer than the honest models, anywhere, with any values."""
+    honest, faulty, n_faulty = case
+    rows = [*honest, *faulty[:n_faulty]]
+    rnd.shuffle(rows)
+    label = median(np.array(rows))
+    assert np.all(label >= honest.min(axis=0) - 1e-12) and np.all(label <= honest.max(axis=0) + 1e-12)
+
+
 @given(steer, steer, st.floats(min_value=2.0, max_value=1e6))
 def test_the_same_bad_model_does_move_the_mean(a, b, distance):
     lo, hi = min(a, b), max(a, b)

@@ -11,7 +11,7 @@ from cloud_server.stack import BIN, ROOT
 def test_the_demo_runs_the_whole_pipeline_and_stops_everything(tmp_path):
     out = tmp_path / "demo"
     cmd = [str(BIN / "fil-demo"), "--quick", "--no-serve", "--out", str(out), "--scene-frames", "100",
-           "--audit-frames", "30", "--frames", "1000", "--epochs", "6", "--transfer-epochs", "2", "--guide-epochs",
+           "--audit-frames", "30", "--frames", "2000", "--epochs", "3", "--transfer-epochs", "2", "--guide-epochs",
            "2", "--weathers", "normal,fog", "--starts", "1", "--tracks", "2", "--weighting", "steer",
            "--scene-tracks", "2", "--weather-share", "0.25"]  # fmt: skip
     res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=900, stdin=subprocess.DEVNULL,

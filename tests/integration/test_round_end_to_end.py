@@ -94,6 +94,56 @@ def test_a_full_round_through_the_worker(stack, trained_models):
     assert anonymous == {"database": {"ok": True}, "broker": {"ok": True}, "worker": {"ok": True}, "ok": True}
 
 
+def _broken(sensor: str, kind: str) -> bytes:
+    """Valid files of broken models: ``constant`` steers +0.46 whatever it sees; ``huge`` has finite weights
+    (the decoder accepts them) whose outputs overflow to NaN."""
+    m = policy_build(sensor, num_classes=9, seed=11)
+    with torch.no_grad():
+        if kind == "constant":
+            m.head[-2].weight.zero_()
+            m.head[-2].bias.fill_(0.5)
+        else:
+            for p in m.parameters():
+                p.mul_(1e30)
+    return policy_encode(m)
+
+
+def _finished(stack, body: dict) -> dict:
+    resp = requests.post(f"{stack.url}/api/v1/rounds/", json=body, auth=stack.staff, timeout=30)
+    assert resp.status_code == 201, resp.text
+    deadline = time.time() + 600
+    while time.time() < deadline:
+        r = requests.get(f"{stack.url}/api/v1/rounds/{resp.json()['id']}/", auth=stack.staff, timeout=30).json()
+        if r["state"] in ("published", "failed", "degraded"):
+            return r
+        time.sleep(1)
+    raise AssertionError(f"round {resp.json()['id']} did not finish\n{stack.logs()}")
+
+
+def test_a_constant_and_a_huge_model_are_left_out_and_the_round_publishes_the_clean_labels(stack, trained_models):
+    ids = {}
+    for sensor, data in trained_models.items():
+        token = stack.create_robot(f"honest-{sensor}-{stack.backend}", sensor)
+        ids[sensor] = _upload(stack, token, sensor, data, str(uuid.uuid4())).json()["id"]
+    for kind, sensor in (("constant", "depth"), ("huge", "rgb")):
+        token = stack.create_robot(f"{kind}-{sensor}-{stack.backend}", sensor)
+        resp = _upload(stack, token, sensor, _broken(sensor, kind), str(uuid.uuid4()))
+        assert resp.status_code == 201, resp.text  # valid files: stored, for the round to contain
+        ids[kind] = resp.json()["id"]
+    clean = _finished(stack, {"epochs": 1, "uploads": [ids[s] for s in PRIVATE]})
+    mixed = _finished(stack, {"epochs": 1, "uploads": sorted(ids.values())})
+    assert clean["state"] == "published" and mixed["state"] == "published", mixed.get("error")
+    left_out = {e["upload"]: e["reason"] for e in mixed["stats"]["excluded"]}
+    assert set(left_out) == {ids["constant"], ids["huge"]}
+    assert "whatever it sees" in left_out[ids["constant"]] and "NaN or infinite" in left_out[ids["huge"]]
+    assert mixed["participant_count"] == 3 and {g["sensor"] for g in mixed["guides"]} == set(PRIVATE)
+    # the fused labels are the clean round's: the broken models moved nothing
+    a, b = clean["stats"], mixed["stats"]
+    assert b["label"]["mean"] == pytest.approx(a["label"]["mean"], abs=1e-6)
+    assert b["label"]["std"] == pytest.approx(a["label"]["std"], abs=1e-6)
+    assert b["audit"]["sample"]["fused"] == pytest.approx(a["audit"]["sample"]["fused"], abs=1e-4)
+
+
 def test_concurrent_retries_with_one_key_store_one_upload(stack, trained_models):
     token = stack.create_robot(f"racer-{stack.backend}", "depth")
     key = str(uuid.uuid4())
