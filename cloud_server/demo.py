@@ -29,6 +29,7 @@ import requests
 
 from cloud_server.demo_report import write_report
 from cloud_server.stack import BIN, ROOT, LocalCloud
+from fil.faults import FAULTS
 from fil.fusion import FUSION_RULE_NAMES
 from fil.weighting import WEIGHTINGS
 
@@ -97,12 +98,21 @@ def _parse_robots(text: str, per_sensor: int, first_seed: int = 1, tracks: int =
     return out
 
 
+def _faulty(text: str) -> tuple[str, int]:
+    """``FAULT:COUNT``, e.g. ``constant:1``."""
+    kind, _, count = text.partition(":")
+    if kind not in FAULTS or not count.isdigit() or int(count) < 1:
+        raise argparse.ArgumentTypeError(f"expected FAULT:COUNT with FAULT one of {', '.join(FAULTS)}, got {text!r}")
+    return kind, int(count)
+
+
 def run(args: argparse.Namespace) -> int:
     out = Path(args.out).resolve()
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
     cloud = LocalCloud(out / "cloud", port=args.port, settings={
         "FIL_GUIDE_EPOCHS": str(args.guide_epochs), "FIL_FUSION_RULE": args.rule, "FIL_TORCH_THREADS": "1",
+        "FIL_FUSION_SCREEN": args.screen,
     })  # fmt: skip
     fleet = Fleet()
 
@@ -125,6 +135,11 @@ def run(args: argparse.Namespace) -> int:
         say(f"step 1/5: cloud up at {cloud.url} (web: gunicorn, worker: celery)")
 
         robots = _parse_robots(args.robots, args.robots_per_sensor, args.seed, args.tracks)
+        fault, n_faulty = args.faulty
+        if n_faulty >= len(robots):
+            raise SystemExit(f"error: --faulty asks for {n_faulty} faulty robots of {len(robots)}: leave one honest")
+        for r in robots[len(robots) - n_faulty :]:  # the last ones: the first robot of each sensor stays honest
+            r["fault"] = fault
         staff = requests.Session()
         staff.auth = cloud.staff
         for r in robots:
@@ -134,14 +149,16 @@ def run(args: argparse.Namespace) -> int:
             resp.raise_for_status()
             r["token"] = resp.json()["token"]
             r["home"] = out / "robots" / r["name"]
-        say(f"step 2/5: {len(robots)} robots collect, train and upload: "
-            + ", ".join(f"{r['name']} ({r['sensor']} in {r['family']})" for r in robots))  # fmt: skip
+        who = [f"{r['name']} ({r['sensor']} in {r['family']}" + (f", FAULTY: {r['fault']})" if r.get("fault") else ")")
+               for r in robots]  # fmt: skip
+        say(f"step 2/5: {len(robots)} robots collect, train and upload: " + ", ".join(who))
 
         def base(r: dict) -> list[str]:
             return [str(BIN / "fil-robot"), "--home", str(r["home"]), "--server", cloud.url, "--token", r["token"],
                     "--sensor", r["sensor"], "--family", r["family"], "--seeds", r["seed"], "--frames",
                     str(args.frames // args.tracks), "--epochs", str(args.epochs), "--transfer-epochs",
-                    str(args.transfer_epochs), "--threads", "1", "--weighting", args.weighting]  # fmt: skip
+                    str(args.transfer_epochs), "--threads", "1", "--weighting", args.weighting,
+                    *(["--fault", r["fault"]] if r.get("fault") else [])]  # fmt: skip
 
         runs = [(r["name"], fleet.start(r["name"], [*base(r), "run", "--mode", "offline", "--no-evaluate", "--wait",
                                                      "3600"], out / f"{r['name']}.log")) for r in robots]  # fmt: skip
@@ -175,6 +192,9 @@ def run(args: argparse.Namespace) -> int:
                 f"error: round {rid} is degraded and published no guide: {d['degraded_reason']}. The robots' "
                 "models are too little trained to teach anything: give them more --frames or --epochs"
             )
+        for e in d.get("participants") or []:
+            if e.get("excluded"):
+                say(f"step 3/5: round {rid} left out upload {e['upload']} of {e['robot']}: {e['excluded']}")
         say(f"step 4/5: guides published for {', '.join(g['sensor'] for g in d['guides'])}; robots transfer")
         fleet.wait(runs)
 
@@ -229,6 +249,11 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--scene-tracks", type=int, default=1, help="tracks per family in the cloud's scenes")
     ap.add_argument("--weather-share", type=float, default=0.0, help="share of cloud scenes in bad weather")
     ap.add_argument("--rule", default="median", choices=FUSION_RULE_NAMES)
+    ap.add_argument("--faulty", type=_faulty, default=(None, 0), metavar="FAULT:COUNT",
+                    help="make the last COUNT robots faulty (fil.faults: random, constant, negated, stale, "
+                    "targeted, scaled, huge), e.g. constant:1")  # fmt: skip
+    ap.add_argument("--screen", default="flag", choices=["off", "flag", "exclude"],
+                    help="the cloud's disagreement screening (FIL_FUSION_SCREEN)")  # fmt: skip
     ap.add_argument("--scene-families", default="industrial,coast,town,rural,highway")
     ap.add_argument("--heldout", default="neighborhood")
     ap.add_argument("--weathers", default=",".join(WEATHERS))

@@ -3,6 +3,8 @@
 fil-experiment paper [--quick | --size smoke|quick|full|paper-2026-12] --out reports/fil [--seeds 1,2,3,4] [--fresh]
                      [--split test|validation] [--report-only]
 fil-experiment imitation [--smoke] --out reports/imitation [--seeds 1,2,3,4] [--recipes one-track,six-tracks]
+fil-experiment robustness [--from reports/fil] [--size full] --out reports/robustness [--seeds 1,2,3,4]
+                          [--closed-loop-seeds 1,2] [--faults random,constant,...] [--smoke]
 fil-experiment bench [--quick] [--out reports/bench]
 
 A run may be made in parts into one folder (``--seeds 1,2,3,4`` then ``--seeds 5,6,7,8``); the report
@@ -128,6 +130,52 @@ def cmd_weather(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_robustness(args: argparse.Namespace) -> int:
+    from experiments.models import models_restore  # noqa: PLC0415
+    from experiments.robustness import Condition, RobustnessConfig, default_conditions, run_robustness  # noqa: PLC0415
+    from experiments.robustness_report import write_report  # noqa: PLC0415
+    from experiments.run import finished_manifests  # noqa: PLC0415
+
+    source = Path(args.source)
+    work = source / "work"
+    stamp = work / "config.json"
+    try:
+        paper = config_for(args.size)
+        if not stamp.exists() or json.loads(stamp.read_text()).get("digest") != paper.digest():
+            raise ValueError(f"{work} holds no finished paper run of size {args.size!r}")
+        manifests = finished_manifests(work)
+        done = [m["seed"] for m in manifests]
+        seeds = args.seeds or tuple(done)
+        missing = sorted(set(seeds) - set(done))
+        if missing or not seeds:
+            raise ValueError(f"{work} has no finished seed {', '.join(map(str, missing)) or 'at all'}")
+        closed = args.closed_loop_seeds if args.closed_loop_seeds is not None else seeds[:2]
+        faults = tuple(args.faults.split(",")) if args.faults else RobustnessConfig.faults
+        conds = default_conditions(faults)
+        if args.smoke:  # the smallest real form: the clean round and two faults in closed loop
+            conds = (Condition("none"), Condition("constant", mode="exclude"), Condition("negated"))
+        rc = RobustnessConfig(
+            paper=paper,
+            size=args.size,
+            source=str(source),
+            seeds=tuple(seeds),
+            closed_loop_seeds=tuple(closed),
+            faults=faults,
+            draws=args.draws,
+            conditions=conds,
+            workers=args.workers or 2,
+        )
+    except ValueError as e:
+        raise SystemExit(f"error: {e}") from None
+    restored = models_restore(manifests, source / "models")
+    if restored:
+        print(f"restored {restored} kept models into {work}", file=sys.stderr)
+    res = run_robustness(rc, Path(args.out))
+    path = write_report(res, rc, Path(args.out), "fil-experiment " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
+    print(path.read_text())
+    return 0
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     from experiments.bench import run_bench  # noqa: PLC0415
 
@@ -166,6 +214,17 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--smoke", action="store_true", help="the smallest real run, for CI")
     w.add_argument("--workers", type=int, default=None, help="processes (default 2)")
     w.set_defaults(fn=cmd_weather)
+    r = sub.add_parser("robustness", help="faulty and poisoned robots against the fusion rules, from a finished run")
+    r.add_argument("--from", dest="source", default="reports/fil", help="the finished paper run's folder")
+    r.add_argument("--size", default="full", choices=list(SIZES), help="that run's size")
+    r.add_argument("--out", default="reports/robustness")
+    r.add_argument("--seeds", type=_ints, default=None, help="seeds of that run (default: all finished)")
+    r.add_argument("--closed-loop-seeds", type=_ints, default=None, help="seeds whose guides drive (default: 2)")
+    r.add_argument("--faults", default=None, help="comma-separated faults (default: all of fil.faults.FAULTS)")
+    r.add_argument("--draws", type=int, default=3, help="draws of which robots are faulty, per count")
+    r.add_argument("--smoke", action="store_true", help="two closed-loop conditions besides the clean round, for CI")
+    r.add_argument("--workers", type=int, default=None, help="processes (default 2)")
+    r.set_defaults(fn=cmd_robustness)
     b = sub.add_parser("bench", help="the system's figures beside their baselines, in one run")
     b.add_argument("--quick", action="store_true")
     b.add_argument("--out", default="reports/bench")

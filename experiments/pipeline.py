@@ -13,6 +13,7 @@ import json
 import shutil
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -102,6 +103,62 @@ def _done(model: Path, history: Path) -> dict | None:
     return None
 
 
+def robots_collect(cfg: ExperimentConfig, root: Path, seed: int, log: Callable[[str], None]) -> list[dict]:
+    """The seed's robots (``robot_specs`` with a :class:`Robot` each, under ``root/robots``), their private
+    demonstrations collected where missing (every sensor captured, so that the oracle can pool them)."""
+    robots = robot_specs(cfg, seed)
+    for r in robots:
+        rc = RobotConfig(
+            home=root / "robots" / r["name"],
+            sensor=r["sensor"],
+            family=r["family"],
+            seeds=tuple(r["track_seeds"]),
+            frames=cfg.frames // cfg.robot_tracks,  # per track
+            preset=cfg.preset,
+            epochs=cfg.epochs,
+            transfer_epochs=cfg.transfer_epochs,
+            lr=cfg.lr,
+            l2=cfg.l2,
+            seed=seed,
+            threads=1,
+            weighting=cfg.weighting,
+        )
+        r["robot"] = Robot(rc, log=log)
+        for folder, track in zip(r["robot"].data_folders(), r["track_seeds"], strict=True):
+            if not (folder / "meta.json").exists():
+                collect(CollectConfig(r["family"], track, rc.frames), folder, progress=False)
+        where = ", ".join(map(str, r["track_seeds"]))
+        log(f"collected {cfg.frames} frames for {r['name']} ({r['family']} track(s) {where})")
+    return robots
+
+
+def cloud_scenes(cfg: ExperimentConfig, root: Path, seed: int) -> tuple[list[str], list[str], list[str]]:
+    """The seed's cloud scene database and audit subset under ``root/scenes``, collected where missing:
+    (scene folders, audit folders, the family of each audit folder)."""
+    scene_folders, audit_folders, audit_family = [], [], []
+    share = cfg.scene_weather_share
+    # family i's first track is 1000 + 10*seed + i (its audit 500 above), as a one-track database always had
+    plan = scene_plan(cfg.scene_families, cfg.scene_frames, cfg.scene_tracks, share, first_seed=1000 + 10 * seed)
+    for spec in plan:
+        folder = root / "scenes" / (f"{spec.family}-{spec.seed}" if spec.weather == "normal" else spec.name)
+        if not (folder / "meta.json").exists():
+            c = CollectConfig(spec.family, spec.seed, spec.frames, unlabeled=True, weather=spec.weather,
+                              severity=spec.severity)  # fmt: skip
+            collect(c, folder, progress=False)
+        scene_folders.append(str(folder))
+    if cfg.audit_frames:
+        for spec in scene_plan(cfg.scene_families, cfg.audit_frames, cfg.scene_tracks, share,
+                               first_seed=1500 + 10 * seed):  # fmt: skip
+            name = f"audit-{spec.family}-{spec.seed}" if spec.weather == "normal" else f"audit-{spec.name}"
+            folder = root / "scenes" / name
+            if not (folder / "meta.json").exists():
+                c = CollectConfig(spec.family, spec.seed, spec.frames, weather=spec.weather, severity=spec.severity)
+                collect(c, folder, progress=False)
+            audit_folders.append(str(folder))
+            audit_family.append(spec.family)
+    return scene_folders, audit_folders, audit_family
+
+
 def run_seed(cfg: ExperimentConfig, work: Path, seed: int) -> dict:
     """Train everything of one seed; return (and write) its manifest."""
     torch.set_num_threads(1)
@@ -130,29 +187,7 @@ def run_seed(cfg: ExperimentConfig, work: Path, seed: int) -> dict:
     # 1. private demonstrations: each robot drives its own family's track. Frames are captured with every
     # sensor so that the centralized oracle can pool them; each robot itself only ever reads its own sensor.
     t = time.perf_counter()
-    robots = robot_specs(cfg, seed)
-    for r in robots:
-        rc = RobotConfig(
-            home=root / "robots" / r["name"],
-            sensor=r["sensor"],
-            family=r["family"],
-            seeds=tuple(r["track_seeds"]),
-            frames=cfg.frames // cfg.robot_tracks,  # per track
-            preset=cfg.preset,
-            epochs=cfg.epochs,
-            transfer_epochs=cfg.transfer_epochs,
-            lr=cfg.lr,
-            l2=cfg.l2,
-            seed=seed,
-            threads=1,
-            weighting=cfg.weighting,
-        )
-        r["robot"] = Robot(rc, log=log)
-        for folder, track in zip(r["robot"].data_folders(), r["track_seeds"], strict=True):
-            if not (folder / "meta.json").exists():
-                collect(CollectConfig(r["family"], track, rc.frames), folder, progress=False)
-        where = ", ".join(map(str, r["track_seeds"]))
-        log(f"collected {cfg.frames} frames for {r['name']} ({r['family']} track(s) {where})")
+    robots = robots_collect(cfg, root, seed, log)
     timings["collect_robots_s"] = time.perf_counter() - t
 
     # 2. local imitation learning (formulas 1-2): each robot's general policy, on its own sensor only
@@ -178,31 +213,10 @@ def run_seed(cfg: ExperimentConfig, work: Path, seed: int) -> dict:
     # 3. the cloud's own scene database: unlabeled multi-sensor scenes, never of the held-out family,
     # plus a small expert-labelled audit subset that only measures label quality
     t = time.perf_counter()
-    scene_folders, audit_folders = [], []
-    audit_family: list[str] = []  # the family of each audit folder
-    share = cfg.scene_weather_share
-    # family i's first track is 1000 + 10*seed + i (its audit 500 above), as a one-track database always had
-    plan = scene_plan(cfg.scene_families, cfg.scene_frames, cfg.scene_tracks, share, first_seed=1000 + 10 * seed)
-    for spec in plan:
-        folder = root / "scenes" / (f"{spec.family}-{spec.seed}" if spec.weather == "normal" else spec.name)
-        if not (folder / "meta.json").exists():
-            c = CollectConfig(spec.family, spec.seed, spec.frames, unlabeled=True, weather=spec.weather,
-                              severity=spec.severity)  # fmt: skip
-            collect(c, folder, progress=False)
-        scene_folders.append(str(folder))
-    if cfg.audit_frames:
-        for spec in scene_plan(cfg.scene_families, cfg.audit_frames, cfg.scene_tracks, share,
-                               first_seed=1500 + 10 * seed):  # fmt: skip
-            name = f"audit-{spec.family}-{spec.seed}" if spec.weather == "normal" else f"audit-{spec.name}"
-            folder = root / "scenes" / name
-            if not (folder / "meta.json").exists():
-                c = CollectConfig(spec.family, spec.seed, spec.frames, weather=spec.weather, severity=spec.severity)
-                collect(c, folder, progress=False)
-            audit_folders.append(str(folder))
-            audit_family.append(spec.family)
+    scene_folders, audit_folders, audit_family = cloud_scenes(cfg, root, seed)
     log(
         f"cloud scenes: {cfg.scene_frames} x {len(cfg.scene_families)} families over {cfg.scene_tracks} track(s) each, "
-        f"{share:.0%} in bad weather; audit {cfg.audit_frames} each"
+        f"{cfg.scene_weather_share:.0%} in bad weather; audit {cfg.audit_frames} each"
     )
     timings["collect_scenes_s"] = time.perf_counter() - t
 

@@ -5,8 +5,9 @@ A dataset folder is what a robot (or the cloud's scene capture) writes, chunk by
 * ``meta.json``: ``format_version`` (1), ``classes`` (the segmentation class table; K = its length),
   ``shards`` (file names in order), ``labelled`` and ``config.sensors``;
 * ``shard_NNNNN.safetensors``: arrays ``rgb`` (N, H, W, 3) uint8, ``depth`` (N, H, W) float32 in [0, 1],
-  ``segmentation`` (N, H, W) uint8 class ids, ``steering`` (N,) float32 in [-1, 1] (labelled data only)
-  and ``episode`` (N,) int32.
+  ``segmentation`` (N, H, W) uint8 class ids, ``steering`` (N,) float32 in [-1, 1] (labelled data only),
+  ``lane_steering`` (N,) float32 (labelled data collected since 2026-12-16: the expert's steering without
+  its obstacle avoidance, read with :meth:`ShardDataset.row_values`) and ``episode`` (N,) int32.
 
 Frames are private: they never leave the robot; only the models trained on them do. No pickle anywhere.
 
@@ -150,6 +151,20 @@ class ShardDataset:
         return ep, steering, nbytes, len(ep)
 
     # ---- reading -------------------------------------------------------------------------------------
+    def row_values(self, key: str) -> np.ndarray:
+        """A per-row float array other than the steering (e.g. ``lane_steering``), over every shard, in row
+        order; a DatasetError names the first shard without it or with the wrong length."""
+        parts = []
+        for shard in self.shards:
+            with safe_open(str(shard.path), framework="numpy") as f:
+                if key not in set(f.keys()):
+                    raise DatasetError(f"{shard.path}: has no {key!r} array (collected before it was recorded?)")
+                a = f.get_tensor(key)
+            if a.shape != (shard.rows,):
+                raise DatasetError(f"{shard.path}: {key} has shape {a.shape}, expected ({shard.rows},)")
+            parts.append(a.astype(np.float32))
+        return np.concatenate(parts) if parts else np.zeros(0, np.float32)
+
     def __len__(self) -> int:
         return len(self.episode)
 

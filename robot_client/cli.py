@@ -8,7 +8,7 @@
 
 Flags fall back to the environment: FIL_SERVER_URL, FIL_TOKEN, FIL_SENSOR, FIL_FAMILY, FIL_ROBOT_HOME,
 FIL_SEEDS (comma-separated), FIL_FRAMES, FIL_TOKEN_FILE (a file holding the token, as a deployment's init
-step writes it).
+step writes it), FIL_FAULT (a faulty robot's fault).
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ import time
 from pathlib import Path
 
 from fil.errors import FilError, WireFormatError
+from fil.faults import FAULTS
 from fil.transfer import TRANSFER_LAYERS
 from fil.weighting import WEIGHTINGS
 from robot_client.http import CloudError, CloudUnreachable
@@ -68,6 +69,11 @@ def build_parser() -> argparse.ArgumentParser:
         default=env("FIL_ACCEPT_DEGRADED", "0") == "1",
         help="move onto a guide of a degraded round (collapsed labels; refused by default)",
     )
+    ap.add_argument(
+        "--fault", default=env("FIL_FAULT") or None, choices=FAULTS,
+        help="a faulty or adversarial robot (robustness experiments): it uploads this fault of its policy "
+        "(random, constant, negated, stale, targeted, scaled, huge; fil.faults) and keeps the honest one",
+    )  # fmt: skip
     sub = ap.add_subparsers(dest="cmd", required=True)
     sub.add_parser("collect", help="demonstrations in the private family (they never leave the robot)")
     sub.add_parser("train", help="BC from scratch: the general policy")
@@ -116,7 +122,7 @@ def _robot(args: argparse.Namespace) -> Robot:
         home=Path(args.home), sensor=args.sensor, family=args.family, server_url=args.server, token=args.token,
         seeds=args.seeds, frames=args.frames, preset=args.preset, epochs=args.epochs,
         transfer_epochs=args.transfer_epochs, threads=args.threads, weighting=args.weighting,
-        accept_degraded=args.accept_degraded,
+        accept_degraded=args.accept_degraded, fault=args.fault,
     )  # fmt: skip
     return Robot(cfg, log=lambda m: print(m, flush=True))
 

@@ -20,6 +20,7 @@ from pathlib import Path
 import torch
 
 from fil.dataset import ShardDataset
+from fil.faults import DATA_FAULTS, fault_apply, fault_check, fault_train
 from fil.policy import PolicyNet, policy_build, policy_describe
 from fil.runtime import SteeringPolicy, policy_load, policy_save
 from fil.sources import DatasetSource
@@ -51,6 +52,13 @@ class RobotConfig:
     val_fraction: float = 0.2
     weighting: str = "none"  # sample weights of the BC loss (fil.weighting): none, or steer
     accept_degraded: bool = False  # move onto a guide of a degraded round (the cloud says why it is degraded)
+    # a faulty or adversarial robot (fil.faults.FAULTS), for robustness experiments and the demo: it keeps
+    # its honest policy for itself and uploads the faulty one, reporting the honest one's validation error
+    fault: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.fault is not None:
+            fault_check(self.fault)
 
     def train_config(self, epochs: int | None = None) -> TrainConfig:
         n = epochs or self.epochs
@@ -172,11 +180,27 @@ class Robot:
                  f"({res.trainable_params:,} parameters trained) -> {self.model_path('transferred')}")  # fmt: skip
         return res.train
 
+    def as_uploaded(self, model: PolicyNet) -> PolicyNet:
+        """What this robot sends for ``model``: the model itself, or, for a faulty robot, its fault
+        (a data fault is trained once per model on the robot's own frames, with its own recipe)."""
+        kind = self.cfg.fault
+        if kind is None:
+            return model
+        if kind not in DATA_FAULTS:
+            return fault_apply(model, kind, seed=self.cfg.seed)
+        torch.set_num_threads(self.cfg.threads)
+        faulty, _ = fault_train(kind, model, self.data_folders(), self.cfg.train_config(),
+                                val_fraction=self.cfg.val_fraction, split_seed=self.cfg.seed,
+                                init_seed=self.cfg.seed)  # fmt: skip
+        return faulty
+
     # ---- the cloud -----------------------------------------------------------------------------------
     def upload(self, name: str = "general", metrics: dict[str, float] | None = None) -> dict | None:
         """Send a policy's parameters (nothing else). Undeliverable uploads wait in the outbox."""
         model = self.load(name)
-        data = policy_encode(model)
+        if self.cfg.fault:
+            self.log(f"upload: this robot is faulty ({self.cfg.fault}): it sends that, not its {name} policy")
+        data = policy_encode(self.as_uploaded(model))
         if metrics is None:
             hist = self.home / "history" / f"{name}.json"
             best = json.loads(hist.read_text()).get("best_val_mae") if hist.exists() else None

@@ -91,7 +91,7 @@ def run_online(robot: Robot, every: int, epochs: int, wait_guide_s: float = 0.0)
         res = train_bc(model, train, val, robot.cfg.train_config(n), desc=f"{robot.cfg.sensor} online", progress=True)
         start = len(curve)
         curve += [{"epoch": start + r.epoch, "val_mae": r.val_mae} for r in res.history[1:]]
-        robot.outbox.add(policy_encode(model), sensor=robot.cfg.sensor, preset=robot.cfg.preset,
+        robot.outbox.add(policy_encode(robot.as_uploaded(model)), sensor=robot.cfg.sensor, preset=robot.cfg.preset,
                                 metrics={"val_mae": float(res.best_val_mae), "epoch": float(len(curve))})  # fmt: skip
         sent = robot.outbox.flush(robot.client(), log=robot.log)
         events.append({"epoch": len(curve), "event": "upload", "delivered": [b["id"] for b in sent]})

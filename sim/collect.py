@@ -7,8 +7,10 @@ the car is in. If the perturbed car still ends up failing (contact, off the road
 
 Output folder: ``meta.json`` and shards ``shard_00000.safetensors`` ... with arrays ``rgb`` (N, H, W, 3)
 uint8, ``depth`` (N, H, W) float32 in [0, 1], ``segmentation`` (N, H, W) uint8 class ids (only the
-sensors asked for), ``steering`` (N,) float32 (absent with ``unlabeled``), and ``episode`` (N,) int32 for
-splitting by episode. No pickle anywhere: safetensors and JSON only.
+sensors asked for), ``steering`` (N,) float32 (absent with ``unlabeled``), ``lane_steering`` (N,)
+float32 (the expert's steering had it kept its lane through obstacles; what a ``targeted`` attacker
+trains on, fil.faults; absent with ``unlabeled``) and ``episode`` (N,) int32 for splitting by episode.
+No pickle anywhere: safetensors and JSON only.
 """
 
 from __future__ import annotations
@@ -115,6 +117,7 @@ def collect(
                 row = {s: observe(frame, s) for s in cfg.sensors}
                 if not cfg.unlabeled:
                     row["steering"] = np.float32(label)
+                    row["lane_steering"] = np.float32(drive.expert_steer(avoid=False))
                 row["episode"] = np.int32(stats.episodes)
                 episode.append(row)
                 if hold <= 0:

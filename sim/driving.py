@@ -47,9 +47,9 @@ class Drive:
         self.world.reset_car(s, lateral, yaw_offset)
         self.s, self.lateral = self.track.project(self.world.x, self.world.y, s)
 
-    def expert_steer(self) -> float:
+    def expert_steer(self, avoid: bool = True) -> float:
         w = self.world
-        return self.expert.steer(w.x, w.y, w.yaw, self.s)
+        return self.expert.steer(w.x, w.y, w.yaw, self.s, avoid=avoid)
 
     def step(self, steer: float) -> StepResult:
         w = self.world

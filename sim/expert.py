@@ -23,9 +23,14 @@ class Expert:
         self.wheelbase = wheelbase
         self.lookahead = lookahead
 
-    def steer(self, x: float, y: float, yaw: float, s: float) -> float:
-        """Steering in [-1, 1] for a car at (x, y, yaw) whose arc length along the track is about ``s``."""
-        tx, ty = self.track.reference(s + self.lookahead)
+    def steer(self, x: float, y: float, yaw: float, s: float, avoid: bool = True) -> float:
+        """Steering in [-1, 1] for a car at (x, y, yaw) whose arc length along the track is about ``s``.
+        ``avoid=False``: towards the centre line itself, as if there were no obstacles (what a driver that
+        keeps its lane through them would do; recorded with every labelled frame as ``lane_steering``)."""
+        if avoid:
+            tx, ty = self.track.reference(s + self.lookahead)
+        else:
+            tx, ty, _ = self.track.pose(s + self.lookahead)
         dx, dy = tx - x, ty - y
         dist = max(1e-3, math.hypot(dx, dy))
         alpha = math.atan2(dy, dx) - yaw

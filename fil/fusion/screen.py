@@ -38,35 +38,56 @@ class ModelScreen:
         return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in self.__dict__.items()}
 
 
+class OutputChecks:
+    """The checks of :func:`screen_models`, accumulated batch by batch of (models, scenes) outputs."""
+
+    def __init__(self, models: int) -> None:
+        self.k, self.n = models, 0
+        self.bad = np.zeros(models, dtype=np.int64)
+        self.lo, self.hi = np.full(models, np.inf), np.full(models, -np.inf)
+        self.s1, self.s2 = np.zeros(models), np.zeros(models)
+
+    def add(self, out: np.ndarray) -> None:
+        finite = np.isfinite(out)
+        self.bad += (~finite).sum(axis=1)
+        x = np.where(finite, out, 0.0)
+        self.lo = np.minimum(self.lo, np.where(finite, out, np.inf).min(axis=1))
+        self.hi = np.maximum(self.hi, np.where(finite, out, -np.inf).max(axis=1))
+        self.s1 += x.sum(axis=1)
+        self.s2 += (x * x).sum(axis=1)
+        self.n += out.shape[1]
+
+    def verdicts(self) -> list[ModelScreen]:
+        n, out_list = self.n, []
+        for i in range(self.k):
+            bad, lo, hi = int(self.bad[i]), float(self.lo[i]), float(self.hi[i])
+            good = n - bad
+            mean = self.s1[i] / good if good else math.nan
+            std = math.sqrt(max(self.s2[i] / good - mean * mean, 0.0)) if good else math.nan
+            if n == 0:
+                reason = "there were no scenes to check the model on"
+            elif bad:
+                reason = f"{bad} of its {n} outputs on the round's scenes are NaN or infinite"
+            elif max(abs(lo), abs(hi)) > 1.0 + RANGE_TOLERANCE:
+                reason = f"its outputs reach {max(abs(lo), abs(hi)):.3g}, beyond the policy's [-1, 1]"
+            elif std < MIN_STD:
+                reason = f"it steers {mean:+.3f} whatever it sees (its outputs vary by {std:.1e} over {n} scenes)"
+            else:
+                reason = None
+            out_list.append(ModelScreen(reason is None, reason, n, bad, lo, hi, float(std)))
+        return out_list
+
+
+def screen_outputs(outputs: np.ndarray) -> list[ModelScreen]:
+    """One verdict per row of a whole (models, scenes) output matrix held in memory."""
+    checks = OutputChecks(outputs.shape[0])
+    checks.add(np.asarray(outputs, dtype=np.float64))
+    return checks.verdicts()
+
+
 def screen_models(models: Sequence[PolicyNet], scene_batches: Iterable[dict[str, np.ndarray]]) -> list[ModelScreen]:
     """One verdict per model, in the order given, from its outputs on every scene of the batches."""
-    k = len(models)
-    n, bad = 0, np.zeros(k, dtype=np.int64)
-    lo, hi = np.full(k, np.inf), np.full(k, -np.inf)
-    s1, s2 = np.zeros(k), np.zeros(k)
+    checks = OutputChecks(len(models))
     for out in model_outputs(models, scene_batches):
-        finite = np.isfinite(out)
-        bad += (~finite).sum(axis=1)
-        x = np.where(finite, out, 0.0)
-        lo = np.minimum(lo, np.where(finite, out, np.inf).min(axis=1))
-        hi = np.maximum(hi, np.where(finite, out, -np.inf).max(axis=1))
-        s1 += x.sum(axis=1)
-        s2 += (x * x).sum(axis=1)
-        n += out.shape[1]
-    out_list = []
-    for i in range(k):
-        good = n - int(bad[i])
-        mean = s1[i] / good if good else math.nan
-        std = math.sqrt(max(s2[i] / good - mean * mean, 0.0)) if good else math.nan
-        if n == 0:
-            reason = "there were no scenes to check the model on"
-        elif bad[i]:
-            reason = f"{int(bad[i])} of its {n} outputs on the round's scenes are NaN or infinite"
-        elif max(abs(lo[i]), abs(hi[i])) > 1.0 + RANGE_TOLERANCE:
-            reason = f"its outputs reach {max(abs(lo[i]), abs(hi[i])):.3g}, beyond the policy's [-1, 1]"
-        elif std < MIN_STD:
-            reason = f"it steers {mean:+.3f} whatever it sees (its outputs vary by {std:.1e} over {n} scenes)"
-        else:
-            reason = None
-        out_list.append(ModelScreen(reason is None, reason, n, int(bad[i]), float(lo[i]), float(hi[i]), float(std)))
-    return out_list
+        checks.add(out)
+    return checks.verdicts()

@@ -155,6 +155,37 @@ def test_smoke_run_in_two_parts_writes_a_complete_report_with_kept_models(tmp_pa
     assert {p: Path(p).stat().st_mtime_ns for p in kept} == kept  # nothing else was trained again
     assert after["fusion"].keys() == before["fusion"].keys()
 
+    _robustness_smoke(out, tmp_path / "robustness", cfg)
+
+
+def _robustness_smoke(paper: Path, out: Path, cfg) -> None:
+    """``fil-experiment robustness --smoke`` on the finished smoke run: every fault and rule in label
+    error, the clean round and two faults in closed loop, the report's structure and its figure."""
+    res = subprocess.run(
+        [sys.executable, "-m", "experiments.cli", "robustness", "--from", str(paper), "--size", "smoke", "--out",
+         str(out), "--smoke", "--closed-loop-seeds", str(cfg.seeds[0])],
+        cwd=ROOT, capture_output=True, text=True, timeout=900, check=False,
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr[-4000:]
+    assert "faulty uploads made" in res.stderr and "closed loop 'clean, median, checks'" in res.stderr
+    md = (out / "report.md").read_text()
+    for h in ("## Targets", "## Label error, the rule alone", "## Who was left out", "## Guides in closed loop"):
+        assert h in md, h
+    assert (out / "robustness.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    data = json.loads((out / "results.json").read_text(), parse_constant=_reject_constant)
+    from fil.faults import FAULTS  # noqa: PLC0415
+
+    cells = {(tuple(c["count"]), c["fault"], c["rule"], c["mode"]): c for c in data["summary"]}
+    assert {f for _, f, _, _ in cells} == {"none", *FAULTS}
+    # what the checks are for: huge alone sinks every round; as the cloud runs it, it is always left out
+    assert cells[((2, 6), "huge", "median", "alone")]["failed"] == cells[((2, 6), "huge", "median", "alone")]["rounds"]
+    for count in ((1, 3), (2, 6), (3, 6)):
+        for fault in ("huge", "constant"):
+            c = cells[(count, fault, "median", "checks")]
+            assert c["failed"] == 0 and c["faulty_left_out"] == 1.0, (count, fault)
+    assert {t["target"].split(" ")[0] for t in data["targets"]} >= {"median's", "mean's", "no"}
+    assert len([c for c in data["closed_loop"] if "diff_pp" in c]) == 2 * len(cfg.sensors)
+
 
 def _manifests(work: Path, seeds) -> list[dict]:
     return [json.loads((work / f"seed-{s}" / "manifest.json").read_text()) for s in seeds]

@@ -48,3 +48,15 @@ def test_bad_names_in_config():
         CollectConfig("town", 1, 10, sensors=("lidar",))
     with pytest.raises(UnknownNameError, match="town"):
         CollectConfig("moon", 1, 10)
+
+
+def test_labelled_frames_carry_the_lane_keeping_steering(tmp_path):
+    """``lane_steering`` is what the expert would do without swerving: the same as its label away from
+    obstacles, different where it swerves (what a ``targeted`` attacker trains on, fil.faults)."""
+    collect(CollectConfig("town", 10, 600, sensors=("rgb",)), tmp_path, progress=False)
+    data = _load(tmp_path)
+    lane, steer = data["lane_steering"], data["steering"]
+    assert lane.shape == steer.shape and lane.dtype == np.float32 and np.all(np.abs(lane) <= 1.0)
+    differs = np.abs(lane - steer) > 0.02
+    assert 0.0 < differs.mean() < 0.5  # it swerves on some frames, not most
+    assert np.allclose(lane[~differs], steer[~differs], atol=0.02)

@@ -1,0 +1,461 @@
+"""``fil-experiment robustness``: broken and poisoned robots against the fusion rules (issue 16).
+
+It reads a finished paper run (its manifests and kept models, e.g. ``reports/fil``) and, for each seed:
+
+1. recollects what that run did not keep (frames are cheap and seeded): the cloud's scenes and audit
+   subset, and each robot's demonstrations (its own sensor only);
+2. makes every robot's faulty uploads (:mod:`fil.faults`): five from its honest policy, ``stale`` and
+   ``targeted`` trained on its data with its own recipe;
+3. runs every upload, honest and faulty, once over the scenes and the audit subset (an output matrix);
+4. for each count of faulty robots (1 of 3, 2 of 6, 3 of 6), several seeded draws of which robots are
+   faulty, each fault and each rule, measures the fused labels against the audit subset's expert in
+   three modes: ``alone`` (the rule over every upload, what the rule itself does), ``checks`` (as the
+   cloud runs a round by default: the output checks of :mod:`fil.fusion.screen` leave out what cannot be
+   fused, then the rule; the disagreement screening only flags) and ``exclude`` (``FIL_FUSION_SCREEN=
+   exclude``: flagged uploads are left out and the labels fused again);
+5. on the closed-loop seeds, trains the guides of chosen conditions (2 of 6, the first draw) on their
+   scene labels with the paper run's recipe and drives them in the test family in normal weather, on the
+   challenges the clean round's guides drive, so that every comparison is paired.
+
+A faulty upload reports the validation error of the honest policy it replaces (an attacker claims to be
+as good as it was), which is what the competence-aware ``error_weighted`` rule reads. One round has no
+history, so the screening's per-robot record over rounds (which is what catches ``targeted`` in the
+cloud) plays no part here: the ``exclude`` rows are its one-round score alone.
+
+Everything is written under ``OUT/work/seed-<s>/`` and reused by a rerun: a stopped run resumes.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import multiprocessing
+import sys
+import time
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from safetensors.numpy import load_file, save_file
+
+from experiments.config import ExperimentConfig
+from experiments.evaluation import EvalJob, run_eval
+from experiments.pipeline import LABEL_BATCH, cloud_scenes, robot_specs, seed_dir
+
+COUNTS: tuple[tuple[int, int], ...] = ((1, 3), (2, 6), (3, 6))  # (faulty, fleet)
+RULES: tuple[str, ...] = ("median", "mean", "trimmed_mean", "sensor_median", "error_weighted")
+MODES: tuple[str, ...] = ("alone", "checks", "exclude")
+CLEAN = "none"
+
+
+@dataclass(frozen=True)
+class Condition:
+    """One closed-loop round: which fault, how many of the fleet, which rule, which mode."""
+
+    fault: str
+    rule: str = "median"
+    mode: str = "checks"
+    count: tuple[int, int] = (2, 6)
+
+    @property
+    def name(self) -> str:
+        k, n = self.count
+        what = "clean" if self.fault == CLEAN else f"{self.fault} {k} of {n}"
+        return f"{what}, {self.rule}, {self.mode}"
+
+    @property
+    def key(self) -> str:
+        return f"{self.fault}-{self.count[0]}of{self.count[1]}-{self.rule}-{self.mode}"
+
+
+def default_conditions(faults: tuple[str, ...]) -> tuple[Condition, ...]:
+    """In the order they run (a stopped run has the first): the clean round, every fault under the
+    screening's exclude, then the cloud's default (checks, flag only) and the mean for the faults whose
+    outputs stay in the round."""
+    out = [Condition(CLEAN), Condition(CLEAN, mode="exclude")]
+    out += [Condition(f, mode="exclude") for f in faults]
+    out += [Condition(f) for f in faults if f in ("negated", "targeted", "scaled", "random", "stale")]
+    out += [Condition(f, rule="mean") for f in faults if f in ("negated", "targeted")]
+    out += [Condition(f, rule="mean", mode="alone") for f in faults if f in ("constant",)]
+    return tuple(out)
+
+
+@dataclass(frozen=True)
+class RobustnessConfig:
+    paper: ExperimentConfig  # the finished run's configuration (its size)
+    size: str
+    source: str  # the paper run's folder (its work/ manifests and models/)
+    seeds: tuple[int, ...]
+    closed_loop_seeds: tuple[int, ...]
+    faults: tuple[str, ...] = ("random", "constant", "negated", "stale", "targeted", "scaled", "huge")
+    counts: tuple[tuple[int, int], ...] = COUNTS
+    rules: tuple[str, ...] = RULES
+    draws: int = 3  # seeded draws of which robots are faulty, per count (1 of 3: each of the three)
+    conditions: tuple[Condition, ...] = field(default=())
+    workers: int = 2
+
+    def __post_init__(self) -> None:
+        from fil.faults import FAULTS  # noqa: PLC0415 (torch only when a config is checked)
+        from fil.fusion import FUSION_RULE_NAMES  # noqa: PLC0415
+
+        for f in self.faults:
+            if f not in FAULTS:
+                raise ValueError(f"unknown fault {f!r}; valid: {', '.join(FAULTS)}")
+        for r in self.rules:
+            if r not in FUSION_RULE_NAMES:
+                raise ValueError(f"unknown fusion rule {r!r}; valid: {', '.join(FUSION_RULE_NAMES)}")
+        per_sensor = self.paper.robots_per_sensor
+        fleet = len(self.paper.robots) * per_sensor
+        for k, n in self.counts:
+            if n not in (len(self.paper.robots), fleet) or not 0 < k < n:
+                raise ValueError(f"a count is k of n with n the fleet ({fleet}) or one robot a sensor; got {k} of {n}")
+        if not set(self.closed_loop_seeds) <= set(self.seeds):
+            raise ValueError("the closed-loop seeds must be among the seeds")
+        if self.draws < 1:
+            raise ValueError("draws must be at least 1")
+
+
+def say(msg: str) -> None:
+    print(f"[robustness {time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr, flush=True)
+
+
+# ---- 1-3: scenes, faulty uploads, the output matrix --------------------------------------------------
+def _variants(robots: list[dict], faults: tuple[str, ...]) -> list[tuple[int, str]]:
+    return [(i, kind) for i in range(len(robots)) for kind in ("honest", *faults)]
+
+
+def prepare_seed(rc: RobustnessConfig, work: Path, seed: int) -> dict:
+    """Steps 1-3 for one seed; returns (and writes) its ``outputs.json`` index."""
+    from fil.dataset import ShardDataset  # noqa: PLC0415 (a fresh worker process)
+    from fil.faults import DATA_FAULTS, fault_apply, fault_train  # noqa: PLC0415
+    from fil.fusion.label import model_outputs  # noqa: PLC0415
+    from fil.runtime import policy_load, policy_save  # noqa: PLC0415
+    from sim.collect import CollectConfig, collect  # noqa: PLC0415
+
+    torch.set_num_threads(1)
+    cfg = rc.paper
+    root = seed_dir(work, seed)
+    index_path = root / "outputs.json"
+    if index_path.exists():
+        return json.loads(index_path.read_text())
+    t0 = time.time()
+    man = json.loads((seed_dir(Path(rc.source) / "work", seed) / "manifest.json").read_text())
+    robots = man["robots"]
+    local = {p["robot"]: p["path"] for p in man["policies"] if p["method"] == "local"}
+    scene_folders, audit_folders, audit_family = cloud_scenes(cfg, root, seed)
+    say(f"seed {seed}: {len(scene_folders)} scene and {len(audit_folders)} audit folders ready")
+    faults_dir = root / "faults"
+    faults_dir.mkdir(parents=True, exist_ok=True)
+    paths: dict[str, str] = {}
+    for i, r in enumerate(robots):
+        honest = policy_load(local[r["name"]], expected_sensor=r["sensor"])
+        paths[f"{r['name']}:honest"] = local[r["name"]]
+        folders = []
+        if any(f in DATA_FAULTS for f in rc.faults):
+            per_track = cfg.frames // cfg.robot_tracks
+            for track in r["track_seeds"]:
+                folder = root / "robots" / r["name"] / f"{r['family']}-{track}"
+                if not (folder / "meta.json").exists():
+                    collect(
+                        CollectConfig(r["family"], track, per_track, sensors=(r["sensor"],)), folder, progress=False
+                    )
+                folders.append(folder)
+        for kind in rc.faults:
+            path = faults_dir / f"{r['name']}-{kind}.safetensors"
+            if not path.exists():
+                if kind in DATA_FAULTS:
+                    tcfg = _train_cfg(cfg, seed)
+                    model, _ = fault_train(kind, honest, folders, tcfg, split_seed=seed, init_seed=seed * 100 + i)
+                else:
+                    model = fault_apply(honest, kind, seed=seed * 100 + i)
+                policy_save(model, path)
+            paths[f"{r['name']}:{kind}"] = str(path)
+        say(f"seed {seed}: {r['name']}'s faulty uploads made ({', '.join(rc.faults)})")
+    names = [f"{robots[i]['name']}:{kind}" for i, kind in _variants(robots, rc.faults)]
+    models = [policy_load(paths[n]) for n in names]  # through the strict decoder, as the cloud reads them
+    sensors = sorted({m.sensor for m in models})
+    scenes = ShardDataset(scene_folders, sensors, require_labels=False)
+    audit = ShardDataset(audit_folders, sensors)
+    with np.errstate(all="ignore"):
+        scene_out = np.concatenate(list(model_outputs(models, scenes.all().batches(LABEL_BATCH))), axis=1)
+        audit_out = np.concatenate(list(model_outputs(models, audit.all().batches(LABEL_BATCH))), axis=1)
+    fam = np.array(audit_family)[audit.folder_of_row[audit.all().rows]]
+    save_file(
+        {"scenes": scene_out, "audit": audit_out, "expert": audit.all().labels().astype(np.float64)},
+        str(root / "outputs.safetensors"),
+    )
+    index = {
+        "seed": seed,
+        "names": names,
+        "paths": paths,
+        "robots": [{k: r[k] for k in ("name", "sensor", "family", "index", "val_mae")} for r in robots],
+        "scene_folders": scene_folders,
+        "audit_family": fam.tolist(),
+        "eval_tracks": man["eval_tracks"],
+        "wall_s": time.time() - t0,
+    }
+    index_path.write_text(json.dumps(index, indent=1))
+    say(
+        f"seed {seed}: {len(names)} uploads run over {scene_out.shape[1]} scenes and {audit_out.shape[1]} audit "
+        f"scenes in {time.time() - t0:.0f} s"
+    )
+    return index
+
+
+def _train_cfg(cfg: ExperimentConfig, seed: int):
+    from fil.train import TrainConfig  # noqa: PLC0415
+
+    return TrainConfig(
+        epochs=cfg.epochs, lr=cfg.lr, l2=cfg.l2, seed=seed, threads=1, patience=cfg.epochs + 1, weighting=cfg.weighting
+    )
+
+
+# ---- 4: a round on the output matrix -----------------------------------------------------------------
+def fleet_of(robots: list[dict], n: int) -> list[int]:
+    """The robots of an ``n``-robot fleet: all of them, or the first robot of each sensor."""
+    return list(range(len(robots))) if n == len(robots) else [i for i, r in enumerate(robots) if r["index"] == 0]
+
+
+def draws_of(fleet: list[int], k: int, draws: int, seed: int) -> list[tuple[int, ...]]:
+    """Which robots of the fleet are faulty: every choice when there are at most ``draws`` of them, else
+    ``draws`` distinct seeded ones."""
+    combos = list(itertools.combinations(fleet, k))
+    if len(combos) <= draws:
+        return combos
+    rng = np.random.default_rng([seed, k, len(fleet), 4099])
+    return [combos[j] for j in rng.choice(len(combos), size=draws, replace=False)]
+
+
+def round_on_matrix(
+    scene_out: np.ndarray,
+    audit_out: np.ndarray,
+    expert: np.ndarray,
+    sensors: list[str],
+    reported: list[float | None],
+    rule: str,
+    mode: str,
+) -> dict:
+    """What a round does with these uploads' outputs (rows), as ``cloud_server.federation.labelling``
+    does it, on matrices in memory: ``alone`` fuses every row; ``checks`` first leaves out the rows that
+    fail :func:`fil.fusion.screen.screen_outputs`; ``exclude`` then also the rows the one-round
+    disagreement score flags, and fuses again (never every row). Returns the audit error of the labels,
+    the scene labels, the rows kept and why the others were left out, or ``failed`` with the reason."""
+    from fil.fusion import fusion_rule_get  # noqa: PLC0415
+    from fil.fusion.collapse import LABEL_STD_MIN, MODEL_STD_MIN, label_collapse  # noqa: PLC0415
+    from fil.fusion.context import FusionContext  # noqa: PLC0415
+    from fil.fusion.disagreement import screen_verdicts  # noqa: PLC0415
+    from fil.fusion.screen import screen_outputs  # noqa: PLC0415
+
+    fuse = fusion_rule_get(rule)
+    rows = list(range(scene_out.shape[0]))
+    left_out: dict[int, str] = {}
+    checks = screen_outputs(scene_out)
+    if mode != "alone":
+        left_out = {i: "checks" for i, v in enumerate(checks) if not v.ok}
+        rows = [i for i in rows if checks[i].ok]
+        if not rows:
+            return {"failed": "every upload was left out by the output checks", "rows": [], "left_out": left_out}
+
+    def labels(rs: list[int], out: np.ndarray) -> np.ndarray:
+        return fuse(out[rs], FusionContext.of([sensors[i] for i in rs], [reported[i] for i in rs]))
+
+    try:
+        lab = labels(rows, scene_out)
+        if mode == "exclude":
+            dis = np.abs(scene_out[rows] - lab).mean(axis=1)
+            drop = [rows[j] for j, v in enumerate(screen_verdicts(dis.tolist())) if v.flagged]
+            if drop and len(drop) < len(rows):
+                left_out.update({i: "screen" for i in drop})
+                rows = [i for i in rows if i not in drop]
+                lab = labels(rows, scene_out)
+        audit_lab = labels(rows, audit_out)
+    except ValueError as e:  # the rule refuses NaN or infinite outputs: the round fails
+        return {"failed": str(e), "rows": rows, "left_out": left_out}
+    stds = [checks[i].std for i in rows]
+    return {
+        "audit_mae": float(np.abs(audit_lab - expert).mean()),
+        "audit_err": np.abs(audit_lab - expert),
+        "scene_labels": lab,
+        "label_std": float(lab.std()),
+        "degraded": label_collapse(float(lab.std()), stds, LABEL_STD_MIN, MODEL_STD_MIN),
+        "rows": rows,
+        "left_out": left_out,
+    }
+
+
+def _fleet_matrices(index: dict, arrays: dict, fleet: list[int], faulty: tuple[int, ...], fault: str):
+    """Row indices into the variant matrix for this fleet with ``faulty`` robots replaced by ``fault``."""
+    names = index["names"]
+    robots = index["robots"]
+    pick = [names.index(f"{robots[i]['name']}:{fault if i in faulty else 'honest'}") for i in fleet]
+    sensors = [robots[i]["sensor"] for i in fleet]
+    reported = [robots[i]["val_mae"] for i in fleet]  # a faulty upload claims its honest policy's error
+    return pick, sensors, reported
+
+
+def label_rows(rc: RobustnessConfig, index: dict, arrays: dict) -> list[dict]:
+    """Step 4 for one seed: one row per (count, draw, fault or clean, rule, mode)."""
+    robots, seed = index["robots"], index["seed"]
+    fam = np.array(index["audit_family"])
+    out = []
+    for k, n in rc.counts:
+        fleet = fleet_of(robots, n)
+        for d, faulty in enumerate(draws_of(fleet, k, rc.draws, seed)):
+            for fault in (CLEAN, *rc.faults):
+                variant = "honest" if fault == CLEAN else fault
+                pick, sensors, reported = _fleet_matrices(index, arrays, fleet, faulty, variant)
+                for rule in rc.rules:
+                    for mode in MODES:
+                        res = round_on_matrix(
+                            arrays["scenes"][pick],
+                            arrays["audit"][pick],
+                            arrays["expert"],
+                            sensors,
+                            reported,
+                            rule,
+                            mode,
+                        )
+                        fleet_names = [robots[i]["name"] for i in fleet]
+                        row = {
+                            "seed": seed,
+                            "count": [k, n],
+                            "draw": d,
+                            "faulty": [] if fault == CLEAN else [robots[i]["name"] for i in faulty],
+                            "fault": fault,
+                            "rule": rule,
+                            "mode": mode,
+                            "failed": res.get("failed"),
+                            "left_out": {fleet_names[j]: why for j, why in res["left_out"].items()},
+                        }
+                        if not res.get("failed"):
+                            err = res["audit_err"]
+                            row |= {
+                                "audit_mae": res["audit_mae"],
+                                "audit_mae_by_family": {f: float(err[fam == f].mean()) for f in sorted(set(fam))},
+                                "label_std": res["label_std"],
+                                "degraded": res["degraded"],
+                            }
+                        out.append(row)
+    return out
+
+
+# ---- 5: closed loop ----------------------------------------------------------------------------------
+def condition_labels(rc: RobustnessConfig, index: dict, arrays: dict, cond: Condition) -> tuple[np.ndarray, list, dict]:
+    robots = index["robots"]
+    k, n = cond.count
+    fleet = fleet_of(robots, n)
+    faulty = () if cond.fault == CLEAN else draws_of(fleet, k, rc.draws, index["seed"])[0]
+    fault = "honest" if cond.fault == CLEAN else cond.fault
+    pick, sensors, reported = _fleet_matrices(index, arrays, fleet, faulty, fault)
+    res = round_on_matrix(
+        arrays["scenes"][pick], arrays["audit"][pick], arrays["expert"], sensors, reported, cond.rule, cond.mode
+    )
+    kept = [index["names"][pick[j]] for j in res["rows"]]
+    return res.get("scene_labels"), kept, res
+
+
+def closed_loop(rc: RobustnessConfig, work: Path, seed: int, cond: Condition) -> dict:
+    """Guides of every sensor trained on the condition's labels and driven in the test family; reused
+    when the same uploads and rule were already run under another condition's name."""
+    from fil.guide import guide_train  # noqa: PLC0415 (a fresh worker process)
+    from fil.runtime import policy_save  # noqa: PLC0415
+    from fil.train import TrainConfig  # noqa: PLC0415
+
+    torch.set_num_threads(1)
+    cfg = rc.paper
+    root = seed_dir(work, seed)
+    out_path = root / "closed" / f"{cond.key}.json"
+    if out_path.exists():
+        return json.loads(out_path.read_text())
+    index = json.loads((root / "outputs.json").read_text())
+    arrays = load_file(str(root / "outputs.safetensors"))
+    labels, kept, res = condition_labels(rc, index, arrays, cond)
+    row = {"seed": seed, "condition": asdict(cond), "name": cond.name, "kept": kept, "evals": []}
+    if labels is None:
+        row["failed"] = res["failed"]
+    else:
+        same = root / "closed" / "by-uploads" / (_digest(kept, cond.rule) + ".json")
+        if same.exists():
+            row["evals"] = json.loads(same.read_text())["evals"]
+            row["reused_from"] = json.loads(same.read_text())["name"]
+        else:
+            gcfg = TrainConfig(
+                epochs=cfg.guide_epochs, lr=cfg.lr, l2=cfg.l2, seed=seed, threads=1, patience=cfg.guide_epochs + 1
+            )
+            for sensor in cfg.sensors:
+                t = time.perf_counter()
+                model, _ = guide_train(
+                    index["scene_folders"], labels.astype(np.float32), sensor, cfg.preset, gcfg, progress=False
+                )
+                path = root / "closed" / "guides" / f"{cond.key}-{sensor}.safetensors"
+                path.parent.mkdir(parents=True, exist_ok=True)
+                policy_save(model, path)
+                job = EvalJob(
+                    seed,
+                    f"guide[{cond.key}]/{sensor}",
+                    f"guide[{cond.key}]",
+                    sensor,
+                    None,
+                    str(path),
+                    "normal",
+                    0.0,
+                    cfg.heldout,
+                    tuple(index["eval_tracks"]),
+                    cfg.eval_track_length,
+                    cfg.eval_starts,
+                    str(root / "closed" / "evals" / f"{cond.key}-{sensor}.json"),
+                )
+                ev = run_eval(job)
+                row["evals"].append({"sensor": sensor, "guide_s": time.perf_counter() - t, **ev})
+            same.parent.mkdir(parents=True, exist_ok=True)
+            same.write_text(json.dumps({"name": cond.name, "evals": row["evals"]}))
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    out_path.write_text(json.dumps(row, indent=1))
+    errs = ", ".join(f"{e['sensor']} {e['error_rate_pct']:.1f}%" for e in row["evals"])
+    say(f"seed {seed}: closed loop '{cond.name}': {errs or row.get('failed')}")
+    return row
+
+
+def _digest(kept: list[str], rule: str) -> str:
+    import hashlib  # noqa: PLC0415
+
+    return hashlib.sha256(json.dumps([sorted(kept), rule]).encode()).hexdigest()[:16]
+
+
+# ---- the run -----------------------------------------------------------------------------------------
+def run_robustness(rc: RobustnessConfig, out: Path) -> dict:
+    """Every step for every seed, in worker processes; returns the label rows and closed-loop rows."""
+    work = Path(out) / "work"
+    work.mkdir(parents=True, exist_ok=True)
+    t0 = time.time()
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=rc.workers, mp_context=ctx) as pool:
+        pending: dict[Future, tuple] = {pool.submit(prepare_seed, rc, work, s): ("prepare", s) for s in rc.seeds}
+        while pending:
+            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in done:
+                kind, seed, *_ = pending.pop(fut)
+                try:
+                    fut.result()
+                except BaseException:
+                    for f in pending:
+                        f.cancel()
+                    raise
+                if kind == "prepare" and seed in rc.closed_loop_seeds:
+                    for cond in rc.conditions:
+                        pending[pool.submit(closed_loop, rc, work, seed, cond)] = ("closed", seed, cond)
+    rows, closed = [], []
+    for s in rc.seeds:
+        root = seed_dir(work, s)
+        index = json.loads((root / "outputs.json").read_text())
+        rows += label_rows(rc, index, load_file(str(root / "outputs.safetensors")))
+        if s in rc.closed_loop_seeds:
+            closed += [json.loads((root / "closed" / f"{c.key}.json").read_text()) for c in rc.conditions]
+    return {"rows": rows, "closed": closed, "wall_s": time.time() - t0, "robots": robot_specs(rc.paper, rc.seeds[0])}
+
+
+def finite_or_none(v: float | None) -> float | None:
+    return None if v is None or not math.isfinite(v) else float(v)

@@ -1,0 +1,26 @@
+"""The demo's command-line options that need no running cloud: robots and faulty robots."""
+
+from __future__ import annotations
+
+import pytest
+
+from cloud_server.demo import _faulty, _parse_robots, build_parser
+
+
+def test_faulty_robots_are_given_as_fault_and_count(capsys):
+    assert _faulty("constant:1") == ("constant", 1)
+    args = build_parser().parse_args(["--faulty", "targeted:2", "--screen", "exclude"])
+    assert args.faulty == ("targeted", 2) and args.screen == "exclude"
+    assert build_parser().parse_args([]).faulty == (None, 0) and build_parser().parse_args([]).screen == "flag"
+    for bad in ("constant", "sneaky:1", "constant:0", "constant:x"):
+        with pytest.raises(SystemExit):
+            build_parser().parse_args(["--faulty", bad])
+        assert "FAULT:COUNT" in capsys.readouterr().err
+
+
+def test_robots_are_sensor_family_pairs():
+    robots = _parse_robots("rgb:town,depth:rural", per_sensor=2, first_seed=1, tracks=2)
+    assert [r["name"] for r in robots] == ["rgb-town-1", "rgb-town-2", "depth-rural-1", "depth-rural-2"]
+    assert robots[1]["seed"] == "11,12"
+    with pytest.raises(SystemExit, match="sensor:family"):
+        _parse_robots("rgb", per_sensor=1)

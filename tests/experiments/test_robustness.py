@@ -1,0 +1,106 @@
+"""The robustness study's round on an output matrix, its draws, and its summary (fakes: no world)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from experiments.config import SIZES
+from experiments.robustness import (
+    CLEAN,
+    Condition,
+    RobustnessConfig,
+    default_conditions,
+    draws_of,
+    fleet_of,
+    round_on_matrix,
+)
+from experiments.robustness_report import summarise, targets
+
+SENSORS = ["rgb", "rgb", "depth", "depth", "segmentation", "segmentation"]
+
+
+def _honest(rng, n=400, k=6, noise=0.05):
+    truth = np.tanh(rng.normal(0, 0.6, n))
+    return truth, np.clip(truth + rng.normal(0, noise, (k, n)), -1.0, 1.0)
+
+
+def test_the_median_contains_a_negated_model_and_the_mean_does_not():
+    rng = np.random.default_rng(0)
+    truth, out = _honest(rng)
+    out[0] = -out[0]
+    args = (out, out, truth, SENSORS, [0.03] * 6)
+    med, mean = round_on_matrix(*args, "median", "alone"), round_on_matrix(*args, "mean", "alone")
+    _, honest = _honest(np.random.default_rng(0))
+    clean = round_on_matrix(honest, honest, truth, SENSORS, [0.03] * 6, "median", "alone")
+    assert med["audit_mae"] < 1.5 * clean["audit_mae"] < mean["audit_mae"]
+
+
+def test_checks_leave_out_what_cannot_be_fused_and_alone_fails_on_nan():
+    rng = np.random.default_rng(1)
+    truth, out = _honest(rng)
+    out[1] = 1.0  # constant
+    out[2] = np.nan  # huge
+    args = (out, out, truth, SENSORS, [0.03] * 6)
+    assert "NaN" in round_on_matrix(*args, "median", "alone")["failed"]
+    res = round_on_matrix(*args, "median", "checks")
+    assert res["left_out"] == {1: "checks", 2: "checks"} and res["rows"] == [0, 3, 4, 5]
+    assert res["audit_mae"] < 0.05 and not res["degraded"]
+    everything = np.full_like(out, np.nan)
+    res = round_on_matrix(everything, everything, truth, SENSORS, [None] * 6, "mean", "checks")
+    assert "every upload" in res["failed"]
+
+
+def test_exclude_drops_the_outlier_and_never_every_upload():
+    rng = np.random.default_rng(2)
+    truth, out = _honest(rng, noise=0.02)
+    out[5] = np.clip(out[5] + 0.6 * rng.choice([-1, 1], out.shape[1]), -1, 1)  # valid, far off
+    args = (out, out, truth, SENSORS, [0.03] * 6)
+    assert round_on_matrix(*args, "mean", "checks")["left_out"] == {}  # the checks pass a valid model
+    res = round_on_matrix(*args, "mean", "exclude")
+    assert res["left_out"] == {5: "screen"}
+    assert res["audit_mae"] < round_on_matrix(*args, "mean", "checks")["audit_mae"]
+
+
+def test_fleets_and_draws():
+    robots = [{"index": i % 2} for i in range(6)]
+    assert fleet_of(robots, 6) == list(range(6)) and fleet_of(robots, 3) == [0, 2, 4]
+    assert draws_of([0, 2, 4], 1, 3, seed=1) == [(0,), (2,), (4,)]  # every choice when few
+    d = draws_of(list(range(6)), 2, 3, seed=1)
+    assert len(set(d)) == 3 and d == draws_of(list(range(6)), 2, 3, seed=1) != draws_of(list(range(6)), 2, 3, seed=2)
+
+
+def test_config_refuses_counts_the_fleet_cannot_have():
+    with pytest.raises(ValueError, match="k of n"):
+        RobustnessConfig(SIZES["smoke"], "smoke", "x", (1,), (1,), counts=((4, 4),))
+    with pytest.raises(ValueError, match="unknown fault"):
+        RobustnessConfig(SIZES["smoke"], "smoke", "x", (1,), (1,), faults=("sneaky",))
+    conds = default_conditions(("constant", "negated"))
+    assert conds[0] == Condition(CLEAN) and len({c.key for c in conds}) == len(conds)
+
+
+def _row(seed, fault, rule, mode, mae, count=(2, 6), faulty=("a", "b"), left=None, failed=None):
+    row = {"seed": seed, "count": list(count), "draw": 0, "fault": fault, "rule": rule, "mode": mode,
+           "faulty": [] if fault == CLEAN else list(faulty), "left_out": left or {}, "failed": failed}  # fmt: skip
+    if failed is None:
+        row |= {"audit_mae": mae, "degraded": None}
+    return row
+
+
+def test_summary_ratios_and_targets_come_from_the_rows():
+    rows = []
+    for s in (1, 2):
+        rows += [_row(s, CLEAN, "median", "checks", 0.10), _row(s, "negated", "median", "checks", 0.11)]
+        rows += [_row(s, CLEAN, "mean", "alone", 0.10), _row(s, "negated", "mean", "alone", 0.30)]
+        rows += [_row(s, "constant", "median", "checks", 0.10, left={"a": "checks", "b": "checks"})]
+    s = summarise(rows)
+    neg = s[((2, 6), "negated", "median", "checks")]
+    assert neg["ratio"]["mean"] == pytest.approx(1.1) and neg["failed"] == 0
+    assert s[((2, 6), "constant", "median", "checks")]["faulty_left_out"] == 1.0
+    rc = RobustnessConfig(SIZES["smoke"], "smoke", "x", (1, 2), (), faults=("negated", "constant"))
+    tg = {t["target"][:20]: t for t in targets(s, [], rc)}
+    assert tg["median's label error"]["met"] and "1.10×" in tg["median's label error"]["measured"]
+    mean_t = next(t for t in targets(s, [], rc) if t["target"].startswith("mean's error") and "negated" in t["target"])
+    assert mean_t["met"] and mean_t["measured"] == "3.00×"
+    failing = summarise([*rows, _row(1, "negated", "median", "exclude", None, failed="boom")])
+    assert not next(t for t in targets(failing, [], rc) if t["target"].startswith("no fault"))["met"]
