@@ -6,6 +6,9 @@
   throughput and latency p50/p95, beside the time the same work takes without HTTP and the database:
   the strict decoder plus writing the file, in one process.
 * Rounds: the time of a round split into labelling and guide training, for 1k and 10k scenes.
+* Fleet: a round with 100 uploads (mixed sensors, every tenth faulty) on 10,000 scenes: labelling
+  throughput (model-scenes/s) beside the raw batched inference rate of the same models in one process
+  (the limit), the guides' time, and the worker's peak memory.
 
 PostgreSQL and Redis come from ``FIL_TEST_POSTGRES_URL``/``FIL_TEST_REDIS_URL`` or are started with
 scripts/services.sh. Prints a table, writes ``bench.json`` and ``bench.png``.
@@ -33,6 +36,8 @@ from fil.policy import policy_build
 from fil.wire import policy_decode, policy_encode
 
 SENSORS = ("rgb", "depth", "segmentation")
+FLEET_MODELS, FLEET_SCENES = 100, 10_000  # issue 16's fleet round
+FLEET_TOTAL_TARGET_S, FLEET_RATIO_TARGET, FLEET_RSS_TARGET_MB = 120.0, 0.8, 2048.0
 
 
 def _services(tmp: Path) -> dict[str, str]:
@@ -145,6 +150,101 @@ def bench_round(cloud: LocalCloud, scenes: int, epochs: int) -> dict:
     }
 
 
+FLEET_FAULTS = ("constant", "huge", "negated", "scaled", "random")  # every tenth robot of the fleet is faulty
+
+
+def fleet_models(n: int) -> list[tuple[str, bytes, str | None]]:
+    """``n`` uploads of mixed sensors, (sensor, wire bytes, fault or None); every tenth one faulty."""
+    from fil.faults import fault_apply  # noqa: PLC0415
+
+    out = []
+    for i in range(n):
+        sensor = SENSORS[i % 3]
+        model = policy_build(sensor, num_classes=9, seed=100 + i)
+        fault = FLEET_FAULTS[(i // 10) % len(FLEET_FAULTS)] if i % 10 == 9 else None
+        out.append((sensor, policy_encode(fault_apply(model, fault, seed=i) if fault else model), fault))
+    return out
+
+
+def raw_inference_rate(uploads: list[tuple[str, bytes, str | None]], folders: list[str], scenes: int) -> dict:
+    """The limit: the same models in one process, one torch thread (as the worker's), over ``scenes`` of
+    the round's scenes already in memory, preprocessed once per sensor and batch as labelling does."""
+    import torch  # noqa: PLC0415
+
+    from fil.dataset import ShardDataset  # noqa: PLC0415
+    from fil.fusion.label import model_outputs  # noqa: PLC0415
+
+    torch.set_num_threads(1)
+    models = [policy_decode(b).to_model() for _, b, _ in uploads]
+    ds = ShardDataset(folders, list(SENSORS), require_labels=False)
+    batches = []
+    for b in ds.all().batches(256):
+        batches.append(b)
+        if sum(len(x["rgb"]) for x in batches) >= scenes:
+            break
+    n = sum(len(x["rgb"]) for x in batches)
+    t = time.perf_counter()
+    with np.errstate(all="ignore"):
+        for _ in model_outputs(models, batches):
+            pass
+    wall = time.perf_counter() - t
+    return {"models": len(models), "scenes": n, "model_scenes_per_s": len(models) * n / wall}
+
+
+def bench_fleet(cloud: LocalCloud, n_models: int, scenes: int, epochs: int) -> dict:
+    """A round with ``n_models`` uploads (mixed sensors, every tenth faulty) on ``scenes`` scenes: its
+    labelling throughput beside the raw inference rate of the same models in one process, the guides'
+    time and the worker's peak memory."""
+    uploads = fleet_models(n_models)
+    staff = requests.Session()
+    staff.auth = cloud.staff
+    ids = []
+    for i, (sensor, data, _) in enumerate(uploads):
+        r = staff.post(f"{cloud.url}/api/v1/robots/", json={"name": f"fleet-{i}", "sensor": sensor}, timeout=60)
+        r.raise_for_status()
+        up = requests.post(
+            f"{cloud.url}/api/v1/uploads/",
+            headers={"Authorization": f"Bearer {r.json()['token']}", "Idempotency-Key": str(uuid.uuid4())},
+            files={"file": ("m.safetensors", data, "application/octet-stream")},
+            data={"sensor": sensor, "preset": "fast"},
+            timeout=300,
+        )
+        up.raise_for_status()
+        ids.append(up.json()["id"])
+    cloud.manage("collect_scenes", "--families", "industrial,coast", "--frames", str(scenes // 2), "--seed", "3000",
+                 "--replace")  # fmt: skip
+    rss_before = worker_peak_rss_mb(cloud)
+    r = staff.post(f"{cloud.url}/api/v1/rounds/", json={"epochs": epochs, "uploads": ids}, timeout=60)
+    r.raise_for_status()
+    rid = r.json()["id"]
+    while True:
+        d = staff.get(f"{cloud.url}/api/v1/rounds/{rid}/", timeout=60).json()
+        if d["state"] in ("published", "failed", "degraded"):
+            break
+        time.sleep(1)
+    if d["state"] != "published":
+        raise RuntimeError(f"the fleet round {rid} {d['state']}: {d['error'] or d['degraded_reason']}")
+    st = d["stats"]
+    t = st["timings"]
+    raw = raw_inference_rate(uploads, st["scene_folders"], min(scenes, 2048))
+    return {
+        "models": n_models,
+        "faulty": sum(1 for *_, f in uploads if f),
+        "left_out": len(st["excluded"]),
+        "scenes": st["scenes"],
+        "labelling_s": t["labelling_s"],
+        "inference_s": t["inference_s"],
+        "labelling_model_scenes_per_s": n_models * st["scenes"] / t["labelling_s"],
+        "raw_model_scenes_per_s": raw["model_scenes_per_s"],
+        "raw": raw,
+        "guide_train_s": {g["sensor"]: g["metrics"]["train_s"] for g in d["guides"]},
+        "total_s": t["total_s"],
+        "epochs": epochs,
+        "worker_peak_rss_mb_before": round(rss_before, 1),
+        "worker_peak_rss_mb": round(worker_peak_rss_mb(cloud), 1),
+    }
+
+
 def worker_peak_rss_mb(cloud: LocalCloud) -> float:
     """The largest peak resident memory (VmHWM) among the Celery worker's processes, from /proc."""
     root = cloud.procs["worker"].pid
@@ -203,7 +303,13 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="fewer uploads and scenes (a smoke run)")
     ap.add_argument("--out", default="results/bench-cloud")
+    ap.add_argument("--parts", default="uploads,rounds,fleet", help="comma-separated: uploads, rounds, fleet")
+    ap.add_argument("--fleet", type=int, default=None, help="models in the fleet round (default 100; quick 12)")
+    ap.add_argument("--fleet-scenes", type=int, default=None, help="scenes of the fleet round (default 10000)")
     args = ap.parse_args(argv)
+    parts = set(args.parts.split(","))
+    if not parts <= {"uploads", "rounds", "fleet"}:
+        ap.error(f"--parts takes uploads, rounds, fleet; got {args.parts!r}")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     models = {s: policy_encode(policy_build(s, num_classes=9, seed=1)) for s in SENSORS}
@@ -228,7 +334,7 @@ def main(argv: list[str] | None = None) -> int:
             res: dict = {"setup": "gunicorn 2 workers, PostgreSQL, Redis, 1 Celery worker (2 processes), loopback"}
             plan = [(1, 20), (10, 5), (50, 2)] if args.quick else [(1, 60), (10, 12), (50, 4)]
             res["uploads"] = []
-            for robots, per in plan:
+            for robots, per in plan if "uploads" in parts or "rounds" in parts else []:
                 row = bench_uploads(cloud, robots, per, models)
                 res["uploads"].append(row)
                 print(
@@ -240,7 +346,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"baseline, decode + write in one process: {base['uploads_per_s']:6.1f} uploads/s  "
                   f"p50 {base['p50_ms']:7.1f} ms  p95 {base['p95_ms']:7.1f} ms")  # fmt: skip
             res["rounds"] = []
-            for scenes in [1000] if args.quick else [1000, 10000]:
+            for scenes in ([1000] if args.quick else [1000, 10000]) if "rounds" in parts else []:
                 row = bench_round(cloud, scenes, epochs=2)
                 row["worker_peak_rss_mb"] = round(worker_peak_rss_mb(cloud), 1)  # since the worker started
                 res["rounds"].append(row)
@@ -250,6 +356,24 @@ def main(argv: list[str] | None = None) -> int:
                     f"{len(row['guide_train_s'])} guides of {row['epochs']} epochs: "
                     f"labelling {row['labelling_s']:.1f} s, guide training {guides} (in parallel), "
                     f"total {row['total_s']:.1f} s; worker peak memory {row['worker_peak_rss_mb']:.0f} MB"
+                )
+            if "fleet" in parts:
+                n = args.fleet or (12 if args.quick else FLEET_MODELS)
+                scenes = args.fleet_scenes or (1000 if args.quick else FLEET_SCENES)
+                f = bench_fleet(cloud, n, scenes, epochs=1)
+                res["fleet"] = f
+                ratio = f["labelling_model_scenes_per_s"] / f["raw_model_scenes_per_s"]
+                guides = ", ".join(f"{k} {v:.1f} s" for k, v in f["guide_train_s"].items())
+                rss, rss0 = f["worker_peak_rss_mb"], f["worker_peak_rss_mb_before"]
+                print(
+                    f"fleet round: {f['models']} models ({f['faulty']} faulty, {f['left_out']} left out) on "
+                    f"{f['scenes']} scenes: labelling {f['labelling_s']:.1f} s = "
+                    f"{f['labelling_model_scenes_per_s']:,.0f} model-scenes/s, {ratio:.2f}x the raw rate of the "
+                    f"same models in one process ({f['raw_model_scenes_per_s']:,.0f}/s; target >= "
+                    f"{FLEET_RATIO_TARGET}x); guides {guides}; "
+                    f"total {f['total_s']:.1f} s (target <= {FLEET_TOTAL_TARGET_S:.0f} s at 100 x 10k); worker peak "
+                    f"memory {rss:.0f} MB (before the round {rss0:.0f} MB; "
+                    f"target < {FLEET_RSS_TARGET_MB:.0f})"
                 )
         finally:
             cloud.stop()

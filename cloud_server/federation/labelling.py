@@ -14,10 +14,12 @@ from safetensors.numpy import save_file
 from cloud_server.federation.models import FusionRound, SceneCollection
 from cloud_server.federation.rounds import round_dir, round_progress
 from fil.dataset import ShardDataset
+from fil.fusion import fusion_rule_get
 from fil.fusion.collapse import label_collapse
+from fil.fusion.context import FusionContext
 from fil.fusion.disagreement import HISTORY_ROUNDS, screen_verdicts
-from fil.fusion.label import fusion_label_batches
-from fil.fusion.screen import screen_models
+from fil.fusion.label import fusion_label_batches, model_outputs
+from fil.fusion.screen import OutputChecks
 from fil.runtime import policy_load
 
 BATCH = 256
@@ -48,45 +50,53 @@ def round_label_scenes(r: FusionRound) -> dict:
     folders = scene_folders()
     scenes = ShardDataset(folders, sorted({m.sensor for m in models}), require_labels=False)
     total = len(scenes)
-    # one pass to screen every model (finite, in range, not constant); a broken one is left out with its
-    # reason and the round goes on with the rest
-    round_progress(r.id, stage="screening", fraction=0.0)
-    verdicts = screen_models(models, scenes.all().batches(BATCH))
-    all_uploads = list(uploads)
-    excluded = [
-        {"upload": u.id, "robot": u.robot.name, "sensor": u.sensor, "reason": v.reason, "screen": v.to_dict()}
-        for u, v in zip(uploads, verdicts, strict=True)
-        if not v.ok
-    ]
-    uploads = [u for u, v in zip(uploads, verdicts, strict=True) if v.ok]
-    models = [m for m, v in zip(models, verdicts, strict=True) if v.ok]
-    if not models:
-        reasons = "; ".join(f"upload {e['upload']}: {e['reason']}" for e in excluded)
-        raise NoUsableModels(f"every model of the round was left out by the screening ({reasons})")
-    reported = reported_errors(uploads)
-    lab, spr, dev, out_hist = _fuse(r, models, scenes, reported, total)
-    # disagreement screening (fil.fusion.disagreement): each upload against the others, and its robot's record
-    screen = None
-    if settings.FIL_FUSION_SCREEN != "off":
-        screen = _screen(r, uploads, dev / total)
-        drop = {e["upload"] for e in screen["uploads"] if e["flagged"]} if screen["mode"] == "exclude" else set()
-        if drop and len(drop) < len(uploads):  # never exclude every model: fuse again without the flagged
-            for e in screen["uploads"]:
-                e["excluded"] = e["upload"] in drop
-            excluded += [
-                {"upload": e["upload"], "robot": e["robot"], "sensor": e["sensor"],
-                 "reason": f"the disagreement screening flagged it: {e['reason']}", "screen": None}
-                for e in screen["uploads"] if e["excluded"]
-            ]  # fmt: skip
-            keep = [i for i, u in enumerate(uploads) if u.id not in drop]
-            uploads, models = [uploads[i] for i in keep], [models[i] for i in keep]
-            reported = [reported[i] for i in keep]
-            lab, spr, dev, out_hist = _fuse(r, models, scenes, reported, total)
-        elif drop:
-            screen["note"] = "every upload was flagged: none excluded"
-    t_fusion = time.perf_counter() - t0 - t_models
     out = round_dir(r.id)
     out.mkdir(parents=True, exist_ok=True)
+    # ONE inference pass: every model on its own sensor's view of every scene, streamed in batches into an
+    # output matrix on disk (4 bytes a model and scene); the checks, the fusion and the screening's second
+    # fusion all read that matrix, so no model runs twice and memory holds one batch of frames
+    matrix_path = out / "outputs.f32"
+    matrix, verdicts = _outputs(r, models, scenes, matrix_path, total)
+    t_infer = time.perf_counter() - t0 - t_models
+    try:
+        # a model whose outputs cannot be fused (NaN, out of range, constant) is left out with its reason
+        # and the round goes on with the rest
+        all_uploads = list(uploads)
+        excluded = [
+            {"upload": u.id, "robot": u.robot.name, "sensor": u.sensor, "reason": v.reason, "screen": v.to_dict()}
+            for u, v in zip(uploads, verdicts, strict=True)
+            if not v.ok
+        ]
+        rows = [i for i, v in enumerate(verdicts) if v.ok]
+        uploads, models = [uploads[i] for i in rows], [models[i] for i in rows]
+        if not models:
+            reasons = "; ".join(f"upload {e['upload']}: {e['reason']}" for e in excluded)
+            raise NoUsableModels(f"every model of the round was left out by the screening ({reasons})")
+        reported = reported_errors(uploads)
+        lab, spr, dev, out_hist = _fuse(r, matrix, rows, [m.sensor for m in models], reported)
+        # disagreement screening (fil.fusion.disagreement): each upload against the others, and its robot's record
+        screen = None
+        if settings.FIL_FUSION_SCREEN != "off":
+            screen = _screen(r, uploads, dev / total)
+            drop = {e["upload"] for e in screen["uploads"] if e["flagged"]} if screen["mode"] == "exclude" else set()
+            if drop and len(drop) < len(uploads):  # never exclude every model: fuse again without the flagged
+                for e in screen["uploads"]:
+                    e["excluded"] = e["upload"] in drop
+                excluded += [
+                    {"upload": e["upload"], "robot": e["robot"], "sensor": e["sensor"],
+                     "reason": f"the disagreement screening flagged it: {e['reason']}", "screen": None}
+                    for e in screen["uploads"] if e["excluded"]
+                ]  # fmt: skip
+                keep = [i for i, u in enumerate(uploads) if u.id not in drop]
+                uploads, models = [uploads[i] for i in keep], [models[i] for i in keep]
+                reported, rows = [reported[i] for i in keep], [rows[i] for i in keep]
+                lab, spr, dev, out_hist = _fuse(r, matrix, rows, [m.sensor for m in models], reported)
+            elif drop:
+                screen["note"] = "every upload was flagged: none excluded"
+    finally:
+        del matrix
+        matrix_path.unlink(missing_ok=True)
+    t_fusion = time.perf_counter() - t0 - t_models - t_infer
     save_file({"labels": lab, "spread": spr}, str(out / "labels.safetensors"), metadata={"rule": r.rule})
 
     per_model = [
@@ -138,27 +148,49 @@ def round_label_scenes(r: FusionRound) -> dict:
     audit = _audit(models, uploads, r.rule, reported)
     if audit:
         stats["audit"] = audit
-    stats["timings"] = {"load_models_s": round(t_models, 3), "fusion_s": round(t_fusion, 3),
-                        "audit_s": round(time.perf_counter() - t1, 3)}  # fmt: skip
+    stats["timings"] = {"load_models_s": round(t_models, 3), "inference_s": round(t_infer, 3),
+                        "fusion_s": round(t_fusion, 3), "audit_s": round(time.perf_counter() - t1, 3),
+                        "model_scenes_per_s": round(len(all_uploads) * total / max(t_infer, 1e-9), 1)}  # fmt: skip
     return stats
 
 
-def _fuse(r: FusionRound, models, scenes: ShardDataset, reported: list[float | None], total: int):
-    """One labelling pass: fused labels, spread, each model's summed |output - label|, output histograms."""
-    sensors = sorted({m.sensor for m in models})
-    labels, spread, dev = [], [], np.zeros(len(models))
-    edges = np.linspace(-1.0, 1.0, 22)
-    out_hist = {s: np.zeros(21, dtype=np.int64) for s in sensors}  # outputs of each sensor's models
-    rows_of = {s: [i for i, m in enumerate(models) if m.sensor == s] for s in sensors}
-    for fb in fusion_label_batches(models, scenes.all().batches(BATCH), r.rule, reported):
-        labels.append(fb.labels.astype(np.float32))
-        spread.append(fb.spread.astype(np.float32))
-        dev += np.abs(fb.outputs - fb.labels).sum(axis=1)
-        for s, rows in rows_of.items():
-            out_hist[s] += np.histogram(fb.outputs[rows].ravel(), bins=edges)[0]
-        done = sum(len(x) for x in labels)
-        if len(labels) % 4 == 0 or done == total:
+def _outputs(r: FusionRound, models, scenes: ShardDataset, path, total: int) -> tuple[np.ndarray, list]:
+    """The (models, scenes) output matrix, written batch by batch to ``path`` (float32), and each
+    model's verdict of the output checks (fil.fusion.screen), from the same pass."""
+    matrix = np.lib.format.open_memmap(path, mode="w+", dtype=np.float32, shape=(len(models), total))
+    checks = OutputChecks(len(models))
+    done = 0
+    round_progress(r.id, stage="labelling", fraction=0.0)
+    for i, outputs in enumerate(model_outputs(models, scenes.all().batches(BATCH))):
+        checks.add(outputs)
+        with np.errstate(over="ignore", invalid="ignore"):
+            matrix[:, done : done + outputs.shape[1]] = outputs
+        done += outputs.shape[1]
+        if i % 4 == 3 or done == total:
             round_progress(r.id, stage="labelling", fraction=round(0.5 * done / total, 4), scenes_labelled=done)
+    return matrix, checks.verdicts()
+
+
+FUSE_CHUNK = 8192  # scenes per slice of the output matrix when fusing
+
+
+def _fuse(r: FusionRound, matrix: np.ndarray, rows: list[int], sensors: list[str], reported: list[float | None]):
+    """Fuse the matrix's ``rows`` (the models kept) slice by slice: labels, spread, each model's summed
+    |output - label|, output histograms per sensor."""
+    fuse = fusion_rule_get(r.rule)
+    ctx = FusionContext.of(sensors, reported)
+    labels, spread, dev = [], [], np.zeros(len(rows))
+    edges = np.linspace(-1.0, 1.0, 22)
+    out_hist = {s: np.zeros(21, dtype=np.int64) for s in sorted(set(sensors))}  # outputs of each sensor's models
+    rows_of = {s: [i for i, x in enumerate(sensors) if x == s] for s in out_hist}
+    for a in range(0, matrix.shape[1], FUSE_CHUNK):
+        outputs = np.asarray(matrix[rows, a : a + FUSE_CHUNK], dtype=np.float64)
+        lab = fuse(outputs, ctx)
+        labels.append(lab.astype(np.float32))
+        spread.append((outputs.max(0) - outputs.min(0)).astype(np.float32))
+        dev += np.abs(outputs - lab).sum(axis=1)
+        for s, rs in rows_of.items():
+            out_hist[s] += np.histogram(outputs[rs].ravel(), bins=edges)[0]
     return np.concatenate(labels), np.concatenate(spread), dev, out_hist
 
 

@@ -26,5 +26,10 @@ def test_quick_cloud_bench_reports_uploads_beside_the_baseline_and_a_round_split
     assert rnd["scenes"] == 1000 and rnd["participants"] == 3
     assert 0 < rnd["labelling_s"] < rnd["total_s"] and set(rnd["guide_train_s"]) == {"rgb", "depth", "segmentation"}
     assert (tmp_path / "bench.png").stat().st_size > 10_000
+    # the fleet round: mixed sensors, the faulty ones left out, its labelling beside the raw inference rate
+    fleet = res["fleet"]
+    assert fleet["models"] == 12 and fleet["scenes"] == 1000 and fleet["faulty"] == 1 and fleet["left_out"] >= 1
+    assert fleet["labelling_model_scenes_per_s"] > 0 and fleet["raw_model_scenes_per_s"] > 0
+    assert set(fleet["guide_train_s"]) == {"rgb", "depth", "segmentation"} and fleet["worker_peak_rss_mb"] > 0
     out = capsys.readouterr().out
-    assert "baseline, decode + write" in out and "labelling" in out
+    assert "baseline, decode + write" in out and "labelling" in out and "fleet round: 12 models" in out
