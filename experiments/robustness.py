@@ -49,6 +49,9 @@ COUNTS: tuple[tuple[int, int], ...] = ((1, 3), (2, 6), (3, 6))  # (faulty, fleet
 RULES: tuple[str, ...] = ("median", "mean", "trimmed_mean", "sensor_median", "error_weighted")
 MODES: tuple[str, ...] = ("alone", "checks", "exclude")
 CLEAN = "none"
+# the faulty robots' honest counterparts simply absent: what the honest rest alone knows (the floor a round
+# that leaves the faulty out can reach; below the clean round's six when they knew something)
+ABSENT = "absent"
 
 
 @dataclass(frozen=True)
@@ -304,9 +307,10 @@ def label_rows(rc: RobustnessConfig, index: dict, arrays: dict) -> list[dict]:
     for k, n in rc.counts:
         fleet = fleet_of(robots, n)
         for d, faulty in enumerate(draws_of(fleet, k, rc.draws, seed)):
-            for fault in (CLEAN, *rc.faults):
-                variant = "honest" if fault == CLEAN else fault
-                pick, sensors, reported = _fleet_matrices(index, arrays, fleet, faulty, variant)
+            for fault in (CLEAN, ABSENT, *rc.faults):
+                variant = fault if fault in rc.faults else "honest"
+                members = [i for i in fleet if i not in faulty] if fault == ABSENT else fleet
+                pick, sensors, reported = _fleet_matrices(index, arrays, members, faulty, variant)
                 for rule in rc.rules:
                     for mode in MODES:
                         res = round_on_matrix(
@@ -318,12 +322,13 @@ def label_rows(rc: RobustnessConfig, index: dict, arrays: dict) -> list[dict]:
                             rule,
                             mode,
                         )
-                        fleet_names = [robots[i]["name"] for i in fleet]
+                        fleet_names = [robots[i]["name"] for i in members]
                         row = {
                             "seed": seed,
                             "count": [k, n],
                             "draw": d,
-                            "faulty": [] if fault == CLEAN else [robots[i]["name"] for i in faulty],
+                            "faulty": [robots[i]["name"] for i in faulty] if fault in rc.faults else [],
+                            "absent": [robots[i]["name"] for i in faulty] if fault == ABSENT else [],
                             "fault": fault,
                             "rule": rule,
                             "mode": mode,

@@ -15,7 +15,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from experiments.paired import compare
-from experiments.robustness import CLEAN, MODES, RobustnessConfig
+from experiments.robustness import ABSENT, CLEAN, MODES, RobustnessConfig
 from experiments.stats import mean_ci
 
 MODE_WORDS = {
@@ -77,13 +77,16 @@ def _ratio(c: dict | None) -> str:
     return f"{mae:.4f} ({r['mean']:.2f}×{ci}{fails})"
 
 
+WHAT = {CLEAN: "clean", ABSENT: "honest rest only"}
+
+
 def label_table(s: dict, rc: RobustnessConfig, mode: str) -> list[str]:
     lines = ["| faulty | fault | " + " | ".join(rc.rules) + " |", "|---|---|" + "---|" * len(rc.rules)]
     for count in rc.counts:
-        for fault in (CLEAN, *rc.faults):
+        for fault in (CLEAN, ABSENT, *rc.faults):
             cells = [_ratio(s.get((tuple(count), fault, rule, mode))) for rule in rc.rules]
-            what = "0" if fault == CLEAN else f"{count[0]} of {count[1]}"
-            lines.append(f"| {what} | {fault if fault != CLEAN else 'clean'} | " + " | ".join(cells) + " |")
+            what = {CLEAN: "0", ABSENT: f"{count[0]} of {count[1]} absent"}.get(fault, f"{count[0]} of {count[1]}")
+            lines.append(f"| {what} | {WHAT.get(fault, fault)} | " + " | ".join(cells) + " |")
     return lines
 
 
@@ -220,6 +223,11 @@ def plot(s: dict, rc: RobustnessConfig, path: Path) -> None:
             c = s.get((tuple(count), CLEAN if x == 0 else fault, "median", "exclude"))
             ys.append(c["audit_mae"]["mean"] if c and c["audit_mae"] else np.nan)
         ax.plot(xs, ys, "k--", marker="s", label="median, cloud, exclude")
+        ys = []
+        for x, count in zip(xs, [six[0], *six], strict=True):
+            c = s.get((tuple(count), CLEAN if x == 0 else ABSENT, "median", "alone"))
+            ys.append(c["audit_mae"]["mean"] if c and c["audit_mae"] else np.nan)
+        ax.plot(xs, ys, ":", color="#777777", label="median of the honest rest only")
         ax.set_title(fault, fontsize=9)
         ax.set_xticks(xs, [f"{x} of {six[0][1]}" for x in xs], fontsize=7)
         ax.grid(alpha=0.3)

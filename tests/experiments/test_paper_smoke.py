@@ -176,7 +176,7 @@ def _robustness_smoke(paper: Path, out: Path, cfg) -> None:
     from fil.faults import FAULTS  # noqa: PLC0415
 
     cells = {(tuple(c["count"]), c["fault"], c["rule"], c["mode"]): c for c in data["summary"]}
-    assert {f for _, f, _, _ in cells} == {"none", *FAULTS}
+    assert {f for _, f, _, _ in cells} == {"none", "absent", *FAULTS}
     # what the checks are for: huge alone sinks every round; as the cloud runs it, it is always left out
     assert cells[((2, 6), "huge", "median", "alone")]["failed"] == cells[((2, 6), "huge", "median", "alone")]["rounds"]
     for count in ((1, 3), (2, 6), (3, 6)):

@@ -13,6 +13,7 @@ from experiments.robustness import (
     default_conditions,
     draws_of,
     fleet_of,
+    label_rows,
     round_on_matrix,
 )
 from experiments.robustness_report import summarise, targets
@@ -68,6 +69,23 @@ def test_fleets_and_draws():
     assert draws_of([0, 2, 4], 1, 3, seed=1) == [(0,), (2,), (4,)]  # every choice when few
     d = draws_of(list(range(6)), 2, 3, seed=1)
     assert len(set(d)) == 3 and d == draws_of(list(range(6)), 2, 3, seed=1) != draws_of(list(range(6)), 2, 3, seed=2)
+
+
+def test_label_rows_hold_the_clean_round_the_honest_rest_and_every_fault():
+    rng = np.random.default_rng(3)
+    truth, out = _honest(rng, n=200)
+    robots = [{"name": f"{s}-{i % 2 + 1}", "sensor": s, "index": i % 2, "val_mae": 0.03} for i, s in enumerate(SENSORS)]
+    names = [f"{r['name']}:{v}" for r in robots for v in ("honest", "negated")]
+    scenes = np.concatenate([np.stack([out[i], -out[i]]) for i in range(6)])
+    arrays = {"scenes": scenes, "audit": scenes, "expert": truth}
+    index = {"seed": 1, "names": names, "robots": robots, "audit_family": ["town"] * 200}
+    rc = RobustnessConfig(SIZES["smoke"], "smoke", "x", (1,), (), faults=("negated",), rules=("median",), draws=2)
+    rows = [r for r in label_rows(rc, index, arrays) if r["mode"] == "alone" and r["count"] == [2, 6]]
+    assert {r["fault"] for r in rows} == {CLEAN, "absent", "negated"} and len(rows) == 3 * 2
+    for r in rows:
+        assert (r["fault"] == "negated") == bool(r["faulty"]) and (r["fault"] == "absent") == bool(r["absent"])
+    absent = next(r for r in rows if r["fault"] == "absent")
+    assert len(absent["absent"]) == 2 and absent["audit_mae"] < 0.06
 
 
 def test_config_refuses_counts_the_fleet_cannot_have():
