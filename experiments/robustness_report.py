@@ -241,6 +241,17 @@ def plot(s: dict, rc: RobustnessConfig, path: Path) -> None:
     plt.close(fig)
 
 
+def _finite(v: object) -> object:
+    """NaN and infinities as null (JSON has neither): e.g. the spread over seeds of one seed."""
+    if isinstance(v, float):
+        return v if math.isfinite(v) else None
+    if isinstance(v, dict):
+        return {k: _finite(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [_finite(x) for x in v]
+    return v
+
+
 def write_report(res: dict, rc: RobustnessConfig, out: Path, command: str) -> Path:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -299,5 +310,5 @@ def write_report(res: dict, rc: RobustnessConfig, out: Path, command: str) -> Pa
         "rows": res["rows"],
         "wall_s": res["wall_s"],
     }
-    (out / "results.json").write_text(json.dumps(results, indent=1, allow_nan=False))
+    (out / "results.json").write_text(json.dumps(_finite(results), indent=1, allow_nan=False))
     return out / "report.md"
