@@ -160,7 +160,7 @@ def prepare_seed(rc: RobustnessConfig, work: Path, seed: int) -> dict:
         if any(f in DATA_FAULTS for f in rc.faults):
             per_track = cfg.frames // cfg.robot_tracks
             for track in r["track_seeds"]:
-                folder = root / "robots" / r["name"] / f"{r['family']}-{track}"
+                folder = root / "robots" / r["name"] / "data" / f"{r['family']}-{track}"  # frames: not kept
                 if not (folder / "meta.json").exists():
                     collect(
                         CollectConfig(r["family"], track, per_track, sensors=(r["sensor"],)), folder, progress=False
@@ -459,7 +459,19 @@ def run_robustness(rc: RobustnessConfig, out: Path) -> dict:
         rows += label_rows(rc, index, load_file(str(root / "outputs.safetensors")))
         if s in rc.closed_loop_seeds:
             closed += [json.loads((root / "closed" / f"{c.key}.json").read_text()) for c in rc.conditions]
-    return {"rows": rows, "closed": closed, "wall_s": time.time() - t0, "robots": robot_specs(rc.paper, rc.seeds[0])}
+    wall = time.time() - t0
+    parts_path = work / "parts.json"  # every run into this folder, so that a report made in parts counts them all
+    parts = json.loads(parts_path.read_text()) if parts_path.exists() else []
+    parts.append({"started": time.strftime("%Y-%m-%dT%H:%M:%S", time.localtime(t0)), "seeds": list(rc.seeds),
+                  "closed_loop_seeds": list(rc.closed_loop_seeds), "wall_s": wall})  # fmt: skip
+    parts_path.write_text(json.dumps(parts, indent=1))
+    return {
+        "rows": rows,
+        "closed": closed,
+        "wall_s": wall,
+        "parts": parts,
+        "robots": robot_specs(rc.paper, rc.seeds[0]),
+    }
 
 
 def finite_or_none(v: float | None) -> float | None:

@@ -56,12 +56,20 @@ def summarise(rows: list[dict]) -> dict:
             "failed": sum(1 for r in rs if r.get("failed")),
             "failure": next((r["failed"] for r in rs if r.get("failed")), None),
             "degraded": sum(1 for r in ok if r.get("degraded")),
-            "audit_mae": mean_ci([r["audit_mae"] for r in ok]) if ok else None,
+            # over seeds (the independent unit): each seed's mean over its draws
+            "audit_mae": mean_ci(_per_seed_means(ok)) if ok else None,
             "ratio": mean_ci(ratios) if ratios else None,
             "faulty_left_out": float(np.mean(faulty_out)) if faulty_out else None,
             "honest_left_out": float(np.mean(honest_out)) if honest_out else None,
         }
     return out
+
+
+def _per_seed_means(rows: list[dict]) -> list[float]:
+    by: dict[int, list[float]] = defaultdict(list)
+    for r in rows:
+        by[r["seed"]].append(r["audit_mae"])
+    return [float(np.mean(v)) for _, v in sorted(by.items())]
 
 
 def _ratio(c: dict | None) -> str:
@@ -265,7 +273,8 @@ def write_report(res: dict, rc: RobustnessConfig, out: Path, command: str) -> Pa
         f"Made with `{command}` from the paper run in `{rc.source}` (size `{rc.size}`): seeds "
         f"{', '.join(map(str, rc.seeds))} for label error, {', '.join(map(str, rc.closed_loop_seeds)) or 'none'} "
         f"driven in closed loop; {rc.draws} draw(s) of which robots are faulty per count; "
-        f"{res['wall_s'] / 60:.1f} min of this machine for this part.",
+        f"{sum(p['wall_s'] for p in res.get('parts') or [res]) / 60:.1f} min of this machine over "
+        f"{len(res.get('parts') or [res])} part(s) (`work/parts.json`; a part reuses what earlier parts made).",
         "",
         "Label error is the mean |fused label - expert| over the audit subset (expert-labelled scenes the "
         "guides never train on). In brackets: its ratio to the clean round of the same fleet, rule and mode, "
@@ -309,6 +318,7 @@ def write_report(res: dict, rc: RobustnessConfig, out: Path, command: str) -> Pa
         "targets": tg,
         "rows": res["rows"],
         "wall_s": res["wall_s"],
+        "parts": res.get("parts"),
     }
     (out / "results.json").write_text(json.dumps(_finite(results), indent=1, allow_nan=False))
     return out / "report.md"

@@ -109,11 +109,13 @@ def test_summary_ratios_and_targets_come_from_the_rows():
     rows = []
     for s in (1, 2):
         rows += [_row(s, CLEAN, "median", "checks", 0.10), _row(s, "negated", "median", "checks", 0.11)]
+        rows += [{**_row(s, "negated", "median", "checks", 0.11), "draw": 1}]  # a second draw of the seed
         rows += [_row(s, CLEAN, "mean", "alone", 0.10), _row(s, "negated", "mean", "alone", 0.30)]
         rows += [_row(s, "constant", "median", "checks", 0.10, left={"a": "checks", "b": "checks"})]
     s = summarise(rows)
     neg = s[((2, 6), "negated", "median", "checks")]
     assert neg["ratio"]["mean"] == pytest.approx(1.1) and neg["failed"] == 0
+    assert neg["audit_mae"]["n"] == 2  # its interval is over seeds, not over rows
     assert s[((2, 6), "constant", "median", "checks")]["faulty_left_out"] == 1.0
     rc = RobustnessConfig(SIZES["smoke"], "smoke", "x", (1, 2), (), faults=("negated", "constant"))
     tg = {t["target"][:20]: t for t in targets(s, [], rc)}
