@@ -37,3 +37,22 @@ def test_the_demo_runs_the_whole_pipeline_and_stops_everything(tmp_path):
     # nothing it started is left running
     left = subprocess.run(["pgrep", "-f", str(out)], capture_output=True, text=True, check=False)
     assert left.stdout.strip() == "", left.stdout
+
+
+def test_a_faulty_robot_in_the_demo_is_left_out_and_the_round_goes_on(tmp_path):
+    """``--faulty constant:1``: the last robot uploads a constant policy over real HTTP; the real worker's
+    round leaves it out with the reason, publishes every guide, and every robot transfers."""
+    out = tmp_path / "demo"
+    cmd = [str(BIN / "fil-demo"), "--quick", "--no-serve", "--out", str(out), "--scene-frames", "100",
+           "--audit-frames", "30", "--frames", "2000", "--epochs", "3", "--transfer-epochs", "2", "--guide-epochs",
+           "2", "--weathers", "normal", "--starts", "1", "--faulty", "constant:1"]  # fmt: skip
+    res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=900, stdin=subprocess.DEVNULL,
+                         check=False)  # fmt: skip
+    assert res.returncode == 0, res.stdout[-4000:] + res.stderr[-2000:]
+    assert "segmentation-highway-1 (segmentation in highway, FAULTY: constant)" in res.stdout
+    assert "left out upload" in res.stdout and "it steers +1.000 whatever it sees" in res.stdout
+    data = json.loads((out / "results.json").read_text())
+    assert data["round"]["state"] == "published" and len(data["results"]) == 3
+    assert sorted(g["sensor"] for g in data["round"]["guides"]) == ["depth", "rgb", "segmentation"]
+    excluded = [p for p in data["round"]["participants"] if p["excluded"]]
+    assert [p["robot"] for p in excluded] == ["segmentation-highway-1"]
