@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import itertools
 import json
-import math
 import multiprocessing
 import sys
 import time
@@ -289,7 +288,7 @@ def round_on_matrix(
     }
 
 
-def _fleet_matrices(index: dict, arrays: dict, fleet: list[int], faulty: tuple[int, ...], fault: str):
+def _fleet_matrices(index: dict, fleet: list[int], faulty: tuple[int, ...], fault: str):
     """Row indices into the variant matrix for this fleet with ``faulty`` robots replaced by ``fault``."""
     names = index["names"]
     robots = index["robots"]
@@ -310,7 +309,7 @@ def label_rows(rc: RobustnessConfig, index: dict, arrays: dict) -> list[dict]:
             for fault in (CLEAN, ABSENT, *rc.faults):
                 variant = fault if fault in rc.faults else "honest"
                 members = [i for i in fleet if i not in faulty] if fault == ABSENT else fleet
-                pick, sensors, reported = _fleet_matrices(index, arrays, members, faulty, variant)
+                pick, sensors, reported = _fleet_matrices(index, members, faulty, variant)
                 for rule in rc.rules:
                     for mode in MODES:
                         res = round_on_matrix(
@@ -354,7 +353,7 @@ def condition_labels(rc: RobustnessConfig, index: dict, arrays: dict, cond: Cond
     fleet = fleet_of(robots, n)
     faulty = () if cond.fault == CLEAN else draws_of(fleet, k, rc.draws, index["seed"])[0]
     fault = "honest" if cond.fault == CLEAN else cond.fault
-    pick, sensors, reported = _fleet_matrices(index, arrays, fleet, faulty, fault)
+    pick, sensors, reported = _fleet_matrices(index, fleet, faulty, fault)
     res = round_on_matrix(
         arrays["scenes"][pick], arrays["audit"][pick], arrays["expert"], sensors, reported, cond.rule, cond.mode
     )
@@ -472,7 +471,3 @@ def run_robustness(rc: RobustnessConfig, out: Path) -> dict:
         "parts": parts,
         "robots": robot_specs(rc.paper, rc.seeds[0]),
     }
-
-
-def finite_or_none(v: float | None) -> float | None:
-    return None if v is None or not math.isfinite(v) else float(v)
