@@ -166,15 +166,24 @@ def fleet_models(n: int) -> list[tuple[str, bytes, str | None]]:
     return out
 
 
-def raw_inference_rate(uploads: list[tuple[str, bytes, str | None]], folders: list[str], scenes: int) -> dict:
-    """The limit: the same models in one process, one torch thread (as the worker's), over ``scenes`` of
-    the round's scenes already in memory, preprocessed once per sensor and batch as labelling does."""
+def raw_inference_rate(
+    uploads: list[tuple[str, bytes, str | None]],
+    folders: list[str],
+    scenes: int,
+    channels_last: bool = True,
+    threads: int = 1,
+    label_threads: int = 1,
+) -> dict:
+    """The limit: the same models in one process, with the worker's torch threads and the labelling
+    task's model threads, over ``scenes`` of the round's scenes already in memory, preprocessed once per
+    sensor and batch as labelling does. ``channels_last=False, label_threads=1``: the rate labelling had
+    before it ran channels-last copies several at once."""
     import torch  # noqa: PLC0415
 
     from fil.dataset import ShardDataset  # noqa: PLC0415
     from fil.fusion.label import model_outputs  # noqa: PLC0415
 
-    torch.set_num_threads(1)
+    torch.set_num_threads(threads)
     models = [policy_decode(b).to_model() for _, b, _ in uploads]
     ds = ShardDataset(folders, list(SENSORS), require_labels=False)
     batches = []
@@ -185,13 +194,15 @@ def raw_inference_rate(uploads: list[tuple[str, bytes, str | None]], folders: li
     n = sum(len(x["rgb"]) for x in batches)
     t = time.perf_counter()
     with np.errstate(all="ignore"):
-        for _ in model_outputs(models, batches):
+        for _ in model_outputs(models, batches, channels_last=channels_last, threads=label_threads):
             pass
     wall = time.perf_counter() - t
     return {"models": len(models), "scenes": n, "model_scenes_per_s": len(models) * n / wall}
 
 
-def bench_fleet(cloud: LocalCloud, n_models: int, scenes: int, epochs: int) -> dict:
+def bench_fleet(
+    cloud: LocalCloud, n_models: int, scenes: int, epochs: int, threads: int = 1, label_threads: int = 1
+) -> dict:
     """A round with ``n_models`` uploads (mixed sensors, every tenth faulty) on ``scenes`` scenes: its
     labelling throughput beside the raw inference rate of the same models in one process, the guides'
     time and the worker's peak memory."""
@@ -226,7 +237,8 @@ def bench_fleet(cloud: LocalCloud, n_models: int, scenes: int, epochs: int) -> d
         raise RuntimeError(f"the fleet round {rid} {d['state']}: {d['error'] or d['degraded_reason']}")
     st = d["stats"]
     t = st["timings"]
-    raw = raw_inference_rate(uploads, st["scene_folders"], min(scenes, 2048))
+    raw = raw_inference_rate(uploads, st["scene_folders"], min(scenes, 2048), True, threads, label_threads)
+    contiguous = raw_inference_rate(uploads, st["scene_folders"], min(scenes, 2048), False, threads, 1)
     return {
         "models": n_models,
         "faulty": sum(1 for *_, f in uploads if f),
@@ -237,9 +249,12 @@ def bench_fleet(cloud: LocalCloud, n_models: int, scenes: int, epochs: int) -> d
         "labelling_model_scenes_per_s": n_models * st["scenes"] / t["labelling_s"],
         "raw_model_scenes_per_s": raw["model_scenes_per_s"],
         "raw": raw,
+        "raw_contiguous_model_scenes_per_s": contiguous["model_scenes_per_s"],
         "guide_train_s": {g["sensor"]: g["metrics"]["train_s"] for g in d["guides"]},
         "total_s": t["total_s"],
         "epochs": epochs,
+        "torch_threads": threads,
+        "label_threads": label_threads,
         "worker_peak_rss_mb_before": round(rss_before, 1),
         "worker_peak_rss_mb": round(worker_peak_rss_mb(cloud), 1),
     }
@@ -267,33 +282,45 @@ def worker_peak_rss_mb(cloud: LocalCloud) -> float:
 
 
 def _plot(res: dict, path: Path) -> None:
+    """One panel per part that ran: upload latency, a round's time, the fleet round's rates."""
     import matplotlib  # noqa: PLC0415
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt  # noqa: PLC0415
 
-    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.5))
-    rows = res["uploads"]
-    names = [f"{r['robots']} robots" for r in rows] + ["decode+write"]
-    base = res["decode_write"]
-    x = np.arange(len(names))
-    a.bar(x - 0.2, [r["p50_ms"] for r in rows] + [base["p50_ms"]], 0.4, label="p50")
-    a.bar(x + 0.2, [r["p95_ms"] for r in rows] + [base["p95_ms"]], 0.4, label="p95")
-    a.set_xticks(x, names)
-    a.set_ylabel("latency per upload (ms)")
-    a.set_yscale("log")
-    a.legend()
-    a.set_title("uploads over HTTP (gunicorn, PostgreSQL)")
-    rounds = res["rounds"]
-    labels = [f"{r['scenes']} scenes" for r in rounds]
-    a2 = np.arange(len(rounds))
-    b.bar(a2, [r["labelling_s"] for r in rounds], 0.5, label="labelling")
-    b.bar(a2, [r["total_s"] - r["labelling_s"] for r in rounds], 0.5, bottom=[r["labelling_s"] for r in rounds],
-          label="guide training and publishing")  # fmt: skip
-    b.set_xticks(a2, labels)
-    b.set_ylabel("seconds")
-    b.legend()
-    b.set_title("a fusion round")
+    panels = [p for p in ("uploads", "rounds", "fleet") if res.get(p)]
+    fig, axes = plt.subplots(1, max(len(panels), 1), figsize=(5 * max(len(panels), 1), 3.5), squeeze=False)
+    for ax, part in zip(axes[0], panels, strict=False):
+        if part == "uploads":
+            rows, base = res["uploads"], res["decode_write"]
+            x = np.arange(len(rows) + 1)
+            ax.bar(x - 0.2, [r["p50_ms"] for r in rows] + [base["p50_ms"]], 0.4, label="p50")
+            ax.bar(x + 0.2, [r["p95_ms"] for r in rows] + [base["p95_ms"]], 0.4, label="p95")
+            ax.set_xticks(x, [f"{r['robots']} robots" for r in rows] + ["decode+write"])
+            ax.set_ylabel("latency per upload (ms)")
+            ax.set_yscale("log")
+            ax.set_title("uploads over HTTP (gunicorn, PostgreSQL)")
+        elif part == "rounds":
+            rounds = res["rounds"]
+            x = np.arange(len(rounds))
+            lab = [r["labelling_s"] for r in rounds]
+            ax.bar(x, lab, 0.5, label="labelling")
+            ax.bar(x, [r["total_s"] - r["labelling_s"] for r in rounds], 0.5, bottom=lab,
+                   label="guide training and publishing")  # fmt: skip
+            ax.set_xticks(x, [f"{r['scenes']} scenes" for r in rounds])
+            ax.set_ylabel("seconds")
+            ax.set_title("a fusion round")
+        else:
+            f = res["fleet"]
+            rates = [f["labelling_model_scenes_per_s"], f["raw_model_scenes_per_s"],
+                     f["raw_contiguous_model_scenes_per_s"]]  # fmt: skip
+            ax.bar(range(3), rates, 0.5, color=["C0", "C1", "C7"])
+            names = ["labelling\n(the round)", "raw, the same\nthreads", "raw, default layout\none at a time"]
+            ax.set_xticks(range(3), names)
+            ax.set_ylabel("model-scenes per second")
+            ax.set_title(f"fleet round: {f['models']} models x {f['scenes']:,} scenes, {f['total_s']:.0f} s")
+        if part != "fleet":
+            ax.legend()
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -306,10 +333,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--parts", default="uploads,rounds,fleet", help="comma-separated: uploads, rounds, fleet")
     ap.add_argument("--fleet", type=int, default=None, help="models in the fleet round (default 100; quick 12)")
     ap.add_argument("--fleet-scenes", type=int, default=None, help="scenes of the fleet round (default 10000)")
+    ap.add_argument("--torch-threads", type=int, default=1, help="the worker's FIL_TORCH_THREADS (default 1)")
+    ap.add_argument("--label-threads", type=int, default=2, help="the worker's FIL_LABEL_THREADS (default 2)")
     args = ap.parse_args(argv)
     parts = set(args.parts.split(","))
     if not parts <= {"uploads", "rounds", "fleet"}:
         ap.error(f"--parts takes uploads, rounds, fleet; got {args.parts!r}")
+    if args.torch_threads < 1 or args.label_threads < 1:
+        ap.error("--torch-threads and --label-threads must be at least 1")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     models = {s: policy_encode(policy_build(s, num_classes=9, seed=1)) for s in SENSORS}
@@ -319,7 +350,8 @@ def main(argv: list[str] | None = None) -> int:
         db = _database(urls["FIL_TEST_POSTGRES_URL"])
         settings = {
             "FIL_GUIDE_EPOCHS": "2",
-            "FIL_TORCH_THREADS": "1",
+            "FIL_TORCH_THREADS": str(args.torch_threads),
+            "FIL_LABEL_THREADS": str(args.label_threads),
             "FIL_UPLOAD_MAX_BYTES": str(8 << 20),
             "FIL_THROTTLE_UPLOADS": "1000000/min",
             # its models are untrained (it measures the server, not learning): no collapse check
@@ -360,17 +392,20 @@ def main(argv: list[str] | None = None) -> int:
             if "fleet" in parts:
                 n = args.fleet or (12 if args.quick else FLEET_MODELS)
                 scenes = args.fleet_scenes or (1000 if args.quick else FLEET_SCENES)
-                f = bench_fleet(cloud, n, scenes, epochs=1)
+                f = bench_fleet(cloud, n, scenes, 1, args.torch_threads, args.label_threads)
                 res["fleet"] = f
                 ratio = f["labelling_model_scenes_per_s"] / f["raw_model_scenes_per_s"]
                 guides = ", ".join(f"{k} {v:.1f} s" for k, v in f["guide_train_s"].items())
                 rss, rss0 = f["worker_peak_rss_mb"], f["worker_peak_rss_mb_before"]
                 print(
                     f"fleet round: {f['models']} models ({f['faulty']} faulty, {f['left_out']} left out) on "
-                    f"{f['scenes']} scenes: labelling {f['labelling_s']:.1f} s = "
+                    f"{f['scenes']} scenes ({f['label_threads']} models at once, "
+                    f"{f['torch_threads']} torch thread(s) each): "
+                    f"labelling {f['labelling_s']:.1f} s = "
                     f"{f['labelling_model_scenes_per_s']:,.0f} model-scenes/s, {ratio:.2f}x the raw rate of the "
-                    f"same models in one process ({f['raw_model_scenes_per_s']:,.0f}/s; target >= "
-                    f"{FLEET_RATIO_TARGET}x); guides {guides}; "
+                    f"same models in one process ({f['raw_model_scenes_per_s']:,.0f}/s channels-last; target >= "
+                    f"{FLEET_RATIO_TARGET}x; baseline, the default layout one model at a time: "
+                    f"{f['raw_contiguous_model_scenes_per_s']:,.0f}/s); guides {guides}; "
                     f"total {f['total_s']:.1f} s (target <= {FLEET_TOTAL_TARGET_S:.0f} s at 100 x 10k); worker peak "
                     f"memory {rss:.0f} MB (before the round {rss0:.0f} MB; "
                     f"target < {FLEET_RSS_TARGET_MB:.0f})"

@@ -123,7 +123,15 @@ FIL_FUSION_SCREEN_HISTORY_Z = env.float("FIL_FUSION_SCREEN_HISTORY_Z", default=2
 FIL_ROUND_STALE_S = env.int("FIL_ROUND_STALE_S", default=600)
 FIL_ROUND_SWEEP_S = env.int("FIL_ROUND_SWEEP_S", default=60)  # how often each worker sweeps the rounds
 FIL_ONLINE_EVERY = env.int("FIL_ONLINE_EVERY", default=0)  # f of Algorithm 1: a round after every f uploads; 0: off
-FIL_TORCH_THREADS = env.int("FIL_TORCH_THREADS", default=2)
+# torch threads per task. 1: the worker runs two tasks at once (a round's guides train in parallel), and
+# two tasks of two threads each on two cores are far slower than of one (guides 34 s against 7 s in the
+# fleet benchmark: the threads spin against each other)
+FIL_TORCH_THREADS = env.int("FIL_TORCH_THREADS", default=1)
+# models a labelling task runs at once, each in its own thread: labelling is the one step of a round with
+# nothing of it beside it, so it may use the worker's second core (1.97x with two threads)
+FIL_LABEL_THREADS = env.int("FIL_LABEL_THREADS", default=2)
+if FIL_TORCH_THREADS < 1 or FIL_LABEL_THREADS < 1:
+    raise ImproperlyConfigured("FIL_TORCH_THREADS and FIL_LABEL_THREADS must be at least 1")
 # a worker that took no message (its own pings, every 10 s) for this long and runs nothing is down
 FIL_WORKER_CONSUME_S = env.int("FIL_WORKER_CONSUME_S", default=60)
 FIL_WORKER_STALE_S = env.int("FIL_WORKER_STALE_S", default=30)  # a worker heartbeat older than this is down

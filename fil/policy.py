@@ -10,6 +10,7 @@ the wire format so that both ends agree on the architecture before any weight is
 
 from __future__ import annotations
 
+import copy
 import functools
 import hashlib
 import json
@@ -81,6 +82,16 @@ class PolicyNet(nn.Module):
         finally:
             self.train(was_training)
         return torch.cat(outs).numpy() if outs else np.zeros(0, np.float32)
+
+
+def inference_copy(model: PolicyNet) -> PolicyNet:
+    """An eval-mode copy of ``model`` with its weights laid out channels-last, for batched inference.
+
+    On CPU, oneDNN runs these small convolutions about 2.5x faster channels-last than in the default
+    (contiguous) layout (measured by ``python -m cloud_server.bench --parts fleet``); the outputs are the
+    same to float rounding (about 1e-8). A copy, because the layout changes training's float rounding too,
+    and a model being trained is the trainer's business."""
+    return copy.deepcopy(model).eval().to(memory_format=torch.channels_last)
 
 
 def policy_build(

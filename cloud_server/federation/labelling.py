@@ -161,7 +161,7 @@ def _outputs(r: FusionRound, models, scenes: ShardDataset, path, total: int) -> 
     checks = OutputChecks(len(models))
     done = 0
     round_progress(r.id, stage="labelling", fraction=0.0)
-    for i, outputs in enumerate(model_outputs(models, scenes.all().batches(BATCH))):
+    for i, outputs in enumerate(model_outputs(models, scenes.all().batches(BATCH), threads=settings.FIL_LABEL_THREADS)):
         checks.add(outputs)
         with np.errstate(over="ignore", invalid="ignore"):
             matrix[:, done : done + outputs.shape[1]] = outputs

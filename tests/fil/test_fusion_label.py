@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from fil.dataset import ShardDataset, dataset_write
-from fil.fusion.label import fusion_label, fusion_label_batches
-from fil.policy import policy_build
+from fil.fusion.label import fusion_label, fusion_label_batches, model_outputs
+from fil.policy import inference_copy, policy_build
 
 
 @pytest.fixture(scope="module")
@@ -115,3 +115,31 @@ def test_screening_leaves_out_broken_models_with_their_reason_and_keeps_good_one
     assert not const.ok and "whatever it sees" in const.reason and "+0.604" in const.reason  # tanh(0.7)
     assert screen_models(models[:1], [])[0].reason == "there were no scenes to check the model on"
     assert huge.to_dict()["min"] is None or isinstance(huge.to_dict()["min"], float)  # JSON-safe
+
+
+def test_channels_last_copies_give_the_default_layouts_outputs_and_leave_the_models_as_they_were(models):
+    import torch  # noqa: PLC0415
+
+    scenes = _scenes(33, seed=5)
+    models[0].train()  # a model in training stays in training, in its own layout
+    try:
+        (fast,) = list(model_outputs(models, [scenes]))
+        assert models[0].training
+        assert all(p.is_contiguous() for m in models for p in m.parameters())
+        (plain,) = list(model_outputs(models, [scenes], channels_last=False))
+    finally:
+        models[0].eval()
+    assert fast.shape == (4, 33)
+    assert np.abs(fast - plain).max() < 1e-6 and np.abs(plain).max() > 0
+    conv = next(p for p in inference_copy(models[3]).parameters() if p.ndim == 4)
+    assert conv.is_contiguous(memory_format=torch.channels_last) and not conv.is_contiguous()
+
+
+def test_models_run_several_at_once_give_the_same_outputs_in_the_same_order(models):
+    batches = [_scenes(9, seed=s) for s in range(3)]
+    one = np.concatenate(list(model_outputs(models, batches)), axis=1)
+    for threads in (2, 3, 8):  # 8: more threads than models
+        many = np.concatenate(list(model_outputs(models, batches, threads=threads)), axis=1)
+        assert np.array_equal(many, one), threads
+    with pytest.raises(ValueError, match="threads"):
+        next(model_outputs(models, batches, threads=0))

@@ -30,6 +30,7 @@ def test_quick_cloud_bench_reports_uploads_beside_the_baseline_and_a_round_split
     fleet = res["fleet"]
     assert fleet["models"] == 12 and fleet["scenes"] == 1000 and fleet["faulty"] == 1 and fleet["left_out"] >= 1
     assert fleet["labelling_model_scenes_per_s"] > 0 and fleet["raw_model_scenes_per_s"] > 0
+    assert fleet["raw_contiguous_model_scenes_per_s"] > 0
     assert set(fleet["guide_train_s"]) == {"rgb", "depth", "segmentation"} and fleet["worker_peak_rss_mb"] > 0
     out = capsys.readouterr().out
     assert "baseline, decode + write" in out and "labelling" in out and "fleet round: 12 models" in out
