@@ -5,6 +5,8 @@ fil-experiment paper [--quick | --size smoke|quick|full|paper-2026-12] --out rep
 fil-experiment imitation [--smoke] --out reports/imitation [--seeds 1,2,3,4] [--recipes one-track,six-tracks]
 fil-experiment robustness [--from reports/fil] [--size full] --out reports/robustness [--seeds 1,2,3,4]
                           [--closed-loop-seeds 1,2] [--faults random,constant,...] [--smoke]
+fil-experiment guides [--from reports/fil] [--size full] --out reports/guides [--seeds 1,2,3,4]
+                      [--split validation|test] [--arms paper,informative,more,more-informative,expert] [--smoke]
 fil-experiment bench [--quick] [--out reports/bench]
 
 A run may be made in parts into one folder (``--seeds 1,2,3,4`` then ``--seeds 5,6,7,8``); the report
@@ -32,6 +34,22 @@ def _ints(text: str) -> tuple[int, ...]:
         return tuple(int(x) for x in text.split(",") if x)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
+
+
+def run_size(work: Path, size: str | None):
+    """(size name, configuration) of the paper run in ``work``: the size whose configuration's digest
+    its stamp records, or ``size`` if given and it matches."""
+    stamp = work / "config.json"
+    if not stamp.exists():
+        raise ValueError(f"{work} holds no paper run (no config.json)")
+    digest = json.loads(stamp.read_text()).get("digest")
+    names = [size] if size else list(SIZES)
+    for name in names:
+        cfg = config_for(name)
+        if cfg.digest() == digest:
+            return name, cfg
+    what = f"of size {size!r}" if size else f"of any size this checkout knows ({', '.join(SIZES)})"
+    raise ValueError(f"{work} holds no paper run {what}")
 
 
 def cmd_paper(args: argparse.Namespace) -> int:
@@ -138,11 +156,8 @@ def cmd_robustness(args: argparse.Namespace) -> int:
 
     source = Path(args.source)
     work = source / "work"
-    stamp = work / "config.json"
     try:
-        paper = config_for(args.size)
-        if not stamp.exists() or json.loads(stamp.read_text()).get("digest") != paper.digest():
-            raise ValueError(f"{work} holds no finished paper run of size {args.size!r}")
+        args.size, paper = run_size(work, args.size)
         manifests = finished_manifests(work)
         done = [m["seed"] for m in manifests]
         seeds = args.seeds or tuple(done)
@@ -172,6 +187,40 @@ def cmd_robustness(args: argparse.Namespace) -> int:
         print(f"restored {restored} kept models into {work}", file=sys.stderr)
     res = run_robustness(rc, Path(args.out))
     path = write_report(res, rc, Path(args.out), "fil-experiment " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
+    print(path.read_text())
+    return 0
+
+
+def cmd_guides(args: argparse.Namespace) -> int:
+    from experiments.guide_study import ARMS, GuideStudyConfig, run_guide_study, smoke_config  # noqa: PLC0415
+    from experiments.guide_study_report import write_report  # noqa: PLC0415
+    from experiments.models import models_restore  # noqa: PLC0415
+    from experiments.run import finished_manifests  # noqa: PLC0415
+
+    source = Path(args.source)
+    work = source / "work"
+    try:
+        args.size, paper = run_size(work, args.size)
+        manifests = finished_manifests(work)
+        done = [m["seed"] for m in manifests]
+        seeds = args.seeds or tuple(done)
+        missing = sorted(set(seeds) - set(done))
+        if missing or not seeds:
+            raise ValueError(f"{work} has no finished seed {', '.join(map(str, missing)) or 'at all'}")
+        arms = tuple(args.arms.split(",")) if args.arms else tuple(ARMS)
+        gc = GuideStudyConfig(paper=paper, size=args.size, source=str(source), seeds=tuple(seeds), split=args.split,
+                              arms=arms, workers=args.workers or 2)  # fmt: skip
+        if args.smoke:
+            gc = smoke_config(gc)
+    except ValueError as e:
+        raise SystemExit(f"error: {e}") from None
+    restored = models_restore(manifests, source / "models")
+    if restored:
+        print(f"restored {restored} kept models into {work}", file=sys.stderr)
+    res = run_guide_study(gc, Path(args.out))  # one work folder for both splits: guides trained once
+    out = Path(args.out) / gc.split
+    out.mkdir(parents=True, exist_ok=True)
+    path = write_report(res, gc, out, "fil-experiment " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
     print(path.read_text())
     return 0
 
@@ -216,7 +265,7 @@ def build_parser() -> argparse.ArgumentParser:
     w.set_defaults(fn=cmd_weather)
     r = sub.add_parser("robustness", help="faulty and poisoned robots against the fusion rules, from a finished run")
     r.add_argument("--from", dest="source", default="reports/fil", help="the finished paper run's folder")
-    r.add_argument("--size", default="full", choices=list(SIZES), help="that run's size")
+    r.add_argument("--size", default=None, choices=list(SIZES), help="that run's size (default: from its stamp)")
     r.add_argument("--out", default="reports/robustness")
     r.add_argument("--seeds", type=_ints, default=None, help="seeds of that run (default: all finished)")
     r.add_argument("--closed-loop-seeds", type=_ints, default=None, help="seeds whose guides drive (default: 2)")
@@ -225,6 +274,16 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--smoke", action="store_true", help="two closed-loop conditions besides the clean round, for CI")
     r.add_argument("--workers", type=int, default=None, help="processes (default 2)")
     r.set_defaults(fn=cmd_robustness)
+    g = sub.add_parser("guides", help="what a sensor's guide lacks: scenes, weathers, labels, from a finished run")
+    g.add_argument("--from", dest="source", default="reports/fil", help="the finished paper run's folder")
+    g.add_argument("--size", default=None, choices=list(SIZES), help="that run's size (default: from its stamp)")
+    g.add_argument("--out", default="reports/guides", help="the report goes into OUT/SPLIT")
+    g.add_argument("--seeds", type=_ints, default=None, help="seeds of that run (default: all finished)")
+    g.add_argument("--split", default="validation", choices=SPLITS, help="drive in the validation or the test family")
+    g.add_argument("--arms", default=None, help="comma-separated arms (default all; 'paper' is the baseline)")
+    g.add_argument("--smoke", action="store_true", help="two arms, for CI")
+    g.add_argument("--workers", type=int, default=None, help="processes (default 2)")
+    g.set_defaults(fn=cmd_guides)
     b = sub.add_parser("bench", help="the system's figures beside their baselines, in one run")
     b.add_argument("--quick", action="store_true")
     b.add_argument("--out", default="reports/bench")

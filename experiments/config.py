@@ -293,6 +293,7 @@ SIZES: dict[str, ExperimentConfig] = {
         transfers=("median", "median-block", "median-all", "mean", "sensor_median", "error_weighted"),
         own_family=True,
         weather_model=WEATHER_MODEL,
+        weather_check=WEATHER_CHECK_2026_12_16,  # so that the guides' study has weathers a sensor cannot see
     ),
 }
 

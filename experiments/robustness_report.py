@@ -16,7 +16,7 @@ import numpy as np
 
 from experiments.paired import compare
 from experiments.robustness import ABSENT, CLEAN, MODES, RobustnessConfig
-from experiments.stats import mean_ci
+from experiments.stats import finite_json, mean_ci
 
 MODE_WORDS = {
     "alone": "the rule alone over every upload",
@@ -249,17 +249,6 @@ def plot(s: dict, rc: RobustnessConfig, path: Path) -> None:
     plt.close(fig)
 
 
-def _finite(v: object) -> object:
-    """NaN and infinities as null (JSON has neither): e.g. the spread over seeds of one seed."""
-    if isinstance(v, float):
-        return v if math.isfinite(v) else None
-    if isinstance(v, dict):
-        return {k: _finite(x) for k, x in v.items()}
-    if isinstance(v, list | tuple):
-        return [_finite(x) for x in v]
-    return v
-
-
 def write_report(res: dict, rc: RobustnessConfig, out: Path, command: str) -> Path:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -320,5 +309,5 @@ def write_report(res: dict, rc: RobustnessConfig, out: Path, command: str) -> Pa
         "wall_s": res["wall_s"],
         "parts": res.get("parts"),
     }
-    (out / "results.json").write_text(json.dumps(_finite(results), indent=1, allow_nan=False))
+    (out / "results.json").write_text(json.dumps(finite_json(results), indent=1, allow_nan=False))
     return out / "report.md"

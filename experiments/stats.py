@@ -34,3 +34,14 @@ def fmt_ci(stat: dict, digits: int = 1) -> str:
     if stat.get("ci95") is None:
         return f"{stat['mean']:.{digits}f}"
     return f"{stat['mean']:.{digits}f} ± {stat['ci95']:.{digits}f}"
+
+
+def finite_json(v: object) -> object:
+    """NaN and infinities as null (JSON has neither): e.g. the spread over seeds of one seed."""
+    if isinstance(v, float):
+        return v if math.isfinite(v) else None
+    if isinstance(v, dict):
+        return {k: finite_json(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [finite_json(x) for x in v]
+    return v

@@ -156,6 +156,37 @@ def test_smoke_run_in_two_parts_writes_a_complete_report_with_kept_models(tmp_pa
     assert after["fusion"].keys() == before["fusion"].keys()
 
     _robustness_smoke(out, tmp_path / "robustness", cfg)
+    _guides_smoke(out, tmp_path / "guides", cfg)
+
+
+def _guides_smoke(paper: Path, out: Path, cfg) -> None:
+    """``fil-experiment guides --smoke`` on the finished smoke run: the paper's arm and the informative
+    one (depth's guide without the rain and snow scenes it cannot see), driven beside the robots' own."""
+    res = subprocess.run(
+        [sys.executable, "-m", "experiments.cli", "guides", "--from", str(paper), "--size", "smoke", "--out",
+         str(out), "--smoke"],
+        cwd=ROOT, capture_output=True, text=True, timeout=900, check=False,
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr[-4000:]
+    folder = out / "validation"
+    assert (out / "work" / "parts.json").exists()  # one work folder for both splits: guides trained once
+    data = json.loads((folder / "results.json").read_text(), parse_constant=_reject_constant)
+    assert (folder / "guides-validation.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert {e["family"] for e in data["evaluations"]} == {cfg.validation}
+    guides = {(g["seed"], g["arm"], g["sensor"]): g for g in data["guides"]}
+    for seed in cfg.seeds:
+        paper_g, info = guides[(seed, "paper", "depth")], guides[(seed, "informative", "depth")]
+        assert info["scenes"] < paper_g["scenes"] and info["same_as"] == "informative"  # rain and snow left out
+        # rgb sees through every weather: its informative guide is the paper's, not trained twice
+        assert guides[(seed, "informative", "rgb")]["same_as"] == "paper"
+        assert guides[(seed, "informative", "rgb")]["path"] == guides[(seed, "paper", "rgb")]["path"]
+    for sensor in cfg.sensors:
+        s = data["summary"][sensor]
+        assert s["local"]["n"] == len(cfg.seeds)
+        assert s["arms"]["informative"]["vs_paper"]["seeds"] == len(cfg.seeds)
+        assert 0 <= s["arms"]["paper"]["label_mae"]["mean"] < 2
+    md = (folder / "report.md").read_text()
+    assert "## depth" in md and "## What we found" in md
 
 
 def _robustness_smoke(paper: Path, out: Path, cfg) -> None:

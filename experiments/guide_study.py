@@ -1,0 +1,266 @@
+"""The guides' study: what a sensor's guide lacks, measured on the validation family.
+
+In the full run (reports/fil, 4 seeds) the depth guide failed 62.6% of the test family's challenges
+against its robots' own 2.7%, and it fitted its own fused labels far worse than the other guides (best
+validation MAE 0.07-0.12 against rgb's 0.04). Three explanations, each an arm here, all trained with the
+run's guide recipe on the cloud's scenes and driven on the validation family beside the robots' own
+general policies (the same challenges, so every comparison is paired):
+
+* ``paper``: the run's database (800 scenes a family over 4 tracks, 40% in graded bad weather), median
+  labels. The baseline, and a check that this study rebuilds the run's guides.
+* ``informative``: each guide trained only on the scenes whose weather its sensor can see through (the
+  weather check's cells, chosen on the validation family before the run: depth in rain and snow is not).
+  Labels of a rain scene come from the rgb and segmentation models, which see it; a depth guide asked to
+  reproduce them from a depth view that shows nothing can only learn noise.
+* ``more``: three times the scenes (12 tracks a family, 12,000 scenes), median labels: the database is
+  small beside a robot's 24,000 frames.
+* ``more-informative``: both.
+* ``more6``: six times the scenes (24 tracks a family, 24,000 scenes: a robot's own frame count).
+* ``expert``: the run's scenes with the expert's own labels, a diagnostic bound, never a FIL arm (the cloud
+  has no expert): how much of the gap is label quality rather than scenes.
+
+Every arm's labels are also scored against the expert on the very scenes the guide trains on (the study
+collects its scenes labelled; the labels are only read for that score and for the ``expert`` arm).
+
+    fil-experiment guides [--from reports/fil] [--size full] --out reports/guides [--seeds 1,2,3,4]
+                          [--split validation|test] [--arms paper,informative,...] [--smoke]
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import sys
+import time
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from experiments.config import ExperimentConfig
+from experiments.evaluation import EVAL_DIRS, EvalJob, run_eval
+from experiments.pipeline import LABEL_BATCH, seed_dir
+
+
+@dataclass(frozen=True)
+class Arm:
+    labels: str  # "median" (the paper's fusion of the robots' uploads) or "expert" (diagnostic)
+    scale: int  # the run's database (1), or that many times its scenes over as many times its tracks
+    weather: str  # "all", or "informative": each sensor's guide only on the weathers it can see through
+    diagnostic: bool = False  # not something the cloud can do
+
+
+ARMS: dict[str, Arm] = {
+    "paper": Arm("median", 1, "all"),
+    "informative": Arm("median", 1, "informative"),
+    "more": Arm("median", 3, "all"),
+    "more-informative": Arm("median", 3, "informative"),
+    "expert": Arm("expert", 1, "all", diagnostic=True),
+    "more6": Arm("median", 6, "all"),  # added after the first four seeds: does the database keep paying?
+}
+
+
+@dataclass(frozen=True)
+class GuideStudyConfig:
+    paper: ExperimentConfig  # the finished run's configuration
+    size: str
+    source: str  # the run's folder (its work/ manifests)
+    seeds: tuple[int, ...]
+    split: str = "validation"
+    arms: tuple[str, ...] = tuple(ARMS)
+    workers: int = 2
+
+    def __post_init__(self) -> None:
+        for a in self.arms:
+            if a not in ARMS:
+                raise ValueError(f"unknown arm {a!r}; valid: {', '.join(ARMS)}")
+        if "paper" not in self.arms:
+            raise ValueError("the arms must include 'paper', the baseline every other arm is paired with")
+        if self.split not in EVAL_DIRS:
+            raise ValueError(f"split must be one of {', '.join(EVAL_DIRS)}")
+
+    def informative(self, sensor: str, weather: str) -> bool:
+        """Whether ``sensor`` can see through ``weather``, by the weather check the run declared."""
+        if weather == "normal":
+            return True
+        from experiments.config import WEATHER_CHECK_MAX_PCT  # noqa: PLC0415
+
+        pct = {(s, w): p for s, w, p in self.paper.weather_check}.get((sensor, weather))
+        return pct is None or pct <= WEATHER_CHECK_MAX_PCT
+
+
+def say(msg: str) -> None:
+    print(f"[guides {time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr, flush=True)
+
+
+def _database(cfg: ExperimentConfig, root: Path, seed: int, scale: int) -> tuple[list[str], list[str]]:
+    """The seed's cloud scenes (as the run's ``cloud_scenes`` plans them, ``scale`` times the scenes and
+    tracks), collected labelled where missing: (folders, weather of each folder)."""
+    from sim.collect import CollectConfig, collect  # noqa: PLC0415 (a fresh worker process)
+    from sim.scenes import scene_plan  # noqa: PLC0415
+
+    plan = scene_plan(cfg.scene_families, cfg.scene_frames * scale, cfg.scene_tracks * scale,
+                      cfg.scene_weather_share, first_seed=1000 + 10 * seed)  # fmt: skip
+    folders, weathers = [], []
+    for spec in plan:
+        name = f"{spec.family}-{spec.seed}" if spec.weather == "normal" else spec.name
+        folder = root / ("scenes" if scale == 1 else f"scenes-x{scale}") / name
+        if not (folder / "meta.json").exists():
+            c = CollectConfig(spec.family, spec.seed, spec.frames, weather=spec.weather, severity=spec.severity)
+            collect(c, folder, progress=False)
+        folders.append(str(folder))
+        weathers.append(spec.weather)
+    return folders, weathers
+
+
+def _labels(path: Path, arm: Arm, folders: list[str], weathers: list[str], uploads, reported, sensors) -> dict:
+    """The arm's labels of every scene (in dataset row order), with their error against the expert."""
+    from fil.dataset import ShardDataset  # noqa: PLC0415 (a fresh worker process)
+    from fil.fusion import fusion_rule_get  # noqa: PLC0415
+    from fil.fusion.context import FusionContext  # noqa: PLC0415
+    from fil.fusion.label import model_outputs  # noqa: PLC0415
+
+    if path.exists():
+        return json.loads(path.read_text())
+    t = time.perf_counter()
+    ds = ShardDataset(folders, sensors)
+    expert = ds.all().labels().astype(np.float64)
+    if arm.labels == "expert":
+        lab = expert
+    else:  # one inference pass of the robots' uploads, fused by the rule as the cloud does
+        out = np.concatenate(list(model_outputs(uploads, ds.all().batches(LABEL_BATCH))), axis=1)
+        lab = fusion_rule_get(arm.labels)(out, FusionContext.of([m.sensor for m in uploads], reported))
+    w = np.array(weathers)[ds.folder_of_row]
+    err = np.abs(lab - expert)
+    res = {
+        "labels": lab.astype(np.float32).tolist(),
+        "mae": float(err.mean()),
+        "mae_by_weather": {x: float(err[w == x].mean()) for x in sorted(set(weathers))},
+        "scenes": len(lab),
+        "folder_rows": np.bincount(ds.folder_of_row, minlength=len(folders)).tolist(),
+        "label_s": time.perf_counter() - t,
+    }
+    path.write_text(json.dumps(res))
+    return res
+
+
+def _guide(path: Path, folders: list[str], labels: np.ndarray, sensor: str, cfg: ExperimentConfig, seed: int) -> dict:
+    """A guide trained with the run's guide recipe (reused when its file and history exist)."""
+    from fil.guide import guide_train  # noqa: PLC0415
+    from fil.runtime import policy_save  # noqa: PLC0415
+    from fil.train import TrainConfig  # noqa: PLC0415
+
+    hist = path.with_suffix(".json")
+    if not (path.exists() and hist.exists()):
+        t = time.perf_counter()
+        gcfg = TrainConfig(epochs=cfg.guide_epochs, lr=cfg.lr, l2=cfg.l2, seed=seed, threads=1,
+                           patience=cfg.guide_epochs + 1)  # fmt: skip
+        model, res = guide_train(folders, labels, sensor, cfg.preset, gcfg, progress=False)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        policy_save(model, path)
+        hist.write_text(json.dumps({**res.to_dict(), "scenes": len(labels), "train_s": time.perf_counter() - t}))
+    return json.loads(hist.read_text())
+
+
+def _all_weather_arm(scale: int) -> str:
+    return next(n for n, a in ARMS.items() if a.scale == scale and a.weather == "all" and a.labels == "median")
+
+
+def study_seed(gc: GuideStudyConfig, work: Path, seed: int) -> list[dict]:
+    """Every arm's guides for one seed, then their evaluations and the robots' own; returns the rows."""
+    from fil.runtime import policy_load  # noqa: PLC0415 (a fresh worker process)
+
+    torch.set_num_threads(1)
+    cfg = gc.paper
+    root = seed_dir(work, seed)
+    man = json.loads((seed_dir(Path(gc.source) / "work", seed) / "manifest.json").read_text())
+    robots = man["robots"]
+    local = {p["robot"]: p["path"] for p in man["policies"] if p["method"] == "local"}
+    uploads = [policy_load(local[r["name"]], expected_sensor=r["sensor"]) for r in robots]  # as the cloud reads
+    reported = [r["val_mae"] for r in robots]
+    guides: list[dict] = []
+    for name in gc.arms:
+        arm = ARMS[name]
+        scale = arm.scale
+        folders, weathers = _database(cfg, root, seed, scale)
+        key = f"{arm.labels}-x{scale}"
+        lab = _labels(root / f"labels-{key}.json", arm, folders, weathers, uploads, reported, list(cfg.sensors))
+        say(f"seed {seed}: {key} labels on {lab['scenes']} scenes, MAE against the expert {lab['mae']:.4f}")
+        labels = np.asarray(lab["labels"], dtype=np.float32)
+        starts = np.concatenate([[0], np.cumsum(lab["folder_rows"])])  # folder-major row order
+        for sensor in cfg.sensors:
+            keep = [i for i, w in enumerate(weathers) if arm.weather == "all" or gc.informative(sensor, w)]
+            # a sensor that sees through every weather has the all-weather arm's guide
+            src = name if len(keep) < len(folders) or arm.weather == "all" else _all_weather_arm(scale)
+            rows = np.concatenate([np.arange(starts[i], starts[i + 1]) for i in keep])
+            path = root / "guides" / f"{src}-{sensor}.safetensors"
+            h = _guide(path, [folders[i] for i in keep], labels[rows], sensor, cfg, seed)
+            say(f"seed {seed}: guide {name}/{sensor} on {h['scenes']} scenes, best val MAE {h['best_val_mae']:.4f}")
+            guides.append({
+                "arm": name, "sensor": sensor, "path": str(path), "scenes": h["scenes"], "same_as": src,
+                "best_val_mae": h["best_val_mae"], "label_mae": lab["mae"],
+                "label_mae_by_weather": lab["mae_by_weather"],
+            })  # fmt: skip
+    rows = _drive(gc, root, man, robots, local, guides)
+    (root / f"guides-{gc.split}.json").write_text(json.dumps({"seed": seed, "guides": guides}, indent=1))
+    return rows
+
+
+def _drive(gc: GuideStudyConfig, root: Path, man: dict, robots: list[dict], local: dict, guides: list[dict]):
+    """The robots' own general policies and every guide on the split's family, normal weather, the same
+    challenges (the run's evaluation tracks of the seed)."""
+    cfg, seed = gc.paper, man["seed"]
+    jobs = [(f"local/{r['name']}", "local", r["sensor"], r["name"], local[r["name"]])
+            for r in robots if r["index"] < cfg.eval_robots]  # fmt: skip
+    jobs += [(f"guide-{g['arm']}/{g['sensor']}", f"guide-{g['arm']}", g["sensor"], None, g["path"]) for g in guides]
+    family = cfg.eval_family(gc.split)
+    rows = []
+    for pid, method, sensor, robot, path in jobs:
+        out = root / EVAL_DIRS[gc.split] / f"{pid.replace('/', '_')}.json"
+        job = EvalJob(seed, pid, method, sensor, robot, path, "normal", 0.0, family, tuple(man["eval_tracks"]),
+                      cfg.eval_track_length, cfg.eval_starts, str(out))  # fmt: skip
+        rows.append(run_eval(job))
+    say(f"seed {seed}: driven in {family}: " + ", ".join(f"{r['policy_id']} {r['error_rate_pct']:.1f}%" for r in rows))
+    return rows
+
+
+def run_guide_study(gc: GuideStudyConfig, out: Path) -> dict:
+    """Every seed in worker processes (finished steps are reused); returns the evaluation rows and guides."""
+    work = Path(out) / "work"
+    work.mkdir(parents=True, exist_ok=True)
+    t0 = time.time()
+    ctx = multiprocessing.get_context("spawn")
+    rows: list[dict] = []
+    with ProcessPoolExecutor(max_workers=gc.workers, mp_context=ctx) as pool:
+        pending: dict[Future, int] = {pool.submit(study_seed, gc, work, s): s for s in gc.seeds}
+        while pending:
+            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in done:
+                seed = pending.pop(fut)
+                try:
+                    rows += fut.result()
+                except BaseException:
+                    for f in pending:
+                        f.cancel()
+                    raise
+                say(f"seed {seed} done ({len(gc.seeds) - len(pending)} of {len(gc.seeds)})")
+    guides = []
+    for s in gc.seeds:
+        guides += [
+            {"seed": s, **g} for g in json.loads((seed_dir(work, s) / f"guides-{gc.split}.json").read_text())["guides"]
+        ]
+    wall = time.time() - t0
+    parts_path = work / "parts.json"
+    parts = json.loads(parts_path.read_text()) if parts_path.exists() else []
+    parts.append({"started": time.strftime("%Y-%m-%dT%H:%M:%S", time.localtime(t0)), "seeds": list(gc.seeds),
+                  "split": gc.split, "wall_s": wall})  # fmt: skip
+    parts_path.write_text(json.dumps(parts, indent=1))
+    return {"rows": sorted(rows, key=lambda r: (r["seed"], r["policy_id"])), "guides": guides, "wall_s": wall,
+            "parts": parts}  # fmt: skip
+
+
+def smoke_config(gc: GuideStudyConfig) -> GuideStudyConfig:
+    """The smallest real form (CI): two arms."""
+    return replace(gc, arms=("paper", "informative"))

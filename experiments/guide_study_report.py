@@ -1,0 +1,156 @@
+"""The guides' study's report: per sensor and arm, the labels' error, the guide's fit, its closed-loop error
+on the split's family, paired with the robots' own policies and with the paper's arm; one figure."""
+
+from __future__ import annotations
+
+import json
+from collections import defaultdict
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+from experiments.guide_study import ARMS, GuideStudyConfig
+from experiments.paired import compare
+from experiments.stats import finite_json, fmt_ci, mean_ci
+
+ARM_WORDS = {
+    "paper": "the run's database (all weathers), median labels",
+    "informative": "only the weathers the sensor sees through, median labels",
+    "more": "3x the scenes and tracks (all weathers), median labels",
+    "more-informative": "3x the scenes, only the weathers the sensor sees through, median labels",
+    "more6": "6x the scenes and tracks (all weathers), median labels",
+    "expert": "the run's database with the expert's labels (a diagnostic bound, not FIL)",
+}
+
+
+def _per_seed_pct(rows: list[dict], method: str, sensor: str) -> list[float]:
+    by: dict[int, list[float]] = defaultdict(list)
+    for r in rows:
+        if r["method"] == method and r["sensor"] == sensor:
+            by[r["seed"]].append(r["error_rate_pct"])
+    return [float(np.mean(v)) for _, v in sorted(by.items())]
+
+
+def summarise(gc: GuideStudyConfig, res: dict) -> dict:
+    rows, guides = res["rows"], res["guides"]
+    out: dict[str, dict] = {}
+    for sensor in gc.paper.sensors:
+        arms = {}
+        for arm in gc.arms:
+            mine = [g for g in guides if g["arm"] == arm and g["sensor"] == sensor]
+            method = f"guide-{arm}"
+            cell = {
+                "failed_pct": mean_ci(_per_seed_pct(rows, method, sensor)),
+                "scenes": mean_ci([g["scenes"] for g in mine]),
+                "label_mae": mean_ci([g["label_mae"] for g in mine]),
+                "label_mae_by_weather": {
+                    w: mean_ci([g["label_mae_by_weather"][w] for g in mine])
+                    for w in sorted({w for g in mine for w in g["label_mae_by_weather"]})
+                },
+                "best_val_mae": mean_ci([g["best_val_mae"] for g in mine]),
+                "same_as": sorted({g["same_as"] for g in mine}),
+                "diagnostic": ARMS[arm].diagnostic,
+                "vs_local": compare(rows, method, "local", sensor, ("normal",), f"{sensor}: guide {arm} vs local"),
+            }
+            if arm != "paper":
+                cell["vs_paper"] = compare(rows, method, "guide-paper", sensor, ("normal",),
+                                           f"{sensor}: guide {arm} vs guide paper")  # fmt: skip
+            arms[arm] = cell
+        out[sensor] = {"local": mean_ci(_per_seed_pct(rows, "local", sensor)), "arms": arms}
+    return out
+
+
+def _ci(c: dict) -> str:
+    t = "n/a" if c["t_ci"] is None else f"[{c['t_ci'][0]:+.1f}, {c['t_ci'][1]:+.1f}]"
+    b = c["bootstrap_ci"]
+    return f"{c['diff_pp']:+.1f} pp, bootstrap [{b[0]:+.1f}, {b[1]:+.1f}], t {t}: **{c['verdict']}**"
+
+
+def _plot(gc: GuideStudyConfig, summary: dict, path: Path) -> None:
+    sensors = list(summary)
+    fig, axes = plt.subplots(1, len(sensors), figsize=(4.2 * len(sensors), 3.8), squeeze=False)
+    for ax, sensor in zip(axes[0], sensors, strict=True):
+        s = summary[sensor]
+        names = ["local", *gc.arms]
+        cells = [s["local"], *(s["arms"][a]["failed_pct"] for a in gc.arms)]
+        means = [c["mean"] or 0.0 for c in cells]
+        errs = [c["ci95"] or 0.0 for c in cells]
+        colors = ["C7", *("C3" if ARMS[a].diagnostic else "C0" for a in gc.arms)]
+        ax.bar(range(len(names)), means, yerr=errs, color=colors, capsize=3)
+        ax.set_xticks(range(len(names)), names, rotation=35, ha="right")
+        ax.set_ylim(0, 100)
+        ax.set_title(f"{sensor}: guides vs the robots' own")
+        ax.set_ylabel(f"challenges failed % ({gc.paper.eval_family(gc.split)})")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def write_report(res: dict, gc: GuideStudyConfig, out: Path, command: str) -> Path:
+    out = Path(out)
+    summary = summarise(gc, res)
+    family = gc.paper.eval_family(gc.split)
+    png = f"guides-{gc.split}.png"
+    _plot(gc, summary, out / png)
+    wall = sum(p["wall_s"] for p in res["parts"]) / 60
+    lines = [
+        f"# The guides' study: what a sensor's guide lacks ({gc.split} family: `{family}`)",
+        "",
+        f"Command: `{command}`. {len(gc.seeds)} seed(s) of the finished `{gc.size}` run in `{gc.source}` "
+        f"(its robots' general policies are the uploads); {wall:.1f} min of this machine over "
+        f"{len(res['parts'])} part(s). Every guide is trained with the run's guide recipe "
+        f"({gc.paper.guide_epochs} epochs, preset `{gc.paper.preset}`) and driven in normal weather on the "
+        f"seed's {gc.paper.eval_tracks} `{family}` track(s), {gc.paper.eval_starts} starts, beside the robots' "
+        "own general policies on the same challenges. Differences: arm minus baseline in points of challenges "
+        "failed, with the hierarchical bootstrap and paired-t 95% intervals over seeds; a word other than "
+        "*within noise* needs both on the same side of zero.",
+        "",
+        "Arms: " + "; ".join(f"`{a}`: {ARM_WORDS[a]}" for a in gc.arms) + ".",
+        "",
+    ]
+    if gc.split == "test":
+        lines += ["This is the test family: read it as the confirmation of a choice made on the validation "
+                  "family, never as the place to make one.", ""]  # fmt: skip
+    for sensor, s in summary.items():
+        lines += [
+            f"## {sensor}",
+            "",
+            f"The robots' own general policies: {fmt_ci(s['local'])}% failed.",
+            "",
+            "| arm | scenes | labels vs expert MAE | guide's best val MAE | failed % | vs local | vs `paper` |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for arm, c in s["arms"].items():
+            note = " (diagnostic)" if c["diagnostic"] else ""
+            same = f" (= `{c['same_as'][0]}`'s guide)" if c["same_as"] != [arm] else ""
+            lines.append(
+                f"| `{arm}`{note}{same} | {c['scenes']['mean']:.0f} | {fmt_ci(c['label_mae'], 4)} | "
+                f"{fmt_ci(c['best_val_mae'], 4)} | {fmt_ci(c['failed_pct'])} | {_ci(c['vs_local'])} | "
+                f"{_ci(c['vs_paper']) if 'vs_paper' in c else '(baseline)'} |"
+            )
+        weathers = sorted({w for c in s["arms"].values() for w in c["label_mae_by_weather"]})
+        lines += ["", "Labels' MAE against the expert by the scenes' weather (the scenes each arm's labels cover):",
+                  "", "| arm | " + " | ".join(weathers) + " |", "|---|" + "---|" * len(weathers)]  # fmt: skip
+        for arm, c in s["arms"].items():
+            cells = [fmt_ci(c["label_mae_by_weather"].get(w, {"mean": None}), 4) for w in weathers]
+            lines.append(f"| `{arm}` | " + " | ".join(cells) + " |")
+        lines.append("")
+    lines += [f"![guides]({png})", "", "## What we found", ""]
+    for sensor, s in summary.items():
+        for arm, c in s["arms"].items():
+            if arm == "paper":
+                lines.append(f"- **{sensor}**, `paper` guide vs the robots' own: {c['vs_local']['summary']}.")
+            else:
+                lines.append(f"- **{sensor}**, `{arm}` vs `paper`: {c['vs_paper']['summary']}.")
+    lines.append("")
+    config = {"seeds": list(gc.seeds), "split": gc.split, "arms": list(gc.arms), "source": gc.source}
+    results = {"config": config, "summary": summary, "guides": res["guides"], "evaluations": res["rows"],
+               "parts": res["parts"]}  # fmt: skip
+    (out / "results.json").write_text(json.dumps(finite_json(results), indent=1, allow_nan=False))
+    path = out / "report.md"
+    path.write_text("\n".join(lines))
+    return path

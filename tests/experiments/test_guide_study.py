@@ -1,0 +1,34 @@
+"""The guides' study's configuration: its arms, and which weathers a sensor's guide keeps."""
+
+import pytest
+
+from experiments.config import SIZES, WEATHER_CHECK_MAX_PCT
+from experiments.guide_study import ARMS, GuideStudyConfig, _all_weather_arm
+
+
+def _gc(**kw) -> GuideStudyConfig:
+    return GuideStudyConfig(paper=SIZES["full"], size="full", source="reports/fil", seeds=(1,), **kw)
+
+
+def test_a_sensor_keeps_the_weathers_the_weather_check_says_it_sees_through():
+    gc = _gc()
+    checked = {(s, w): p for s, w, p in SIZES["full"].weather_check}
+    assert checked[("depth", "rain")] > WEATHER_CHECK_MAX_PCT  # the check that makes this study's point
+    assert not gc.informative("depth", "rain") and not gc.informative("depth", "snow")
+    assert gc.informative("depth", "fog") and gc.informative("depth", "normal")
+    assert all(gc.informative("rgb", w) for w in ("normal", "rain", "snow", "fog", "dust"))
+    # without a weather check every weather counts
+    plain = GuideStudyConfig(paper=SIZES["paper-2026-12"], size="paper-2026-12", source="x", seeds=(1,))
+    assert plain.informative("depth", "rain")
+
+
+def test_arms_are_checked_and_paired_with_the_papers():
+    with pytest.raises(ValueError, match="unknown arm"):
+        _gc(arms=("paper", "bigger"))
+    with pytest.raises(ValueError, match="'paper'"):
+        _gc(arms=("more",))
+    with pytest.raises(ValueError, match="split"):
+        _gc(split="train")
+    assert ARMS["expert"].diagnostic and not any(a.diagnostic for n, a in ARMS.items() if n != "expert")
+    # an informative arm whose sensor sees every weather reuses the all-weather guide of its database
+    assert _all_weather_arm(1) == "paper" and _all_weather_arm(3) == "more"
