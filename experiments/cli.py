@@ -52,6 +52,21 @@ def run_size(work: Path, size: str | None):
     raise ValueError(f"{work} holds no paper run {what}")
 
 
+def finished_run(work: Path, size: str | None, seeds: tuple[int, ...] | None):
+    """A finished paper run that a study reads: (size, configuration, finished manifests, the seeds asked
+    for, all finished ones by default); ValueError with the reason when it is not there."""
+    from experiments.run import finished_manifests  # noqa: PLC0415
+
+    size, paper = run_size(work, size)
+    manifests = finished_manifests(work)
+    done = [m["seed"] for m in manifests]
+    seeds = seeds or tuple(done)
+    missing = sorted(set(seeds) - set(done))
+    if missing or not seeds:
+        raise ValueError(f"{work} has no finished seed {', '.join(map(str, missing)) or 'at all'}")
+    return size, paper, manifests, tuple(seeds)
+
+
 def cmd_paper(args: argparse.Namespace) -> int:
     from experiments.models import models_keep, models_restore  # noqa: PLC0415
     from experiments.report import write_report  # noqa: PLC0415 (matplotlib only when reporting)
@@ -152,18 +167,11 @@ def cmd_robustness(args: argparse.Namespace) -> int:
     from experiments.models import models_restore  # noqa: PLC0415
     from experiments.robustness import Condition, RobustnessConfig, default_conditions, run_robustness  # noqa: PLC0415
     from experiments.robustness_report import write_report  # noqa: PLC0415
-    from experiments.run import finished_manifests  # noqa: PLC0415
 
     source = Path(args.source)
     work = source / "work"
     try:
-        args.size, paper = run_size(work, args.size)
-        manifests = finished_manifests(work)
-        done = [m["seed"] for m in manifests]
-        seeds = args.seeds or tuple(done)
-        missing = sorted(set(seeds) - set(done))
-        if missing or not seeds:
-            raise ValueError(f"{work} has no finished seed {', '.join(map(str, missing)) or 'at all'}")
+        args.size, paper, manifests, seeds = finished_run(work, args.size, args.seeds)
         closed = args.closed_loop_seeds if args.closed_loop_seeds is not None else seeds[:2]
         faults = tuple(args.faults.split(",")) if args.faults else RobustnessConfig.faults
         conds = default_conditions(faults)
@@ -195,18 +203,11 @@ def cmd_guides(args: argparse.Namespace) -> int:
     from experiments.guide_study import ARMS, GuideStudyConfig, run_guide_study, smoke_config  # noqa: PLC0415
     from experiments.guide_study_report import write_report  # noqa: PLC0415
     from experiments.models import models_restore  # noqa: PLC0415
-    from experiments.run import finished_manifests  # noqa: PLC0415
 
     source = Path(args.source)
     work = source / "work"
     try:
-        args.size, paper = run_size(work, args.size)
-        manifests = finished_manifests(work)
-        done = [m["seed"] for m in manifests]
-        seeds = args.seeds or tuple(done)
-        missing = sorted(set(seeds) - set(done))
-        if missing or not seeds:
-            raise ValueError(f"{work} has no finished seed {', '.join(map(str, missing)) or 'at all'}")
+        args.size, paper, manifests, seeds = finished_run(work, args.size, args.seeds)
         arms = tuple(args.arms.split(",")) if args.arms else tuple(ARMS)
         gc = GuideStudyConfig(paper=paper, size=args.size, source=str(source), seeds=tuple(seeds), split=args.split,
                               arms=arms, workers=args.workers or 2)  # fmt: skip

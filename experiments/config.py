@@ -61,6 +61,13 @@ CHOICES: dict[str, dict[str, str]] = {
         "split": "none",
         "note": "from issue 13's text (the paper's database: many environments, bad weather); not tuned",
     },
+    "the cloud's scene database size of full (2,400 scenes a family over 12 tracks, was 800 over 4)": {
+        "split": "validation",
+        "note": "the guides' study, 4 seeds of full-2026-12-16, reports/guides (2026-12-16): three times the "
+        "scenes took the depth guide from 64.0% to 13.6% of challenges failed and segmentation's from 16.7% to "
+        "10.7% (both helps); six times did not beat three; expert labels and leaving out the weathers depth "
+        "cannot see were within noise",
+    },
     "the informative weathers of full (the weather check)": {
         "split": "validation",
         "note": "reports/weather (2026-12-16, 2 seeds): a policy trained on each weather's own data, driven in it; "
@@ -244,9 +251,12 @@ COMPETENT = {
 }
 
 SIZES: dict[str, ExperimentConfig] = {
-    # the next full run: the paper's experiment over 8 seeds with competent robots and the cloud's weather
-    # (not yet run; estimated at about 35 minutes of this machine per seed: run it in parts)
-    "full": ExperimentConfig(**COMPETENT),
+    # the next full run: the paper's experiment over 8 seeds with competent robots, the cloud's weather and
+    # its database three times as large as in the run of 2026-12-16 (2,400 scenes a family over 12 tracks:
+    # the guides' study on the validation family, reports/guides); run it in parts
+    "full": ExperimentConfig(**{**COMPETENT, "scene_frames": 2400, "scene_tracks": 12}),
+    # the full run of 2026-12-16 (reports/fil, 4 seeds): the cloud's database 800 scenes a family over 4 tracks
+    "full-2026-12-16": ExperimentConfig(**COMPETENT),
     # the 8-seed run reported in reports/paper (2026-12-15/16): robots on one track, 2,000 frames, 30 epochs;
     # the cloud's scenes one track a family in normal weather; median and mean
     "paper-2026-12": ExperimentConfig(),

@@ -35,6 +35,15 @@ def _per_seed_pct(rows: list[dict], method: str, sensor: str) -> list[float]:
     return [float(np.mean(v)) for _, v in sorted(by.items())]
 
 
+def _smaller_database(gc: GuideStudyConfig, arm: str) -> str | None:
+    """The all-weather median arm with the next smaller database, for an all-weather median arm."""
+    a = ARMS[arm]
+    if a.weather != "all" or a.labels != "median":
+        return None
+    below = [n for n in gc.arms if ARMS[n].weather == "all" and ARMS[n].labels == "median" and ARMS[n].scale < a.scale]
+    return max(below, key=lambda n: ARMS[n].scale) if below else None
+
+
 def summarise(gc: GuideStudyConfig, res: dict) -> dict:
     rows, guides = res["rows"], res["guides"]
     out: dict[str, dict] = {}
@@ -59,6 +68,11 @@ def summarise(gc: GuideStudyConfig, res: dict) -> dict:
             if arm != "paper":
                 cell["vs_paper"] = compare(rows, method, "guide-paper", sensor, ("normal",),
                                            f"{sensor}: guide {arm} vs guide paper")  # fmt: skip
+            smaller = _smaller_database(gc, arm)
+            if smaller not in (None, "paper"):  # does a larger database keep paying?
+                cell["vs_smaller"] = compare(rows, method, f"guide-{smaller}", sensor, ("normal",),
+                                             f"{sensor}: guide {arm} vs guide {smaller}")  # fmt: skip
+                cell["smaller"] = smaller
             arms[arm] = cell
         out[sensor] = {"local": mean_ci(_per_seed_pct(rows, "local", sensor)), "arms": arms}
     return out
@@ -146,6 +160,8 @@ def write_report(res: dict, gc: GuideStudyConfig, out: Path, command: str) -> Pa
                 lines.append(f"- **{sensor}**, `paper` guide vs the robots' own: {c['vs_local']['summary']}.")
             else:
                 lines.append(f"- **{sensor}**, `{arm}` vs `paper`: {c['vs_paper']['summary']}.")
+            if "vs_smaller" in c:
+                lines.append(f"- **{sensor}**, `{arm}` vs `{c['smaller']}`: {c['vs_smaller']['summary']}.")
     lines.append("")
     config = {"seeds": list(gc.seeds), "split": gc.split, "arms": list(gc.arms), "source": gc.source}
     results = {"config": config, "summary": summary, "guides": res["guides"], "evaluations": res["rows"],

@@ -156,7 +156,8 @@ def test_compact_keeps_outcomes_and_refuses_evaluations_of_other_challenges():
 
 
 def test_informative_weathers_and_relative_reduction_only_where_defined():
-    cfg = config_for("smoke", robots=(("rgb", "town"),), weathers=("normal", "fog"))
+    # the floor rule alone (no weather check): a cell counts where the arms beat never steering
+    cfg = config_for("smoke", robots=(("rgb", "town"),), weathers=("normal", "fog"), weather_check=())
     rows = []
     for s in (1, 2):
         for w, loc, tr in (("normal", 6, 3), ("fog", 12, 12)):

@@ -89,3 +89,11 @@ def test_weights_average_is_weighted_by_samples_and_keeps_counters():
     assert int(avg["n"]) == 3
     with pytest.raises(ValueError):
         weights_average([a], [0])
+
+
+def test_the_full_run_in_reports_fil_keeps_its_size_and_the_next_one_differs_only_in_the_database():
+    recorded = json.loads((ROOT / "reports" / "fil" / "work" / "config.json").read_text())["digest"]
+    assert SIZES["full-2026-12-16"].digest() == recorded
+    old, new = SIZES["full-2026-12-16"].to_dict(), SIZES["full"].to_dict()
+    assert {k for k in old if old[k] != new[k]} == {"scene_frames", "scene_tracks"}
+    assert (new["scene_frames"], new["scene_tracks"]) == (3 * old["scene_frames"], 3 * old["scene_tracks"])
