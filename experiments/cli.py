@@ -3,9 +3,9 @@
 fil-experiment paper [--quick | --size smoke|quick|full|paper-2026-12] --out reports/fil [--seeds 1,2,3,4] [--fresh]
                      [--split test|validation] [--report-only]
 fil-experiment imitation [--smoke] --out reports/imitation [--seeds 1,2,3,4] [--recipes one-track,six-tracks]
-fil-experiment robustness [--from reports/fil] [--size full] --out reports/robustness [--seeds 1,2,3,4]
+fil-experiment robustness [--from reports/fil] [--size SIZE] --out reports/robustness [--seeds 1,2,3,4]
                           [--closed-loop-seeds 1,2] [--faults random,constant,...] [--smoke]
-fil-experiment guides [--from reports/fil] [--size full] --out reports/guides [--seeds 1,2,3,4]
+fil-experiment guides [--from reports/fil] [--size SIZE] --out reports/guides [--seeds 1,2,3,4]
                       [--split validation|test] [--arms paper,informative,more,more-informative,expert] [--smoke]
 fil-experiment bench [--quick] [--out reports/bench]
 

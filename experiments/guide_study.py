@@ -22,7 +22,7 @@ general policies (the same challenges, so every comparison is paired):
 Every arm's labels are also scored against the expert on the very scenes the guide trains on (the study
 collects its scenes labelled; the labels are only read for that score and for the ``expert`` arm).
 
-    fil-experiment guides [--from reports/fil] [--size full] --out reports/guides [--seeds 1,2,3,4]
+    fil-experiment guides [--from reports/fil] [--size SIZE] --out reports/guides [--seeds 1,2,3,4]
                           [--split validation|test] [--arms paper,informative,...] [--smoke]
 """
 
