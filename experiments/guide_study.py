@@ -28,6 +28,7 @@ collects its scenes labelled; the labels are only read for that score and for th
 
 from __future__ import annotations
 
+import functools
 import json
 import multiprocessing
 import sys
@@ -95,9 +96,9 @@ def say(msg: str) -> None:
     print(f"[guides {time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr, flush=True)
 
 
-def _database(cfg: ExperimentConfig, root: Path, seed: int, scale: int) -> tuple[list[str], list[str]]:
+def _database(cfg: ExperimentConfig, root: Path, seed: int, scale: int, collect_missing: bool = True):
     """The seed's cloud scenes (as the run's ``cloud_scenes`` plans them, ``scale`` times the scenes and
-    tracks), collected labelled where missing: (folders, weather of each folder)."""
+    tracks): (folders, weather of each folder), collected labelled where missing if ``collect_missing``."""
     from sim.collect import CollectConfig, collect  # noqa: PLC0415 (a fresh worker process)
     from sim.scenes import scene_plan  # noqa: PLC0415
 
@@ -107,7 +108,7 @@ def _database(cfg: ExperimentConfig, root: Path, seed: int, scale: int) -> tuple
     for spec in plan:
         name = f"{spec.family}-{spec.seed}" if spec.weather == "normal" else spec.name
         folder = root / ("scenes" if scale == 1 else f"scenes-x{scale}") / name
-        if not (folder / "meta.json").exists():
+        if collect_missing and not (folder / "meta.json").exists():
             c = CollectConfig(spec.family, spec.seed, spec.frames, weather=spec.weather, severity=spec.severity)
             collect(c, folder, progress=False)
         folders.append(str(folder))
@@ -115,8 +116,9 @@ def _database(cfg: ExperimentConfig, root: Path, seed: int, scale: int) -> tuple
     return folders, weathers
 
 
-def _labels(path: Path, arm: Arm, folders: list[str], weathers: list[str], uploads, reported, sensors) -> dict:
-    """The arm's labels of every scene (in dataset row order), with their error against the expert."""
+def _labels(path: Path, arm: Arm, folders: list[str], weathers: list[str], uploads, reported, sensors, ensure) -> dict:
+    """The arm's labels of every scene (in dataset row order), with their error against the expert;
+    ``ensure()`` collects the scenes, called only when the labels must be made."""
     from fil.dataset import ShardDataset  # noqa: PLC0415 (a fresh worker process)
     from fil.fusion import fusion_rule_get  # noqa: PLC0415
     from fil.fusion.context import FusionContext  # noqa: PLC0415
@@ -124,6 +126,7 @@ def _labels(path: Path, arm: Arm, folders: list[str], weathers: list[str], uploa
 
     if path.exists():
         return json.loads(path.read_text())
+    ensure()
     t = time.perf_counter()
     ds = ShardDataset(folders, sensors)
     expert = ds.all().labels().astype(np.float64)
@@ -146,14 +149,17 @@ def _labels(path: Path, arm: Arm, folders: list[str], weathers: list[str], uploa
     return res
 
 
-def _guide(path: Path, folders: list[str], labels: np.ndarray, sensor: str, cfg: ExperimentConfig, seed: int) -> dict:
-    """A guide trained with the run's guide recipe (reused when its file and history exist)."""
+def _guide(path: Path, folders: list[str], labels: np.ndarray, sensor: str, cfg: ExperimentConfig, seed: int,
+           ensure) -> dict:  # fmt: skip
+    """A guide trained with the run's guide recipe (reused when its file and history exist; ``ensure()``
+    collects the scenes before training)."""
     from fil.guide import guide_train  # noqa: PLC0415
     from fil.runtime import policy_save  # noqa: PLC0415
     from fil.train import TrainConfig  # noqa: PLC0415
 
     hist = path.with_suffix(".json")
     if not (path.exists() and hist.exists()):
+        ensure()
         t = time.perf_counter()
         gcfg = TrainConfig(epochs=cfg.guide_epochs, lr=cfg.lr, l2=cfg.l2, seed=seed, threads=1,
                            patience=cfg.guide_epochs + 1)  # fmt: skip
@@ -184,9 +190,12 @@ def study_seed(gc: GuideStudyConfig, work: Path, seed: int) -> list[dict]:
     for name in gc.arms:
         arm = ARMS[name]
         scale = arm.scale
-        folders, weathers = _database(cfg, root, seed, scale)
+        # the scenes are collected only if labels or a guide must be made (a finished study reports again
+        # without its frames, which are not kept)
+        folders, weathers = _database(cfg, root, seed, scale, collect_missing=False)
+        ensure = functools.cache(functools.partial(_database, cfg, root, seed, scale))
         key = f"{arm.labels}-x{scale}"
-        lab = _labels(root / f"labels-{key}.json", arm, folders, weathers, uploads, reported, list(cfg.sensors))
+        lab = _labels(root / f"labels-{key}.json", arm, folders, weathers, uploads, reported, list(cfg.sensors), ensure)
         say(f"seed {seed}: {key} labels on {lab['scenes']} scenes, MAE against the expert {lab['mae']:.4f}")
         labels = np.asarray(lab["labels"], dtype=np.float32)
         starts = np.concatenate([[0], np.cumsum(lab["folder_rows"])])  # folder-major row order
@@ -196,7 +205,7 @@ def study_seed(gc: GuideStudyConfig, work: Path, seed: int) -> list[dict]:
             src = name if len(keep) < len(folders) or arm.weather == "all" else _all_weather_arm(scale)
             rows = np.concatenate([np.arange(starts[i], starts[i + 1]) for i in keep])
             path = root / "guides" / f"{src}-{sensor}.safetensors"
-            h = _guide(path, [folders[i] for i in keep], labels[rows], sensor, cfg, seed)
+            h = _guide(path, [folders[i] for i in keep], labels[rows], sensor, cfg, seed, ensure)
             say(f"seed {seed}: guide {name}/{sensor} on {h['scenes']} scenes, best val MAE {h['best_val_mae']:.4f}")
             guides.append({
                 "arm": name, "sensor": sensor, "path": str(path), "scenes": h["scenes"], "same_as": src,

@@ -110,13 +110,14 @@ def write_report(res: dict, gc: GuideStudyConfig, out: Path, command: str) -> Pa
     family = gc.paper.eval_family(gc.split)
     png = f"guides-{gc.split}.png"
     _plot(gc, summary, out / png)
-    wall = sum(p["wall_s"] for p in res["parts"]) / 60
+    parts = [p for p in res["parts"] if p["split"] == gc.split]  # the work folder is shared by both splits
+    wall = sum(p["wall_s"] for p in parts) / 60
     lines = [
         f"# The guides' study: what a sensor's guide lacks ({gc.split} family: `{family}`)",
         "",
         f"Command: `{command}`. {len(gc.seeds)} seed(s) of the finished `{gc.size}` run in `{gc.source}` "
         f"(its robots' general policies are the uploads); {wall:.1f} min of this machine over "
-        f"{len(res['parts'])} part(s). Every guide is trained with the run's guide recipe "
+        f"{len(parts)} part(s). Every guide is trained with the run's guide recipe "
         f"({gc.paper.guide_epochs} epochs, preset `{gc.paper.preset}`) and driven in normal weather on the "
         f"seed's {gc.paper.eval_tracks} `{family}` track(s), {gc.paper.eval_starts} starts, beside the robots' "
         "own general policies on the same challenges. Differences: arm minus baseline in points of challenges "
