@@ -70,6 +70,7 @@ def finished_run(work: Path, size: str | None, seeds: tuple[int, ...] | None):
 def cmd_paper(args: argparse.Namespace) -> int:
     from experiments.models import models_keep, models_restore  # noqa: PLC0415
     from experiments.report import write_report  # noqa: PLC0415 (matplotlib only when reporting)
+    from experiments.reuse import ReuseError  # noqa: PLC0415
     from experiments.run import (  # noqa: PLC0415
         ConfigMismatchError,
         collect_finished,
@@ -103,8 +104,9 @@ def cmd_paper(args: argparse.Namespace) -> int:
             f"{cfg.robots_per_sensor} robots per sensor, results in {report_dir}"
         )
         try:
-            manifests, rows, wall = run_experiment(cfg, work, fresh=args.fresh, split=args.split)
-        except ConfigMismatchError as e:
+            reuse = Path(args.reuse) if args.reuse else None
+            manifests, rows, wall = run_experiment(cfg, work, fresh=args.fresh, split=args.split, reuse=reuse)
+        except (ConfigMismatchError, ReuseError) as e:
             raise SystemExit(f"error: {e}") from None
         say(f"this part took {wall / 60:.1f} min for {len(cfg.seeds)} seed(s)")
     total_wall, parts = parts_wall(work)
@@ -113,7 +115,11 @@ def cmd_paper(args: argparse.Namespace) -> int:
     )
     if args.split == "test":
         models_keep(manifests, out / "models")
-    res = write_report(cfg, size, manifests, rows, total_wall, report_dir, command, paper, parts, args.split)
+    reused_path = work / "reused.json"
+    reused = json.loads(reused_path.read_text()) if reused_path.exists() else None
+    res = write_report(
+        cfg, size, manifests, rows, total_wall, report_dir, command, paper, parts, args.split, reused=reused
+    )
     print((report_dir / "report.md").read_text())
     say(
         f"{len(manifests)} seed(s) reported, {total_wall / 60:.1f} min over {len(parts)} part(s): "
@@ -248,6 +254,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--paper", default=None, help="JSON with the paper's numbers (default: the copy in experiments/)")
     p.add_argument("--split", default="test", choices=SPLITS, help="drive in the test or the validation family")
     p.add_argument("--report-only", action="store_true", help="report the finished seeds in the folder, run nothing")
+    p.add_argument(
+        "--reuse",
+        default=None,
+        metavar="RUN",
+        help="a finished run's folder whose config differs only in the cloud's database: its local, FedAvg "
+        "and oracle policies and their evaluations are copied, not retrained (experiments/reuse.py)",
+    )
     p.add_argument("--command", default=None, help=argparse.SUPPRESS)
     p.set_defaults(fn=cmd_paper)
     m = sub.add_parser("imitation", help="the robots' own policies by recipe, on the validation and own families")

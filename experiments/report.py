@@ -201,6 +201,22 @@ def _label_quality_md(fusion: dict) -> list[str]:
     return lines
 
 
+def _reused_lines(reused: dict | None, seeds: list[int]) -> list[str]:
+    """The report's note on work taken from another run (``fil-experiment paper --reuse``)."""
+    mine = sorted(int(s) for s in (reused or {}).get("from", {}) if int(s) in seeds)
+    if not mine:
+        return []
+    runs = sorted({reused["from"][str(s)]["run"] for s in mine})
+    return [
+        f"Seeds {', '.join(map(str, mine))} reuse the local, FedAvg and oracle policies and every evaluation of "
+        f"them and of the references from `{'`, `'.join(runs)}` ({len(reused['files'])} files, listed with "
+        "their SHA-256 in the work folder's `reused.json`): that run's configuration differs from this one only "
+        "in the cloud's database (`experiments/reuse.py`), and training is deterministic, so these are the "
+        "policies this run would have trained. The wall time counts only this run's own work.",
+        "",
+    ]
+
+
 def write_report(
     cfg: ExperimentConfig,
     size: str,
@@ -212,7 +228,9 @@ def write_report(
     paper: dict | None = None,
     parts: list[dict] | None = None,
     split: str = "test",
+    reused: dict | None = None,
 ) -> dict:
+    """``reused``: the work folder's ``reused.json`` (experiments.reuse), when seeds reused another run's."""
     out.mkdir(parents=True, exist_ok=True)
     parts = parts or []
     rows, own_rows = split_rows(rows)
@@ -241,6 +259,7 @@ def write_report(
         f"Command: `{command}`. Wall time {wall_s / 60:.1f} min on this machine over {len(parts)} part(s) "
         f"({cfg.workers} processes), {per_seed_machine / 60:.1f} min of the machine per seed.",
         "",
+        *_reused_lines(reused, seeds),
         f"Robots: {cfg.robots_per_sensor} per sensor ({', '.join(f'{s} in {f}' for s, f in cfg.robots)}), "
         f"{cfg.frames} demonstrations each over {cfg.robot_tracks} track(s) of its family (loss weighting "
         f"{cfg.weighting}); cloud scenes: {cfg.scene_frames} per family over {cfg.scene_tracks} track(s), "

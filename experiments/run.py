@@ -20,6 +20,7 @@ from pathlib import Path
 from experiments.config import WEATHER_MODEL, ExperimentConfig
 from experiments.evaluation import EvalJob, eval_jobs, run_eval
 from experiments.pipeline import run_seed, seed_dir
+from experiments.reuse import reuse_independent
 
 
 def say(msg: str) -> None:
@@ -75,10 +76,11 @@ def _record_part(work: Path, part: dict) -> None:
 
 
 def run_experiment(
-    cfg: ExperimentConfig, work: Path, fresh: bool = False, split: str = "test"
+    cfg: ExperimentConfig, work: Path, fresh: bool = False, split: str = "test", reuse: Path | None = None
 ) -> tuple[list[dict], list[dict], float]:
     """Train the config's seeds and evaluate them on ``split``; return (manifests, evaluation rows, wall
-    seconds) of every finished seed in ``work``, this part's and earlier parts'."""
+    seconds) of every finished seed in ``work``, this part's and earlier parts'. ``reuse``: a finished run
+    whose database-independent work the seeds take over (experiments.reuse)."""
     work = Path(work)
     if cfg.weather_model != WEATHER_MODEL:
         raise ConfigMismatchError(
@@ -86,6 +88,10 @@ def run_experiment(
             f"{WEATHER_MODEL!r}: report it with --report-only, or rerun it from the commit that had its model"
         )
     _prepare(cfg, work, fresh)
+    if reuse is not None:
+        copied = reuse_independent(cfg, work, reuse)
+        for seed, n in copied.items():
+            say(f"seed {seed}: reused {n} files of database-independent work from {reuse}")
     t0 = time.time()
     ctx = multiprocessing.get_context("spawn")  # no forked torch thread pools
     left: dict[int, int] = {}  # seed -> evaluations still running

@@ -1,0 +1,136 @@
+"""Reusing a finished run's database-independent work (experiments.reuse), on a fake work folder."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import pytest
+
+from experiments.config import config_for
+from experiments.report import _reused_lines
+from experiments.reuse import CLOUD_ONLY, ReuseError, check_reusable, reuse_independent
+from experiments.run import _prepare
+
+
+def _write(path: Path, text: str) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(text)
+    return path
+
+
+def _source_run(tmp_path: Path, cfg, seed: int = 1) -> Path:
+    """A finished run's folder as the pipeline leaves it: stamp, one seed's manifest, files and evaluations."""
+    work = tmp_path / "old" / "work"
+    _prepare(cfg, work, fresh=False)
+    root = work / f"seed-{seed}"
+    policies = []
+
+    def policy(method: str, sensor: str, robot: str | None, model: Path, hist: Path) -> None:
+        _write(model, f"weights of {method} {robot or sensor}")
+        _write(hist, json.dumps({"best_val_mae": 0.1}))
+        policies.append(
+            {
+                "id": f"{method}/{robot or sensor}",
+                "method": method,
+                "sensor": sensor,
+                "robot": robot,
+                "path": str(model),
+                "history": str(hist),
+            }
+        )
+
+    policy(
+        "local",
+        "rgb",
+        "rgb-1",
+        root / "robots/rgb-1/models/general.safetensors",
+        root / "robots/rgb-1/history/general.json",
+    )
+    policy("fedavg", "rgb", None, root / "cloud/fedavg-rgb.safetensors", root / "cloud/fedavg-rgb.json")
+    policy("oracle", "rgb", None, root / "cloud/oracle-rgb.safetensors", root / "cloud/oracle-rgb.json")
+    policy(
+        "guide-median", "rgb", None, root / "cloud/guide-median-rgb.safetensors", root / "cloud/guide-median-rgb.json"
+    )
+    policy(
+        "fil-median",
+        "rgb",
+        "rgb-1",
+        root / "robots/rgb-1/models/transferred-median.safetensors",
+        root / "robots/rgb-1/history/transfer-median.json",
+    )
+    for name in (
+        "local_rgb-1",
+        "fedavg_rgb",
+        "oracle_rgb",
+        "expert_all",
+        "straight_all",
+        "guide-median_rgb",
+        "fil-median_rgb-1",
+    ):
+        for weather in ("normal", "fog"):
+            _write(root / "evals" / f"{name}-{weather}.json", json.dumps({"policy": name, "weather": weather}))
+    _write(root / "evals-own" / "own-family_rgb-1.json", "{}")
+    _write(root / "manifest.json", json.dumps({"seed": seed, "policies": policies}))
+    return tmp_path / "old"
+
+
+def test_reuse_copies_only_database_independent_work(tmp_path: Path) -> None:
+    old_cfg = config_for("smoke", seeds=(1, 2))
+    source = _source_run(tmp_path, old_cfg)
+    cfg = config_for("smoke", seeds=(1, 2), scene_frames=old_cfg.scene_frames * 3, scene_tracks=3)
+    work = tmp_path / "new" / "work"
+    _prepare(cfg, work, fresh=False)
+    # a file this run already has is kept as it is
+    mine = _write(work / "seed-1" / "evals" / "oracle_rgb-fog.json", '{"mine": true}')
+
+    copied = reuse_independent(cfg, work, source)
+
+    assert copied == {1: 16}  # seed 2 is not finished in the source: nothing of it
+    root = work / "seed-1"
+    for rel in (
+        "robots/rgb-1/models/general.safetensors",
+        "robots/rgb-1/history/general.json",
+        "cloud/fedavg-rgb.safetensors",
+        "cloud/fedavg-rgb.json",
+        "cloud/oracle-rgb.safetensors",
+        "cloud/oracle-rgb.json",
+        "evals/local_rgb-1-fog.json",
+        "evals/expert_all-normal.json",
+        "evals/straight_all-fog.json",
+        "evals/oracle_rgb-normal.json",
+        "evals-own/own-family_rgb-1.json",
+    ):
+        assert (root / rel).exists(), rel
+    assert (root / "robots/rgb-1/models/general.safetensors").read_text() == "weights of local rgb-1"
+    # what depends on the database is never copied, nor is the manifest (the pipeline still runs the seed)
+    for rel in (
+        "cloud/guide-median-rgb.safetensors",
+        "robots/rgb-1/models/transferred-median.safetensors",
+        "evals/guide-median_rgb-normal.json",
+        "evals/fil-median_rgb-1-normal.json",
+        "manifest.json",
+    ):
+        assert not (root / rel).exists(), rel
+    assert json.loads(mine.read_text()) == {"mine": True}
+    record = json.loads((work / "reused.json").read_text())
+    assert record["from"]["1"]["digest"] == json.loads((source / "work/config.json").read_text())["digest"]
+    for f in record["files"]:
+        assert hashlib.sha256(Path(f["path"]).read_bytes()).hexdigest() == f["sha256"]
+    # a second call copies nothing more, and a seed already trained here is left alone
+    assert reuse_independent(cfg, work, source) == {1: 0}
+    lines = _reused_lines(record, [1, 2])
+    assert lines and "Seeds 1 reuse" in lines[0] and "16 files" in lines[0]
+    assert _reused_lines(record, [2]) == [] and _reused_lines(None, [1]) == []
+
+
+def test_reuse_refuses_a_run_whose_robots_differ(tmp_path: Path) -> None:
+    source = _source_run(tmp_path, config_for("smoke"))
+    with pytest.raises(ReuseError, match="epochs"):
+        check_reusable(config_for("smoke", epochs=4), source / "work")
+    with pytest.raises(ReuseError, match="no experiment run"):
+        check_reusable(config_for("smoke"), tmp_path)
+    # the database's fields alone are fine
+    assert {"scene_frames", "scene_tracks"} <= CLOUD_ONLY
+    check_reusable(config_for("smoke", scene_frames=999, scene_tracks=5), source / "work")
