@@ -49,9 +49,10 @@ bench: venv system-deps
 # the paper's Table 1, Table 2 and Fig. 10 over eight seeds with competent robots, the baselines and paired
 # intervals (about 80 minutes of this machine per seed, estimated; in parts: make experiment EXPERIMENT_ARGS=--seeds=1,2
 # then 3,4 ...). reports/fil holds 4 seeds of --size full-2026-12-16 (the cloud's database a third of
-# full's); the 8-seed run in reports/paper is --size paper-2026-12.
+# full's); the 8-seed run in reports/paper is --size paper-2026-12. Seeds finished there lend their local,
+# FedAvg and oracle policies and evaluations, which the database does not touch (--reuse, experiments/reuse.py).
 experiment: venv
-	$(BIN)/fil-experiment paper --out reports/full $(EXPERIMENT_ARGS)
+	$(BIN)/fil-experiment paper --out reports/full --reuse reports/fil $(EXPERIMENT_ARGS)
 
 # which recipe makes the robots' own policies competent, chosen on the validation family
 imitation: venv
