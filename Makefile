@@ -44,7 +44,7 @@ sim-demo: venv
 
 # the system's figures beside their baselines, in one run (sim, learning core, cloud with PostgreSQL + Redis)
 bench: venv system-deps
-	$(BIN)/fil-experiment bench --out results/bench
+	$(BIN)/fil-bench --out results/bench
 
 # the paper's Table 1, Table 2 and Fig. 10 over eight seeds with competent robots, the baselines and paired
 # intervals (about 80 minutes of this machine per seed, estimated; in parts: make experiment EXPERIMENT_ARGS=--seeds=1,2

@@ -1,13 +1,13 @@
-"""``fil-experiment``: the paper's experiment (``paper``) and the system's figures (``bench``).
+"""``fil-experiment``: the paper's experiment (``paper``) and the studies beside it.
 
 fil-experiment paper [--quick | --size smoke|quick|full|paper-2026-12] --out reports/fil [--seeds 1,2,3,4] [--fresh]
-                     [--split test|validation] [--report-only]
+                     [--split test|validation] [--report-only] [--reuse RUN]
 fil-experiment imitation [--smoke] --out reports/imitation [--seeds 1,2,3,4] [--recipes one-track,six-tracks]
 fil-experiment robustness [--from reports/fil] [--size SIZE] --out reports/robustness [--seeds 1,2,3,4]
                           [--closed-loop-seeds 1,2] [--faults random,constant,...] [--smoke]
 fil-experiment guides [--from reports/fil] [--size SIZE] --out reports/guides [--seeds 1,2,3,4]
                       [--split validation|test] [--arms paper,informative,more,more-informative,expert] [--smoke]
-fil-experiment bench [--quick] [--out reports/bench]
+fil-experiment bench ...   (moved to fil-bench; kept one release)
 
 A run may be made in parts into one folder (``--seeds 1,2,3,4`` then ``--seeds 5,6,7,8``); the report
 covers every seed finished there. ``--split validation`` drives the policies in the validation family
@@ -233,8 +233,10 @@ def cmd_guides(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from experiments.bench import run_bench  # noqa: PLC0415
+    from onebox.system_bench import run_bench  # noqa: PLC0415 (moved there; this alias goes next release)
 
+    say_moved = "fil-experiment bench is now fil-bench (onebox.system_bench); this alias goes in the next release"
+    print(f"note: {say_moved}", file=sys.stderr)
     run_bench(quick=args.quick, out=Path(args.out))
     return 0
 
@@ -298,7 +300,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--smoke", action="store_true", help="two arms, for CI")
     g.add_argument("--workers", type=int, default=None, help="processes (default 2)")
     g.set_defaults(fn=cmd_guides)
-    b = sub.add_parser("bench", help="the system's figures beside their baselines, in one run")
+    b = sub.add_parser("bench", help="moved to fil-bench (kept one release)")
     b.add_argument("--quick", action="store_true")
     b.add_argument("--out", default="reports/bench")
     b.set_defaults(fn=cmd_bench)

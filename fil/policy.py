@@ -88,7 +88,7 @@ def inference_copy(model: PolicyNet) -> PolicyNet:
     """An eval-mode copy of ``model`` with its weights laid out channels-last, for batched inference.
 
     On CPU, oneDNN runs these small convolutions about 2.5x faster channels-last than in the default
-    (contiguous) layout (measured by ``python -m cloud_server.bench --parts fleet``); the outputs are the
+    (contiguous) layout (measured by ``python -m onebox.cloud_bench --parts fleet``); the outputs are the
     same to float rounding (about 1e-8). A copy, because the layout changes training's float rounding too,
     and a model being trained is the trainer's business."""
     return copy.deepcopy(model).eval().to(memory_format=torch.channels_last)

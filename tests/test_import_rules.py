@@ -56,3 +56,34 @@ def test_blocking_really_blocks():
     # the check above can only pass honestly if a blocked import fails
     res = _import_with_blocked(["django"], ["django"])
     assert res.returncode != 0 and "ModuleNotFoundError" in res.stderr
+
+
+def test_the_server_never_imports_the_one_machine_room():
+    # gunicorn and Celery run cloud_server alone; onebox (local processes, demo, benchmarks) stays outside it,
+    # and the deprecated cloud_server.stack re-export resolves onebox only when a name is asked for
+    mods = [m for m in _modules("cloud_server") if ".migrations." not in m and not m.endswith(".tests")]
+    code = "import os, sys\nos.environ.setdefault('DJANGO_SETTINGS_MODULE', 'cloud_server.settings')\n"
+    code += "sys.modules['onebox'] = None\nimport django\ndjango.setup()\n"
+    code += "".join(f"import {m}\n" for m in mods) + "print('ok')\n"
+    res = subprocess.run(
+        [sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=180, check=False
+    )
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.strip() == "ok"
+
+
+def test_onebox_talks_to_the_cloud_without_importing_it():
+    res = _import_with_blocked(_modules("onebox"), ["django", "celery", "cloud_server"])
+    assert res.returncode == 0, res.stderr
+
+
+def test_the_old_stack_path_still_gives_local_cloud():
+    import warnings  # noqa: PLC0415
+
+    import cloud_server.stack  # noqa: PLC0415
+    from onebox.cloud import LocalCloud  # noqa: PLC0415
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert cloud_server.stack.LocalCloud is LocalCloud
+    assert any(issubclass(w.category, DeprecationWarning) and "onebox.cloud" in str(w.message) for w in caught)

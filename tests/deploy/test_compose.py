@@ -154,7 +154,7 @@ def test_the_wheel_carries_every_file_the_packages_read(tmp_path):
     (wheel,) = tmp_path.glob("fil_cloud-*.whl")
     names = set(zipfile.ZipFile(wheel).namelist())
     wanted = set()
-    for pkg in ("sim", "fil", "robot_client", "cloud_server", "experiments"):
+    for pkg in ("sim", "fil", "robot_client", "cloud_server", "experiments", "onebox"):
         for f in (ROOT / pkg).rglob("*"):
             if f.is_file() and "__pycache__" not in f.parts and f.suffix != ".pyc":
                 wanted.add(f.relative_to(ROOT).as_posix())

@@ -1,4 +1,4 @@
-"""A real cloud (cloud_server.stack.LocalCloud): gunicorn and a Celery worker process, a migrated
+"""A real cloud (onebox.cloud.LocalCloud): gunicorn and a Celery worker process, a migrated
 database and a sim scene database.
 
 Two configurations: the embedded default (SQLite, kombu's filesystem transport) always, and production
@@ -14,7 +14,7 @@ import secrets
 
 import pytest
 
-from cloud_server.stack import LocalCloud
+from onebox.cloud import LocalCloud
 
 HAVE_PRODUCTION = bool(os.environ.get("FIL_TEST_POSTGRES_URL") and os.environ.get("FIL_TEST_REDIS_URL"))
 # in CI the production configuration must run: a missing server is a failure there, not a skip

@@ -7,7 +7,7 @@ import os
 
 import pytest
 
-from cloud_server.bench import main
+from onebox.cloud_bench import main
 
 pytestmark = pytest.mark.skipif(
     not (os.environ.get("FIL_TEST_POSTGRES_URL") and os.environ.get("FIL_TEST_REDIS_URL"))

@@ -15,7 +15,7 @@ import time
 import pytest
 import requests
 
-from cloud_server.stack import BIN, ROOT, free_port
+from onebox.cloud import BIN, ROOT, free_port
 
 from ..deploy.compose_file import compose
 from .conftest import HAVE_PRODUCTION, _drop_postgres, _fresh_postgres

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 
-from cloud_server.stack import BIN, ROOT
+from onebox.cloud import BIN, ROOT
 
 
 def test_the_demo_runs_the_whole_pipeline_and_stops_everything(tmp_path):

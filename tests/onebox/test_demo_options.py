@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from cloud_server.demo import _faulty, _parse_robots, build_parser
+from onebox.demo import _faulty, _parse_robots, build_parser
 
 
 def test_faulty_robots_are_given_as_fault_and_count(capsys):

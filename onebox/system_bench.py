@@ -1,14 +1,15 @@
-"""``fil-experiment bench``: the system's figures in one run, each beside its baseline or target.
+"""``fil-bench``: the system's figures in one run, each beside its baseline or target.
 
 Runs the three benchmarks the other parts define, in this order, and then one summary table:
 ``sim.bench`` (frames/s in one and two processes), ``fil.bench`` (training samples/s per preset, a transfer
-epoch on cached features against full back-propagation) and ``cloud_server.bench`` (uploads from 1, 10 and
+epoch on cached features against full back-propagation) and ``onebox.cloud_bench`` (uploads from 1, 10 and
 50 robots at once through gunicorn, PostgreSQL and Redis, against the decoder plus a file write in one
 process; a fusion round's time on 1k and 10k scenes). Writes ``bench.json`` and ``bench.md``.
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 from pathlib import Path
 
@@ -19,8 +20,8 @@ def _line(rows: list[tuple[str, str, str]], name: str, measured: str, baseline: 
 
 
 def run_bench(quick: bool = False, out: Path = Path("reports/bench")) -> dict:
-    from cloud_server import bench as cloud_bench  # noqa: PLC0415 (only this command needs the cloud)
     from fil import bench as fil_bench  # noqa: PLC0415
+    from onebox import cloud_bench  # noqa: PLC0415 (only this command needs the cloud)
     from sim import bench as sim_bench  # noqa: PLC0415
 
     out.mkdir(parents=True, exist_ok=True)
@@ -28,7 +29,7 @@ def run_bench(quick: bool = False, out: Path = Path("reports/bench")) -> dict:
     s = sim_bench.run_bench(quick=quick)
     print("== the learning core (fil.bench)", flush=True)
     f = fil_bench.run_bench(quick=quick)
-    print("== the cloud (cloud_server.bench)", flush=True)
+    print("== the cloud (onebox.cloud_bench)", flush=True)
     cloud_bench.main([*(["--quick"] if quick else []), "--out", str(out / "cloud")])
     c = json.loads((out / "cloud" / "bench.json").read_text())
 
@@ -63,3 +64,20 @@ def run_bench(quick: bool = False, out: Path = Path("reports/bench")) -> dict:
     (out / "bench.md").write_text("\n".join(md) + "\n")
     print(f"wrote {out / 'bench.json'}, {out / 'bench.md'} and {out / 'cloud' / 'bench.png'}", flush=True)
     return res
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="fil-bench", description="The system's figures beside their baselines.")
+    p.add_argument("--quick", action="store_true", help="fewer repetitions (about a minute less)")
+    p.add_argument("--out", default="reports/bench", help="where bench.json, bench.md and cloud/ go")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    run_bench(quick=args.quick, out=Path(args.out))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

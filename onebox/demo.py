@@ -27,11 +27,11 @@ from pathlib import Path
 
 import requests
 
-from cloud_server.demo_report import write_report
-from cloud_server.stack import BIN, ROOT, LocalCloud
 from fil.faults import FAULTS
 from fil.fusion import FUSION_RULE_NAMES
 from fil.weighting import WEIGHTINGS
+from onebox.cloud import BIN, ROOT, LocalCloud
+from onebox.demo_report import write_report
 
 WEATHERS = ("normal", "rain", "snow", "fog", "dust")
 DEFAULT_ROBOTS = "rgb:town,depth:rural,segmentation:highway"

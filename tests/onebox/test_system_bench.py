@@ -1,4 +1,4 @@
-"""``fil-experiment bench`` puts the three benchmarks' figures in one table beside their baselines.
+"""``fil-bench`` puts the three benchmarks' figures in one table beside their baselines.
 The benchmarks themselves are tested where they live (tests/sim, tests/fil, tests/integration); here
 they are replaced by fakes that return figures of their shape, to check the summary (a unit test)."""
 
@@ -6,9 +6,9 @@ from __future__ import annotations
 
 import json
 
-from cloud_server import bench as cloud_bench
-from experiments.bench import run_bench
 from fil import bench as fil_bench
+from onebox import cloud_bench
+from onebox.system_bench import run_bench
 from sim import bench as sim_bench
 
 

@@ -1,6 +1,6 @@
 """Benchmark of the cloud against its production setup (gunicorn, PostgreSQL, Redis, a Celery worker).
 
-    python -m cloud_server.bench [--quick] [--out results/bench-cloud]
+    python -m onebox.cloud_bench [--quick] [--out results/bench-cloud]
 
 * Uploads: 1, 10 and 50 robots uploading real wire-format models at the same time over loopback;
   throughput and latency p50/p95, beside the time the same work takes without HTTP and the database:
@@ -31,9 +31,9 @@ from pathlib import Path
 import numpy as np
 import requests
 
-from cloud_server.stack import ROOT, LocalCloud
 from fil.policy import policy_build
 from fil.wire import policy_decode, policy_encode
+from onebox.cloud import ROOT, LocalCloud
 
 SENSORS = ("rgb", "depth", "segmentation")
 FLEET_MODELS, FLEET_SCENES = 100, 10_000  # issue 16's fleet round
