@@ -140,7 +140,7 @@ def _dispatch(args: argparse.Namespace) -> int:
     elif args.cmd == "transfer":
         robot.transfer(unfreeze_last_block=args.unfreeze_last_block, layers=args.layers)
     elif args.cmd == "evaluate":
-        from sim.cli import format_result  # noqa: PLC0415
+        from sim.evaluate import format_result  # noqa: PLC0415 (the world only when a robot evaluates)
 
         results = [
             robot.evaluate(model, args.eval_family, weather, args.severity, args.eval_seeds, args.starts)

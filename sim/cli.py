@@ -82,20 +82,8 @@ def _load_policy(name: str):
     raise UnknownNameError("policy", name, (*BUILTIN_POLICIES, "a policy file"))
 
 
-def format_result(d: dict) -> str:
-    c = d["counts"]
-    return (
-        f"{d['policy']:12s} {d['family']:12s} {d['weather']:7s} "
-        f"hit obstacle {d['hit_obstacle_pct']:5.1f}% of {c['obstacle']['total']:3d}  "
-        f"missed turns {d['missed_turns_pct']:5.1f}% of {c['turn']['total']:3d}  "
-        f"straight mistakes {d['straight_mistakes_pct']:5.1f}% of {c['straight']['total']:3d}  "
-        f"error {d['error_rate_pct']:5.1f}%  completion {100 * d['route_completion']:5.1f}%  "
-        f"collisions/km {d['collisions_per_km']:.2f}  departures/km {d['lane_departures_per_km']:.2f}"
-    )
-
-
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from sim.evaluate import evaluate_policy  # noqa: PLC0415
+    from sim.evaluate import evaluate_policy, format_result  # noqa: PLC0415
 
     policy = _load_policy(args.policy)
     res = evaluate_policy(

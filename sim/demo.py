@@ -15,9 +15,8 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from sim.cli import format_result
 from sim.driving import Drive
-from sim.evaluate import evaluate_policy
+from sim.evaluate import evaluate_policy, format_result
 from sim.families import FAMILY_NAMES, HELDOUT_FAMILIES, family_get
 from sim.generate import track_generate
 from sim.policies import builtin_policy

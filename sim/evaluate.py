@@ -124,6 +124,19 @@ class EvaluationResult:
         }
 
 
+def format_result(d: dict) -> str:
+    """One line of an evaluation's figures (``EvaluationResult.to_dict()``), as the CLIs print it."""
+    c = d["counts"]
+    return (
+        f"{d['policy']:12s} {d['family']:12s} {d['weather']:7s} "
+        f"hit obstacle {d['hit_obstacle_pct']:5.1f}% of {c['obstacle']['total']:3d}  "
+        f"missed turns {d['missed_turns_pct']:5.1f}% of {c['turn']['total']:3d}  "
+        f"straight mistakes {d['straight_mistakes_pct']:5.1f}% of {c['straight']['total']:3d}  "
+        f"error {d['error_rate_pct']:5.1f}%  completion {100 * d['route_completion']:5.1f}%  "
+        f"collisions/km {d['collisions_per_km']:.2f}  departures/km {d['lane_departures_per_km']:.2f}"
+    )
+
+
 def _route_seed(seed: int, route: int, weather: str, severity: float) -> np.random.Generator:
     return np.random.default_rng([int(seed), route, WEATHERS.index(weather), round(severity * 1000)])
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ast
 import pkgutil
 import subprocess
 import sys
@@ -87,3 +88,98 @@ def test_the_old_stack_path_still_gives_local_cloud():
         warnings.simplefilter("always")
         assert cloud_server.stack.LocalCloud is LocalCloud
     assert any(issubclass(w.category, DeprecationWarning) and "onebox.cloud" in str(w.message) for w in caught)
+
+
+PACKAGES = ("fil", "sim", "robot_client", "cloud_server", "experiments", "onebox")
+
+
+def import_graph(root: Path, packages: tuple[str, ...]) -> dict[str, set[str]]:
+    """Module -> project modules it imports, at module level or inside a function (a function-level import
+    still makes a cycle: it only hides it from the interpreter until the call)."""
+    files = {}
+    for pkg in packages:
+        for f in (root / pkg).rglob("*.py"):
+            if "migrations" not in f.parts:
+                name = ".".join(f.relative_to(root).with_suffix("").parts)
+                files[name.removesuffix(".__init__")] = f
+
+    def resolve(name: str) -> str | None:  # the longest project module a dotted name lies in
+        while name and name not in files:
+            name = name.rpartition(".")[0]
+        return name or None
+
+    graph: dict[str, set[str]] = {m: set() for m in files}
+    for mod, f in files.items():
+        package = mod if f.name == "__init__.py" else mod.rpartition(".")[0]
+        for node in ast.walk(ast.parse(f.read_text())):
+            if isinstance(node, ast.Import):
+                targets = [resolve(a.name) for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                base = node.module or ""
+                if node.level:
+                    parts = package.split(".")[: len(package.split(".")) - node.level + 1]
+                    base = ".".join([*parts, base] if base else parts)
+                targets = [resolve(f"{base}.{a.name}") for a in node.names]
+            else:
+                continue
+            graph[mod] |= {t for t in targets if t and t != mod}
+    return graph
+
+
+def import_cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The graph's strongly connected components of more than one module (Tarjan, iterative)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    found: list[list[str]] = []
+    for start in sorted(graph):
+        if start in index:
+            continue
+        work = [(start, iter(sorted(graph[start])))]
+        index[start] = low[start] = len(index)
+        stack.append(start)
+        on_stack.add(start)
+        while work:
+            v, edges = work[-1]
+            w = next(edges, None)
+            if w is not None:
+                if w not in index:
+                    index[w] = low[w] = len(index)
+                    stack.append(w)
+                    on_stack.add(w)
+                    work.append((w, iter(sorted(graph[w]))))
+                elif w in on_stack:
+                    low[v] = min(low[v], index[w])
+                continue
+            work.pop()
+            if work:
+                low[work[-1][0]] = min(low[work[-1][0]], low[v])
+            if low[v] == index[v]:
+                component = []
+                while True:
+                    w = stack.pop()
+                    on_stack.discard(w)
+                    component.append(w)
+                    if w == v:
+                        break
+                if len(component) > 1:
+                    found.append(sorted(component))
+    return found
+
+
+def test_no_import_cycles_between_project_modules():
+    cycles = import_cycles(import_graph(ROOT, PACKAGES))
+    assert cycles == [], f"import cycles (function-level imports count): {cycles}"
+
+
+def test_the_cycle_check_finds_a_cycle_hidden_in_a_function(tmp_path):
+    pkg = tmp_path / "pkg"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    (pkg / "a.py").write_text("from pkg.b import g\n\ndef f():\n    return g()\n")
+    (pkg / "b.py").write_text("def g():\n    from pkg import a  # noqa: PLC0415\n    return a\n")
+    (pkg / "c.py").write_text("from . import a\n")
+    graph = import_graph(tmp_path, ("pkg",))
+    assert graph["pkg.c"] == {"pkg.a"}  # relative imports resolve
+    assert import_cycles(graph) == [["pkg.a", "pkg.b"]]

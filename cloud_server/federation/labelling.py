@@ -11,8 +11,9 @@ import torch
 from django.conf import settings
 from safetensors.numpy import save_file
 
-from cloud_server.federation.models import FusionRound, SceneCollection
-from cloud_server.federation.rounds import round_dir, round_progress
+from cloud_server.federation.models import FusionRound
+from cloud_server.federation.rounds import round_progress
+from cloud_server.federation.selectors import round_dir, scene_folders
 from fil.dataset import ShardDataset
 from fil.fusion import fusion_rule_get
 from fil.fusion.collapse import label_collapse
@@ -35,10 +36,6 @@ AUDIT_SAMPLE = 500  # pairs of (fused, expert) label kept for the admin's scatte
 def _histogram(values: np.ndarray, lo: float, hi: float, bins: int) -> dict:
     counts, edges = np.histogram(values, bins=bins, range=(lo, hi))
     return {"counts": counts.tolist(), "edges": [round(float(e), 4) for e in edges]}
-
-
-def scene_folders(audit: bool = False) -> list[str]:
-    return list(SceneCollection.objects.filter(audit=audit).order_by("name").values_list("folder", flat=True))
 
 
 def round_label_scenes(r: FusionRound) -> dict:

@@ -1,4 +1,6 @@
-"""Fusion round services: start, label, train guides, publish, fail, re-run.
+"""Fusion round services, the round's state machine: start, enter and leave each step, publish, fail,
+re-run, sweep. The steps themselves (labelling, a guide per sensor) are chained by the round's tasks
+(``cloud_server.federation.tasks``), so this module imports neither step.
 
 State machine: pending -> labelling -> training -> published, or -> failed from any running state; a
 failed round can be re-run (back to pending), and so can a stale one. A round whose fused labels collapsed
@@ -19,19 +21,17 @@ A re-sent task that meets a round already further along does nothing.
 from __future__ import annotations
 
 import logging
-import time
 from datetime import timedelta
-from pathlib import Path
 
 from celery import current_app
 from django.conf import settings
 from django.db import transaction
-from django.db.models import Max
 from django.utils import timezone
 from kombu.exceptions import OperationalError as KombuOperationalError
 
 from cloud_server.federation.errors import NoParticipants, NoScenes, RoundConflict
 from cloud_server.federation.models import FusionRound, RoundMode, RoundState, SceneCollection, Upload
+from cloud_server.federation.selectors import latest_uploads, round_dir
 from fil.errors import UnknownNameError
 from fil.fusion import FUSION_RULE_NAMES
 from fil.presets import PRESET_NAMES
@@ -42,14 +42,7 @@ LABEL_TASK = "federation.round_label"
 GUIDE_TASK = "federation.round_train_guide"
 
 
-def round_dir(round_id: int) -> Path:
-    return Path(settings.MEDIA_ROOT) / "rounds" / str(round_id)
-
-
-def latest_uploads() -> list[Upload]:
-    """The newest upload of every active robot: the participants of a new round."""
-    newest = Upload.objects.filter(robot__active=True).values("robot").annotate(last=Max("id")).values("last")
-    return list(Upload.objects.filter(id__in=newest).select_related("robot").order_by("id"))
+__all__ = ["latest_uploads", "round_dir"]  # re-exported reads (cloud_server.federation.selectors)
 
 
 def _check_choice(kind: str, value: str, valid: tuple[str, ...]) -> None:
@@ -145,16 +138,15 @@ def _enter(round_id: int, allowed: tuple[str, ...], new_state: str) -> FusionRou
         return r
 
 
-def round_label_run(round_id: int) -> bool:
-    """Label the scenes with the round's fusion rule; then queue the guides. False if there was nothing to do."""
-    from cloud_server.federation.labelling import round_label_scenes  # noqa: PLC0415 (it imports this module)
+def round_label_begin(round_id: int) -> FusionRound | None:
+    """Enter labelling (pending or labelling before a re-delivery); None if the round is past it."""
+    return _enter(round_id, (RoundState.PENDING, RoundState.LABELLING), RoundState.LABELLING)
 
-    r = _enter(round_id, (RoundState.PENDING, RoundState.LABELLING), RoundState.LABELLING)
-    if r is None:
-        return False
-    t0 = time.perf_counter()
-    stats = round_label_scenes(r)
-    stats["timings"] = {**stats.get("timings", {}), "labelling_s": round(time.perf_counter() - t0, 3)}
+
+def round_labelled(round_id: int, stats: dict, labelling_s: float) -> bool:
+    """Record the labelling step's statistics; end a collapsed round as degraded (unless
+    ``FIL_PUBLISH_DEGRADED``) or queue the guides. False if the round left labelling meanwhile."""
+    stats["timings"] = {**stats.get("timings", {}), "labelling_s": round(labelling_s, 3)}
     reason = (stats.get("collapse") or {}).get("reason")
     with transaction.atomic():
         r = FusionRound.objects.select_for_update().get(pk=round_id)
@@ -182,17 +174,16 @@ def round_label_run(round_id: int) -> bool:
     return True
 
 
-def round_guide_run(round_id: int, sensor: str) -> bool:
-    """Train the round's guide for one sensor (skipped if it exists), then publish if all are there."""
-    from cloud_server.guides.services import guide_train_for_round  # noqa: PLC0415 (it imports this module)
-
+def round_guide_needed(round_id: int, sensor: str) -> FusionRound | None:
+    """The round if it is training and has no guide for ``sensor`` yet, else None."""
     r = FusionRound.objects.get(pk=round_id)
-    if r.state != RoundState.TRAINING:
-        return False
-    if not r.guides.filter(sensor=sensor).exists():
-        guide_train_for_round(r, sensor)
-    round_publish_if_complete(round_id)
-    return True
+    if r.state != RoundState.TRAINING or r.guides.filter(sensor=sensor).exists():
+        return None
+    return r
+
+
+def round_is_training(round_id: int) -> bool:
+    return FusionRound.objects.filter(pk=round_id, state=RoundState.TRAINING).exists()
 
 
 def round_publish_if_complete(round_id: int) -> bool:

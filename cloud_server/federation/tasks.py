@@ -1,15 +1,24 @@
 """Celery tasks of a fusion round: thin, by id, idempotent through the round's state.
 
+The chaining of a round's steps lives here: each task enters its step through the state machine
+(``rounds``), runs the step (``labelling``, ``guides.services``), and leaves it through the state machine,
+which queues the next step's tasks on commit. So rounds, labelling and the guides import one another not at
+all (tests/test_import_rules.py checks that the project has no import cycle).
+
 Transient errors (database or broker connection) are retried with exponential backoff and jitter; any
 final failure is recorded on the round. Tasks are queued on transaction commit by the services.
 """
 
 from __future__ import annotations
 
+import time
+
 from celery import Task, shared_task
 from django.db import InterfaceError, OperationalError
 
 from cloud_server.federation import rounds
+from cloud_server.federation.labelling import round_label_scenes
+from cloud_server.guides.services import guide_train_for_round
 
 TRANSIENT = (OperationalError, InterfaceError, ConnectionError, TimeoutError)
 
@@ -27,14 +36,36 @@ class RoundTask(Task):
         rounds.round_fail(int(args[0]), f"{self.name} failed: {type(exc).__name__}: {exc}")
 
 
+def round_label_run(round_id: int) -> bool:
+    """Label the scenes with the round's fusion rule; then queue the guides. False if there was nothing to do."""
+    r = rounds.round_label_begin(round_id)
+    if r is None:
+        return False
+    t0 = time.perf_counter()
+    stats = round_label_scenes(r)
+    return rounds.round_labelled(round_id, stats, time.perf_counter() - t0)
+
+
+def round_guide_run(round_id: int, sensor: str) -> bool:
+    """Train the round's guide for one sensor (skipped if it exists), then publish if all are there.
+    False if the round is not training."""
+    r = rounds.round_guide_needed(round_id, sensor)
+    if r is not None:
+        guide_train_for_round(r, sensor)
+    elif not rounds.round_is_training(round_id):
+        return False
+    rounds.round_publish_if_complete(round_id)
+    return True
+
+
 @shared_task(base=RoundTask, name=rounds.LABEL_TASK)
 def round_label(round_id: int) -> bool:
-    return rounds.round_label_run(round_id)
+    return round_label_run(round_id)
 
 
 @shared_task(base=RoundTask, name=rounds.GUIDE_TASK)
 def round_train_guide(round_id: int, sensor: str) -> bool:
-    return rounds.round_guide_run(round_id, sensor)
+    return round_guide_run(round_id, sensor)
 
 
 @shared_task(bind=True, name="robots.worker_ping", ignore_result=True, acks_late=False)

@@ -13,9 +13,9 @@ from django.db import IntegrityError, transaction
 from safetensors.numpy import load_file
 
 from cloud_server.federation.files import discard, write_whole
-from cloud_server.federation.labelling import scene_folders
 from cloud_server.federation.models import FusionRound
-from cloud_server.federation.rounds import round_dir, round_progress
+from cloud_server.federation.rounds import round_progress
+from cloud_server.federation.selectors import round_dir, scene_folders
 from cloud_server.guides.models import Guide
 from fil.dataset import ShardDataset
 from fil.guide import guide_train

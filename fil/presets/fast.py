@@ -5,7 +5,7 @@ first conv has stride 2 so that a 64×64 frame costs a quarter of the work. Abou
 Measured on this project's 2-core machines: about 4,000 training samples/s at 64×64, batch 64.
 """
 
-from fil.presets import PolicyPreset
+from fil.presets.base import PolicyPreset
 
 FAST = PolicyPreset(
     name="fast",

@@ -4,7 +4,7 @@ Thirteen 3×3 convolutions in five blocks (2, 2, 3, 3, 3) as in VGG-16, with nar
 still trains on CPUs (a few hundred samples/s at best on 2 cores), and a three-layer FC head.
 """
 
-from fil.presets import PolicyPreset
+from fil.presets.base import PolicyPreset
 
 PAPER = PolicyPreset(
     name="paper",

@@ -5,8 +5,9 @@ from __future__ import annotations
 import pytest
 
 from cloud_server.federation.models import RoundState
-from cloud_server.federation.rounds import round_fail, round_guide_run, round_label_run, round_start
+from cloud_server.federation.rounds import round_fail, round_start
 from cloud_server.federation.services import upload_create
+from cloud_server.federation.tasks import round_guide_run, round_label_run
 
 from .conftest import model_bytes
 

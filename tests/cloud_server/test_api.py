@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import pytest
 
-from cloud_server.federation.rounds import round_guide_run, round_label_run, round_start
+from cloud_server.federation.rounds import round_start
 from cloud_server.federation.services import upload_create
+from cloud_server.federation.tasks import round_guide_run, round_label_run
 from cloud_server.robots.models import Robot
 from fil.wire import policy_decode
 

@@ -12,8 +12,9 @@ import pytest
 
 from cloud_server.federation.errors import RoundConflict
 from cloud_server.federation.models import FusionRound, RoundState
-from cloud_server.federation.rounds import round_fail, round_guide_run, round_label_run, round_rerun, round_start
+from cloud_server.federation.rounds import round_fail, round_rerun, round_start
 from cloud_server.federation.services import upload_create
+from cloud_server.federation.tasks import round_guide_run, round_label_run
 from fil.fusion.collapse import LABEL_STD_MIN, MODEL_STD_MIN
 
 from .conftest import client_for, model_bytes

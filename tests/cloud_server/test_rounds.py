@@ -18,12 +18,11 @@ from cloud_server.federation.models import FusionRound, RoundState, SceneCollect
 from cloud_server.federation.rounds import (
     round_dir,
     round_fail,
-    round_guide_run,
-    round_label_run,
     round_rerun,
     round_start,
 )
 from cloud_server.federation.services import upload_create
+from cloud_server.federation.tasks import round_guide_run, round_label_run
 from cloud_server.guides.models import Guide
 from fil.wire import policy_decode
 

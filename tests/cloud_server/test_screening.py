@@ -9,8 +9,9 @@ import torch
 from safetensors.numpy import load_file
 
 from cloud_server.federation.models import RoundState
-from cloud_server.federation.rounds import round_dir, round_guide_run, round_label_run, round_start
+from cloud_server.federation.rounds import round_dir, round_start
 from cloud_server.federation.services import upload_create
+from cloud_server.federation.tasks import round_guide_run, round_label_run
 from cloud_server.robots.services import robot_create
 from fil.policy import policy_build
 from fil.wire import policy_encode
