@@ -20,11 +20,21 @@ import sys
 import time
 from pathlib import Path
 
-from fil.errors import FilError, WireFormatError
+from fil.errors import FilError, UnknownNameError, WireFormatError
 from fil.faults import FAULTS
+from fil.presets import DEFAULT_PRESET, PRESET_NAMES
+from fil.sensors import SENSOR_NAMES
 from fil.transfer import TRANSFER_LAYERS
 from fil.weighting import WEIGHTINGS
-from robot_client.http import CloudError, CloudUnreachable
+from robot_client.errors import (
+    EXIT_FAILED,
+    EXIT_INTERRUPTED,
+    EXIT_PENDING,
+    EXIT_USAGE,
+    RobotError,
+    RobotUsageError,
+)
+from robot_client.http import CloudError, NoGuideYet
 from robot_client.plot import plot_curves
 from robot_client.robot import MODELS, Robot, RobotConfig
 from robot_client.run import run_offline, run_online
@@ -45,18 +55,43 @@ def _models(text: str) -> list[str]:
     return names
 
 
+def _choice(valid: tuple[str, ...]):
+    def check(text: str) -> str:
+        if text not in valid:
+            raise ValueError(f"valid: {', '.join(valid)}")
+        return text
+
+    return check
+
+
+def _env(ap: argparse.ArgumentParser, name: str, default: str | None, cast):
+    """A flag's default from the environment, checked now: a bad value is a usage error naming the variable
+    (exit 2), not a traceback."""
+    text = os.environ.get(name, default)
+    if text is None:
+        return None
+    try:
+        return cast(text)
+    except (ValueError, argparse.ArgumentTypeError) as e:
+        ap.error(f"the environment's {name}={text!r} is not usable: {e}")
+
+
 def build_parser() -> argparse.ArgumentParser:
     env = os.environ.get
-    ap = argparse.ArgumentParser(prog="fil-robot", description="a robot of the FIL federation")
+    ap = argparse.ArgumentParser(
+        prog="fil-robot",
+        description="a robot of the FIL federation",
+        epilog="exit codes: 0 done, 1 failed, 2 bad usage, 3 pending (run again later), 130 interrupted",
+    )
     ap.add_argument("--home", default=env("FIL_ROBOT_HOME", "robot"), help="the robot's folder (data, models, ...)")
     ap.add_argument("--server", default=env("FIL_SERVER_URL"), help="the cloud's base URL")
     ap.add_argument("--token", default=env("FIL_TOKEN"), help="the robot's API token")
     ap.add_argument("--token-file", default=env("FIL_TOKEN_FILE"), help="read the token from this file instead")
-    ap.add_argument("--sensor", default=env("FIL_SENSOR"), choices=["rgb", "depth", "segmentation"])
+    ap.add_argument("--sensor", default=_env(ap, "FIL_SENSOR", None, _choice(SENSOR_NAMES)), choices=SENSOR_NAMES)
     ap.add_argument("--family", default=env("FIL_FAMILY"), help="the robot's private environment family")
-    ap.add_argument("--seeds", type=_seeds, default=_seeds(env("FIL_SEEDS", "1")), help="track seeds of its data")
-    ap.add_argument("--frames", type=int, default=int(env("FIL_FRAMES", "3000")), help="demonstrations per seed")
-    ap.add_argument("--preset", default="fast", choices=["fast", "paper"])
+    ap.add_argument("--seeds", type=_seeds, default=_env(ap, "FIL_SEEDS", "1", _seeds), help="track seeds of its data")
+    ap.add_argument("--frames", type=int, default=_env(ap, "FIL_FRAMES", "3000", int), help="demonstrations per seed")
+    ap.add_argument("--preset", default=DEFAULT_PRESET, choices=PRESET_NAMES)
     ap.add_argument("--epochs", type=int, default=15)
     ap.add_argument("--transfer-epochs", type=int, default=10)
     ap.add_argument("--threads", type=int, default=2)
@@ -117,7 +152,7 @@ def _robot(args: argparse.Namespace) -> Robot:
             time.sleep(1)
         args.token = path.read_text().strip() if path.exists() else None
     if not args.sensor or not args.family:
-        raise SystemExit("error: give --sensor and --family (or FIL_SENSOR, FIL_FAMILY)")
+        raise RobotUsageError("give --sensor and --family (or FIL_SENSOR, FIL_FAMILY)")
     cfg = RobotConfig(
         home=Path(args.home), sensor=args.sensor, family=args.family, server_url=args.server, token=args.token,
         seeds=args.seeds, frames=args.frames, preset=args.preset, epochs=args.epochs,
@@ -166,22 +201,32 @@ def _dispatch(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run one command; the library's typed errors become a line on stderr and an exit code here only."""
     args = build_parser().parse_args(argv)
     try:
         return _dispatch(args)
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except NoGuideYet as e:  # nothing wrong: no round has published this sensor's guide yet
+        print(f"error: {e.message}", file=sys.stderr)
+        return EXIT_PENDING
     except CloudError as e:
         hint = {401: " (is the token right? ask an operator for a new one)"}.get(e.status, "")
         print(f"error: the cloud said {e.status} {e.code}: {e.message}{hint}", file=sys.stderr)
-        return 2
-    except CloudUnreachable as e:
+        return EXIT_FAILED
+    except RobotError as e:  # CloudUnreachable, a missing step, a round that ended without guides, pending ...
         print(f"error: {e}", file=sys.stderr)
-        return 2
+        return e.exit_code
     except WireFormatError as e:
         print(f"error: a model was refused [{e.code.value}]: {e}", file=sys.stderr)
-        return 2
+        return EXIT_FAILED
+    except UnknownNameError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return EXIT_USAGE
     except FilError as e:
         print(f"error: {e}", file=sys.stderr)
-        return 2
+        return EXIT_FAILED
 
 
 if __name__ == "__main__":

@@ -19,11 +19,12 @@ from requests.adapters import HTTPAdapter
 from urllib3.util.retry import Retry
 
 from fil.wire import policy_decode
+from robot_client.errors import RobotError
 
 RETRY_STATUSES = (429, 500, 502, 503, 504)  # 429: the cloud's rate limit; its Retry-After is honoured
 
 
-class CloudError(Exception):
+class CloudError(RobotError):
     """The cloud answered with an error (4xx, or 5xx after the retries)."""
 
     def __init__(self, status: int, code: str, message: str, url: str) -> None:
@@ -31,7 +32,7 @@ class CloudError(Exception):
         super().__init__(f"{status} {code}: {message} ({url})")
 
 
-class CloudUnreachable(Exception):
+class CloudUnreachable(RobotError):
     """No answer after the retries."""
 
     def __init__(self, url: str, cause: Exception) -> None:

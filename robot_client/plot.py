@@ -11,6 +11,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
+from robot_client.errors import MissingStep
+
 
 def plot_curves(history_dir: Path, out: Path, title: str = "") -> Path:
     fig, ax = plt.subplots(figsize=(6, 3.5))
@@ -32,7 +34,7 @@ def plot_curves(history_dir: Path, out: Path, title: str = "") -> Path:
                 ax.axvline(e["epoch"], color="grey", linestyle=":", linewidth=0.8)
         drawn += 1
     if not drawn:
-        raise SystemExit(f"error: no training histories in {history_dir}; run train or transfer first")
+        raise MissingStep(f"no training histories in {history_dir}; run train or transfer first")
     ax.set_xlabel("epoch (0: before training)")
     ax.set_ylabel("validation steering MAE")
     ax.set_title(title or "training curves")

@@ -27,6 +27,7 @@ from fil.sources import DatasetSource
 from fil.train import TrainConfig, TrainResult, mean_baseline_mae, train_bc
 from fil.transfer import transfer
 from fil.wire import policy_encode
+from robot_client.errors import GuideRefused, MissingStep, NeedsCloud, Pending, RoundEnded
 from robot_client.http import CloudClient
 from robot_client.outbox import Outbox
 
@@ -98,7 +99,7 @@ class Robot:
 
     def client(self) -> CloudClient:
         if not self.cfg.server_url or not self.cfg.token:
-            raise SystemExit("error: this needs the cloud: give --server and --token (or FIL_SERVER_URL, FIL_TOKEN)")
+            raise NeedsCloud("this needs the cloud: give --server and --token (or FIL_SERVER_URL, FIL_TOKEN)")
         return CloudClient(self.cfg.server_url, self.cfg.token)
 
     def model_path(self, name: str) -> Path:
@@ -107,7 +108,7 @@ class Robot:
     def load(self, name: str) -> PolicyNet:
         path = self.model_path(name)
         if not path.exists():
-            raise SystemExit(f"error: no {name} policy at {path}; run the step that makes it first")
+            raise MissingStep(f"no {name} policy at {path}; run the step that makes it first")
         return policy_load(path, expected_sensor=self.cfg.sensor)
 
     # ---- private data --------------------------------------------------------------------------------
@@ -131,7 +132,7 @@ class Robot:
     def sources(self) -> tuple[DatasetSource, DatasetSource | None, int]:
         missing = [f for f in self.data_folders() if not (f / "meta.json").exists()]
         if missing:
-            raise SystemExit(f"error: no demonstrations in {missing[0]}; run 'fil-robot collect' first")
+            raise MissingStep(f"no demonstrations in {missing[0]}; run 'fil-robot collect' first")
         ds = ShardDataset(self.data_folders(), [self.cfg.sensor])
         train, val = ds.split(self.cfg.val_fraction, seed=self.cfg.seed)
         if not len(val):
@@ -238,7 +239,7 @@ class Robot:
         meta = self.client().guide_meta(self.cfg.sensor, round_id)
         refusal = self.degraded_refusal(meta)
         if refusal:
-            raise SystemExit(f"error: {refusal}")
+            raise GuideRefused(refusal)
         if meta.get("degraded"):
             self.log(f"guide: round {meta['round']}'s guide is degraded ({meta.get('degraded_reason')}); "
                      "taking it as told (--accept-degraded)")  # fmt: skip
@@ -272,17 +273,13 @@ class Robot:
                     said = line
                 if r["state"] == "published":
                     return rid
-                if r["state"] == "failed":
-                    raise SystemExit(f"error: round {rid} failed: {r['error']}")
-                if r["state"] == "degraded":
-                    raise SystemExit(
-                        f"error: round {rid} is degraded, so the cloud trained no guide: {r['degraded_reason']}"
-                    )
+                if r["state"] in ("failed", "degraded"):
+                    raise RoundEnded(rid, r["state"], r["error"] if r["state"] == "failed" else r["degraded_reason"])
             if not rounds and said != "none":
                 self.log("wait: upload not in a fusion round yet (an operator starts one, or the cloud's online mode)")
                 said = "none"
             time.sleep(poll)
-        raise SystemExit(f"error: no published round with upload {upload_id} after {timeout:.0f} s")
+        raise Pending(f"no published round with upload {upload_id} after {timeout:.0f} s")
 
     # ---- evaluation ----------------------------------------------------------------------------------
     def evaluate(self, name: str, family: str | None = None, weather: str = "normal", severity: float = 0.6,

@@ -13,6 +13,7 @@ from fil.runtime import policy_save
 from fil.train import train_bc
 from fil.transfer import transfer
 from fil.wire import policy_encode
+from robot_client.errors import Pending, RobotUsageError
 from robot_client.http import CloudUnreachable, NoGuideYet
 from robot_client.robot import Robot
 
@@ -23,7 +24,7 @@ def run_offline(robot: Robot, wait_s: float = 1800, evaluate: bool = True) -> di
     general = robot.train()
     body = robot.upload("general")
     if body is None:
-        raise SystemExit("error: the upload is in the outbox; run again when the cloud is reachable")
+        raise Pending("the upload is in the outbox; run again when the cloud is reachable")
     rid = robot.wait_for_round(body["id"], timeout=wait_s)
     robot.fetch_guide(rid)
     tuned = robot.transfer()
@@ -47,7 +48,7 @@ def run_online(robot: Robot, every: int, epochs: int, wait_guide_s: float = 0.0)
     newer guide, transfer onto it and go on training from there. With ``wait_guide_s``, a robot that has
     not received any guide by the end waits up to that long for one and transfers onto it."""
     if every < 1 or epochs < every:
-        raise SystemExit("error: --every must be at least 1 and at most --epochs")
+        raise RobotUsageError("--every must be at least 1 and at most --epochs")
     torch.set_num_threads(robot.cfg.threads)
     robot.collect()
     train, val, k = robot.sources()

@@ -107,11 +107,11 @@ def test_run_offline_end_to_end_sends_only_models_and_small_json(stack, fake_clo
 
 def test_clear_errors_for_a_bad_token_and_a_missing_guide(stack, tmp_path, capsys):
     base = ["--home", str(tmp_path / "r"), "--server", stack.url, "--sensor", "segmentation", "--family", "highway"]
-    assert robot_main([*base, "--token", "fil_0123456789.nope", "guide"]) == 2
+    assert robot_main([*base, "--token", "fil_0123456789.nope", "guide"]) == 1  # refused: failed, not usage
     err = capsys.readouterr().err
     assert "401" in err and "token" in err
     token = stack.create_robot("seg-car", "segmentation")
-    assert robot_main([*base, "--token", token, "guide"]) == 2
+    assert robot_main([*base, "--token", token, "guide"]) == 3  # pending: no round has published one yet
     assert "no segmentation guide published yet; run again after a fusion round" in capsys.readouterr().err
 
 

@@ -10,6 +10,7 @@ import pytest
 
 from fil.policy import policy_build
 from fil.wire import policy_encode
+from robot_client.errors import GuideRefused, RoundEnded
 from robot_client.robot import Robot, RobotConfig
 
 from .conftest import json_reply
@@ -45,7 +46,7 @@ def _robot(tmp_path, cloud, **kw) -> tuple[Robot, list[str]]:
 
 def test_a_degraded_guide_is_refused_with_the_reason_and_the_way_to_accept_it(tmp_path, fake_cloud):
     robot, _ = _robot(tmp_path, _cloud(fake_cloud, degraded=True))
-    with pytest.raises(SystemExit) as info:
+    with pytest.raises(GuideRefused) as info:
         robot.fetch_guide()
     msg = str(info.value)
     assert "round 4 is degraded" in msg and REASON in msg and "--accept-degraded" in msg
@@ -65,6 +66,6 @@ def test_a_healthy_guide_is_taken_without_a_word_about_degradation(tmp_path, fak
 
 def test_waiting_for_a_round_that_ended_degraded_stops_with_the_reason(tmp_path, fake_cloud):
     robot, _ = _robot(tmp_path, _cloud(fake_cloud, degraded=True, round_state="degraded"))
-    with pytest.raises(SystemExit) as info:
+    with pytest.raises(RoundEnded) as info:
         robot.wait_for_round(9, timeout=30, poll=0.01)
     assert "round 4 is degraded" in str(info.value) and REASON in str(info.value)
