@@ -18,6 +18,23 @@ def test_check_env_passes(sensor):
         env.close()
 
 
+def test_made_from_a_fresh_interpreter_by_its_module_prefixed_id():
+    # Gymnasium 1.x has no plugin entry points: "module:id" imports the module that registers the env
+    import subprocess  # noqa: PLC0415
+    import sys  # noqa: PLC0415
+
+    code = (
+        "import sys, gymnasium as gym\n"
+        "assert 'sim.env' not in sys.modules\n"
+        "env = gym.make('sim.env:FilSim/Driving-v0', family='town', track_seed=1, sensor='rgb', max_steps=5)\n"
+        "obs, _ = env.reset(seed=0)\n"
+        "print(type(env.unwrapped).__name__, obs.shape)\n"
+    )
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=False)
+    assert res.returncode == 0, res.stderr
+    assert "DrivingEnv (64, 64, 3)" in res.stdout
+
+
 def test_registered_and_expert_label_drives_the_episode():
     env = gym.make("FilSim/Driving-v0", family="highway", track_seed=1, sensor="depth", max_steps=100)
     obs, info = env.reset(seed=0)
