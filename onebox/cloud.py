@@ -23,6 +23,8 @@ from pathlib import Path
 
 import requests
 
+from robot_client.staff import StaffClient
+
 ROOT = Path(__file__).resolve().parent.parent
 BIN = Path(sys.executable).parent
 
@@ -87,6 +89,10 @@ class LocalCloud:
         self.data_dir.mkdir(parents=True, exist_ok=True)
         self.manage("migrate", "--noinput")
         self.manage("createsuperuser", "--noinput")
+
+    def staff_client(self, **kw) -> StaffClient:
+        """The staff API of this cloud, as its operator (robot_client.staff)."""
+        return StaffClient(self.url, self.staff, **kw)
 
     def create_robot(self, name: str, sensor: str) -> str:
         return self.manage("create_robot", "--name", name, "--sensor", sensor).strip()

@@ -62,16 +62,11 @@ def _pct(values: list[float], q: float) -> float:
 
 
 def bench_uploads(cloud: LocalCloud, robots: int, per_robot: int, models: dict[str, bytes]) -> dict:
-    staff = requests.Session()
-    staff.auth = cloud.staff
+    staff = cloud.staff_client()
     tokens = []
     for i in range(robots):
         sensor = SENSORS[i % 3]
-        r = staff.post(
-            f"{cloud.url}/api/v1/robots/", json={"name": f"bench-{robots}-{i}", "sensor": sensor}, timeout=60
-        )
-        r.raise_for_status()
-        tokens.append((r.json()["token"], sensor))
+        tokens.append((staff.robot_create(f"bench-{robots}-{i}", sensor)["token"], sensor))
 
     def robot(job: tuple[str, str]) -> list[float]:
         token, sensor = job
@@ -125,17 +120,11 @@ def bench_round(cloud: LocalCloud, scenes: int, epochs: int) -> dict:
     cloud.manage("collect_scenes", "--families", "industrial,coast", "--frames", str(scenes // 2), "--seed", "3000",
                  "--replace")  # fmt: skip
     # one private model per sensor type, as in the paper's experiments (the upload phase left many robots)
-    listed = requests.get(f"{cloud.url}/api/v1/uploads/?limit=50", auth=cloud.staff, timeout=60).json()["results"]
+    staff = cloud.staff_client()
+    listed = staff.uploads(limit=50)
     pick = {u["sensor"]: u["id"] for u in listed}
-    body = {"epochs": epochs, "uploads": sorted(pick.values())}
-    r = requests.post(f"{cloud.url}/api/v1/rounds/", json=body, auth=cloud.staff, timeout=60)
-    r.raise_for_status()
-    rid = r.json()["id"]
-    while True:
-        d = requests.get(f"{cloud.url}/api/v1/rounds/{rid}/", auth=cloud.staff, timeout=60).json()
-        if d["state"] in ("published", "failed", "degraded"):
-            break
-        time.sleep(1)
+    rid = staff.round_start(epochs=epochs, uploads=sorted(pick.values()))["id"]
+    d = staff.round_wait(rid)
     if d["state"] != "published":
         raise RuntimeError(f"round {rid} {d['state']}: {d['error'] or d['degraded_reason']}")
     guides = {g["sensor"]: g["metrics"]["train_s"] for g in d["guides"]}
@@ -207,15 +196,13 @@ def bench_fleet(
     labelling throughput beside the raw inference rate of the same models in one process, the guides'
     time and the worker's peak memory."""
     uploads = fleet_models(n_models)
-    staff = requests.Session()
-    staff.auth = cloud.staff
+    staff = cloud.staff_client()
     ids = []
     for i, (sensor, data, _) in enumerate(uploads):
-        r = staff.post(f"{cloud.url}/api/v1/robots/", json={"name": f"fleet-{i}", "sensor": sensor}, timeout=60)
-        r.raise_for_status()
+        token = staff.robot_create(f"fleet-{i}", sensor)["token"]
         up = requests.post(
             f"{cloud.url}/api/v1/uploads/",
-            headers={"Authorization": f"Bearer {r.json()['token']}", "Idempotency-Key": str(uuid.uuid4())},
+            headers={"Authorization": f"Bearer {token}", "Idempotency-Key": str(uuid.uuid4())},
             files={"file": ("m.safetensors", data, "application/octet-stream")},
             data={"sensor": sensor, "preset": "fast"},
             timeout=300,
@@ -225,14 +212,8 @@ def bench_fleet(
     cloud.manage("collect_scenes", "--families", "industrial,coast", "--frames", str(scenes // 2), "--seed", "3000",
                  "--replace")  # fmt: skip
     rss_before = worker_peak_rss_mb(cloud)
-    r = staff.post(f"{cloud.url}/api/v1/rounds/", json={"epochs": epochs, "uploads": ids}, timeout=60)
-    r.raise_for_status()
-    rid = r.json()["id"]
-    while True:
-        d = staff.get(f"{cloud.url}/api/v1/rounds/{rid}/", timeout=60).json()
-        if d["state"] in ("published", "failed", "degraded"):
-            break
-        time.sleep(1)
+    rid = staff.round_start(epochs=epochs, uploads=ids)["id"]
+    d = staff.round_wait(rid)
     if d["state"] != "published":
         raise RuntimeError(f"the fleet round {rid} {d['state']}: {d['error'] or d['degraded_reason']}")
     st = d["stats"]

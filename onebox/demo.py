@@ -25,8 +25,6 @@ import threading
 import time
 from pathlib import Path
 
-import requests
-
 from fil.faults import FAULTS
 from fil.fusion import FUSION_RULE_NAMES
 from fil.weighting import WEIGHTINGS
@@ -140,14 +138,9 @@ def run(args: argparse.Namespace) -> int:
             raise SystemExit(f"error: --faulty asks for {n_faulty} faulty robots of {len(robots)}: leave one honest")
         for r in robots[len(robots) - n_faulty :]:  # the last ones: the first robot of each sensor stays honest
             r["fault"] = fault
-        staff = requests.Session()
-        staff.auth = cloud.staff
+        staff = cloud.staff_client()
         for r in robots:
-            resp = staff.post(
-                f"{cloud.url}/api/v1/robots/", json={"name": r["name"], "sensor": r["sensor"]}, timeout=60
-            )
-            resp.raise_for_status()
-            r["token"] = resp.json()["token"]
+            r["token"] = staff.robot_create(r["name"], r["sensor"])["token"]
             r["home"] = out / "robots" / r["name"]
         who = [f"{r['name']} ({r['sensor']} in {r['family']}" + (f", FAULTY: {r['fault']})" if r.get("fault") else ")")
                for r in robots]  # fmt: skip
@@ -163,28 +156,15 @@ def run(args: argparse.Namespace) -> int:
         runs = [(r["name"], fleet.start(r["name"], [*base(r), "run", "--mode", "offline", "--no-evaluate", "--wait",
                                                      "3600"], out / f"{r['name']}.log")) for r in robots]  # fmt: skip
         while True:  # the operator starts the round once every robot has uploaded
-            n = staff.get(f"{cloud.url}/api/v1/uploads/", timeout=60).json()["count"]
-            if n >= len(robots):
+            if staff.uploads_count() >= len(robots):
                 break
             for name, p in runs:
                 if p.poll() not in (None, 0):
                     raise SystemExit(f"error: robot {name} failed before uploading; see {out / (name + '.log')}")
             time.sleep(1)
-        resp = staff.post(f"{cloud.url}/api/v1/rounds/", json={"rule": args.rule}, timeout=60)
-        resp.raise_for_status()
-        rid = resp.json()["id"]
+        rid = staff.round_start(rule=args.rule)["id"]
         say(f"step 3/5: fusion round {rid} ({args.rule} of {len(robots)} private models) started")
-        said = ""
-        while True:
-            d = staff.get(f"{cloud.url}/api/v1/rounds/{rid}/", timeout=60).json()
-            stage, frac = d["progress"].get("stage", ""), d["progress"].get("fraction", 0)
-            line = f"round {rid}: {d['state']}, {stage} {100 * frac:.0f}%"
-            if line != said:
-                say(f"step 3/5: {line}")
-                said = line
-            if d["state"] in ("published", "failed", "degraded"):
-                break
-            time.sleep(1)
+        d = staff.round_wait(rid, on_change=lambda line: say(f"step 3/5: {line}"))
         if d["state"] == "failed":
             raise SystemExit(f"error: round {rid} failed: {d['error']}")
         if d["state"] == "degraded":

@@ -70,18 +70,18 @@ def _retry(total: int, backoff: float) -> Retry:
     )
 
 
-class CloudClient:
-    def __init__(self, url: str, token: str | None, *, retries: int = 5, backoff: float = 0.5, timeout: float = 60):
+class ApiSession:
+    """The plumbing both clients share: one requests session with the retries, the cloud's error body turned
+    into :class:`CloudError`, no answer into :class:`CloudUnreachable`."""
+
+    def __init__(self, url: str, *, retries: int = 5, backoff: float = 0.5, timeout: float = 60) -> None:
         self.url = url.rstrip("/")
         self.timeout = timeout
         self.session = requests.Session()
         adapter = HTTPAdapter(max_retries=_retry(retries, backoff))
         self.session.mount("http://", adapter)
         self.session.mount("https://", adapter)
-        if token:
-            self.session.headers["Authorization"] = f"Bearer {token}"
 
-    # ---- plumbing ------------------------------------------------------------------------------------
     def _request(self, method: str, path: str, **kw) -> requests.Response:
         url = f"{self.url}/api/v1/{path.lstrip('/')}"
         try:
@@ -108,6 +108,15 @@ class CloudClient:
             kw["data"] = json.dumps(body).encode()
             kw["headers"] = {"Content-Type": "application/json"}
         return self._request(method, path, **kw).json()
+
+
+class CloudClient(ApiSession):
+    """A robot's client: its Bearer token; it sends only wire-format models and small JSON."""
+
+    def __init__(self, url: str, token: str | None, **kw) -> None:
+        super().__init__(url, **kw)
+        if token:
+            self.session.headers["Authorization"] = f"Bearer {token}"
 
     # ---- the API -------------------------------------------------------------------------------------
     def me(self) -> dict:

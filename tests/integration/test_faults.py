@@ -13,7 +13,7 @@ from .test_round_end_to_end import PRIVATE, _upload, trained_models  # noqa: F40
 
 
 def _round(stack, rid: int) -> dict:
-    return requests.get(f"{stack.url}/api/v1/rounds/{rid}/", auth=stack.staff, timeout=30).json()
+    return stack.staff_client().round_get(rid)
 
 
 def _wait(stack, rid: int, states: tuple[str, ...], timeout: float) -> dict:
@@ -32,9 +32,7 @@ def test_a_round_whose_worker_is_killed_mid_training_still_publishes_once(stack,
         up = _upload(stack, tokens[sensor], sensor, data, str(uuid.uuid4()))
         assert up.status_code == 201, f"{up.text}\n{stack.logs()}"
     # enough epochs that the guides are still training when the worker dies
-    resp = requests.post(f"{stack.url}/api/v1/rounds/", json={"epochs": 20}, auth=stack.staff, timeout=30)
-    assert resp.status_code == 201, resp.text
-    rid = resp.json()["id"]
+    rid = stack.staff_client().round_start(epochs=20)["id"]
     before = _wait(stack, rid, ("training", "published", "failed"), 300)
     assert before["state"] == "training", before
     t_kill = time.time()
@@ -47,8 +45,7 @@ def test_a_round_whose_worker_is_killed_mid_training_still_publishes_once(stack,
     assert after["attempts"] == 1  # labelling was not repeated: only the missing guides were re-sent
     print(f"[{stack.backend}] killed in training, published {recovery_s:.0f} s later")
     for sensor in after["sensors"]:
-        g = requests.get(f"{stack.url}/api/v1/rounds/{rid}/guides/{sensor}/", auth=stack.staff, timeout=30)
-        assert g.status_code == 200 and g.json()["round"] == rid
+        assert stack.staff_client().guide(sensor, rid)["round"] == rid
     health = requests.get(f"{stack.url}/api/v1/health/", timeout=10).json()
     assert health["ok"], health
 

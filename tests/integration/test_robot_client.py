@@ -34,11 +34,10 @@ def _proxy(fake_cloud, target: str):  # noqa: F811
 
 
 def _operator_starts_a_round_when_uploads_arrive(stack, n: int, stop: threading.Event) -> None:
+    staff = stack.staff_client()
     while not stop.is_set():
-        ups = requests.get(f"{stack.url}/api/v1/uploads/", auth=stack.staff, timeout=30).json()
-        if ups["count"] >= n:
-            requests.post(f"{stack.url}/api/v1/rounds/", json={"epochs": 2, "sensors": ["depth"]},
-                          auth=stack.staff, timeout=30).raise_for_status()  # fmt: skip
+        if staff.uploads_count() >= n:
+            staff.round_start(epochs=2, sensors=["depth"])
             return
         time.sleep(0.5)
 

@@ -4,7 +4,6 @@ published guides downloaded, checked and loaded."""
 from __future__ import annotations
 
 import hashlib
-import time
 import uuid
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -60,16 +59,9 @@ def test_a_full_round_through_the_worker(stack, trained_models):
     bad = _upload(stack, tokens["rgb"], "rgb", b"\x80\x04garbage", str(uuid.uuid4()))
     assert bad.status_code == 400 and bad.json()["error"]["code"] == "pickle"
 
-    resp = requests.post(f"{stack.url}/api/v1/rounds/", json={"epochs": 2}, auth=stack.staff, timeout=30)
-    assert resp.status_code == 201, resp.text
-    rid = resp.json()["id"]
-    seen_states, deadline = set(), time.time() + 600
-    while time.time() < deadline:
-        r = requests.get(f"{stack.url}/api/v1/rounds/{rid}/", auth=stack.staff, timeout=30).json()
-        seen_states.add(r["state"])
-        if r["state"] in ("published", "failed"):
-            break
-        time.sleep(1)
+    staff = stack.staff_client()
+    rid = staff.round_start(epochs=2)["id"]
+    r = staff.round_wait(rid, timeout=600)
     assert r["state"] == "published", f"{r.get('error')}\n{stack.logs()}"
     assert len(r["participants"]) == 3 and r["stats"]["scenes"] == 300 and "audit" in r["stats"]
     assert r["stats"]["timings"]["labelling_s"] > 0
@@ -87,7 +79,7 @@ def test_a_full_round_through_the_worker(stack, trained_models):
                             headers={**h, "If-None-Match": w.headers["ETag"]})  # fmt: skip
         assert same.status_code == 304
 
-    health = requests.get(f"{stack.url}/api/v1/health/", auth=stack.staff, timeout=10).json()
+    health = staff.health()
     vendor = "postgresql" if stack.backend == "production" else "sqlite"
     assert health["ok"] and health["database"]["vendor"] == vendor  # staff see the details
     anonymous = requests.get(f"{stack.url}/api/v1/health/", timeout=10).json()
@@ -109,15 +101,8 @@ def _broken(sensor: str, kind: str) -> bytes:
 
 
 def _finished(stack, body: dict) -> dict:
-    resp = requests.post(f"{stack.url}/api/v1/rounds/", json=body, auth=stack.staff, timeout=30)
-    assert resp.status_code == 201, resp.text
-    deadline = time.time() + 600
-    while time.time() < deadline:
-        r = requests.get(f"{stack.url}/api/v1/rounds/{resp.json()['id']}/", auth=stack.staff, timeout=30).json()
-        if r["state"] in ("published", "failed", "degraded"):
-            return r
-        time.sleep(1)
-    raise AssertionError(f"round {resp.json()['id']} did not finish\n{stack.logs()}")
+    staff = stack.staff_client()
+    return staff.round_wait(staff.round_start(**body)["id"], timeout=600)
 
 
 def test_a_constant_and_a_huge_model_are_left_out_and_the_round_publishes_the_clean_labels(stack, trained_models):
