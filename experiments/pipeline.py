@@ -23,6 +23,7 @@ from experiments.config import TRANSFER_NAMES, ExperimentConfig
 from experiments.fedavg import fedavg_train
 from fil.dataset import ShardDataset
 from fil.fusion.label import fusion_label_batches
+from fil.fusion.report import fusion_audit, label_summary
 from fil.guide import guide_train
 from fil.policy import policy_build
 from fil.runtime import policy_load, policy_save
@@ -240,33 +241,27 @@ def run_seed(cfg: ExperimentConfig, work: Path, seed: int) -> dict:
             continue
         parts = list(fusion_label_batches(uploads, scenes.all().batches(LABEL_BATCH), rule, reported))
         labels = np.concatenate([fb.labels for fb in parts]).astype(np.float32)
-        spread = np.concatenate([fb.spread for fb in parts])
+        summary = label_summary(labels, np.concatenate([fb.spread for fb in parts]))
         stats = {
             "scenes": len(labels),
-            "label_std": float(labels.std()),
-            "spread_mean": float(spread.mean()),
-            "spread_p95": float(np.percentile(spread, 95)),
+            "label_std": summary["label"]["std"],
+            "spread_mean": summary["spread"]["mean"],
+            "spread_p95": summary["spread"]["p95"],
             "label_s": time.perf_counter() - t,
         }
-        if audit is not None:
-            parts = list(fusion_label_batches(uploads, audit.all().batches(LABEL_BATCH), rule, reported))
-            f = np.concatenate([fb.labels for fb in parts])
-            e = audit.all().labels()  # the expert's steering, in the same (global) row order
-            outs = np.concatenate([fb.outputs for fb in parts], axis=1)
-            per_model = np.abs(outs - e).sum(axis=1)
-            stats["audit_fused_mae"] = float(np.abs(f - e).mean())
-            stats["audit_model_mae"] = {robots[i]["name"]: float(per_model[i] / len(f)) for i in range(len(robots))}
-            # label quality per scene family: who knows which scenes
+        if audit is not None:  # label quality per model and per scene family: who knows which scenes
             fam = np.array(audit_family)[audit.folder_of_row[audit.all().rows]]
+            a = fusion_audit(uploads, audit.all().batches(LABEL_BATCH), rule, reported, groups=fam)
+            names = [r["name"] for r in robots]
+            stats["audit_fused_mae"] = a["fused_mae"]
+            stats["audit_model_mae"] = dict(zip(names, a["model_mae"], strict=True))
             stats["audit_by_family"] = {
                 family: {
-                    "fused_mae": float(np.abs(f[fam == family] - e[fam == family]).mean()),
-                    "model_mae": {
-                        robots[i]["name"]: float(np.abs(outs[i, fam == family] - e[fam == family]).mean())
-                        for i in range(len(robots))
-                    },
+                    "fused_mae": a["by_group"][family]["fused_mae"],
+                    "model_mae": dict(zip(names, a["by_group"][family]["model_mae"], strict=True)),
                 }
                 for family in cfg.scene_families
+                if family in a["by_group"]
             }
         fusion[rule] = stats
         stats_path.write_text(json.dumps(stats, indent=1))

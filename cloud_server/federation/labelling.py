@@ -19,7 +19,8 @@ from fil.fusion import fusion_rule_get
 from fil.fusion.collapse import label_collapse
 from fil.fusion.context import FusionContext
 from fil.fusion.disagreement import HISTORY_ROUNDS, screen_verdicts
-from fil.fusion.label import fusion_label_batches, model_outputs
+from fil.fusion.label import model_outputs
+from fil.fusion.report import fusion_audit, label_summary
 from fil.fusion.screen import OutputChecks
 from fil.runtime import policy_load
 
@@ -28,14 +29,6 @@ BATCH = 256
 
 class NoUsableModels(ValueError):
     """The screening left no model to fuse (the round fails with the reasons)."""
-
-
-AUDIT_SAMPLE = 500  # pairs of (fused, expert) label kept for the admin's scatter plot
-
-
-def _histogram(values: np.ndarray, lo: float, hi: float, bins: int) -> dict:
-    counts, edges = np.histogram(values, bins=bins, range=(lo, hi))
-    return {"counts": counts.tolist(), "edges": [round(float(e), 4) for e in edges]}
 
 
 def round_label_scenes(r: FusionRound) -> dict:
@@ -117,19 +110,7 @@ def round_label_scenes(r: FusionRound) -> dict:
         "participants": len(models),
         "excluded": excluded,
         "screen": screen,
-        "label": {
-            "mean": float(lab.mean()),
-            "std": float(lab.std()),
-            "abs_mean": float(np.abs(lab).mean()),
-            "histogram": _histogram(lab, -1.0, 1.0, 21),
-        },
-        "spread": {
-            "mean": float(spr.mean()),
-            "p50": float(np.percentile(spr, 50)),
-            "p95": float(np.percentile(spr, 95)),
-            "max": float(spr.max()),
-            "histogram": _histogram(spr, 0.0, 2.0, 20),
-        },
+        **label_summary(lab, spr),
         "models": per_model,
         "by_sensor": {
             s: {
@@ -244,36 +225,15 @@ def reported_errors(uploads) -> list[float | None]:
 
 
 def _audit(models, uploads, rule: str, reported: list[float | None]) -> dict | None:
-    """Fused labels against the expert on the audit subset (never used for training)."""
+    """Fused labels against the expert on the audit subset (never used for training): fil.fusion.report,
+    the experiment's audit too, with each model's error named by its upload."""
     folders = scene_folders(audit=True)
     if not folders:
         return None
     ds = ShardDataset(folders, sorted({m.sensor for m in models}), require_labels=True)
-    fused, expert, err = [], [], np.zeros(len(models))
-    for fb, batch in _zip_batches(models, ds, rule, reported):
-        fused.append(fb.labels)
-        expert.append(batch)
-        err += np.abs(fb.outputs - batch).sum(axis=1)
-    f, e = np.concatenate(fused), np.concatenate(expert)
-    step = max(1, len(f) // AUDIT_SAMPLE)
-    return {
-        "scenes": len(f),
-        "fused_mae": float(np.abs(f - e).mean()),
-        "model_mae": [
-            {"upload": u.id, "robot": u.robot.name, "sensor": u.sensor, "mae": round(float(err[i] / len(f)), 5)}
-            for i, u in enumerate(uploads)
-        ],
-        "sample": {"fused": f[::step].round(4).tolist(), "expert": e[::step].round(4).tolist()},
-    }
-
-
-def _zip_batches(models, ds: ShardDataset, rule: str, reported: list[float | None]):
-    expert: list[np.ndarray] = []
-
-    def batches():
-        for b in ds.all().batches(BATCH):
-            expert.append(b["steering"])
-            yield b
-
-    for fb in fusion_label_batches(models, batches(), rule, reported):
-        yield fb, expert.pop(0)
+    a = fusion_audit(models, ds.all().batches(BATCH), rule, reported)
+    a["model_mae"] = [
+        {"upload": u.id, "robot": u.robot.name, "sensor": u.sensor, "mae": round(float(mae), 5)}
+        for u, mae in zip(uploads, a["model_mae"], strict=True)
+    ]
+    return a

@@ -19,6 +19,7 @@ import torch
 
 from fil.fusion import fusion_rule_get
 from fil.fusion.context import FusionContext
+from fil.fusion.summary import label_summary
 from fil.policy import PolicyNet, inference_copy
 from fil.sensors import preprocess
 
@@ -144,13 +145,8 @@ def fusion_label(
     if n:
         result.model_mae_to_label = (dev_sum / n).tolist()
         result.model_mean_output = (out_sum / n).tolist()
+        summary = label_summary(result.labels, result.spread)
         result.stats = {
-            "label_mean": float(result.labels.mean()),
-            "label_std": float(result.labels.std()),
-            "label_abs_mean": float(np.abs(result.labels).mean()),
-            "spread_mean": float(result.spread.mean()),
-            "spread_p50": float(np.percentile(result.spread, 50)),
-            "spread_p95": float(np.percentile(result.spread, 95)),
-            "spread_max": float(result.spread.max()),
+            f"{part}_{k}": v for part in ("label", "spread") for k, v in summary[part].items() if k != "histogram"
         }
     return result
