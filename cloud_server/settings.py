@@ -12,6 +12,8 @@ from pathlib import Path
 import environ
 from django.core.exceptions import ImproperlyConfigured
 
+from fil.logs import log_format
+
 BASE_DIR = Path(__file__).resolve().parent.parent
 env = environ.Env()
 if (BASE_DIR / ".env").is_file():
@@ -197,10 +199,20 @@ SPECTACULAR_SETTINGS = {
     "ENUM_NAME_OVERRIDES": {"SensorEnum": "cloud_server.robots.models.SENSOR_CHOICES"},
 }
 
+
+def _log_format() -> str:
+    try:
+        return log_format(env("FIL_LOG_FORMAT", default="text"))
+    except ValueError as e:
+        raise ImproperlyConfigured(str(e)) from None
+
+
+# time, level and logger on every line (fil.logs); FIL_LOG_FORMAT=json: one JSON object a line, for containers
 LOGGING = {
     "version": 1,
     "disable_existing_loggers": False,
-    "handlers": {"console": {"class": "logging.StreamHandler"}},
+    "formatters": {"fil": {"()": "fil.logs.formatter", "fmt": _log_format()}},
+    "handlers": {"console": {"class": "logging.StreamHandler", "formatter": "fil"}},
     "root": {"handlers": ["console"], "level": env("LOG_LEVEL", default="INFO")},
 }
 

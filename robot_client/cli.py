@@ -8,7 +8,8 @@
 
 Flags fall back to the environment: FIL_SERVER_URL, FIL_TOKEN, FIL_SENSOR, FIL_FAMILY, FIL_ROBOT_HOME,
 FIL_SEEDS (comma-separated), FIL_FRAMES, FIL_TOKEN_FILE (a file holding the token, as a deployment's init
-step writes it), FIL_FAULT (a faulty robot's fault).
+step writes it), FIL_FAULT (a faulty robot's fault). Log lines go to stdout with time, level and logger
+(FIL_LOG_FORMAT=json: one JSON object a line, for containers); -v / -q move the level.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from pathlib import Path
 
 from fil.errors import FilError, UnknownNameError, WireFormatError
 from fil.faults import FAULTS
+from fil.logs import log_setup
 from fil.presets import DEFAULT_PRESET, PRESET_NAMES
 from fil.sensors import SENSOR_NAMES
 from fil.transfer import TRANSFER_LAYERS
@@ -83,6 +85,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="a robot of the FIL federation",
         epilog="exit codes: 0 done, 1 failed, 2 bad usage, 3 pending (run again later), 130 interrupted",
     )
+    ap.add_argument("-v", "--verbose", action="count", default=0, help="more log lines (-vv: debug)")
+    ap.add_argument("-q", "--quiet", action="count", default=0, help="warnings and errors only")
     ap.add_argument("--home", default=env("FIL_ROBOT_HOME", "robot"), help="the robot's folder (data, models, ...)")
     ap.add_argument("--server", default=env("FIL_SERVER_URL"), help="the cloud's base URL")
     ap.add_argument("--token", default=env("FIL_TOKEN"), help="the robot's API token")
@@ -159,7 +163,7 @@ def _robot(args: argparse.Namespace) -> Robot:
         transfer_epochs=args.transfer_epochs, threads=args.threads, weighting=args.weighting,
         accept_degraded=args.accept_degraded, fault=args.fault,
     )  # fmt: skip
-    return Robot(cfg, log=lambda m: print(m, flush=True))
+    return Robot(cfg)  # its lines go to the robot_client loggers, which main() configures
 
 
 def _dispatch(args: argparse.Namespace) -> int:
@@ -202,7 +206,12 @@ def _dispatch(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """Run one command; the library's typed errors become a line on stderr and an exit code here only."""
-    args = build_parser().parse_args(argv)
+    ap = build_parser()
+    args = ap.parse_args(argv)
+    try:
+        log_setup(args.verbose - args.quiet, stream=sys.stdout)  # the robot's lines, as it always printed them
+    except ValueError as e:  # a bad FIL_LOG_FORMAT
+        ap.error(str(e))
     try:
         return _dispatch(args)
     except KeyboardInterrupt:

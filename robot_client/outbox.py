@@ -8,6 +8,7 @@ a 4xx moves to ``rejected/`` with the error; it is never retried.
 from __future__ import annotations
 
 import json
+import logging
 import os
 import uuid
 from dataclasses import dataclass
@@ -49,8 +50,10 @@ class Outbox:
         p.model.unlink(missing_ok=True)
         (self.folder / f"{p.key}.json").unlink(missing_ok=True)
 
-    def flush(self, client: CloudClient, log=print) -> list[dict]:
-        """Send every pending upload in order; stop at the first that cannot be delivered."""
+    def flush(self, client: CloudClient, log=None) -> list[dict]:
+        """Send every pending upload in order; stop at the first that cannot be delivered. ``log`` gets a line
+        per upload (by default this module's logger)."""
+        log = log or logging.getLogger(__name__).info
         sent = []
         for p in self.pending():
             try:

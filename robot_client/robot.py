@@ -12,6 +12,7 @@ Everything the robot keeps lives under its home folder:
 from __future__ import annotations
 
 import json
+import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -76,9 +77,14 @@ class RobotState:
     uploads: list[int] = field(default_factory=list)
 
 
+_LOG = logging.getLogger(__name__)
+
+
 class Robot:
-    def __init__(self, cfg: RobotConfig, log: Callable[[str], None] = print) -> None:
-        self.cfg, self.log = cfg, log
+    def __init__(self, cfg: RobotConfig, log: Callable[[str], None] | None = None) -> None:
+        """``log`` gets each line of what the robot does; by default the ``robot_client.robot`` logger
+        (at INFO) does, which ``fil-robot`` configures."""
+        self.cfg, self.log = cfg, log or _LOG.info
         self.home = Path(cfg.home)
         for d in ("data", "models", "history"):
             (self.home / d).mkdir(parents=True, exist_ok=True)
