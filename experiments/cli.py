@@ -24,6 +24,7 @@ import sys
 from pathlib import Path
 
 from experiments.config import SIZES, SPLITS, config_for
+from fil.clikit import interruptible, parser
 
 # The paper's Table 1 and Table 2 as printed (a copy of the shared record), printed beside ours.
 PAPER_TABLES = Path(__file__).with_name("paper_tables.json")
@@ -242,7 +243,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="fil-experiment", description=__doc__.split("\n")[0])
+    ap = parser("fil-experiment", __doc__.split("\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
     p = sub.add_parser("paper", help="Table 1, Table 2 and Fig. 10 over seeds, with baselines")
     p.add_argument("--size", default="full", choices=list(SIZES))
@@ -275,7 +276,13 @@ def build_parser() -> argparse.ArgumentParser:
     w = sub.add_parser("weather", help="which sensor-weather cells a policy trained on that weather can clear")
     w.add_argument("--out", default="reports/weather")
     w.add_argument("--seeds", type=_ints, default=None, help="study seeds (default 1,2)")
-    w.add_argument("--weathers", default=None, help="comma-separated weathers (default all, normal the control)")
+    w.add_argument(
+        "--weather",
+        "--weathers",
+        dest="weathers",
+        default=None,
+        help="comma-separated weathers (default all, normal the control; --weathers: the old name)",
+    )
     w.add_argument("--smoke", action="store_true", help="the smallest real run, for CI")
     w.add_argument("--workers", type=int, default=None, help="processes (default 2)")
     w.set_defaults(fn=cmd_weather)
@@ -307,6 +314,7 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+@interruptible
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     return args.fn(args)

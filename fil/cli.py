@@ -20,8 +20,9 @@ from pathlib import Path
 import numpy as np
 from safetensors.numpy import load_file, save_file
 
+from fil.clikit import EXIT_FAILED, EXIT_USAGE, comma_list, flatten, interruptible, parser
 from fil.dataset import ShardDataset
-from fil.errors import DatasetError, FilError, WireFormatError
+from fil.errors import DatasetError, FilError, UnknownNameError, WireFormatError
 from fil.fusion import FUSION_RULE_NAMES
 from fil.fusion.label import fusion_label
 from fil.guide import guide_train
@@ -114,8 +115,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
     from fil.bench import run_bench  # noqa: PLC0415 (only this command needs it)
 
     res = run_bench(quick=args.quick)
+    if args.out:
+        Path(args.out).write_text(json.dumps(res, indent=2))
     if args.json:
-        Path(args.json).write_text(json.dumps(res, indent=2))
+        print(json.dumps(res, indent=2))
     return 0
 
 
@@ -133,10 +136,10 @@ def _train_options(p: argparse.ArgumentParser, epochs: int = 30) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="fil", description="federated imitation learning core")
+    ap = parser("fil", "federated imitation learning core")
     sub = ap.add_subparsers(dest="cmd", required=True)
     p = sub.add_parser("train", help="behavioural cloning on demonstration folders")
-    p.add_argument("--data", nargs="+", required=True)
+    p.add_argument("--data", nargs="+", type=comma_list(kind="folder"), required=True, help="comma-separated")
     p.add_argument("--sensor", required=True, choices=SENSOR_NAMES)
     p.add_argument("--preset", default=DEFAULT_PRESET, choices=PRESET_NAMES)
     p.add_argument("--out", required=True)
@@ -144,7 +147,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(fn=cmd_train)
     p = sub.add_parser("transfer", help="fine-tune a guide's head on demonstration folders")
     p.add_argument("--guide", required=True)
-    p.add_argument("--data", nargs="+", required=True)
+    p.add_argument("--data", nargs="+", type=comma_list(kind="folder"), required=True, help="comma-separated")
     p.add_argument("--out", required=True)
     p.add_argument("--layers", default="head", choices=TRANSFER_LAYERS, help="head (the paper's), block or all")
     p.add_argument("--feature-lr-scale", type=float, default=DEFAULT_FEATURE_LR_SCALE, help="--layers all: "
@@ -153,14 +156,14 @@ def build_parser() -> argparse.ArgumentParser:
     _train_options(p)
     p.set_defaults(fn=cmd_transfer)
     p = sub.add_parser("fuse", help="label unlabeled multi-sensor scenes with the fused outputs of models")
-    p.add_argument("--models", nargs="+", required=True)
-    p.add_argument("--scenes", nargs="+", required=True)
+    p.add_argument("--models", nargs="+", type=comma_list(kind="model file"), required=True, help="comma-separated")
+    p.add_argument("--scenes", nargs="+", type=comma_list(kind="scene folder"), required=True, help="comma-separated")
     p.add_argument("--rule", default="median", choices=FUSION_RULE_NAMES)
     p.add_argument("--batch-size", type=int, default=256)
     p.add_argument("--out", required=True)
     p.set_defaults(fn=cmd_fuse)
     p = sub.add_parser("guide", help="train a guide on scenes and fused labels")
-    p.add_argument("--scenes", nargs="+", required=True)
+    p.add_argument("--scenes", nargs="+", type=comma_list(kind="scene folder"), required=True, help="comma-separated")
     p.add_argument("--labels", required=True)
     p.add_argument("--sensor", required=True, choices=SENSOR_NAMES)
     p.add_argument("--preset", default=DEFAULT_PRESET, choices=PRESET_NAMES)
@@ -172,21 +175,32 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(fn=cmd_inspect)
     p = sub.add_parser("bench", help="training, transfer and decoder throughput")
     p.add_argument("--quick", action="store_true")
-    p.add_argument("--json", help="also write the figures here")
+    p.add_argument("--json", action="store_true", help="print the figures as JSON on stdout")
+    p.add_argument("--out", help="also write the figures (JSON) to this file")
     p.set_defaults(fn=cmd_bench)
     return ap
 
 
+@interruptible
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    for name in ("data", "models", "scenes"):  # comma-separated, and space-separated as before
+        if hasattr(args, name):
+            setattr(args, name, flatten(getattr(args, name)))
     try:
         return args.fn(args)
     except WireFormatError as e:
         print(f"error: model refused [{e.code.value}]: {e}", file=sys.stderr)
-        return 2
-    except (DatasetError, FilError, FileNotFoundError, ValueError) as e:
+        return EXIT_FAILED
+    except UnknownNameError as e:
         print(f"error: {e}", file=sys.stderr)
-        return 2
+        return EXIT_USAGE
+    except (DatasetError, FilError, FileNotFoundError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return EXIT_FAILED
+    except ValueError as e:  # an option value that cannot work
+        print(f"error: {e}", file=sys.stderr)
+        return EXIT_USAGE
 
 
 if __name__ == "__main__":

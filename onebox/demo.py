@@ -25,6 +25,7 @@ import threading
 import time
 from pathlib import Path
 
+from fil.clikit import EXIT_INTERRUPTED, interruptible, parser
 from fil.faults import FAULTS
 from fil.fusion import FUSION_RULE_NAMES
 from fil.weighting import WEIGHTINGS
@@ -113,6 +114,7 @@ def run(args: argparse.Namespace) -> int:
         "FIL_FUSION_SCREEN": args.screen,
     })  # fmt: skip
     fleet = Fleet()
+    finished = False
 
     def on_signal(signum, frame):  # Ctrl-C or a kill: stop everything we started
         raise KeyboardInterrupt
@@ -202,14 +204,17 @@ def run(args: argparse.Namespace) -> int:
         report = write_report(out, robots, results, d, cloud.url)
         print(report["tables"], flush=True)
         say(f"done in {time.time() - t0:.0f} s; results in {out} (results.md, results.json, curves.png)")
+        finished = True
         say(f"admin: {cloud.url}/admin/federation/fusionround/{rid}/change/  login {cloud.staff[0]} / "
             f"{cloud.staff[1]}")  # fmt: skip
         if not args.no_serve:
             say("the cloud stays up for you to look around; Ctrl-C stops everything")
             while True:
                 time.sleep(3600)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt:  # after the results, Ctrl-C is how the admin is closed: done; before, interrupted
         say("stopping")
+        if not finished:
+            return EXIT_INTERRUPTED
     finally:
         fleet.stop()
         cloud.stop()
@@ -218,7 +223,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="fil-demo", description="the whole offline FIL pipeline on this machine")
+    ap = parser("fil-demo", "the whole offline FIL pipeline on this machine")
     ap.add_argument("--out", default="results/demo")
     ap.add_argument("--quick", action="store_true", help="small sizes: a few minutes")
     ap.add_argument("--robots", default=DEFAULT_ROBOTS, help="sensor:family pairs")
@@ -236,7 +241,13 @@ def build_parser() -> argparse.ArgumentParser:
                     help="the cloud's disagreement screening (FIL_FUSION_SCREEN)")  # fmt: skip
     ap.add_argument("--scene-families", default="industrial,coast,town,rural,highway")
     ap.add_argument("--heldout", default="neighborhood")
-    ap.add_argument("--weathers", default=",".join(WEATHERS))
+    ap.add_argument(
+        "--weather",
+        "--weathers",
+        dest="weathers",
+        default=",".join(WEATHERS),
+        help="comma-separated weathers the policies drive in (--weathers: the old name, for one release)",
+    )
     ap.add_argument("--scene-frames", type=int, default=None, help="cloud scenes per family")
     ap.add_argument("--audit-frames", type=int, default=None)
     ap.add_argument("--frames", type=int, default=None, help="demonstrations per robot")
@@ -250,6 +261,7 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+@interruptible
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     sizes = {  # (quick, default)

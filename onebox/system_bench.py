@@ -13,6 +13,8 @@ import argparse
 import json
 from pathlib import Path
 
+from fil.clikit import interruptible, parser
+
 
 def _line(rows: list[tuple[str, str, str]], name: str, measured: str, baseline: str) -> None:
     rows.append((name, measured, baseline))
@@ -67,12 +69,13 @@ def run_bench(quick: bool = False, out: Path = Path("reports/bench")) -> dict:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="fil-bench", description="The system's figures beside their baselines.")
+    p = parser("fil-bench", "The system's figures beside their baselines.")
     p.add_argument("--quick", action="store_true", help="fewer repetitions (about a minute less)")
     p.add_argument("--out", default="reports/bench", help="where bench.json, bench.md and cloud/ go")
     return p
 
 
+@interruptible
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     run_bench(quick=args.quick, out=Path(args.out))

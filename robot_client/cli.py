@@ -21,6 +21,7 @@ import sys
 import time
 from pathlib import Path
 
+from fil.clikit import interruptible, parser
 from fil.errors import FilError, UnknownNameError, WireFormatError
 from fil.faults import FAULTS
 from fil.logs import log_setup
@@ -30,7 +31,6 @@ from fil.transfer import TRANSFER_LAYERS
 from fil.weighting import WEIGHTINGS
 from robot_client.errors import (
     EXIT_FAILED,
-    EXIT_INTERRUPTED,
     EXIT_PENDING,
     EXIT_USAGE,
     RobotError,
@@ -80,11 +80,7 @@ def _env(ap: argparse.ArgumentParser, name: str, default: str | None, cast):
 
 def build_parser() -> argparse.ArgumentParser:
     env = os.environ.get
-    ap = argparse.ArgumentParser(
-        prog="fil-robot",
-        description="a robot of the FIL federation",
-        epilog="exit codes: 0 done, 1 failed, 2 bad usage, 3 pending (run again later), 130 interrupted",
-    )
+    ap = parser("fil-robot", "a robot of the FIL federation")
     ap.add_argument("-v", "--verbose", action="count", default=0, help="more log lines (-vv: debug)")
     ap.add_argument("-q", "--quiet", action="count", default=0, help="warnings and errors only")
     ap.add_argument("--home", default=env("FIL_ROBOT_HOME", "robot"), help="the robot's folder (data, models, ...)")
@@ -204,6 +200,7 @@ def _dispatch(args: argparse.Namespace) -> int:
     return 0
 
 
+@interruptible
 def main(argv: list[str] | None = None) -> int:
     """Run one command; the library's typed errors become a line on stderr and an exit code here only."""
     ap = build_parser()
@@ -214,9 +211,6 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(str(e))
     try:
         return _dispatch(args)
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
     except NoGuideYet as e:  # nothing wrong: no round has published this sensor's guide yet
         print(f"error: {e.message}", file=sys.stderr)
         return EXIT_PENDING

@@ -8,7 +8,22 @@ outbox, or no round was published in time: run again later); 130 interrupted.
 
 from __future__ import annotations
 
-EXIT_DONE, EXIT_FAILED, EXIT_USAGE, EXIT_PENDING, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+from fil.clikit import EXIT_DONE, EXIT_FAILED, EXIT_INTERRUPTED, EXIT_PENDING, EXIT_USAGE
+
+__all__ = [
+    "EXIT_DONE",
+    "EXIT_FAILED",
+    "EXIT_INTERRUPTED",
+    "EXIT_PENDING",
+    "EXIT_USAGE",
+    "GuideRefused",
+    "MissingStep",
+    "NeedsCloud",
+    "Pending",
+    "RobotError",
+    "RobotUsageError",
+    "RoundEnded",
+]
 
 
 class RobotError(Exception):

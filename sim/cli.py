@@ -7,6 +7,7 @@ import json
 import sys
 from pathlib import Path
 
+from fil.clikit import interruptible, parser  # the one CLI convention (standard library only)
 from sim.camera import CameraConfig
 from sim.errors import UnknownNameError, check_name
 from sim.families import FAMILY_NAMES, family_get
@@ -119,7 +120,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="fil-sim", description=__doc__)
+    ap = parser("fil-sim", __doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="command", required=True)
 
     def common(p: argparse.ArgumentParser, weather: bool = True) -> None:
@@ -166,6 +167,7 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+@interruptible
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:

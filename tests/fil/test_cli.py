@@ -63,12 +63,12 @@ def test_a_pickle_is_refused_with_its_code(tmp_path, capsys):
     buf = io.BytesIO()
     torch.save(policy_build("rgb").state_dict(), buf)
     bad.write_bytes(buf.getvalue())
-    assert main(["inspect", str(bad)]) == 2
+    assert main(["inspect", str(bad)]) == 1  # failed: the file is refused (2 is bad usage)
     assert "model refused [pickle]" in capsys.readouterr().err
 
 
 def test_missing_data_is_a_clear_error(tmp_path, capsys):
-    assert main(["train", "--data", str(tmp_path), "--sensor", "rgb", "--out", str(tmp_path / "m")]) == 2
+    assert main(["train", "--data", str(tmp_path), "--sensor", "rgb", "--out", str(tmp_path / "m")]) == 1
     assert "meta.json: missing" in capsys.readouterr().err
 
 
