@@ -31,7 +31,7 @@ COPY fil fil
 COPY robot_client robot_client
 COPY cloud_server cloud_server
 COPY experiments experiments
-RUN fil-pip-install . && mkdir -p /var/lib/fil /tokens /robot && chown fil /var/lib/fil /tokens /robot
+RUN fil-pip-install ".[server,robot]" && mkdir -p /var/lib/fil /tokens /robot && chown fil /var/lib/fil /tokens /robot
 USER fil
 EXPOSE 8000 5555
 CMD ["fil-robot", "--help"]

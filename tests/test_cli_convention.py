@@ -15,7 +15,9 @@ import pytest
 from fil.clikit import EXIT_EPILOG, comma_list, flatten, interruptible, version
 
 ROOT = Path(__file__).resolve().parent.parent
-SCRIPTS = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"]
+# fil-cloud is Django's manage.py command line (its own --help, --version and -v), not one of ours
+SCRIPTS = {k: v for k, v in tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"].items()
+           if k != "fil-cloud"}  # fmt: skip
 
 
 def _main(entry: str):
