@@ -24,7 +24,7 @@ import sys
 from pathlib import Path
 
 from experiments.config import SIZES, SPLITS, config_for
-from fil.clikit import interruptible, parser
+from fil.clikit import interruptible, parse, parser
 
 # The paper's Table 1 and Table 2 as printed (a copy of the shared record), printed beside ours.
 PAPER_TABLES = Path(__file__).with_name("paper_tables.json")
@@ -216,8 +216,15 @@ def cmd_guides(args: argparse.Namespace) -> int:
     try:
         args.size, paper, manifests, seeds = finished_run(work, args.size, args.seeds)
         arms = tuple(args.arms.split(",")) if args.arms else tuple(ARMS)
-        gc = GuideStudyConfig(paper=paper, size=args.size, source=str(source), seeds=tuple(seeds), split=args.split,
-                              arms=arms, workers=args.workers or 2)  # fmt: skip
+        gc = GuideStudyConfig(
+            paper=paper,
+            size=args.size,
+            source=str(source),
+            seeds=tuple(seeds),
+            split=args.split,
+            arms=arms,
+            workers=args.workers or 2,
+        )
         if args.smoke:
             gc = smoke_config(gc)
     except ValueError as e:
@@ -245,6 +252,12 @@ def cmd_bench(args: argparse.Namespace) -> int:
 def build_parser() -> argparse.ArgumentParser:
     ap = parser("fil-experiment", __doc__.split("\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
+    _paper_parser(sub)
+    _study_parsers(sub)
+    return ap
+
+
+def _paper_parser(sub) -> None:
     p = sub.add_parser("paper", help="Table 1, Table 2 and Fig. 10 over seeds, with baselines")
     p.add_argument("--size", default="full", choices=list(SIZES))
     p.add_argument("--quick", action="store_true", help="the same as --size quick (about 16 minutes here)")
@@ -266,6 +279,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--command", default=None, help=argparse.SUPPRESS)
     p.set_defaults(fn=cmd_paper)
+
+
+def _study_parsers(sub) -> None:
     m = sub.add_parser("imitation", help="the robots' own policies by recipe, on the validation and own families")
     m.add_argument("--out", default="reports/imitation")
     m.add_argument("--seeds", type=_ints, default=None, help="study seeds (default 1,2,3,4)")
@@ -311,12 +327,11 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--quick", action="store_true")
     b.add_argument("--out", default="reports/bench")
     b.set_defaults(fn=cmd_bench)
-    return ap
 
 
 @interruptible
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    args = parse(build_parser(), argv)
     return args.fn(args)
 
 

@@ -137,7 +137,7 @@ class ExperimentConfig:
     keep_data: bool = False
     extra: dict = field(default_factory=dict, compare=False, hash=False)
 
-    def __post_init__(self) -> None:
+    def __post_init__(self) -> None:  # noqa: PLR0912 (one check per field, read top to bottom as the fields)
         if len(self.seeds) < 1 or len(set(self.seeds)) != len(self.seeds):
             raise ValueError("seeds must be distinct and at least one")
         if self.robots_per_sensor < 1 or not 1 <= self.eval_robots <= self.robots_per_sensor:
@@ -224,11 +224,19 @@ ADDED_DEFAULTS = {
 # The weather check of 2026-12-16 (reports/weather: `fil-experiment weather`, 2 seeds, validation family,
 # severity 0.6): % of challenges failed by a policy trained on 8,000 frames of each weather, driven in it.
 WEATHER_CHECK_2026_12_16: tuple[tuple[str, str, float], ...] = (
-    ("rgb", "rain", 19.9), ("depth", "rain", 33.2), ("segmentation", "rain", 3.3),
-    ("rgb", "snow", 17.5), ("depth", "snow", 32.8), ("segmentation", "snow", 4.1),
-    ("rgb", "fog", 17.5), ("depth", "fog", 12.7), ("segmentation", "fog", 5.0),
-    ("rgb", "dust", 18.3), ("depth", "dust", 8.4), ("segmentation", "dust", 5.0),
-)  # fmt: skip
+    ("rgb", "rain", 19.9),
+    ("depth", "rain", 33.2),
+    ("segmentation", "rain", 3.3),
+    ("rgb", "snow", 17.5),
+    ("depth", "snow", 32.8),
+    ("segmentation", "snow", 4.1),
+    ("rgb", "fog", 17.5),
+    ("depth", "fog", 12.7),
+    ("segmentation", "fog", 5.0),
+    ("rgb", "dust", 18.3),
+    ("depth", "dust", 8.4),
+    ("segmentation", "dust", 5.0),
+)
 
 # issue 13's parts, as chosen: the robots' recipe on the validation family (reports/imitation: 24,000
 # frames over twelve tracks of the robot's family, 6 epochs, no loss weighting), the cloud's database as the

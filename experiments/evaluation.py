@@ -86,8 +86,21 @@ def eval_jobs(cfg: ExperimentConfig, manifest: dict, root: Path, split: str = "t
                 continue
             pid = f"{OWN_FAMILY}/{p['robot']}"
             out = root / OWN_DIR / f"{pid.replace('/', '_')}.json"
-            job = EvalJob(manifest["seed"], pid, OWN_FAMILY, p["sensor"], p["robot"], p["path"], "normal", 0.0,
-                          home[p["robot"]], tracks, cfg.eval_track_length, cfg.eval_starts, str(out))  # fmt: skip
+            job = EvalJob(
+                manifest["seed"],
+                pid,
+                OWN_FAMILY,
+                p["sensor"],
+                p["robot"],
+                p["path"],
+                "normal",
+                0.0,
+                home[p["robot"]],
+                tracks,
+                cfg.eval_track_length,
+                cfg.eval_starts,
+                str(out),
+            )
             jobs.append(job)
     return jobs
 

@@ -102,8 +102,13 @@ def _database(cfg: ExperimentConfig, root: Path, seed: int, scale: int, collect_
     from sim.collect import CollectConfig, collect  # noqa: PLC0415 (a fresh worker process)
     from sim.scenes import scene_plan  # noqa: PLC0415
 
-    plan = scene_plan(cfg.scene_families, cfg.scene_frames * scale, cfg.scene_tracks * scale,
-                      cfg.scene_weather_share, first_seed=1000 + 10 * seed)  # fmt: skip
+    plan = scene_plan(
+        cfg.scene_families,
+        cfg.scene_frames * scale,
+        cfg.scene_tracks * scale,
+        cfg.scene_weather_share,
+        first_seed=1000 + 10 * seed,
+    )
     folders, weathers = [], []
     for spec in plan:
         name = f"{spec.family}-{spec.seed}" if spec.weather == "normal" else spec.name
@@ -149,8 +154,9 @@ def _labels(path: Path, arm: Arm, folders: list[str], weathers: list[str], uploa
     return res
 
 
-def _guide(path: Path, folders: list[str], labels: np.ndarray, sensor: str, cfg: ExperimentConfig, seed: int,
-           ensure) -> dict:  # fmt: skip
+def _guide(
+    path: Path, folders: list[str], labels: np.ndarray, sensor: str, cfg: ExperimentConfig, seed: int, ensure
+) -> dict:
     """A guide trained with the run's guide recipe (reused when its file and history exist; ``ensure()``
     collects the scenes before training)."""
     from fil.guide import guide_train  # noqa: PLC0415
@@ -161,8 +167,9 @@ def _guide(path: Path, folders: list[str], labels: np.ndarray, sensor: str, cfg:
     if not (path.exists() and hist.exists()):
         ensure()
         t = time.perf_counter()
-        gcfg = TrainConfig(epochs=cfg.guide_epochs, lr=cfg.lr, l2=cfg.l2, seed=seed, threads=1,
-                           patience=cfg.guide_epochs + 1)  # fmt: skip
+        gcfg = TrainConfig(
+            epochs=cfg.guide_epochs, lr=cfg.lr, l2=cfg.l2, seed=seed, threads=1, patience=cfg.guide_epochs + 1
+        )
         model, res = guide_train(folders, labels, sensor, cfg.preset, gcfg, progress=False)
         path.parent.mkdir(parents=True, exist_ok=True)
         policy_save(model, path)
@@ -207,11 +214,18 @@ def study_seed(gc: GuideStudyConfig, work: Path, seed: int) -> list[dict]:
             path = root / "guides" / f"{src}-{sensor}.safetensors"
             h = _guide(path, [folders[i] for i in keep], labels[rows], sensor, cfg, seed, ensure)
             say(f"seed {seed}: guide {name}/{sensor} on {h['scenes']} scenes, best val MAE {h['best_val_mae']:.4f}")
-            guides.append({
-                "arm": name, "sensor": sensor, "path": str(path), "scenes": h["scenes"], "same_as": src,
-                "best_val_mae": h["best_val_mae"], "label_mae": lab["mae"],
-                "label_mae_by_weather": lab["mae_by_weather"],
-            })  # fmt: skip
+            guides.append(
+                {
+                    "arm": name,
+                    "sensor": sensor,
+                    "path": str(path),
+                    "scenes": h["scenes"],
+                    "same_as": src,
+                    "best_val_mae": h["best_val_mae"],
+                    "label_mae": lab["mae"],
+                    "label_mae_by_weather": lab["mae_by_weather"],
+                }
+            )
     rows = _drive(gc, root, man, robots, local, guides)
     (root / f"guides-{gc.split}.json").write_text(json.dumps({"seed": seed, "guides": guides}, indent=1))
     return rows
@@ -221,15 +235,31 @@ def _drive(gc: GuideStudyConfig, root: Path, man: dict, robots: list[dict], loca
     """The robots' own general policies and every guide on the split's family, normal weather, the same
     challenges (the run's evaluation tracks of the seed)."""
     cfg, seed = gc.paper, man["seed"]
-    jobs = [(f"local/{r['name']}", "local", r["sensor"], r["name"], local[r["name"]])
-            for r in robots if r["index"] < cfg.eval_robots]  # fmt: skip
+    jobs = [
+        (f"local/{r['name']}", "local", r["sensor"], r["name"], local[r["name"]])
+        for r in robots
+        if r["index"] < cfg.eval_robots
+    ]
     jobs += [(f"guide-{g['arm']}/{g['sensor']}", f"guide-{g['arm']}", g["sensor"], None, g["path"]) for g in guides]
     family = cfg.eval_family(gc.split)
     rows = []
     for pid, method, sensor, robot, path in jobs:
         out = root / EVAL_DIRS[gc.split] / f"{pid.replace('/', '_')}.json"
-        job = EvalJob(seed, pid, method, sensor, robot, path, "normal", 0.0, family, tuple(man["eval_tracks"]),
-                      cfg.eval_track_length, cfg.eval_starts, str(out))  # fmt: skip
+        job = EvalJob(
+            seed,
+            pid,
+            method,
+            sensor,
+            robot,
+            path,
+            "normal",
+            0.0,
+            family,
+            tuple(man["eval_tracks"]),
+            cfg.eval_track_length,
+            cfg.eval_starts,
+            str(out),
+        )
         rows.append(run_eval(job))
     say(f"seed {seed}: driven in {family}: " + ", ".join(f"{r['policy_id']} {r['error_rate_pct']:.1f}%" for r in rows))
     return rows
@@ -263,11 +293,21 @@ def run_guide_study(gc: GuideStudyConfig, out: Path) -> dict:
     wall = time.time() - t0
     parts_path = work / "parts.json"
     parts = json.loads(parts_path.read_text()) if parts_path.exists() else []
-    parts.append({"started": time.strftime("%Y-%m-%dT%H:%M:%S", time.localtime(t0)), "seeds": list(gc.seeds),
-                  "split": gc.split, "wall_s": wall})  # fmt: skip
+    parts.append(
+        {
+            "started": time.strftime("%Y-%m-%dT%H:%M:%S", time.localtime(t0)),
+            "seeds": list(gc.seeds),
+            "split": gc.split,
+            "wall_s": wall,
+        }
+    )
     parts_path.write_text(json.dumps(parts, indent=1))
-    return {"rows": sorted(rows, key=lambda r: (r["seed"], r["policy_id"])), "guides": guides, "wall_s": wall,
-            "parts": parts}  # fmt: skip
+    return {
+        "rows": sorted(rows, key=lambda r: (r["seed"], r["policy_id"])),
+        "guides": guides,
+        "wall_s": wall,
+        "parts": parts,
+    }
 
 
 def smoke_config(gc: GuideStudyConfig) -> GuideStudyConfig:

@@ -66,12 +66,14 @@ def summarise(gc: GuideStudyConfig, res: dict) -> dict:
                 "vs_local": compare(rows, method, "local", sensor, ("normal",), f"{sensor}: guide {arm} vs local"),
             }
             if arm != "paper":
-                cell["vs_paper"] = compare(rows, method, "guide-paper", sensor, ("normal",),
-                                           f"{sensor}: guide {arm} vs guide paper")  # fmt: skip
+                cell["vs_paper"] = compare(
+                    rows, method, "guide-paper", sensor, ("normal",), f"{sensor}: guide {arm} vs guide paper"
+                )
             smaller = _smaller_database(gc, arm)
             if smaller not in (None, "paper"):  # does a larger database keep paying?
-                cell["vs_smaller"] = compare(rows, method, f"guide-{smaller}", sensor, ("normal",),
-                                             f"{sensor}: guide {arm} vs guide {smaller}")  # fmt: skip
+                cell["vs_smaller"] = compare(
+                    rows, method, f"guide-{smaller}", sensor, ("normal",), f"{sensor}: guide {arm} vs guide {smaller}"
+                )
                 cell["smaller"] = smaller
             arms[arm] = cell
         out[sensor] = {"local": mean_ci(_per_seed_pct(rows, "local", sensor)), "arms": arms}
@@ -128,8 +130,11 @@ def write_report(res: dict, gc: GuideStudyConfig, out: Path, command: str) -> Pa
         "",
     ]
     if gc.split == "test":
-        lines += ["This is the test family: read it as the confirmation of a choice made on the validation "
-                  "family, never as the place to make one.", ""]  # fmt: skip
+        lines += [
+            "This is the test family: read it as the confirmation of a choice made on the validation "
+            "family, never as the place to make one.",
+            "",
+        ]
     for sensor, s in summary.items():
         lines += [
             f"## {sensor}",
@@ -148,8 +153,13 @@ def write_report(res: dict, gc: GuideStudyConfig, out: Path, command: str) -> Pa
                 f"{_ci(c['vs_paper']) if 'vs_paper' in c else '(baseline)'} |"
             )
         weathers = sorted({w for c in s["arms"].values() for w in c["label_mae_by_weather"]})
-        lines += ["", "Labels' MAE against the expert by the scenes' weather (the scenes each arm's labels cover):",
-                  "", "| arm | " + " | ".join(weathers) + " |", "|---|" + "---|" * len(weathers)]  # fmt: skip
+        lines += [
+            "",
+            "Labels' MAE against the expert by the scenes' weather (the scenes each arm's labels cover):",
+            "",
+            "| arm | " + " | ".join(weathers) + " |",
+            "|---|" + "---|" * len(weathers),
+        ]
         for arm, c in s["arms"].items():
             cells = [fmt_ci(c["label_mae_by_weather"].get(w, {"mean": None}), 4) for w in weathers]
             lines.append(f"| `{arm}` | " + " | ".join(cells) + " |")
@@ -165,8 +175,13 @@ def write_report(res: dict, gc: GuideStudyConfig, out: Path, command: str) -> Pa
                 lines.append(f"- **{sensor}**, `{arm}` vs `{c['smaller']}`: {c['vs_smaller']['summary']}.")
     lines.append("")
     config = {"seeds": list(gc.seeds), "split": gc.split, "arms": list(gc.arms), "source": gc.source}
-    results = {"config": config, "summary": summary, "guides": res["guides"], "evaluations": res["rows"],
-               "parts": res["parts"]}  # fmt: skip
+    results = {
+        "config": config,
+        "summary": summary,
+        "guides": res["guides"],
+        "evaluations": res["rows"],
+        "parts": res["parts"],
+    }
     (out / "results.json").write_text(json.dumps(finite_json(results), indent=1, allow_nan=False))
     path = out / "report.md"
     path.write_text("\n".join(lines))

@@ -250,9 +250,8 @@ def _rows(rows: list[dict], where: str) -> list[dict]:
     return [r for r in rows if r["where"] == where]
 
 
-def analyse(cfg: StudyConfig, work: Path, rows: list[dict], wall_s: float) -> dict:
-    base = cfg.recipes[0]
-    wheres = ["validation", *(f"own-{s}" for s, _ in cfg.robots)]
+def _cells(cfg: StudyConfig, rows: list[dict], wheres: list[str]) -> list[dict]:
+    """Each recipe's (and the references') mean figures per place and sensor."""
     cells: list[dict] = []
     for where in wheres:
         sub = _rows(rows, where)
@@ -268,6 +267,11 @@ def analyse(cfg: StudyConfig, work: Path, rows: list[dict], wall_s: float) -> di
                     v = np.array([r[metric] for r in sel if r[metric] is not None], dtype=float)
                     c[metric] = float(v.mean()) if len(v) else None
                 cells.append(c)
+    return cells
+
+
+def _comparisons(cfg: StudyConfig, rows: list[dict], wheres: list[str], base: str) -> list[dict]:
+    """Each recipe against the baseline, paired, per place, sensor and challenge kind."""
     comparisons = []
     for where in wheres:
         sub = _rows(rows, where)
@@ -292,6 +296,11 @@ def analyse(cfg: StudyConfig, work: Path, rows: list[dict], wall_s: float) -> di
                                 "error": str(e),
                             }
                         )
+    return comparisons
+
+
+def _histories(cfg: StudyConfig, work: Path) -> dict:
+    """Each recipe's training record per sensor and seed."""
     histories = {}
     for seed in cfg.seeds:
         for name in cfg.recipes:
@@ -307,6 +316,15 @@ def analyse(cfg: StudyConfig, work: Path, rows: list[dict], wall_s: float) -> di
                         "frames": h["frames"],
                     }
                 )
+    return histories
+
+
+def analyse(cfg: StudyConfig, work: Path, rows: list[dict], wall_s: float) -> dict:
+    base = cfg.recipes[0]
+    wheres = ["validation", *(f"own-{s}" for s, _ in cfg.robots)]
+    cells = _cells(cfg, rows, wheres)
+    comparisons = _comparisons(cfg, rows, wheres, base)
+    histories = _histories(cfg, work)
     return {
         "config": asdict(cfg),
         "recipes": {n: {**asdict(cfg.recipe(n)), "label": cfg.recipe(n).label} for n in cfg.recipes},

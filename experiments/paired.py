@@ -70,6 +70,20 @@ def _select(rows: list[dict], method: str, sensor: str, weathers: tuple[str, ...
     ]
 
 
+def _count_pairs(oa: list[dict], ob: list[dict], kind: str | None, per_track: dict, disc: list[int]) -> None:
+    """Add one weather's paired outcomes: per track (arm failed, baseline failed, challenges), and the
+    discordant pairs (arm failed alone, baseline failed alone)."""
+    for x, y in zip(oa, ob, strict=True):
+        if kind is not None and x["kind"] != kind:
+            continue
+        c = per_track[x["track_seed"]]
+        c[0] += not x["passed"]
+        c[1] += not y["passed"]
+        c[2] += 1
+        disc[0] += (not x["passed"]) and y["passed"]
+        disc[1] += x["passed"] and not y["passed"]
+
+
 def paired_units(
     rows: list[dict],
     arm: str,
@@ -103,15 +117,7 @@ def paired_units(
                 oa, ob = ra["outcomes"], rb["outcomes"]
                 if [challenge_key(o) for o in oa] != [challenge_key(o) for o in ob]:
                     raise ChallengeMismatchError(f"seed {s}: {arm} and {baseline} drove other challenges in {w}")
-                for x, y in zip(oa, ob, strict=True):
-                    if kind is not None and x["kind"] != kind:
-                        continue
-                    c = per_track[x["track_seed"]]
-                    c[0] += not x["passed"]
-                    c[1] += not y["passed"]
-                    c[2] += 1
-                    disc[0] += (not x["passed"]) and y["passed"]
-                    disc[1] += x["passed"] and not y["passed"]
+                _count_pairs(oa, ob, kind, per_track, disc)
             counts[(s, rob)] = per_track
     n_rob = {len(robots[s]) for s in seeds}
     n_tracks = {len(v) for v in counts.values()}

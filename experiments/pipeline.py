@@ -143,13 +143,15 @@ def cloud_scenes(cfg: ExperimentConfig, root: Path, seed: int) -> tuple[list[str
     for spec in plan:
         folder = root / "scenes" / (f"{spec.family}-{spec.seed}" if spec.weather == "normal" else spec.name)
         if not (folder / "meta.json").exists():
-            c = CollectConfig(spec.family, spec.seed, spec.frames, unlabeled=True, weather=spec.weather,
-                              severity=spec.severity)  # fmt: skip
+            c = CollectConfig(
+                spec.family, spec.seed, spec.frames, unlabeled=True, weather=spec.weather, severity=spec.severity
+            )
             collect(c, folder, progress=False)
         scene_folders.append(str(folder))
     if cfg.audit_frames:
-        for spec in scene_plan(cfg.scene_families, cfg.audit_frames, cfg.scene_tracks, share,
-                               first_seed=1500 + 10 * seed):  # fmt: skip
+        for spec in scene_plan(
+            cfg.scene_families, cfg.audit_frames, cfg.scene_tracks, share, first_seed=1500 + 10 * seed
+        ):
             name = f"audit-{spec.family}-{spec.seed}" if spec.weather == "normal" else f"audit-{spec.name}"
             folder = root / "scenes" / name
             if not (folder / "meta.json").exists():
@@ -163,18 +165,28 @@ def cloud_scenes(cfg: ExperimentConfig, root: Path, seed: int) -> tuple[list[str
 def run_seed(cfg: ExperimentConfig, work: Path, seed: int) -> dict:
     """Train everything of one seed; return (and write) its manifest."""
     torch.set_num_threads(1)
-    log = _Log(seed)
     root = seed_dir(work, seed)
     manifest_path = root / "manifest.json"
     if manifest_path.exists():
         return json.loads(manifest_path.read_text())
-    cloud = root / "cloud"
-    cloud.mkdir(parents=True, exist_ok=True)
-    policies: list[dict] = []
-    timings: dict[str, float] = {}
+    return _Seed(cfg, root, seed).run(manifest_path)
 
-    def add(method: str, sensor: str, path: Path, robot: str | None = None, **extra: object) -> None:
-        policies.append(
+
+class _Seed:
+    """One seed's steps in order, each resumable (a model whose history exists is reused); every trained
+    policy is added to ``policies`` and every step's wall time to ``timings``."""
+
+    def __init__(self, cfg: ExperimentConfig, root: Path, seed: int) -> None:
+        self.cfg, self.root, self.seed = cfg, root, seed
+        self.log = _Log(seed)
+        self.cloud = root / "cloud"
+        self.cloud.mkdir(parents=True, exist_ok=True)
+        self.policies: list[dict] = []
+        self.timings: dict[str, float] = {}
+        self.robots: list[dict] = []
+
+    def add(self, method: str, sensor: str, path: Path, robot: str | None = None, **extra: object) -> None:
+        self.policies.append(
             {
                 "id": f"{method}/{robot or sensor}",
                 "method": method,
@@ -185,60 +197,107 @@ def run_seed(cfg: ExperimentConfig, work: Path, seed: int) -> dict:
             }
         )
 
-    # 1. private demonstrations: each robot drives its own family's track. Frames are captured with every
-    # sensor so that the centralized oracle can pool them; each robot itself only ever reads its own sensor.
-    t = time.perf_counter()
-    robots = robots_collect(cfg, root, seed, log)
-    timings["collect_robots_s"] = time.perf_counter() - t
-
-    # 2. local imitation learning (formulas 1-2): each robot's general policy, on its own sensor only
-    t = time.perf_counter()
-    for r in robots:
-        robot: Robot = r["robot"]
-        path, hist_path = robot.model_path("general"), robot.home / "history" / "general.json"
-        done = _done(path, hist_path)
-        if done is None:
-            train, val, k = robot.sources()
-            model = policy_build(r["sensor"], cfg.preset, k, seed=seed * 100 + r["index"])
-            res = train_bc(
-                model, train, val, _train_cfg(cfg, cfg.epochs, seed), desc=f"[seed {seed}] {r['name']} local"
-            )
-            policy_save(model, path)
-            done = {**res.to_dict(), "mean_baseline_mae": mean_baseline_mae(train, val) if val else None}
-            _history(hist_path, done)
-        best = done.get("best_val_mae")
-        r["val_mae"] = best if best is not None and np.isfinite(best) else None  # reported with its upload
-        add("local", r["sensor"], path, r["name"], history=str(hist_path))
-    timings["local_s"] = time.perf_counter() - t
-
-    # 3. the cloud's own scene database: unlabeled multi-sensor scenes, never of the held-out family,
-    # plus a small expert-labelled audit subset that only measures label quality
-    t = time.perf_counter()
-    scene_folders, audit_folders, audit_family = cloud_scenes(cfg, root, seed)
-    log(
-        f"cloud scenes: {cfg.scene_frames} x {len(cfg.scene_families)} families over {cfg.scene_tracks} track(s) each, "
-        f"{cfg.scene_weather_share:.0%} in bad weather; audit {cfg.audit_frames} each"
-    )
-    timings["collect_scenes_s"] = time.perf_counter() - t
-
-    # 4. knowledge fusion (formulas 3-4): only the uploaded parameters reach the cloud, read through the
-    # strict decoder as the server reads an upload
-    uploads = [policy_load(robots[i]["robot"].model_path("general")) for i in range(len(robots))]
-    reported = [r["val_mae"] for r in robots]
-    sensors = cfg.sensors
-    scenes = ShardDataset(scene_folders, list(sensors), require_labels=False)
-    audit = ShardDataset(audit_folders, list(sensors)) if audit_folders else None
-    fusion: dict[str, dict] = {}
-    for rule in cfg.rules:
+    def run(self, manifest_path: Path) -> dict:
+        cfg = self.cfg
+        # 1. private demonstrations: each robot drives its own family's tracks. Frames are captured with every
+        # sensor so that the centralized oracle can pool them; each robot itself only ever reads its own sensor.
         t = time.perf_counter()
-        stats_path = cloud / f"fusion-{rule}.json"
-        guide_files = [(cloud / f"guide-{rule}-{s}.safetensors", cloud / f"guide-{rule}-{s}.json") for s in sensors]
-        if stats_path.exists() and all(_done(m, h) is not None for m, h in guide_files):
-            fusion[rule] = json.loads(stats_path.read_text())  # labelled and guided before an interruption
-            for sensor, (m, h) in zip(sensors, guide_files, strict=True):
-                add(f"guide-{rule}", sensor, m, history=str(h))
-            log(f"fusion {rule}: reused from an interrupted run of this seed")
-            continue
+        self.robots = robots_collect(cfg, self.root, self.seed, self.log)
+        self.timings["collect_robots_s"] = time.perf_counter() - t
+        t = time.perf_counter()
+        self.local()
+        self.timings["local_s"] = time.perf_counter() - t
+        # 3. the cloud's own scene database: unlabeled multi-sensor scenes, never of the held-out family,
+        # plus a small expert-labelled audit subset that only measures label quality
+        t = time.perf_counter()
+        scene_folders, audit_folders, audit_family = cloud_scenes(cfg, self.root, self.seed)
+        self.log(
+            f"cloud scenes: {cfg.scene_frames} x {len(cfg.scene_families)} families over {cfg.scene_tracks} "
+            f"track(s) each, {cfg.scene_weather_share:.0%} in bad weather; audit {cfg.audit_frames} each"
+        )
+        self.timings["collect_scenes_s"] = time.perf_counter() - t
+        fusion = self.fusion_and_guides(scene_folders, audit_folders, audit_family)
+        self.fedavg()
+        self.oracle()
+        t = time.perf_counter()
+        self.transfers()
+        self.timings["transfer_s"] = time.perf_counter() - t
+        if not cfg.keep_data:  # the models and histories stay; the frames are easy to recapture
+            for r in self.robots:
+                shutil.rmtree(r["robot"].home / "data", ignore_errors=True)
+            shutil.rmtree(self.root / "scenes", ignore_errors=True)
+        manifest = {
+            "seed": self.seed,
+            "robots": [{k: v for k, v in r.items() if k != "robot"} for r in self.robots],
+            "eval_tracks": eval_track_seeds(cfg, self.seed),
+            "policies": self.policies,
+            "fusion": fusion,
+            "timings": self.timings,
+        }
+        self.timings["train_total_s"] = time.time() - self.log.t0
+        manifest_path.write_text(json.dumps(manifest, indent=1))
+        self.log(f"trained everything in {time.time() - self.log.t0:.0f} s")
+        return manifest
+
+    def local(self) -> None:
+        """2. local imitation learning (formulas 1-2): each robot's general policy, on its own sensor only."""
+        for r in self.robots:
+            robot: Robot = r["robot"]
+            path, hist_path = robot.model_path("general"), robot.home / "history" / "general.json"
+            done = _done(path, hist_path)
+            if done is None:
+                train, val, k = robot.sources()
+                model = policy_build(r["sensor"], self.cfg.preset, k, seed=self.seed * 100 + r["index"])
+                res = train_bc(
+                    model,
+                    train,
+                    val,
+                    _train_cfg(self.cfg, self.cfg.epochs, self.seed),
+                    desc=f"[seed {self.seed}] {r['name']} local",
+                )
+                policy_save(model, path)
+                done = {**res.to_dict(), "mean_baseline_mae": mean_baseline_mae(train, val) if val else None}
+                _history(hist_path, done)
+            best = done.get("best_val_mae")
+            r["val_mae"] = best if best is not None and np.isfinite(best) else None  # reported with its upload
+            self.add("local", r["sensor"], path, r["name"], history=str(hist_path))
+
+    def fusion_and_guides(self, scene_folders: list[str], audit_folders: list[str], audit_family: list[str]) -> dict:
+        """4-5. knowledge fusion (formulas 3-4) with each rule, then its guides (formula 5). Only the
+        uploaded parameters reach the cloud, read through the strict decoder as the server reads an upload."""
+        cfg, cloud = self.cfg, self.cloud
+        uploads = [policy_load(r["robot"].model_path("general")) for r in self.robots]
+        reported = [r["val_mae"] for r in self.robots]
+        scenes = ShardDataset(scene_folders, list(cfg.sensors), require_labels=False)
+        audit = ShardDataset(audit_folders, list(cfg.sensors)) if audit_folders else None
+        fusion: dict[str, dict] = {}
+        for rule in cfg.rules:
+            t = time.perf_counter()
+            stats_path = cloud / f"fusion-{rule}.json"
+            guide_files = [
+                (cloud / f"guide-{rule}-{s}.safetensors", cloud / f"guide-{rule}-{s}.json") for s in cfg.sensors
+            ]
+            if stats_path.exists() and all(_done(m, h) is not None for m, h in guide_files):
+                fusion[rule] = json.loads(stats_path.read_text())  # labelled and guided before an interruption
+                for sensor, (m, h) in zip(cfg.sensors, guide_files, strict=True):
+                    self.add(f"guide-{rule}", sensor, m, history=str(h))
+                self.log(f"fusion {rule}: reused from an interrupted run of this seed")
+                continue
+            labels, stats = self.label(uploads, reported, scenes, audit, audit_family, rule, t)
+            fusion[rule] = stats
+            stats_path.write_text(json.dumps(stats, indent=1))
+            self.log(
+                f"fusion {rule}: {len(labels)} scenes labelled, spread mean {stats['spread_mean']:.3f}"
+                + (f", fused labels vs expert (audit) MAE {stats['audit_fused_mae']:.4f}" if audit else "")
+            )
+            for sensor in cfg.sensors:
+                self.guide(rule, sensor, scene_folders, labels, audit)
+            self.log(f"guides ({rule}) trained for {', '.join(cfg.sensors)}")
+        return fusion
+
+    def label(self, uploads, reported, scenes, audit, audit_family, rule: str, t0: float):
+        """The fused labels of every scene with ``rule``, and the label statistics (``label_s``: the time since
+        ``t0`` to the labels, the audit not counted; then the audit)."""
         parts = list(fusion_label_batches(uploads, scenes.all().batches(LABEL_BATCH), rule, reported))
         labels = np.concatenate([fb.labels for fb in parts]).astype(np.float32)
         summary = label_summary(labels, np.concatenate([fb.spread for fb in parts]))
@@ -247,12 +306,12 @@ def run_seed(cfg: ExperimentConfig, work: Path, seed: int) -> dict:
             "label_std": summary["label"]["std"],
             "spread_mean": summary["spread"]["mean"],
             "spread_p95": summary["spread"]["p95"],
-            "label_s": time.perf_counter() - t,
+            "label_s": time.perf_counter() - t0,
         }
         if audit is not None:  # label quality per model and per scene family: who knows which scenes
             fam = np.array(audit_family)[audit.folder_of_row[audit.all().rows]]
             a = fusion_audit(uploads, audit.all().batches(LABEL_BATCH), rule, reported, groups=fam)
-            names = [r["name"] for r in robots]
+            names = [r["name"] for r in self.robots]
             stats["audit_fused_mae"] = a["fused_mae"]
             stats["audit_model_mae"] = dict(zip(names, a["model_mae"], strict=True))
             stats["audit_by_family"] = {
@@ -260,124 +319,102 @@ def run_seed(cfg: ExperimentConfig, work: Path, seed: int) -> dict:
                     "fused_mae": a["by_group"][family]["fused_mae"],
                     "model_mae": dict(zip(names, a["by_group"][family]["model_mae"], strict=True)),
                 }
-                for family in cfg.scene_families
+                for family in self.cfg.scene_families
                 if family in a["by_group"]
             }
-        fusion[rule] = stats
-        stats_path.write_text(json.dumps(stats, indent=1))
-        log(
-            f"fusion {rule}: {len(labels)} scenes labelled, spread mean {stats['spread_mean']:.3f}"
-            + (f", fused labels vs expert (audit) MAE {stats['audit_fused_mae']:.4f}" if audit else "")
-        )
+        return labels, stats
 
-        # 5. guides (formula 5), one per sensor type, with the function the cloud's guide task calls
-        for sensor in sensors:
+    def guide(self, rule: str, sensor: str, scene_folders: list[str], labels: np.ndarray, audit) -> None:
+        """5. one guide per sensor type, with the function the cloud's guide task calls."""
+        t = time.perf_counter()
+        path, hist_path = self.cloud / f"guide-{rule}-{sensor}.safetensors", self.cloud / f"guide-{rule}-{sensor}.json"
+        if _done(path, hist_path) is not None:
+            self.add(f"guide-{rule}", sensor, path, history=str(hist_path))
+            return
+        e = self.cfg.guide_epochs
+        gcfg = TrainConfig(epochs=e, lr=self.cfg.lr, l2=self.cfg.l2, seed=self.seed, threads=1, patience=e + 1)
+        model, res = guide_train(scene_folders, labels, sensor, self.cfg.preset, gcfg, progress=True)
+        policy_save(model, path)
+        extra = {}
+        if audit is not None:
+            extra["audit_mae"] = evaluate_errors(model, DatasetSource(audit.all(), sensor))[0]
+        hist = _history(hist_path, {**res.to_dict(), **extra})
+        self.add(f"guide-{rule}", sensor, path, history=hist)
+        self.timings[f"guide_{rule}_{sensor}_s"] = time.perf_counter() - t
+
+    def fedavg(self) -> None:
+        """6. FedAvg among the robots of each sensor type (the same epochs as local training)."""
+        cfg = self.cfg
+        for sensor in cfg.sensors:
             t = time.perf_counter()
-            path, hist_path = cloud / f"guide-{rule}-{sensor}.safetensors", cloud / f"guide-{rule}-{sensor}.json"
+            path, hist_path = self.cloud / f"fedavg-{sensor}.safetensors", self.cloud / f"fedavg-{sensor}.json"
             if _done(path, hist_path) is not None:
-                add(f"guide-{rule}", sensor, path, history=str(hist_path))
+                self.add("fedavg", sensor, path, history=str(hist_path))
                 continue
-            gcfg = TrainConfig(
-                epochs=cfg.guide_epochs, lr=cfg.lr, l2=cfg.l2, seed=seed, threads=1, patience=cfg.guide_epochs + 1
+            sources = [r["robot"].sources() for r in self.robots if r["sensor"] == sensor]
+            clients = [(train, val) for train, val, _ in sources]
+            model, res = fedavg_train(
+                sensor,
+                clients,
+                cfg.epochs // cfg.fedavg_local_epochs,
+                cfg.fedavg_local_epochs,
+                _train_cfg(cfg, cfg.epochs, self.seed),
+                preset=cfg.preset,
+                num_classes=sources[0][2],
+                desc=f"[seed {self.seed}] fedavg {sensor}",
             )
-            model, res = guide_train(scene_folders, labels, sensor, cfg.preset, gcfg, progress=True)
-            path = cloud / f"guide-{rule}-{sensor}.safetensors"
             policy_save(model, path)
-            extra = {}
-            if audit is not None:
-                extra["audit_mae"] = evaluate_errors(model, DatasetSource(audit.all(), sensor))[0]
-            hist = _history(cloud / f"guide-{rule}-{sensor}.json", {**res.to_dict(), **extra})
-            add(f"guide-{rule}", sensor, path, history=hist)
-            timings[f"guide_{rule}_{sensor}_s"] = time.perf_counter() - t
-        log(f"guides ({rule}) trained for {', '.join(sensors)}")
+            self.add("fedavg", sensor, path, history=_history(hist_path, res.to_dict()))
+            self.timings[f"fedavg_{sensor}_s"] = time.perf_counter() - t
 
-    # 6. FedAvg among the robots of each sensor type (the same epochs as local training)
-    for sensor in sensors:
-        t = time.perf_counter()
-        path, hist_path = cloud / f"fedavg-{sensor}.safetensors", cloud / f"fedavg-{sensor}.json"
-        if _done(path, hist_path) is not None:
-            add("fedavg", sensor, path, history=str(hist_path))
-            continue
-        mine = [r for r in robots if r["sensor"] == sensor]
-        sources = [r["robot"].sources() for r in mine]
-        clients = [(train, val) for train, val, _ in sources]
-        k = sources[0][2]
-        rounds = cfg.epochs // cfg.fedavg_local_epochs
-        model, res = fedavg_train(
-            sensor,
-            clients,
-            rounds,
-            cfg.fedavg_local_epochs,
-            _train_cfg(cfg, cfg.epochs, seed),
-            preset=cfg.preset,
-            num_classes=k,
-            desc=f"[seed {seed}] fedavg {sensor}",
-        )
-        path = cloud / f"fedavg-{sensor}.safetensors"
-        policy_save(model, path)
-        add("fedavg", sensor, path, history=_history(cloud / f"fedavg-{sensor}.json", res.to_dict()))
-        timings[f"fedavg_{sensor}_s"] = time.perf_counter() - t
-
-    # 7. the centralized oracle: every robot's raw frames and expert labels pooled, seen by this sensor
-    # (the privacy-violating upper bound; a real fleet could not even do this, since each robot has one sensor)
-    folders = [f for r in robots for f in r["robot"].data_folders()]
-    for sensor in sensors:
-        t = time.perf_counter()
-        path, hist_path = cloud / f"oracle-{sensor}.safetensors", cloud / f"oracle-{sensor}.json"
-        if _done(path, hist_path) is not None:
-            add("oracle", sensor, path, history=str(hist_path))
-            continue
-        pooled = ShardDataset(folders, [sensor])
-        tr, va = pooled.split(0.2, seed=seed)
-        model = policy_build(sensor, cfg.preset, pooled.num_classes, seed=seed * 100 + 99)
-        res = train_bc(
-            model,
-            DatasetSource(tr, sensor),
-            DatasetSource(va, sensor),
-            _train_cfg(cfg, cfg.oracle_epochs, seed),
-            desc=f"[seed {seed}] oracle {sensor}",
-        )
-        path = cloud / f"oracle-{sensor}.safetensors"
-        policy_save(model, path)
-        add("oracle", sensor, path, history=_history(cloud / f"oracle-{sensor}.json", res.to_dict()))
-        timings[f"oracle_{sensor}_s"] = time.perf_counter() - t
-
-    # 8. layer transfer: each robot fine-tunes the guide of its sensor on its own data
-    t = time.perf_counter()
-    for r in robots:
-        robot = r["robot"]
-        train, val, _ = robot.sources()
-        for name in cfg.transfers:
-            path = robot.model_path(f"transferred-{name}")
-            hist_path = robot.home / "history" / f"transfer-{name}.json"
+    def oracle(self) -> None:
+        """7. the centralized oracle: every robot's raw frames and expert labels pooled, seen by this sensor
+        (the privacy-violating upper bound; a real fleet could not even do this, since each robot has one
+        sensor)."""
+        cfg = self.cfg
+        folders = [f for r in self.robots for f in r["robot"].data_folders()]
+        for sensor in cfg.sensors:
+            t = time.perf_counter()
+            path, hist_path = self.cloud / f"oracle-{sensor}.safetensors", self.cloud / f"oracle-{sensor}.json"
             if _done(path, hist_path) is not None:
-                add(f"fil-{name}", r["sensor"], path, r["name"], history=str(hist_path))
+                self.add("oracle", sensor, path, history=str(hist_path))
                 continue
-            rule, layers = TRANSFER_NAMES[name]
-            guide = policy_load(cloud / f"guide-{rule}-{r['sensor']}.safetensors", expected_sensor=r["sensor"])
-            model, res = transfer(
-                guide, train, val, _train_cfg(cfg, cfg.transfer_epochs, seed), layers=layers, progress=False
+            pooled = ShardDataset(folders, [sensor])
+            tr, va = pooled.split(0.2, seed=self.seed)
+            model = policy_build(sensor, cfg.preset, pooled.num_classes, seed=self.seed * 100 + 99)
+            res = train_bc(
+                model,
+                DatasetSource(tr, sensor),
+                DatasetSource(va, sensor),
+                _train_cfg(cfg, cfg.oracle_epochs, self.seed),
+                desc=f"[seed {self.seed}] oracle {sensor}",
             )
-            path = robot.model_path(f"transferred-{name}")
             policy_save(model, path)
-            hist = _history(robot.home / "history" / f"transfer-{name}.json", res.to_dict())
-            add(f"fil-{name}", r["sensor"], path, r["name"], history=hist)
-        log(f"{r['name']}: transferred from the guides ({', '.join(cfg.transfers)})")
-    timings["transfer_s"] = time.perf_counter() - t
+            self.add("oracle", sensor, path, history=_history(hist_path, res.to_dict()))
+            self.timings[f"oracle_{sensor}_s"] = time.perf_counter() - t
 
-    if not cfg.keep_data:  # the models and histories stay; the frames are easy to recapture
-        for r in robots:
-            shutil.rmtree(r["robot"].home / "data", ignore_errors=True)
-        shutil.rmtree(root / "scenes", ignore_errors=True)
-    manifest = {
-        "seed": seed,
-        "robots": [{k: v for k, v in r.items() if k != "robot"} for r in robots],
-        "eval_tracks": eval_track_seeds(cfg, seed),
-        "policies": policies,
-        "fusion": fusion,
-        "timings": timings,
-    }
-    timings["train_total_s"] = time.time() - log.t0
-    manifest_path.write_text(json.dumps(manifest, indent=1))
-    log(f"trained everything in {time.time() - log.t0:.0f} s")
-    return manifest
+    def transfers(self) -> None:
+        """8. layer transfer: each robot fine-tunes the guide of its sensor on its own data."""
+        for r in self.robots:
+            robot = r["robot"]
+            train, val, _ = robot.sources()
+            for name in self.cfg.transfers:
+                path = robot.model_path(f"transferred-{name}")
+                hist_path = robot.home / "history" / f"transfer-{name}.json"
+                if _done(path, hist_path) is None:
+                    rule, layers = TRANSFER_NAMES[name]
+                    guide = policy_load(
+                        self.cloud / f"guide-{rule}-{r['sensor']}.safetensors", expected_sensor=r["sensor"]
+                    )
+                    model, res = transfer(
+                        guide,
+                        train,
+                        val,
+                        _train_cfg(self.cfg, self.cfg.transfer_epochs, self.seed),
+                        layers=layers,
+                        progress=False,
+                    )
+                    policy_save(model, path)
+                    _history(hist_path, res.to_dict())
+                self.add(f"fil-{name}", r["sensor"], path, r["name"], history=str(hist_path))
+            self.log(f"{r['name']}: transferred from the guides ({', '.join(self.cfg.transfers)})")

@@ -201,6 +201,52 @@ def _label_quality_md(fusion: dict) -> list[str]:
     return lines
 
 
+def _figures(out: Path, cfg: ExperimentConfig, primary: list[dict], t1: dict, t2: dict, cv: dict) -> None:
+    """The report's figures: the primary endpoints, Table 1, Table 2 and Fig. 10."""
+    plot_differences([c for c in primary if c.get("defined")], out / "endpoints.png", "Primary endpoints")
+    plot_table1(t1, out / "table1.png")
+    plot_table2(t2, cfg.weathers, out / "table2.png")
+    plot_fig10(cv, out / "fig10.png")
+
+
+def _table1_md(cfg: ExperimentConfig, t1: dict, paper: dict | None) -> list[str]:
+    """Table 1 per sensor: each method's challenge failures by kind, with the paper's number beside."""
+    md: list[str] = []
+    for sensor in cfg.sensors:
+        md += [f"### {sensor}", "", TABLE1_HEAD, "|---|---|---|---|---|"]
+        for m, row in t1[sensor].items():
+            md.append(
+                f"| {METHODS[m]} | "
+                + " | ".join(
+                    _cell(row[k]) + _paper(paper, "table1", sensor, m, k)
+                    for k in ("hit_obstacle_pct", "missed_turns_pct", "straight_mistakes_pct", "error_rate_pct")
+                )
+                + " |"
+            )
+        md.append("")
+    return md
+
+
+def _table2_md(cfg: ExperimentConfig, t2: dict, paper: dict | None) -> list[str]:
+    """Table 2 per sensor: each policy's error rate by weather, with the paper's number beside."""
+    md: list[str] = []
+    for sensor in cfg.sensors:
+        md += [
+            f"### {sensor}",
+            "",
+            "| policy | " + " | ".join(cfg.weathers) + " | mean |",
+            "|---|" + "---|" * (len(cfg.weathers) + 1),
+        ]
+        for m, row in t2[sensor].items():
+            md.append(
+                f"| {METHODS[m]} | "
+                + " | ".join(_cell(row["weathers"][w]) + _paper(paper, "table2", sensor, m, w) for w in cfg.weathers)
+                + f" | {fmt_ci(row['mean'])} |"
+            )
+        md.append("")
+    return md
+
+
 def _reused_lines(reused: dict | None, seeds: list[int]) -> list[str]:
     """The report's note on work taken from another run (``fil-experiment paper --reuse``)."""
     mine = sorted(int(s) for s in (reused or {}).get("from", {}) if int(s) in seeds)
@@ -247,10 +293,7 @@ def write_report(
     profile = stage_profile(manifests, rows)
     fusion = _fusion_summary(manifests)
     targets = targets_table(cfg, rows, manifests, info, primary, red, own)
-    plot_differences([c for c in primary if c.get("defined")], out / "endpoints.png", "Primary endpoints")
-    plot_table1(t1, out / "table1.png")
-    plot_table2(t2, cfg.weathers, out / "table2.png")
-    plot_fig10(cv, out / "fig10.png")
+    _figures(out, cfg, primary, t1, t2, cv)
 
     per_seed_machine = wall_s / len(seeds) if seeds else float("nan")
     md = [
@@ -313,34 +356,9 @@ def write_report(
         f"## Table 1: local vs cloud, normal weather, `{family}`",
         "",
     ]
-    for sensor in cfg.sensors:
-        md += [f"### {sensor}", "", TABLE1_HEAD, "|---|---|---|---|---|"]
-        for m, row in t1[sensor].items():
-            md.append(
-                f"| {METHODS[m]} | "
-                + " | ".join(
-                    _cell(row[k]) + _paper(paper, "table1", sensor, m, k)
-                    for k in ("hit_obstacle_pct", "missed_turns_pct", "straight_mistakes_pct", "error_rate_pct")
-                )
-                + " |"
-            )
-        md.append("")
+    md += _table1_md(cfg, t1, paper)
     md += ["![Table 1](table1.png)", "", f"## Table 2: general vs transferred, error rate % by weather, `{family}`", ""]
-    md += [_weather_line(cfg), ""]
-    for sensor in cfg.sensors:
-        md += [
-            f"### {sensor}",
-            "",
-            "| policy | " + " | ".join(cfg.weathers) + " | mean |",
-            "|---|" + "---|" * (len(cfg.weathers) + 1),
-        ]
-        for m, row in t2[sensor].items():
-            md.append(
-                f"| {METHODS[m]} | "
-                + " | ".join(_cell(row["weathers"][w]) + _paper(paper, "table2", sensor, m, w) for w in cfg.weathers)
-                + f" | {fmt_ci(row['mean'])} |"
-            )
-        md.append("")
+    md += [_weather_line(cfg), "", *_table2_md(cfg, t2, paper)]
     md += [
         "![Table 2](table2.png)",
         "",

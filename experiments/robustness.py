@@ -132,10 +132,8 @@ def _variants(robots: list[dict], faults: tuple[str, ...]) -> list[tuple[int, st
 def prepare_seed(rc: RobustnessConfig, work: Path, seed: int) -> dict:
     """Steps 1-3 for one seed; returns (and writes) its ``outputs.json`` index."""
     from fil.dataset import ShardDataset  # noqa: PLC0415 (a fresh worker process)
-    from fil.faults import DATA_FAULTS, fault_apply, fault_train  # noqa: PLC0415
     from fil.fusion.label import model_outputs  # noqa: PLC0415
-    from fil.runtime import policy_load, policy_save  # noqa: PLC0415
-    from sim.collect import CollectConfig, collect  # noqa: PLC0415
+    from fil.runtime import policy_load  # noqa: PLC0415
 
     torch.set_num_threads(1)
     cfg = rc.paper
@@ -149,33 +147,7 @@ def prepare_seed(rc: RobustnessConfig, work: Path, seed: int) -> dict:
     local = {p["robot"]: p["path"] for p in man["policies"] if p["method"] == "local"}
     scene_folders, audit_folders, audit_family = cloud_scenes(cfg, root, seed)
     say(f"seed {seed}: {len(scene_folders)} scene and {len(audit_folders)} audit folders ready")
-    faults_dir = root / "faults"
-    faults_dir.mkdir(parents=True, exist_ok=True)
-    paths: dict[str, str] = {}
-    for i, r in enumerate(robots):
-        honest = policy_load(local[r["name"]], expected_sensor=r["sensor"])
-        paths[f"{r['name']}:honest"] = local[r["name"]]
-        folders = []
-        if any(f in DATA_FAULTS for f in rc.faults):
-            per_track = cfg.frames // cfg.robot_tracks
-            for track in r["track_seeds"]:
-                folder = root / "robots" / r["name"] / "data" / f"{r['family']}-{track}"  # frames: not kept
-                if not (folder / "meta.json").exists():
-                    collect(
-                        CollectConfig(r["family"], track, per_track, sensors=(r["sensor"],)), folder, progress=False
-                    )
-                folders.append(folder)
-        for kind in rc.faults:
-            path = faults_dir / f"{r['name']}-{kind}.safetensors"
-            if not path.exists():
-                if kind in DATA_FAULTS:
-                    tcfg = _train_cfg(cfg, seed)
-                    model, _ = fault_train(kind, honest, folders, tcfg, split_seed=seed, init_seed=seed * 100 + i)
-                else:
-                    model = fault_apply(honest, kind, seed=seed * 100 + i)
-                policy_save(model, path)
-            paths[f"{r['name']}:{kind}"] = str(path)
-        say(f"seed {seed}: {r['name']}'s faulty uploads made ({', '.join(rc.faults)})")
+    paths = _faulty_uploads(rc, root, seed, robots, local)
     names = [f"{robots[i]['name']}:{kind}" for i, kind in _variants(robots, rc.faults)]
     models = [policy_load(paths[n]) for n in names]  # through the strict decoder, as the cloud reads them
     sensors = sorted({m.sensor for m in models})
@@ -205,6 +177,43 @@ def prepare_seed(rc: RobustnessConfig, work: Path, seed: int) -> dict:
         f"scenes in {time.time() - t0:.0f} s"
     )
     return index
+
+
+def _faulty_uploads(rc: RobustnessConfig, root: Path, seed: int, robots: list[dict], local: dict) -> dict[str, str]:
+    """Every robot's honest upload and each of its faults, made where missing: ``robot:kind`` -> file."""
+    from fil.faults import DATA_FAULTS, fault_apply, fault_train  # noqa: PLC0415 (a fresh worker process)
+    from fil.runtime import policy_load, policy_save  # noqa: PLC0415
+    from sim.collect import CollectConfig, collect  # noqa: PLC0415
+
+    cfg = rc.paper
+    faults_dir = root / "faults"
+    faults_dir.mkdir(parents=True, exist_ok=True)
+    paths: dict[str, str] = {}
+    for i, r in enumerate(robots):
+        honest = policy_load(local[r["name"]], expected_sensor=r["sensor"])
+        paths[f"{r['name']}:honest"] = local[r["name"]]
+        folders = []
+        if any(f in DATA_FAULTS for f in rc.faults):
+            per_track = cfg.frames // cfg.robot_tracks
+            for track in r["track_seeds"]:
+                folder = root / "robots" / r["name"] / "data" / f"{r['family']}-{track}"  # frames: not kept
+                if not (folder / "meta.json").exists():
+                    collect(
+                        CollectConfig(r["family"], track, per_track, sensors=(r["sensor"],)), folder, progress=False
+                    )
+                folders.append(folder)
+        for kind in rc.faults:
+            path = faults_dir / f"{r['name']}-{kind}.safetensors"
+            if not path.exists():
+                if kind in DATA_FAULTS:
+                    tcfg = _train_cfg(cfg, seed)
+                    model, _ = fault_train(kind, honest, folders, tcfg, split_seed=seed, init_seed=seed * 100 + i)
+                else:
+                    model = fault_apply(honest, kind, seed=seed * 100 + i)
+                policy_save(model, path)
+            paths[f"{r['name']}:{kind}"] = str(path)
+        say(f"seed {seed}: {r['name']}'s faulty uploads made ({', '.join(rc.faults)})")
+    return paths
 
 
 def _train_cfg(cfg: ExperimentConfig, seed: int):
@@ -461,8 +470,14 @@ def run_robustness(rc: RobustnessConfig, out: Path) -> dict:
     wall = time.time() - t0
     parts_path = work / "parts.json"  # every run into this folder, so that a report made in parts counts them all
     parts = json.loads(parts_path.read_text()) if parts_path.exists() else []
-    parts.append({"started": time.strftime("%Y-%m-%dT%H:%M:%S", time.localtime(t0)), "seeds": list(rc.seeds),
-                  "closed_loop_seeds": list(rc.closed_loop_seeds), "wall_s": wall})  # fmt: skip
+    parts.append(
+        {
+            "started": time.strftime("%Y-%m-%dT%H:%M:%S", time.localtime(t0)),
+            "seeds": list(rc.seeds),
+            "closed_loop_seeds": list(rc.closed_loop_seeds),
+            "wall_s": wall,
+        }
+    )
     parts_path.write_text(json.dumps(parts, indent=1))
     return {
         "rows": rows,

@@ -75,13 +75,9 @@ def _record_part(work: Path, part: dict) -> None:
     path.write_text(json.dumps(parts, indent=1))
 
 
-def run_experiment(
-    cfg: ExperimentConfig, work: Path, fresh: bool = False, split: str = "test", reuse: Path | None = None
-) -> tuple[list[dict], list[dict], float]:
-    """Train the config's seeds and evaluate them on ``split``; return (manifests, evaluation rows, wall
-    seconds) of every finished seed in ``work``, this part's and earlier parts'. ``reuse``: a finished run
-    whose database-independent work the seeds take over (experiments.reuse)."""
-    work = Path(work)
+def _start(cfg: ExperimentConfig, work: Path, fresh: bool, reuse: Path | None) -> None:
+    """Before a part: the weather model must be this checkout's, the folder this config's (or fresh), and
+    another run's database-independent work is taken over when asked."""
     if cfg.weather_model != WEATHER_MODEL:
         raise ConfigMismatchError(
             f"this size was run under the weather model {cfg.weather_model!r} and this checkout simulates "
@@ -92,6 +88,16 @@ def run_experiment(
         copied = reuse_independent(cfg, work, reuse)
         for seed, n in copied.items():
             say(f"seed {seed}: reused {n} files of database-independent work from {reuse}")
+
+
+def run_experiment(
+    cfg: ExperimentConfig, work: Path, fresh: bool = False, split: str = "test", reuse: Path | None = None
+) -> tuple[list[dict], list[dict], float]:
+    """Train the config's seeds and evaluate them on ``split``; return (manifests, evaluation rows, wall
+    seconds) of every finished seed in ``work``, this part's and earlier parts'. ``reuse``: a finished run
+    whose database-independent work the seeds take over (experiments.reuse)."""
+    work = Path(work)
+    _start(cfg, work, fresh, reuse)
     t0 = time.time()
     ctx = multiprocessing.get_context("spawn")  # no forked torch thread pools
     left: dict[int, int] = {}  # seed -> evaluations still running

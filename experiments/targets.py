@@ -58,8 +58,14 @@ def targets_table(
             out.append(_row("Table 1: guide below local", sensor, None, "not defined"))
             continue
         need = c["verdict"] == "helps" if sensor == "rgb" else c["diff_pp"] < 0
-        out.append(_row("Table 1: guide below local" + (" (interval excluding 0)" if sensor == "rgb" else ""),
-                        sensor, need, f"{c['diff_pp']:+.1f} pp, {c['verdict']}"))  # fmt: skip
+        out.append(
+            _row(
+                "Table 1: guide below local" + (" (interval excluding 0)" if sensor == "rgb" else ""),
+                sensor,
+                need,
+                f"{c['diff_pp']:+.1f} pp, {c['verdict']}",
+            )
+        )
         worse += [sensor] if c["verdict"] == "hurts" else []
     out.append(_row("Table 1: no sensor significantly worse", "all", not worse, ", ".join(worse) or "none"))
     sig = {"paper": 0, "best": 0}
@@ -76,16 +82,33 @@ def targets_table(
         sig["paper"] += paper["verdict"] == "helps"
         sig["best"] += best["verdict"] == "helps"
         ok = paper["diff_pp"] < 0 and best["diff_pp"] < 0
-        out.append(_row("Table 2: transferred below general (paper's; best)", sensor, ok,
-                        f"paper {paper['diff_pp']:+.1f} pp ({paper['verdict']}); best {best_m} "
-                        f"{best['diff_pp']:+.1f} pp ({best['verdict']})"))  # fmt: skip
-    out.append(_row("Table 2: intervals excluding 0 for >= 2 sensors", "all", sig["best"] >= 2,
-                    f"paper's transfer {sig['paper']}, best variant {sig['best']} sensor(s)"))  # fmt: skip
+        out.append(
+            _row(
+                "Table 2: transferred below general (paper's; best)",
+                sensor,
+                ok,
+                f"paper {paper['diff_pp']:+.1f} pp ({paper['verdict']}); best {best_m} "
+                f"{best['diff_pp']:+.1f} pp ({best['verdict']})",
+            )
+        )
+    out.append(
+        _row(
+            "Table 2: intervals excluding 0 for >= 2 sensors",
+            "all",
+            sig["best"] >= 2,
+            f"paper's transfer {sig['paper']}, best variant {sig['best']} sensor(s)",
+        )
+    )
     cells = [v for k, v in red.get("cells", {}).items() if v is not None and _informative(info, k)]
     mean = float(np.mean(cells)) if cells else None
-    out.append(_row("Table 2: mean relative reduction over informative cells >= 30%", "all",
-                    None if mean is None else mean >= 0.30,
-                    "n/a" if mean is None else f"{100 * mean:.1f}% over {len(cells)} cells"))  # fmt: skip
+    out.append(
+        _row(
+            "Table 2: mean relative reduction over informative cells >= 30%",
+            "all",
+            None if mean is None else mean >= 0.30,
+            "n/a" if mean is None else f"{100 * mean:.1f}% over {len(cells)} cells",
+        )
+    )
     for sensor in cfg.sensors:
         if sensor not in best_by_sensor:
             continue
@@ -96,10 +119,16 @@ def targets_table(
             for x in runs
         ]
         med = float(np.median(ratios)) if ratios else None
-        out.append(_row(f"Fig. 10: {best_m} reaches general's final error in <= 1/3 of its epochs", sensor,
-                        None if med is None else med <= 1 / 3,
-                        "n/a" if med is None else ("never (median run)" if math.isinf(med) else f"{med:.2f} of "
-                                                   "the epochs (median run)")))  # fmt: skip
+        out.append(
+            _row(
+                f"Fig. 10: {best_m} reaches general's final error in <= 1/3 of its epochs",
+                sensor,
+                None if med is None else med <= 1 / 3,
+                "n/a"
+                if med is None
+                else ("never (median run)" if math.isinf(med) else f"{med:.2f} of the epochs (median run)"),
+            )
+        )
     for sensor, (best_m, best) in best_by_sensor.items():
         ws = tuple(best["weathers"])
         try:
@@ -107,8 +136,14 @@ def targets_table(
         except ValueError:
             continue
         ok = best["arm_pct"] <= 1.25 * oracle["arm_pct"]
-        out.append(_row("best FIL within 1.25x the oracle's error", sensor, ok,
-                        f"{best_m} {best['arm_pct']:.1f}% vs oracle {oracle['arm_pct']:.1f}%"))  # fmt: skip
+        out.append(
+            _row(
+                "best FIL within 1.25x the oracle's error",
+                sensor,
+                ok,
+                f"{best_m} {best['arm_pct']:.1f}% vs oracle {oracle['arm_pct']:.1f}%",
+            )
+        )
     return out
 
 

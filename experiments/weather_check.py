@@ -262,8 +262,15 @@ def write_report(res: dict, out: Path, command: str) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     weathers = list(dict.fromkeys(c["weather"] for c in res["cells"]))
     sensors = list(dict.fromkeys(c["sensor"] for c in res["cells"]))
-    grid = np.array([[next(c["mean_error_pct"] for c in res["cells"] if c["weather"] == w and c["sensor"] == s)
-                      for w in weathers] for s in sensors])  # fmt: skip
+    grid = np.array(
+        [
+            [
+                next(c["mean_error_pct"] for c in res["cells"] if c["weather"] == w and c["sensor"] == s)
+                for w in weathers
+            ]
+            for s in sensors
+        ]
+    )
     fig, ax = plt.subplots(figsize=(1.3 * len(weathers) + 1.5, 0.8 * len(sensors) + 1.2))
     im = ax.imshow(grid, cmap="RdYlGn_r", vmin=0, vmax=60)
     for i in range(len(sensors)):

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 from safetensors.numpy import load_file, save_file
 
-from fil.clikit import EXIT_FAILED, EXIT_USAGE, comma_list, flatten, interruptible, parser
+from fil.clikit import EXIT_FAILED, EXIT_USAGE, comma_list, flatten, interruptible, parse, parser
 from fil.dataset import ShardDataset
 from fil.errors import DatasetError, FilError, UnknownNameError, WireFormatError
 from fil.fusion import FUSION_RULE_NAMES
@@ -38,9 +38,15 @@ from fil.weighting import WEIGHTINGS
 
 def _cfg(args: argparse.Namespace) -> TrainConfig:
     return TrainConfig(
-        epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, l2=args.l2, patience=args.patience, seed=args.seed,
-        threads=args.threads, weighting=args.weighting,
-    )  # fmt: skip
+        epochs=args.epochs,
+        batch_size=args.batch_size,
+        lr=args.lr,
+        l2=args.l2,
+        patience=args.patience,
+        seed=args.seed,
+        threads=args.threads,
+        weighting=args.weighting,
+    )
 
 
 def _write_history(args: argparse.Namespace, payload: dict) -> None:
@@ -150,8 +156,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--data", nargs="+", type=comma_list(kind="folder"), required=True, help="comma-separated")
     p.add_argument("--out", required=True)
     p.add_argument("--layers", default="head", choices=TRANSFER_LAYERS, help="head (the paper's), block or all")
-    p.add_argument("--feature-lr-scale", type=float, default=DEFAULT_FEATURE_LR_SCALE, help="--layers all: "
-                   "the features' learning rate as a share of the head's")  # fmt: skip
+    p.add_argument(
+        "--feature-lr-scale",
+        type=float,
+        default=DEFAULT_FEATURE_LR_SCALE,
+        help="--layers all: the features' learning rate as a share of the head's",
+    )
     p.add_argument("--unfreeze-last-block", action="store_true", help="the same as --layers block")
     _train_options(p)
     p.set_defaults(fn=cmd_transfer)
@@ -183,7 +193,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 @interruptible
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    args = parse(build_parser(), argv)
     for name in ("data", "models", "scenes"):  # comma-separated, and space-separated as before
         if hasattr(args, name):
             setattr(args, name, flatten(getattr(args, name)))

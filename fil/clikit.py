@@ -27,10 +27,25 @@ def version() -> str:
 
 
 def parser(prog: str, description: str | None = None, **kw) -> argparse.ArgumentParser:
-    """An ``ArgumentParser`` with the project's ``--version`` and the exit codes in its epilog."""
+    """An ``ArgumentParser`` with the project's ``--version``, ``-v``/``-q`` and the exit codes in its epilog."""
     ap = argparse.ArgumentParser(prog=prog, description=description, epilog=EXIT_EPILOG, **kw)
     ap.add_argument("--version", action="version", version=f"%(prog)s {version()}")
+    ap.add_argument("-v", "--verbose", action="count", default=0, help="more log lines (-vv: debug)")
+    ap.add_argument("-q", "--quiet", action="count", default=0, help="warnings and errors only")
     return ap
+
+
+def parse(ap: argparse.ArgumentParser, argv: list[str] | None, stream=None) -> argparse.Namespace:
+    """Parse the command line and configure logging from ``-v``/``-q`` and ``FIL_LOG_FORMAT`` (fil.logs); a
+    bad ``FIL_LOG_FORMAT`` is a usage error (exit 2)."""
+    from fil.logs import log_setup  # noqa: PLC0415 (standard library only, like this module)
+
+    args = ap.parse_args(argv)
+    try:
+        log_setup(getattr(args, "verbose", 0) - getattr(args, "quiet", 0), stream=stream)
+    except ValueError as e:
+        ap.error(str(e))
+    return args
 
 
 def comma_list(valid: tuple[str, ...] | None = None, kind: str = "value") -> Callable[[str], list[str]]:

@@ -78,8 +78,15 @@ class LocalCloud:
 
     def manage(self, *args: str, timeout: float = 1800) -> str:
         """Run a management command against this cloud; raises with its output if it fails."""
-        res = subprocess.run([sys.executable, "manage.py", *args], cwd=ROOT, env=self.env, capture_output=True,
-                             text=True, timeout=timeout, check=False)  # fmt: skip
+        res = subprocess.run(
+            [sys.executable, "manage.py", *args],
+            cwd=ROOT,
+            env=self.env,
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+            check=False,
+        )
         if res.returncode != 0:
             raise RuntimeError(f"manage.py {' '.join(args)} failed:\n{res.stdout}\n{res.stderr}")
         return res.stdout
@@ -99,8 +106,9 @@ class LocalCloud:
 
     def _spawn(self, name: str, cmd: list[str]) -> None:
         log = open(self.data_dir / f"{name}.log", "a")  # noqa: SIM115 (open for the process's lifetime)
-        self.procs[name] = subprocess.Popen(cmd, cwd=ROOT, env=self.env, stdout=log, stderr=subprocess.STDOUT,
-                                            start_new_session=True)  # fmt: skip
+        self.procs[name] = subprocess.Popen(
+            cmd, cwd=ROOT, env=self.env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True
+        )
 
     def start_worker(self) -> None:
         worker = [str(BIN / "celery"), "-A", "cloud_server", "worker", "--loglevel", "INFO"]

@@ -43,8 +43,9 @@ FLEET_TOTAL_TARGET_S, FLEET_RATIO_TARGET, FLEET_RSS_TARGET_MB = 120.0, 0.8, 2048
 def _services(tmp: Path) -> dict[str, str]:
     if os.environ.get("FIL_TEST_POSTGRES_URL") and os.environ.get("FIL_TEST_REDIS_URL"):
         return {k: os.environ[k] for k in ("FIL_TEST_POSTGRES_URL", "FIL_TEST_REDIS_URL")}
-    out = subprocess.run([str(ROOT / "scripts" / "services.sh"), "start", str(tmp)], capture_output=True, text=True,
-                         check=True).stdout  # fmt: skip
+    out = subprocess.run(
+        [str(ROOT / "scripts" / "services.sh"), "start", str(tmp)], capture_output=True, text=True, check=True
+    ).stdout
     return dict(line.removeprefix("export ").split("=", 1) for line in out.splitlines() if "=" in line)
 
 
@@ -117,8 +118,9 @@ def bench_decode_write(models: dict[str, bytes], n: int = 50) -> dict:
 
 def bench_round(cloud: LocalCloud, scenes: int, epochs: int) -> dict:
     # the same collection names each time, recaptured: the round sees exactly `scenes` scenes
-    cloud.manage("collect_scenes", "--families", "industrial,coast", "--frames", str(scenes // 2), "--seed", "3000",
-                 "--replace")  # fmt: skip
+    cloud.manage(
+        "collect_scenes", "--families", "industrial,coast", "--frames", str(scenes // 2), "--seed", "3000", "--replace"
+    )
     # one private model per sensor type, as in the paper's experiments (the upload phase left many robots)
     staff = cloud.staff_client()
     listed = staff.uploads(limit=50)
@@ -209,8 +211,9 @@ def bench_fleet(
         )
         up.raise_for_status()
         ids.append(up.json()["id"])
-    cloud.manage("collect_scenes", "--families", "industrial,coast", "--frames", str(scenes // 2), "--seed", "3000",
-                 "--replace")  # fmt: skip
+    cloud.manage(
+        "collect_scenes", "--families", "industrial,coast", "--frames", str(scenes // 2), "--seed", "3000", "--replace"
+    )
     rss_before = worker_peak_rss_mb(cloud)
     rid = staff.round_start(epochs=epochs, uploads=ids)["id"]
     d = staff.round_wait(rid)
@@ -286,15 +289,23 @@ def _plot(res: dict, path: Path) -> None:
             x = np.arange(len(rounds))
             lab = [r["labelling_s"] for r in rounds]
             ax.bar(x, lab, 0.5, label="labelling")
-            ax.bar(x, [r["total_s"] - r["labelling_s"] for r in rounds], 0.5, bottom=lab,
-                   label="guide training and publishing")  # fmt: skip
+            ax.bar(
+                x,
+                [r["total_s"] - r["labelling_s"] for r in rounds],
+                0.5,
+                bottom=lab,
+                label="guide training and publishing",
+            )
             ax.set_xticks(x, [f"{r['scenes']} scenes" for r in rounds])
             ax.set_ylabel("seconds")
             ax.set_title("a fusion round")
         else:
             f = res["fleet"]
-            rates = [f["labelling_model_scenes_per_s"], f["raw_model_scenes_per_s"],
-                     f["raw_contiguous_model_scenes_per_s"]]  # fmt: skip
+            rates = [
+                f["labelling_model_scenes_per_s"],
+                f["raw_model_scenes_per_s"],
+                f["raw_contiguous_model_scenes_per_s"],
+            ]
             ax.bar(range(3), rates, 0.5, color=["C0", "C1", "C7"])
             names = ["labelling\n(the round)", "raw, the same\nthreads", "raw, default layout\none at a time"]
             ax.set_xticks(range(3), names)
@@ -305,6 +316,60 @@ def _plot(res: dict, path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def _measure(cloud: LocalCloud, args: argparse.Namespace, parts: set[str], models: dict[str, bytes]) -> dict:
+    """The parts asked for, against a started cloud, each printed as it is measured."""
+    res: dict = {"setup": "gunicorn 2 workers, PostgreSQL, Redis, 1 Celery worker (2 processes), loopback"}
+    plan = [(1, 20), (10, 5), (50, 2)] if args.quick else [(1, 60), (10, 12), (50, 4)]
+    res["uploads"] = []
+    for robots, per in plan if "uploads" in parts or "rounds" in parts else []:
+        row = bench_uploads(cloud, robots, per, models)
+        res["uploads"].append(row)
+        print(
+            f"uploads, {robots:2d} robots at once: {row['uploads_per_s']:6.1f} uploads/s  "
+            f"p50 {row['p50_ms']:7.1f} ms  p95 {row['p95_ms']:7.1f} ms  ({row['uploads']} uploads)"
+        )
+    base = bench_decode_write(models)
+    res["decode_write"] = base
+    print(
+        f"baseline, decode + write in one process: {base['uploads_per_s']:6.1f} uploads/s  "
+        f"p50 {base['p50_ms']:7.1f} ms  p95 {base['p95_ms']:7.1f} ms"
+    )
+    res["rounds"] = []
+    for scenes in ([1000] if args.quick else [1000, 10000]) if "rounds" in parts else []:
+        row = bench_round(cloud, scenes, epochs=2)
+        row["worker_peak_rss_mb"] = round(worker_peak_rss_mb(cloud), 1)  # since the worker started
+        res["rounds"].append(row)
+        guides = ", ".join(f"{k} {v:.1f} s" for k, v in sorted(row["guide_train_s"].items()))
+        print(
+            f"round on {row['scenes']} scenes, {row['participants']} private models, "
+            f"{len(row['guide_train_s'])} guides of {row['epochs']} epochs: "
+            f"labelling {row['labelling_s']:.1f} s, guide training {guides} (in parallel), "
+            f"total {row['total_s']:.1f} s; worker peak memory {row['worker_peak_rss_mb']:.0f} MB"
+        )
+    if "fleet" in parts:
+        n = args.fleet or (12 if args.quick else FLEET_MODELS)
+        scenes = args.fleet_scenes or (1000 if args.quick else FLEET_SCENES)
+        f = bench_fleet(cloud, n, scenes, 1, args.torch_threads, args.label_threads)
+        res["fleet"] = f
+        ratio = f["labelling_model_scenes_per_s"] / f["raw_model_scenes_per_s"]
+        guides = ", ".join(f"{k} {v:.1f} s" for k, v in f["guide_train_s"].items())
+        rss, rss0 = f["worker_peak_rss_mb"], f["worker_peak_rss_mb_before"]
+        print(
+            f"fleet round: {f['models']} models ({f['faulty']} faulty, {f['left_out']} left out) on "
+            f"{f['scenes']} scenes ({f['label_threads']} models at once, "
+            f"{f['torch_threads']} torch thread(s) each): "
+            f"labelling {f['labelling_s']:.1f} s = "
+            f"{f['labelling_model_scenes_per_s']:,.0f} model-scenes/s, {ratio:.2f}x the raw rate of the "
+            f"same models in one process ({f['raw_model_scenes_per_s']:,.0f}/s channels-last; target >= "
+            f"{FLEET_RATIO_TARGET}x; baseline, the default layout one model at a time: "
+            f"{f['raw_contiguous_model_scenes_per_s']:,.0f}/s); guides {guides}; "
+            f"total {f['total_s']:.1f} s (target <= {FLEET_TOTAL_TARGET_S:.0f} s at 100 x 10k); worker peak "
+            f"memory {rss:.0f} MB (before the round {rss0:.0f} MB; "
+            f"target < {FLEET_RSS_TARGET_MB:.0f})"
+        )
+    return res
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -334,63 +399,18 @@ def main(argv: list[str] | None = None) -> int:
             "FIL_TORCH_THREADS": str(args.torch_threads),
             "FIL_LABEL_THREADS": str(args.label_threads),
             "FIL_UPLOAD_MAX_BYTES": str(8 << 20),
-            "FIL_THROTTLE_UPLOADS": "1000000/min",
+            "FIL_THROTTLE_UPLOADS": "1000000/min",  # it measures the server, not the rate limit
             # its models are untrained (it measures the server, not learning): no collapse check
             "FIL_DEGRADED_LABEL_STD": "0",
             "FIL_DEGRADED_MODEL_STD": "0",
-        }  # fmt: skip (it measures the server, not the limit)
-        cloud = LocalCloud(Path(tmp) / "cloud", database_url=db, broker_url=urls["FIL_TEST_REDIS_URL"] + "/3",
-                           settings=settings)  # fmt: skip
+        }
+        cloud = LocalCloud(
+            Path(tmp) / "cloud", database_url=db, broker_url=urls["FIL_TEST_REDIS_URL"] + "/3", settings=settings
+        )
         try:
             cloud.setup()
             cloud.start()
-            res: dict = {"setup": "gunicorn 2 workers, PostgreSQL, Redis, 1 Celery worker (2 processes), loopback"}
-            plan = [(1, 20), (10, 5), (50, 2)] if args.quick else [(1, 60), (10, 12), (50, 4)]
-            res["uploads"] = []
-            for robots, per in plan if "uploads" in parts or "rounds" in parts else []:
-                row = bench_uploads(cloud, robots, per, models)
-                res["uploads"].append(row)
-                print(
-                    f"uploads, {robots:2d} robots at once: {row['uploads_per_s']:6.1f} uploads/s  "
-                    f"p50 {row['p50_ms']:7.1f} ms  p95 {row['p95_ms']:7.1f} ms  ({row['uploads']} uploads)"
-                )
-            base = bench_decode_write(models)
-            res["decode_write"] = base
-            print(f"baseline, decode + write in one process: {base['uploads_per_s']:6.1f} uploads/s  "
-                  f"p50 {base['p50_ms']:7.1f} ms  p95 {base['p95_ms']:7.1f} ms")  # fmt: skip
-            res["rounds"] = []
-            for scenes in ([1000] if args.quick else [1000, 10000]) if "rounds" in parts else []:
-                row = bench_round(cloud, scenes, epochs=2)
-                row["worker_peak_rss_mb"] = round(worker_peak_rss_mb(cloud), 1)  # since the worker started
-                res["rounds"].append(row)
-                guides = ", ".join(f"{k} {v:.1f} s" for k, v in sorted(row["guide_train_s"].items()))
-                print(
-                    f"round on {row['scenes']} scenes, {row['participants']} private models, "
-                    f"{len(row['guide_train_s'])} guides of {row['epochs']} epochs: "
-                    f"labelling {row['labelling_s']:.1f} s, guide training {guides} (in parallel), "
-                    f"total {row['total_s']:.1f} s; worker peak memory {row['worker_peak_rss_mb']:.0f} MB"
-                )
-            if "fleet" in parts:
-                n = args.fleet or (12 if args.quick else FLEET_MODELS)
-                scenes = args.fleet_scenes or (1000 if args.quick else FLEET_SCENES)
-                f = bench_fleet(cloud, n, scenes, 1, args.torch_threads, args.label_threads)
-                res["fleet"] = f
-                ratio = f["labelling_model_scenes_per_s"] / f["raw_model_scenes_per_s"]
-                guides = ", ".join(f"{k} {v:.1f} s" for k, v in f["guide_train_s"].items())
-                rss, rss0 = f["worker_peak_rss_mb"], f["worker_peak_rss_mb_before"]
-                print(
-                    f"fleet round: {f['models']} models ({f['faulty']} faulty, {f['left_out']} left out) on "
-                    f"{f['scenes']} scenes ({f['label_threads']} models at once, "
-                    f"{f['torch_threads']} torch thread(s) each): "
-                    f"labelling {f['labelling_s']:.1f} s = "
-                    f"{f['labelling_model_scenes_per_s']:,.0f} model-scenes/s, {ratio:.2f}x the raw rate of the "
-                    f"same models in one process ({f['raw_model_scenes_per_s']:,.0f}/s channels-last; target >= "
-                    f"{FLEET_RATIO_TARGET}x; baseline, the default layout one model at a time: "
-                    f"{f['raw_contiguous_model_scenes_per_s']:,.0f}/s); guides {guides}; "
-                    f"total {f['total_s']:.1f} s (target <= {FLEET_TOTAL_TARGET_S:.0f} s at 100 x 10k); worker peak "
-                    f"memory {rss:.0f} MB (before the round {rss0:.0f} MB; "
-                    f"target < {FLEET_RSS_TARGET_MB:.0f})"
-                )
+            res = _measure(cloud, args, set(parts), models)
         finally:
             cloud.stop()
             if "FIL_TEST_POSTGRES_URL" not in os.environ:

@@ -25,12 +25,13 @@ import threading
 import time
 from pathlib import Path
 
-from fil.clikit import EXIT_INTERRUPTED, interruptible, parser
+from fil.clikit import EXIT_INTERRUPTED, interruptible, parse, parser
 from fil.faults import FAULTS
 from fil.fusion import FUSION_RULE_NAMES
 from fil.weighting import WEIGHTINGS
 from onebox.cloud import BIN, ROOT, LocalCloud
 from onebox.demo_report import write_report
+from robot_client.staff import StaffClient
 
 WEATHERS = ("normal", "rain", "snow", "fog", "dust")
 DEFAULT_ROBOTS = "rgb:town,depth:rural,segmentation:highway"
@@ -51,8 +52,16 @@ class Fleet:
         self.procs: list[tuple[str, subprocess.Popen]] = []
 
     def start(self, name: str, cmd: list[str], log: Path) -> subprocess.Popen:
-        p = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1,
-                             start_new_session=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})  # fmt: skip
+        p = subprocess.Popen(
+            cmd,
+            cwd=ROOT,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            bufsize=1,
+            start_new_session=True,
+            env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        )
 
         def pump() -> None:
             with open(log, "a") as f:
@@ -90,7 +99,7 @@ def _parse_robots(text: str, per_sensor: int, first_seed: int = 1, tracks: int =
         try:
             sensor, family = item.split(":")
         except ValueError:
-            raise SystemExit(f"error: --robots takes sensor:family pairs, got {item!r}") from None
+            raise SystemExit(f"error: --fleet takes sensor:family pairs, got {item!r}") from None
         for i in range(per_sensor):
             seeds = ",".join(str(first_seed + 10 * i + t) for t in range(tracks))
             out.append({"name": f"{sensor}-{family}-{i + 1}", "sensor": sensor, "family": family, "seed": seeds})
@@ -105,14 +114,159 @@ def _faulty(text: str) -> tuple[str, int]:
     return kind, int(count)
 
 
+def _robot_cmd(args: argparse.Namespace, cloud: LocalCloud, r: dict) -> list[str]:
+    """The ``fil-robot`` command line of one demo robot, up to its subcommand."""
+    return [
+        str(BIN / "fil-robot"),
+        "--home",
+        str(r["home"]),
+        "--server",
+        cloud.url,
+        "--token",
+        r["token"],
+        "--sensor",
+        r["sensor"],
+        "--family",
+        r["family"],
+        "--seeds",
+        r["seed"],
+        "--frames",
+        str(args.frames // args.tracks),
+        "--epochs",
+        str(args.epochs),
+        "--transfer-epochs",
+        str(args.transfer_epochs),
+        "--threads",
+        "1",
+        "--weighting",
+        args.weighting,
+        *(["--fault", r["fault"]] if r.get("fault") else []),
+    ]
+
+
+def _cloud_up(args: argparse.Namespace, cloud: LocalCloud) -> None:
+    """Step 1: the embedded cloud, its scene database captured, web and worker started."""
+    say(f"step 1/5: the cloud, embedded default, data in {cloud.data_dir}")
+    cloud.setup()
+    families = args.scene_families
+    say(f"step 1/5: capturing the scene database: {args.scene_frames} scenes x {families} (all sensors)")
+    captured = cloud.manage(
+        "collect_scenes",
+        "--families",
+        families,
+        "--frames",
+        str(args.scene_frames),
+        "--audit-frames",
+        str(args.audit_frames),
+        "--tracks",
+        str(args.scene_tracks),
+        "--weather-share",
+        str(args.weather_share),
+    )
+    for line in captured.splitlines():
+        if line.startswith("scene database:"):
+            say(f"step 1/5: {line}")
+    cloud.start()
+    say(f"step 1/5: cloud up at {cloud.url} (web: gunicorn, worker: celery)")
+
+
+def _robots_register(args: argparse.Namespace, staff: StaffClient, out: Path) -> list[dict]:
+    """The demo's robots, the last ``COUNT`` of ``--faulty`` made faulty, each registered with a token."""
+    robots = _parse_robots(args.robots, args.robots_per_sensor, args.seed, args.tracks)
+    fault, n_faulty = args.faulty
+    if n_faulty >= len(robots):
+        raise SystemExit(f"error: --faulty asks for {n_faulty} faulty robots of {len(robots)}: leave one honest")
+    for r in robots[len(robots) - n_faulty :]:  # the last ones: the first robot of each sensor stays honest
+        r["fault"] = fault
+    for r in robots:
+        r["token"] = staff.robot_create(r["name"], r["sensor"])["token"]
+        r["home"] = out / "robots" / r["name"]
+    return robots
+
+
+def _round(args: argparse.Namespace, staff: StaffClient, robots: list[dict], runs, out: Path) -> dict:
+    """Step 3: once every robot has uploaded, the operator's round; it must publish guides."""
+    while staff.uploads_count() < len(robots):
+        for name, p in runs:
+            if p.poll() not in (None, 0):
+                raise SystemExit(f"error: robot {name} failed before uploading; see {out / (name + '.log')}")
+        time.sleep(1)
+    rid = staff.round_start(rule=args.rule)["id"]
+    say(f"step 3/5: fusion round {rid} ({args.rule} of {len(robots)} private models) started")
+    d = staff.round_wait(rid, on_change=lambda line: say(f"step 3/5: {line}"))
+    if d["state"] == "failed":
+        raise SystemExit(f"error: round {rid} failed: {d['error']}")
+    if d["state"] == "degraded":
+        raise SystemExit(
+            f"error: round {rid} is degraded and published no guide: {d['degraded_reason']}. The robots' "
+            "models are too little trained to teach anything: give them more --frames or --epochs"
+        )
+    for e in d.get("participants") or []:
+        if e.get("excluded"):
+            say(f"step 3/5: round {rid} left out upload {e['upload']} of {e['robot']}: {e['excluded']}")
+    return d
+
+
+def _evaluate(args: argparse.Namespace, cloud: LocalCloud, robots: list[dict], fleet: Fleet) -> dict:
+    """Step 4, after the transfers: every robot's general, guide and transferred policies, all at once."""
+    say(
+        f"step 4/5: evaluating general, guide and transferred policies in {args.heldout} "
+        f"({', '.join(args.weathers.split(','))})"
+    )
+    evals = []
+    for r in robots:
+        cmd = [
+            *_robot_cmd(args, cloud, r),
+            "evaluate",
+            "--model",
+            "general,guide,transferred",
+            "--eval-family",
+            args.heldout,
+            "--weather",
+            args.weathers,
+            "--eval-seeds",
+            args.eval_seeds,
+            "--starts",
+            str(args.starts),
+            "--json",
+        ]
+        evals.append(
+            (
+                r,
+                subprocess.Popen(
+                    cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, start_new_session=True
+                ),
+            )
+        )
+        fleet.procs.append((r["name"] + "-eval", evals[-1][1]))
+    results = {}
+    for r, p in evals:
+        stdout, _ = p.communicate()
+        if p.returncode != 0:
+            raise SystemExit(f"error: evaluating {r['name']} failed")
+        rows = json.loads(stdout)
+        results[r["name"]] = {
+            "robot": {k: v for k, v in r.items() if k not in ("token", "home")},
+            "evaluations": rows if isinstance(rows, list) else [rows],
+        }
+        say(f"step 4/5: {r['name']} evaluated ({len(results[r['name']]['evaluations'])} runs)")
+    return results
+
+
 def run(args: argparse.Namespace) -> int:
     out = Path(args.out).resolve()
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
-    cloud = LocalCloud(out / "cloud", port=args.port, settings={
-        "FIL_GUIDE_EPOCHS": str(args.guide_epochs), "FIL_FUSION_RULE": args.rule, "FIL_TORCH_THREADS": "1",
-        "FIL_FUSION_SCREEN": args.screen,
-    })  # fmt: skip
+    cloud = LocalCloud(
+        out / "cloud",
+        port=args.port,
+        settings={
+            "FIL_GUIDE_EPOCHS": str(args.guide_epochs),
+            "FIL_FUSION_RULE": args.rule,
+            "FIL_TORCH_THREADS": "1",
+            "FIL_FUSION_SCREEN": args.screen,
+        },
+    )
     fleet = Fleet()
     finished = False
 
@@ -121,92 +275,33 @@ def run(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGTERM, on_signal)
     try:
-        say(f"step 1/5: the cloud, embedded default, data in {cloud.data_dir}")
-        cloud.setup()
-        families = args.scene_families
-        say(f"step 1/5: capturing the scene database: {args.scene_frames} scenes x {families} (all sensors)")
-        captured = cloud.manage("collect_scenes", "--families", families, "--frames", str(args.scene_frames),
-                                "--audit-frames", str(args.audit_frames), "--tracks", str(args.scene_tracks),
-                                "--weather-share", str(args.weather_share))  # fmt: skip
-        for line in captured.splitlines():
-            if line.startswith("scene database:"):
-                say(f"step 1/5: {line}")
-        cloud.start()
-        say(f"step 1/5: cloud up at {cloud.url} (web: gunicorn, worker: celery)")
-
-        robots = _parse_robots(args.robots, args.robots_per_sensor, args.seed, args.tracks)
-        fault, n_faulty = args.faulty
-        if n_faulty >= len(robots):
-            raise SystemExit(f"error: --faulty asks for {n_faulty} faulty robots of {len(robots)}: leave one honest")
-        for r in robots[len(robots) - n_faulty :]:  # the last ones: the first robot of each sensor stays honest
-            r["fault"] = fault
+        _cloud_up(args, cloud)
         staff = cloud.staff_client()
-        for r in robots:
-            r["token"] = staff.robot_create(r["name"], r["sensor"])["token"]
-            r["home"] = out / "robots" / r["name"]
-        who = [f"{r['name']} ({r['sensor']} in {r['family']}" + (f", FAULTY: {r['fault']})" if r.get("fault") else ")")
-               for r in robots]  # fmt: skip
+        robots = _robots_register(args, staff, out)
+        who = [
+            f"{r['name']} ({r['sensor']} in {r['family']}" + (f", FAULTY: {r['fault']})" if r.get("fault") else ")")
+            for r in robots
+        ]
         say(f"step 2/5: {len(robots)} robots collect, train and upload: " + ", ".join(who))
-
-        def base(r: dict) -> list[str]:
-            return [str(BIN / "fil-robot"), "--home", str(r["home"]), "--server", cloud.url, "--token", r["token"],
-                    "--sensor", r["sensor"], "--family", r["family"], "--seeds", r["seed"], "--frames",
-                    str(args.frames // args.tracks), "--epochs", str(args.epochs), "--transfer-epochs",
-                    str(args.transfer_epochs), "--threads", "1", "--weighting", args.weighting,
-                    *(["--fault", r["fault"]] if r.get("fault") else [])]  # fmt: skip
-
-        runs = [(r["name"], fleet.start(r["name"], [*base(r), "run", "--mode", "offline", "--no-evaluate", "--wait",
-                                                     "3600"], out / f"{r['name']}.log")) for r in robots]  # fmt: skip
-        while True:  # the operator starts the round once every robot has uploaded
-            if staff.uploads_count() >= len(robots):
-                break
-            for name, p in runs:
-                if p.poll() not in (None, 0):
-                    raise SystemExit(f"error: robot {name} failed before uploading; see {out / (name + '.log')}")
-            time.sleep(1)
-        rid = staff.round_start(rule=args.rule)["id"]
-        say(f"step 3/5: fusion round {rid} ({args.rule} of {len(robots)} private models) started")
-        d = staff.round_wait(rid, on_change=lambda line: say(f"step 3/5: {line}"))
-        if d["state"] == "failed":
-            raise SystemExit(f"error: round {rid} failed: {d['error']}")
-        if d["state"] == "degraded":
-            raise SystemExit(
-                f"error: round {rid} is degraded and published no guide: {d['degraded_reason']}. The robots' "
-                "models are too little trained to teach anything: give them more --frames or --epochs"
-            )
-        for e in d.get("participants") or []:
-            if e.get("excluded"):
-                say(f"step 3/5: round {rid} left out upload {e['upload']} of {e['robot']}: {e['excluded']}")
+        offline = ["run", "--mode", "offline", "--no-evaluate", "--wait", "3600"]
+        runs = [
+            (r["name"], fleet.start(r["name"], [*_robot_cmd(args, cloud, r), *offline], out / f"{r['name']}.log"))
+            for r in robots
+        ]
+        d = _round(args, staff, robots, runs, out)
         say(f"step 4/5: guides published for {', '.join(g['sensor'] for g in d['guides'])}; robots transfer")
         fleet.wait(runs)
-
-        say(f"step 4/5: evaluating general, guide and transferred policies in {args.heldout} "
-            f"({', '.join(args.weathers.split(','))})")  # fmt: skip
-        evals = []
-        for r in robots:
-            cmd = [*base(r), "evaluate", "--model", "general,guide,transferred", "--eval-family", args.heldout,
-                   "--weather", args.weathers, "--eval-seeds", args.eval_seeds, "--starts", str(args.starts),
-                   "--json"]  # fmt: skip
-            evals.append((r, subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
-                                              text=True, start_new_session=True)))  # fmt: skip
-            fleet.procs.append((r["name"] + "-eval", evals[-1][1]))
-        results = {}
-        for r, p in evals:
-            stdout, _ = p.communicate()
-            if p.returncode != 0:
-                raise SystemExit(f"error: evaluating {r['name']} failed")
-            rows = json.loads(stdout)
-            results[r["name"]] = {"robot": {k: v for k, v in r.items() if k not in ("token", "home")},
-                                  "evaluations": rows if isinstance(rows, list) else [rows]}  # fmt: skip
-            say(f"step 4/5: {r['name']} evaluated ({len(results[r['name']]['evaluations'])} runs)")
+        results = _evaluate(args, cloud, robots, fleet)
 
         say("step 5/5: tables and figures")
         report = write_report(out, robots, results, d, cloud.url)
         print(report["tables"], flush=True)
         say(f"done in {time.time() - t0:.0f} s; results in {out} (results.md, results.json, curves.png)")
         finished = True
-        say(f"admin: {cloud.url}/admin/federation/fusionround/{rid}/change/  login {cloud.staff[0]} / "
-            f"{cloud.staff[1]}")  # fmt: skip
+        say(
+            f"admin: {cloud.url}/admin/federation/fusionround/{d['id']}/change/  login {cloud.staff[0]} / "
+            f"{cloud.staff[1]}"
+        )
         if not args.no_serve:
             say("the cloud stays up for you to look around; Ctrl-C stops everything")
             while True:
@@ -226,7 +321,14 @@ def build_parser() -> argparse.ArgumentParser:
     ap = parser("fil-demo", "the whole offline FIL pipeline on this machine")
     ap.add_argument("--out", default="results/demo")
     ap.add_argument("--quick", action="store_true", help="small sizes: a few minutes")
-    ap.add_argument("--robots", default=DEFAULT_ROBOTS, help="sensor:family pairs")
+    ap.add_argument(
+        "--fleet",
+        "--robots",
+        dest="robots",
+        default=DEFAULT_ROBOTS,
+        help="the fleet as comma-separated sensor:family pairs (--robots: the old name, for one release; "
+        "init_cloud's --robots are name:sensor identities)",
+    )
     ap.add_argument("--robots-per-sensor", type=int, default=1)
     ap.add_argument("--seed", type=int, default=1, help="first track seed of the robots' private data")
     ap.add_argument("--tracks", type=int, default=DEMO_TRACKS, help="tracks each robot demonstrates on")
@@ -234,11 +336,20 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--scene-tracks", type=int, default=1, help="tracks per family in the cloud's scenes")
     ap.add_argument("--weather-share", type=float, default=0.0, help="share of cloud scenes in bad weather")
     ap.add_argument("--rule", default="median", choices=FUSION_RULE_NAMES)
-    ap.add_argument("--faulty", type=_faulty, default=(None, 0), metavar="FAULT:COUNT",
-                    help="make the last COUNT robots faulty (fil.faults: random, constant, negated, stale, "
-                    "targeted, scaled, huge), e.g. constant:1")  # fmt: skip
-    ap.add_argument("--screen", default="flag", choices=["off", "flag", "exclude"],
-                    help="the cloud's disagreement screening (FIL_FUSION_SCREEN)")  # fmt: skip
+    ap.add_argument(
+        "--faulty",
+        type=_faulty,
+        default=(None, 0),
+        metavar="FAULT:COUNT",
+        help="make the last COUNT robots faulty (fil.faults: random, constant, negated, stale, "
+        "targeted, scaled, huge), e.g. constant:1",
+    )
+    ap.add_argument(
+        "--screen",
+        default="flag",
+        choices=["off", "flag", "exclude"],
+        help="the cloud's disagreement screening (FIL_FUSION_SCREEN)",
+    )
     ap.add_argument("--scene-families", default="industrial,coast,town,rural,highway")
     ap.add_argument("--heldout", default="neighborhood")
     ap.add_argument(
@@ -263,11 +374,16 @@ def build_parser() -> argparse.ArgumentParser:
 
 @interruptible
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    args = parse(build_parser(), argv)
     sizes = {  # (quick, default)
-        "scene_frames": (200, 800), "audit_frames": (60, 200), "frames": (1200, 6000), "epochs": (4, 8),
-        "transfer_epochs": (4, 10), "guide_epochs": (3, 8), "starts": (1, 2),
-    }  # fmt: skip
+        "scene_frames": (200, 800),
+        "audit_frames": (60, 200),
+        "frames": (1200, 6000),
+        "epochs": (4, 8),
+        "transfer_epochs": (4, 10),
+        "guide_epochs": (3, 8),
+        "starts": (1, 2),
+    }
     for k, (quick, full) in sizes.items():
         if getattr(args, k) is None:
             setattr(args, k, quick if args.quick else full)

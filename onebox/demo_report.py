@@ -31,15 +31,19 @@ def _cell(e: dict | None, key: str, count: str | None = None) -> str:
 
 
 def table1(robots: list[dict], results: dict) -> str:
-    rows = ["| robot (sensor) | policy | hit obstacle % | missed turns % | mistakes in straight % | error % (all) |",
-            "|---|---|---|---|---|---|"]  # fmt: skip
+    rows = [
+        "| robot (sensor) | policy | hit obstacle % | missed turns % | mistakes in straight % | error % (all) |",
+        "|---|---|---|---|---|---|",
+    ]
     for r in robots:
         ev = results[r["name"]]["evaluations"]
         for model, label in (("general", "local (general)"), ("guide", "cloud guide")):
             e = _find(ev, model, "normal")
-            rows.append(f"| {r['name']} ({r['sensor']}) | {label} | {_cell(e, 'hit_obstacle_pct', 'obstacle')} | "
-                        f"{_cell(e, 'missed_turns_pct', 'turn')} | {_cell(e, 'straight_mistakes_pct', 'straight')} | "
-                        f"{_cell(e, 'error_rate_pct')} |")  # fmt: skip
+            rows.append(
+                f"| {r['name']} ({r['sensor']}) | {label} | {_cell(e, 'hit_obstacle_pct', 'obstacle')} | "
+                f"{_cell(e, 'missed_turns_pct', 'turn')} | {_cell(e, 'straight_mistakes_pct', 'straight')} | "
+                f"{_cell(e, 'error_rate_pct')} |"
+            )
     return "\n".join(rows)
 
 
@@ -52,8 +56,11 @@ def table2(robots: list[dict], results: dict, weathers: tuple[str, ...]) -> str:
             cells = [_find(ev, model, w) for w in weathers]
             vals = [c["error_rate_pct"] for c in cells if c is not None]
             mean = f"{sum(vals) / len(vals):.1f}" if vals else "-"
-            rows.append(f"| {r['name']} ({r['sensor']}) | {model} | "
-                        + " | ".join(_cell(c, "error_rate_pct") for c in cells) + f" | {mean} |")  # fmt: skip
+            rows.append(
+                f"| {r['name']} ({r['sensor']}) | {model} | "
+                + " | ".join(_cell(c, "error_rate_pct") for c in cells)
+                + f" | {mean} |"
+            )
     total = next(iter(results.values()))["evaluations"][0]["counts"] if results else None
     note = f"\n\nError rate: failed challenges of all kinds, per route set ({_count(total)} per cell)." if total else ""
     return "\n".join(rows) + note

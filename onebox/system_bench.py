@@ -13,7 +13,7 @@ import argparse
 import json
 from pathlib import Path
 
-from fil.clikit import interruptible, parser
+from fil.clikit import interruptible, parse, parser
 
 
 def _line(rows: list[tuple[str, str, str]], name: str, measured: str, baseline: str) -> None:
@@ -38,27 +38,46 @@ def run_bench(quick: bool = False, out: Path = Path("reports/bench")) -> dict:
     rows: list[tuple[str, str, str]] = []
     print("== summary", flush=True)
     r = s["render_fps"]
-    _line(rows, "three-sensor render, frames/s (1 / 2 processes)", f"{r['1_process']:.0f} / {r['2_processes']:.0f}",
-          "DESIGN.md: about 400 / 760")  # fmt: skip
+    _line(
+        rows,
+        "three-sensor render, frames/s (1 / 2 processes)",
+        f"{r['1_process']:.0f} / {r['2_processes']:.0f}",
+        "DESIGN.md: about 400 / 760",
+    )
     r = s["collect_labelled_fps"]
-    _line(rows, "collection, labelled frames/s (1 / 2 processes)", f"{r['1_process']:.0f} / {r['2_processes']:.0f}",
-          f"target >= {sim_bench.COLLECT_TARGET_FPS:.0f} and >= {sim_bench.SCALING_TARGET}x")  # fmt: skip
+    _line(
+        rows,
+        "collection, labelled frames/s (1 / 2 processes)",
+        f"{r['1_process']:.0f} / {r['2_processes']:.0f}",
+        f"target >= {sim_bench.COLLECT_TARGET_FPS:.0f} and >= {sim_bench.SCALING_TARGET}x",
+    )
     for key, row in f["train"].items():
         target = f"target >= {fil_bench.FAST_TARGET_SPS:.0f}" if key.startswith("fast/") else ""
         _line(rows, f"training {key}, samples/s ({row['params']:,} params)", f"{row['samples_per_s']:,}", target)
     t = f["transfer"]
-    _line(rows, f"transfer epoch, {t['frames']} frames: cached features", f"{t['cached_head_epoch_s']:.4f} s",
-          f"full back-propagation {t['full_backprop_epoch_s']:.3f} s ({t['speedup']:.1f}x)")  # fmt: skip
+    _line(
+        rows,
+        f"transfer epoch, {t['frames']} frames: cached features",
+        f"{t['cached_head_epoch_s']:.4f} s",
+        f"full back-propagation {t['full_backprop_epoch_s']:.3f} s ({t['speedup']:.1f}x)",
+    )
     base = c["decode_write"]
     for u in c["uploads"]:
         who = f"{u['robots']} robot{'s' if u['robots'] > 1 else ''}"
-        _line(rows, f"uploads, {who} at once: p50 / p95", f"{u['p50_ms']:.1f} / {u['p95_ms']:.1f} ms",
-              f"decode + write, one process: {base['p50_ms']:.1f} / {base['p95_ms']:.1f} ms")  # fmt: skip
+        _line(
+            rows,
+            f"uploads, {who} at once: p50 / p95",
+            f"{u['p50_ms']:.1f} / {u['p95_ms']:.1f} ms",
+            f"decode + write, one process: {base['p50_ms']:.1f} / {base['p95_ms']:.1f} ms",
+        )
     for rd in c["rounds"]:
         per_k = rd["total_s"] / (rd["scenes"] / 1000)
-        _line(rows, f"fusion round on {rd['scenes']:,} scenes ({rd['epochs']} guide epochs): per 1k scenes",
-              f"{per_k:.1f} s (labelling {rd['labelling_s'] / (rd['scenes'] / 1000):.2f} s)",
-              f"total {rd['total_s']:.1f} s")  # fmt: skip
+        _line(
+            rows,
+            f"fusion round on {rd['scenes']:,} scenes ({rd['epochs']} guide epochs): per 1k scenes",
+            f"{per_k:.1f} s (labelling {rd['labelling_s'] / (rd['scenes'] / 1000):.2f} s)",
+            f"total {rd['total_s']:.1f} s",
+        )
     res = {"quick": quick, "sim": s, "fil": f, "cloud": c, "summary": [list(x) for x in rows]}
     (out / "bench.json").write_text(json.dumps(res, indent=1))
     md = ["| figure | measured | baseline or target (same run) |", "|---|---|---|"]
@@ -77,7 +96,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 @interruptible
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    args = parse(build_parser(), argv)
     run_bench(quick=args.quick, out=Path(args.out))
     return 0
 

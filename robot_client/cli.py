@@ -19,17 +19,18 @@ import json
 import os
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
-from fil.clikit import interruptible, parser
+from fil.clikit import interruptible, parse, parser
 from fil.errors import FilError, UnknownNameError, WireFormatError
 from fil.faults import FAULTS
-from fil.logs import log_setup
 from fil.presets import DEFAULT_PRESET, PRESET_NAMES
 from fil.sensors import SENSOR_NAMES
 from fil.transfer import TRANSFER_LAYERS
 from fil.weighting import WEIGHTINGS
 from robot_client.errors import (
+    EXIT_DONE,
     EXIT_FAILED,
     EXIT_PENDING,
     EXIT_USAGE,
@@ -81,8 +82,6 @@ def _env(ap: argparse.ArgumentParser, name: str, default: str | None, cast):
 def build_parser() -> argparse.ArgumentParser:
     env = os.environ.get
     ap = parser("fil-robot", "a robot of the FIL federation")
-    ap.add_argument("-v", "--verbose", action="count", default=0, help="more log lines (-vv: debug)")
-    ap.add_argument("-q", "--quiet", action="count", default=0, help="warnings and errors only")
     ap.add_argument("--home", default=env("FIL_ROBOT_HOME", "robot"), help="the robot's folder (data, models, ...)")
     ap.add_argument("--server", default=env("FIL_SERVER_URL"), help="the cloud's base URL")
     ap.add_argument("--token", default=env("FIL_TOKEN"), help="the robot's API token")
@@ -105,10 +104,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="move onto a guide of a degraded round (collapsed labels; refused by default)",
     )
     ap.add_argument(
-        "--fault", default=env("FIL_FAULT") or None, choices=FAULTS,
+        "--fault",
+        default=env("FIL_FAULT") or None,
+        choices=FAULTS,
         help="a faulty or adversarial robot (robustness experiments): it uploads this fault of its policy "
         "(random, constant, negated, stale, targeted, scaled, huge; fil.faults) and keeps the honest one",
-    )  # fmt: skip
+    )
     sub = ap.add_subparsers(dest="cmd", required=True)
     sub.add_parser("collect", help="demonstrations in the private family (they never leave the robot)")
     sub.add_parser("train", help="BC from scratch: the general policy")
@@ -118,10 +119,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--round", type=int, default=None)
     p = sub.add_parser("transfer", help="layer transfer of the guide onto the private data")
     p.add_argument(
-        "--layers", default="head", choices=TRANSFER_LAYERS,
+        "--layers",
+        default="head",
+        choices=TRANSFER_LAYERS,
         help="how deep: head (the paper's: frozen features), block (the last conv block too), all (features at "
         "a tenth of the learning rate)",
-    )  # fmt: skip
+    )
     p.add_argument("--unfreeze-last-block", action="store_true", help="the same as --layers block")
     p = sub.add_parser("evaluate", help="closed-loop metrics of the robot's policies (lists: comma-separated)")
     p.add_argument("--model", default="general", type=_models, help=f"one or more of {', '.join(MODELS)}")
@@ -154,82 +157,119 @@ def _robot(args: argparse.Namespace) -> Robot:
     if not args.sensor or not args.family:
         raise RobotUsageError("give --sensor and --family (or FIL_SENSOR, FIL_FAMILY)")
     cfg = RobotConfig(
-        home=Path(args.home), sensor=args.sensor, family=args.family, server_url=args.server, token=args.token,
-        seeds=args.seeds, frames=args.frames, preset=args.preset, epochs=args.epochs,
-        transfer_epochs=args.transfer_epochs, threads=args.threads, weighting=args.weighting,
-        accept_degraded=args.accept_degraded, fault=args.fault,
-    )  # fmt: skip
+        home=Path(args.home),
+        sensor=args.sensor,
+        family=args.family,
+        server_url=args.server,
+        token=args.token,
+        seeds=args.seeds,
+        frames=args.frames,
+        preset=args.preset,
+        epochs=args.epochs,
+        transfer_epochs=args.transfer_epochs,
+        threads=args.threads,
+        weighting=args.weighting,
+        accept_degraded=args.accept_degraded,
+        fault=args.fault,
+    )
     return Robot(cfg)  # its lines go to the robot_client loggers, which main() configures
 
 
-def _dispatch(args: argparse.Namespace) -> int:
-    robot = _robot(args)
-    if args.cmd == "collect":
-        robot.collect()
-    elif args.cmd == "train":
-        robot.train()
-    elif args.cmd == "upload":
-        return 0 if robot.upload(args.model) else 3
-    elif args.cmd == "guide":
-        robot.fetch_guide(args.round)
-    elif args.cmd == "transfer":
-        robot.transfer(unfreeze_last_block=args.unfreeze_last_block, layers=args.layers)
-    elif args.cmd == "evaluate":
-        from sim.evaluate import format_result  # noqa: PLC0415 (the world only when a robot evaluates)
+def _evaluate(robot: Robot, args: argparse.Namespace) -> int:
+    from sim.evaluate import format_result  # noqa: PLC0415 (the world only when a robot evaluates)
 
-        results = [
-            robot.evaluate(model, args.eval_family, weather, args.severity, args.eval_seeds, args.starts)
-            for model in args.model
-            for weather in args.weather.split(",")
-        ]
-        if args.json:
-            print(json.dumps(results[0] if len(results) == 1 else results, indent=2))
-        else:
-            print("\n".join(format_result(d) for d in results))
-    elif args.cmd == "run":
-        if args.mode == "offline":
-            run_offline(robot, wait_s=args.wait, evaluate=not args.no_evaluate)
-        else:
-            run_online(robot, args.every, args.epochs, wait_guide_s=args.wait_guide)
-    elif args.cmd == "outbox":
-        robot.outbox.flush(robot.client(), log=robot.log)
-        return 0 if not robot.outbox.pending() else 3
-    elif args.cmd == "plot":
-        out = Path(args.out) if args.out else robot.home / "curves.png"
-        print(f"wrote {plot_curves(robot.home / 'history', out, f'{args.sensor} robot in {args.family}')}")
-    return 0
+    results = [
+        robot.evaluate(model, args.eval_family, weather, args.severity, args.eval_seeds, args.starts)
+        for model in args.model
+        for weather in args.weather.split(",")
+    ]
+    if args.json:
+        print(json.dumps(results[0] if len(results) == 1 else results, indent=2))
+    else:
+        print("\n".join(format_result(d) for d in results))
+    return EXIT_DONE
+
+
+def _run(robot: Robot, args: argparse.Namespace) -> int:
+    if args.mode == "offline":
+        run_offline(robot, wait_s=args.wait, evaluate=not args.no_evaluate)
+    else:
+        run_online(robot, args.every, args.epochs, wait_guide_s=args.wait_guide)
+    return EXIT_DONE
+
+
+def _outbox(robot: Robot, args: argparse.Namespace) -> int:
+    robot.outbox.flush(robot.client(), log=robot.log)
+    return EXIT_PENDING if robot.outbox.pending() else EXIT_DONE
+
+
+def _plot(robot: Robot, args: argparse.Namespace) -> int:
+    out = Path(args.out) if args.out else robot.home / "curves.png"
+    print(f"wrote {plot_curves(robot.home / 'history', out, f'{args.sensor} robot in {args.family}')}")
+    return EXIT_DONE
+
+
+def _done(step) -> int:
+    step()
+    return EXIT_DONE
+
+
+COMMANDS = {  # subcommand -> (robot, args) -> exit code
+    "collect": lambda robot, args: _done(robot.collect),
+    "train": lambda robot, args: _done(robot.train),
+    "upload": lambda robot, args: EXIT_DONE if robot.upload(args.model) else EXIT_PENDING,  # None: in the outbox
+    "guide": lambda robot, args: _done(lambda: robot.fetch_guide(args.round)),
+    "transfer": lambda robot, args: _done(
+        lambda: robot.transfer(unfreeze_last_block=args.unfreeze_last_block, layers=args.layers)
+    ),
+    "evaluate": _evaluate,
+    "run": _run,
+    "outbox": _outbox,
+    "plot": _plot,
+}
+
+
+def _dispatch(args: argparse.Namespace) -> int:
+    return COMMANDS[args.cmd](_robot(args), args)
 
 
 @interruptible
 def main(argv: list[str] | None = None) -> int:
     """Run one command; the library's typed errors become a line on stderr and an exit code here only."""
-    ap = build_parser()
-    args = ap.parse_args(argv)
-    try:
-        log_setup(args.verbose - args.quiet, stream=sys.stdout)  # the robot's lines, as it always printed them
-    except ValueError as e:  # a bad FIL_LOG_FORMAT
-        ap.error(str(e))
+    args = parse(build_parser(), argv, stream=sys.stdout)  # the robot's lines on stdout, as it always printed them
     try:
         return _dispatch(args)
-    except NoGuideYet as e:  # nothing wrong: no round has published this sensor's guide yet
-        print(f"error: {e.message}", file=sys.stderr)
-        return EXIT_PENDING
-    except CloudError as e:
-        hint = {401: " (is the token right? ask an operator for a new one)"}.get(e.status, "")
-        print(f"error: the cloud said {e.status} {e.code}: {e.message}{hint}", file=sys.stderr)
-        return EXIT_FAILED
-    except RobotError as e:  # CloudUnreachable, a missing step, a round that ended without guides, pending ...
-        print(f"error: {e}", file=sys.stderr)
-        return e.exit_code
-    except WireFormatError as e:
-        print(f"error: a model was refused [{e.code.value}]: {e}", file=sys.stderr)
-        return EXIT_FAILED
-    except UnknownNameError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return EXIT_USAGE
-    except FilError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return EXIT_FAILED
+    except Exception as e:
+        code, line = _failure(e)
+        if code is None:
+            raise
+        print(f"error: {line}", file=sys.stderr)
+        return code
+
+
+def _cloud_said(e: CloudError) -> str:
+    hint = {401: " (is the token right? ask an operator for a new one)"}.get(e.status, "")
+    return f"the cloud said {e.status} {e.code}: {e.message}{hint}"
+
+
+# what each error the library raises on purpose means to the shell, most specific first; a RobotError
+# carries its own code (CloudUnreachable, a missing step, a round that ended without guides, pending, ...)
+FAILURES: tuple[tuple[type[Exception], int | None, Callable[[Exception], str]], ...] = (
+    (NoGuideYet, EXIT_PENDING, lambda e: e.message),  # nothing wrong: no round has published it yet
+    (CloudError, EXIT_FAILED, _cloud_said),
+    (RobotError, None, str),
+    (WireFormatError, EXIT_FAILED, lambda e: f"a model was refused [{e.code.value}]: {e}"),
+    (UnknownNameError, EXIT_USAGE, str),
+    (FilError, EXIT_FAILED, str),
+)
+
+
+def _failure(e: Exception) -> tuple[int | None, str]:
+    """The exit code and the line for an error the library raised on purpose; (None, "") for a bug."""
+    for cls, code, line in FAILURES:
+        if isinstance(e, cls):
+            return (e.exit_code if code is None else code), line(e)
+    return None, ""
 
 
 if __name__ == "__main__":

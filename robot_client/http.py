@@ -157,7 +157,8 @@ class CloudClient(ApiSession):
         data = resp.content
         sha = hashlib.sha256(data).hexdigest()
         if sha != meta["sha256"] or resp.headers.get("ETag", "").strip('"') not in ("", sha):
-            raise CloudError(502, "sha256_mismatch", f"guide bytes hash to {sha}, the cloud said {meta['sha256']}",
-                             path)  # fmt: skip
+            raise CloudError(
+                502, "sha256_mismatch", f"guide bytes hash to {sha}, the cloud said {meta['sha256']}", path
+            )
         policy_decode(data, expected_sensor=sensor)  # raises WireFormatError: the guide is refused, not kept
         return Guide(sensor, meta["round"], sha, data, meta)

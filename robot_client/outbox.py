@@ -68,8 +68,9 @@ class Outbox:
                 rejected = self.folder / "rejected"
                 rejected.mkdir(exist_ok=True)
                 os.replace(p.model, rejected / p.model.name)
-                (rejected / f"{p.key}.error.json").write_text(json.dumps({"status": e.status, "code": e.code,
-                                                                          "message": e.message}))  # fmt: skip
+                (rejected / f"{p.key}.error.json").write_text(
+                    json.dumps({"status": e.status, "code": e.code, "message": e.message})
+                )
                 (self.folder / f"{p.key}.json").unlink(missing_ok=True)
                 log(f"outbox: upload {p.key} refused ({e}); moved to {rejected}")
                 continue

@@ -65,9 +65,14 @@ class RobotConfig:
     def train_config(self, epochs: int | None = None) -> TrainConfig:
         n = epochs or self.epochs
         return TrainConfig(
-            epochs=n, lr=self.lr, l2=self.l2, seed=self.seed, threads=self.threads, patience=max(5, n),
+            epochs=n,
+            lr=self.lr,
+            l2=self.l2,
+            seed=self.seed,
+            threads=self.threads,
+            patience=max(5, n),
             weighting=self.weighting,
-        )  # fmt: skip
+        )
 
 
 @dataclass
@@ -162,8 +167,10 @@ class Robot:
         sha = policy_save(model, self.model_path("general"))
         base = mean_baseline_mae(train, val) if val is not None else float("nan")
         self._history("general", res, mean_baseline_mae=base, sha256=sha)
-        self.log(f"train: best validation MAE {res.best_val_mae:.4f} (predicting the mean: {base:.4f}) -> "
-                 f"{self.model_path('general')}")  # fmt: skip
+        self.log(
+            f"train: best validation MAE {res.best_val_mae:.4f} (predicting the mean: {base:.4f}) -> "
+            f"{self.model_path('general')}"
+        )
         return res
 
     def transfer(
@@ -179,12 +186,23 @@ class Robot:
         sha = policy_save(model, self.model_path("transferred"))
         st = self.state()
         # the transferred model's record: which guide, how deep the fine-tuning went
-        self._history("transfer", res.train, sha256=sha, guide_round=st.guide_round, guide_sha256=st.guide_sha256,
-                      cache_s=res.cache_s, layers=res.layers, feature_lr_scale=res.feature_lr_scale,
-                      unfrozen_last_block=res.unfrozen_last_block, weighting=self.cfg.weighting)  # fmt: skip
+        self._history(
+            "transfer",
+            res.train,
+            sha256=sha,
+            guide_round=st.guide_round,
+            guide_sha256=st.guide_sha256,
+            cache_s=res.cache_s,
+            layers=res.layers,
+            feature_lr_scale=res.feature_lr_scale,
+            unfrozen_last_block=res.unfrozen_last_block,
+            weighting=self.cfg.weighting,
+        )
         h = res.train.history
-        self.log(f"transfer: validation MAE {h[0].val_mae:.4f} as received -> {res.train.best_val_mae:.4f} "
-                 f"({res.trainable_params:,} parameters trained) -> {self.model_path('transferred')}")  # fmt: skip
+        self.log(
+            f"transfer: validation MAE {h[0].val_mae:.4f} as received -> {res.train.best_val_mae:.4f} "
+            f"({res.trainable_params:,} parameters trained) -> {self.model_path('transferred')}"
+        )
         return res.train
 
     def as_uploaded(self, model: PolicyNet) -> PolicyNet:
@@ -196,9 +214,15 @@ class Robot:
         if kind not in DATA_FAULTS:
             return fault_apply(model, kind, seed=self.cfg.seed)
         torch.set_num_threads(self.cfg.threads)
-        faulty, _ = fault_train(kind, model, self.data_folders(), self.cfg.train_config(),
-                                val_fraction=self.cfg.val_fraction, split_seed=self.cfg.seed,
-                                init_seed=self.cfg.seed)  # fmt: skip
+        faulty, _ = fault_train(
+            kind,
+            model,
+            self.data_folders(),
+            self.cfg.train_config(),
+            val_fraction=self.cfg.val_fraction,
+            split_seed=self.cfg.seed,
+            init_seed=self.cfg.seed,
+        )
         return faulty
 
     # ---- the cloud -----------------------------------------------------------------------------------
@@ -216,16 +240,20 @@ class Robot:
         sent = self.outbox.flush(self.client(), log=self.log)  # an unreachable cloud leaves it waiting
         mine = [b for b in sent if b.get("idempotency_key") == pending.key]
         if not mine:
-            self.log(f"upload: the cloud could not be reached; the upload waits in {self.outbox.folder} "
-                     f"(key {pending.key}) and is sent with the next upload or 'fil-robot outbox'")  # fmt: skip
+            self.log(
+                f"upload: the cloud could not be reached; the upload waits in {self.outbox.folder} "
+                f"(key {pending.key}) and is sent with the next upload or 'fil-robot outbox'"
+            )
             return None
         body = mine[0]
         st = self.state()
         st.uploads.append(body["id"])
         self._save_state(st)
         rounds = body.get("rounds") or []
-        self.log(f"upload: {name} policy sent as upload {body['id']} (sha256 {body['sha256'][:12]}); "
-                 f"{'round ' + ', '.join(map(str, rounds)) if rounds else 'not in a round yet'}")  # fmt: skip
+        self.log(
+            f"upload: {name} policy sent as upload {body['id']} (sha256 {body['sha256'][:12]}); "
+            f"{'round ' + ', '.join(map(str, rounds)) if rounds else 'not in a round yet'}"
+        )
         return body
 
     def degraded_refusal(self, meta: dict) -> str | None:
@@ -247,8 +275,10 @@ class Robot:
         if refusal:
             raise GuideRefused(refusal)
         if meta.get("degraded"):
-            self.log(f"guide: round {meta['round']}'s guide is degraded ({meta.get('degraded_reason')}); "
-                     "taking it as told (--accept-degraded)")  # fmt: skip
+            self.log(
+                f"guide: round {meta['round']}'s guide is degraded ({meta.get('degraded_reason')}); "
+                "taking it as told (--accept-degraded)"
+            )
         st = self.state()
         etag = f'"{st.guide_sha256}"' if st.guide_sha256 and self.model_path("guide").exists() else None
         g = self.client().guide_fetch(self.cfg.sensor, round_id, etag=None if round_id else etag)
@@ -259,8 +289,10 @@ class Robot:
             self.model_path(name).write_bytes(g.data)
         st.guide_round, st.guide_sha256 = g.round, g.sha256
         self._save_state(st)
-        self.log(f"guide: round {g.round} {self.cfg.sensor} guide verified (sha256 {g.sha256[:12]}) -> "
-                 f"{self.model_path('guide')}")  # fmt: skip
+        self.log(
+            f"guide: round {g.round} {self.cfg.sensor} guide verified (sha256 {g.sha256[:12]}) -> "
+            f"{self.model_path('guide')}"
+        )
         return True
 
     def wait_for_round(self, upload_id: int, timeout: float = 1800, poll: float = 2.0) -> int:
@@ -288,8 +320,15 @@ class Robot:
         raise Pending(f"no published round with upload {upload_id} after {timeout:.0f} s")
 
     # ---- evaluation ----------------------------------------------------------------------------------
-    def evaluate(self, name: str, family: str | None = None, weather: str = "normal", severity: float = 0.6,
-                 seeds: tuple[int, ...] = (101, 102), starts: int = 3) -> dict:  # fmt: skip
+    def evaluate(
+        self,
+        name: str,
+        family: str | None = None,
+        weather: str = "normal",
+        severity: float = 0.6,
+        seeds: tuple[int, ...] = (101, 102),
+        starts: int = 3,
+    ) -> dict:
         from sim.evaluate import evaluate_policy  # noqa: PLC0415
 
         torch.set_num_threads(self.cfg.threads)

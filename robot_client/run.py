@@ -43,6 +43,18 @@ def run_offline(robot: Robot, wait_s: float = 1800, evaluate: bool = True) -> di
     return out
 
 
+def _upload_now(robot: Robot, model: PolicyNet, val_mae: float, epoch: int) -> dict:
+    """Algorithm 1's upload: the parameters into the outbox, the outbox sent (what cannot be delivered waits)."""
+    robot.outbox.add(
+        policy_encode(robot.as_uploaded(model)),
+        sensor=robot.cfg.sensor,
+        preset=robot.cfg.preset,
+        metrics={"val_mae": val_mae, "epoch": float(epoch)},
+    )
+    sent = robot.outbox.flush(robot.client(), log=robot.log)
+    return {"epoch": epoch, "event": "upload", "delivered": [b["id"] for b in sent]}
+
+
 def run_online(robot: Robot, every: int, epochs: int, wait_guide_s: float = 0.0) -> dict:
     """Algorithm 1: train; every ``every`` epochs upload the parameters; whenever the cloud has published a
     newer guide, transfer onto it and go on training from there. With ``wait_guide_s``, a robot that has
@@ -92,10 +104,7 @@ def run_online(robot: Robot, every: int, epochs: int, wait_guide_s: float = 0.0)
         res = train_bc(model, train, val, robot.cfg.train_config(n), desc=f"{robot.cfg.sensor} online", progress=True)
         start = len(curve)
         curve += [{"epoch": start + r.epoch, "val_mae": r.val_mae} for r in res.history[1:]]
-        robot.outbox.add(policy_encode(robot.as_uploaded(model)), sensor=robot.cfg.sensor, preset=robot.cfg.preset,
-                                metrics={"val_mae": float(res.best_val_mae), "epoch": float(len(curve))})  # fmt: skip
-        sent = robot.outbox.flush(robot.client(), log=robot.log)
-        events.append({"epoch": len(curve), "event": "upload", "delivered": [b["id"] for b in sent]})
+        events.append(_upload_now(robot, model, float(res.best_val_mae), len(curve)))
         meta = newer_guide()
         if meta is not None:
             model = move_onto(meta, n)
@@ -107,7 +116,11 @@ def run_online(robot: Robot, every: int, epochs: int, wait_guide_s: float = 0.0)
             break
         robot.outbox.flush(robot.client(), log=robot.log)
         time.sleep(1.0)
+    return _online_done(robot, model, {"curve": curve, "events": events, "every": every, "epochs": epochs})
+
+
+def _online_done(robot: Robot, model: PolicyNet, record: dict) -> dict:
+    """The online policy and its record (the validation curve, every upload and transfer) kept."""
     policy_save(model, robot.model_path("online"))
-    out = {"curve": curve, "events": events, "every": every, "epochs": epochs}
-    (robot.home / "history" / "online.json").write_text(json.dumps(out, indent=2))
-    return out
+    (robot.home / "history" / "online.json").write_text(json.dumps(record, indent=2))
+    return record

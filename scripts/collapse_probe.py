@@ -37,8 +37,21 @@ def main(argv: list[str] | None = None) -> int:
         root = Path(tmp)
         models = []
         for sensor, family in ROBOTS:
-            base = [str(BIN / "fil-robot"), "--home", str(root / sensor), "--sensor", sensor, "--family", family,
-                    "--frames", str(args.frames), "--epochs", str(args.epochs), "--threads", "1"]  # fmt: skip
+            base = [
+                str(BIN / "fil-robot"),
+                "--home",
+                str(root / sensor),
+                "--sensor",
+                sensor,
+                "--family",
+                family,
+                "--frames",
+                str(args.frames),
+                "--epochs",
+                str(args.epochs),
+                "--threads",
+                "1",
+            ]
             for step in ("collect", "train"):
                 subprocess.run([*base, step], check=True, capture_output=True)
             models.append(policy_load(root / sensor / "models" / "general.safetensors"))
@@ -49,8 +62,11 @@ def main(argv: list[str] | None = None) -> int:
         expert = np.concatenate([b["steering"] for b in ds.all().batches(64)])
     stds = outs.std(axis=1)
     label_std = float(np.median(outs, axis=0).std())
-    print(f"frames {args.frames}, epochs {args.epochs}: model output std " + ", ".join(f"{s:.4f}" for s in stds)
-          + f"; median label std {label_std:.4f}; expert label std {expert.std():.3f}")  # fmt: skip
+    print(
+        f"frames {args.frames}, epochs {args.epochs}: model output std "
+        + ", ".join(f"{s:.4f}" for s in stds)
+        + f"; median label std {label_std:.4f}; expert label std {expert.std():.3f}"
+    )
     print(f"collapse check: {label_collapse(label_std, stds.tolist()) or 'not degraded'}")
     return 0
 

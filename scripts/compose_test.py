@@ -168,20 +168,26 @@ def check_fleet(c: Compose, url: str, flower: str, auth: tuple[str, str], flower
     for sensor in sorted(SENSORS):
         g = requests.get(f"{url}/api/v1/guides/{sensor}/", auth=auth, timeout=10)
         w = requests.get(f"{url}/api/v1/guides/{sensor}/weights/", auth=auth, timeout=60)
-        check(g.status_code == 200 and w.status_code == 200 and len(w.content) > 1000,
-              f"the {sensor} guide and its weights are served ({len(w.content)} bytes)")  # fmt: skip
+        check(
+            g.status_code == 200 and w.status_code == 200 and len(w.content) > 1000,
+            f"the {sensor} guide and its weights are served ({len(w.content)} bytes)",
+        )
     for r in ROBOTS:
         online = json.loads(c.read_file(r, "/robot/history/online.json"))
         kinds = [e["event"] for e in online["events"]]
-        check(kinds.count("upload") >= 1 and "transfer" in kinds,
-              f"{r} uploaded {kinds.count('upload')} time(s) and transferred")  # fmt: skip
+        check(
+            kinds.count("upload") >= 1 and "transfer" in kinds,
+            f"{r} uploaded {kinds.count('upload')} time(s) and transferred",
+        )
         check(len(c.read_file(r, "/robot/models/online.safetensors")) > 1000, f"{r} kept its transferred model")
     admin = requests.get(f"{url}/admin/login/", timeout=10)
     check(admin.status_code == 200 and "csrfmiddlewaretoken" in admin.text, "the admin login page is served")
     check(requests.get(flower, timeout=10).status_code == 401, "Flower refuses a request without credentials")
     workers = requests.get(f"{flower}/api/workers", params={"refresh": "1"}, auth=flower_auth, timeout=30)
-    check(workers.status_code == 200 and any(w.startswith("worker@") for w in workers.json()),
-          f"Flower, with its credentials, sees the worker: {sorted(workers.json())}")  # fmt: skip
+    check(
+        workers.status_code == 200 and any(w.startswith("worker@") for w in workers.json()),
+        f"Flower, with its credentials, sees the worker: {sorted(workers.json())}",
+    )
     check(c.state("worker").startswith("running (healthy)"), f"the worker's own healthcheck: {c.state('worker')}")
 
 

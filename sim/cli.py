@@ -7,7 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from fil.clikit import interruptible, parser  # the one CLI convention (standard library only)
+from fil.clikit import interruptible, parse, parser  # the one CLI convention (standard library only)
 from sim.camera import CameraConfig
 from sim.errors import UnknownNameError, check_name
 from sim.families import FAMILY_NAMES, family_get
@@ -169,7 +169,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 @interruptible
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    args = parse(build_parser(), argv)
     try:
         if hasattr(args, "family"):
             family_get(args.family)

@@ -142,14 +142,19 @@ def collect(
         drive.close()
         bar.close()
     stats.shards = len(writer.names)
+    _write_meta(out, cfg, cam, stats, writer.names)
+    return stats
+
+
+def _write_meta(out: Path, cfg: CollectConfig, cam: CameraConfig, stats: CollectStats, shards: list[str]) -> None:
+    """``meta.json``, written last: a folder with one is complete."""
     meta = {
         "format_version": FORMAT_VERSION,
         "config": {**asdict(cfg), "sensors": list(cfg.sensors)},
         "camera": asdict(cam),
         "classes": list(CLASS_NAMES),
         "stats": asdict(stats),
-        "shards": writer.names,
+        "shards": shards,
         "labelled": not cfg.unlabeled,
     }
     (out / "meta.json").write_text(json.dumps(meta, indent=2))
-    return stats

@@ -141,7 +141,9 @@ def _route_seed(seed: int, route: int, weather: str, severity: float) -> np.rand
     return np.random.default_rng([int(seed), route, WEATHERS.index(weather), round(severity * 1000)])
 
 
-def _drive_route(
+# one loop that steps the car and scores every challenge as it passes: split, its state would be passed
+# around each step; every measured number of the project goes through it, so it stays as one piece
+def _drive_route(  # noqa: PLR0912, PLR0915
     drive: Drive,
     policy: Policy | str,
     route: int,

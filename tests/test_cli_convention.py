@@ -16,8 +16,11 @@ from fil.clikit import EXIT_EPILOG, comma_list, flatten, interruptible, version
 
 ROOT = Path(__file__).resolve().parent.parent
 # fil-cloud is Django's manage.py command line (its own --help, --version and -v), not one of ours
-SCRIPTS = {k: v for k, v in tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"].items()
-           if k != "fil-cloud"}  # fmt: skip
+SCRIPTS = {
+    k: v
+    for k, v in tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"].items()
+    if k != "fil-cloud"
+}
 
 
 def _main(entry: str):

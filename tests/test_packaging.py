@@ -9,8 +9,18 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 PROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
-SERVER_ONLY = {"django", "django-environ", "djangorestframework", "drf-spectacular", "psycopg", "redis", "celery",
-               "gunicorn", "whitenoise", "flower"}  # fmt: skip
+SERVER_ONLY = {
+    "django",
+    "django-environ",
+    "djangorestframework",
+    "drf-spectacular",
+    "psycopg",
+    "redis",
+    "celery",
+    "gunicorn",
+    "whitenoise",
+    "flower",
+}
 
 
 def _name(req: str) -> str:

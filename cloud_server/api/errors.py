@@ -67,17 +67,23 @@ def _dependency_down(exc: BaseException) -> tuple[str, str] | None:
     return None
 
 
-def exception_handler(exc, context):
+def _project_error(exc: BaseException) -> Response | None:
+    """The answer to one of the project's own errors (a refused model, a federation conflict, an unknown
+    name, a request over a limit), else None."""
     if isinstance(exc, WireFormatError):
-        body = error_body(400, exc.code.value, exc.detail, tensor=exc.tensor)
-        return Response(body, status=400)
+        return Response(error_body(400, exc.code.value, exc.detail, tensor=exc.tensor), status=400)
     if isinstance(exc, FederationError):
         return Response(error_body(exc.status, exc.code, exc.message, **exc.extra), status=exc.status)
     if isinstance(exc, UnknownNameError):
         return Response(error_body(400, "unknown_name", str(exc), valid=list(exc.valid)), status=400)
     limit = _request_limit(exc)
-    if limit is not None:
-        return Response(error_body(*limit), status=limit[0])
+    return None if limit is None else Response(error_body(*limit), status=limit[0])
+
+
+def exception_handler(exc, context):
+    ours = _project_error(exc)
+    if ours is not None:
+        return ours
     if isinstance(exc, Http404):
         exc = exceptions.NotFound()
     elif isinstance(exc, DjangoPermissionDenied):

@@ -72,9 +72,20 @@ class UploadSerializer(serializers.ModelSerializer):
     class Meta:
         model = Upload
         fields = [
-            "id", "robot", "sensor", "preset", "num_classes", "spec_hash", "sha256", "size", "metrics",
-            "idempotency_key", "received_at", "rounds", "exclusions",
-        ]  # fmt: skip
+            "id",
+            "robot",
+            "sensor",
+            "preset",
+            "num_classes",
+            "spec_hash",
+            "sha256",
+            "size",
+            "metrics",
+            "idempotency_key",
+            "received_at",
+            "rounds",
+            "exclusions",
+        ]
 
     def get_exclusions(self, obj: Upload) -> list[dict]:
         return [{"round": r.id, "reason": _excluded(r)[obj.id]} for r in obj.rounds.all() if obj.id in _excluded(r)]
@@ -88,8 +99,20 @@ class GuideSerializer(serializers.ModelSerializer):
 
     class Meta:
         model = Guide
-        fields = ["id", "sensor", "round", "preset", "num_classes", "sha256", "size", "metrics", "created_at",
-                  "weights_url", "degraded", "degraded_reason"]  # fmt: skip
+        fields = [
+            "id",
+            "sensor",
+            "round",
+            "preset",
+            "num_classes",
+            "sha256",
+            "size",
+            "metrics",
+            "created_at",
+            "weights_url",
+            "degraded",
+            "degraded_reason",
+        ]
 
     def get_weights_url(self, obj: Guide) -> str:
         return reverse("api:round-guide-weights", args=[obj.round_id, obj.sensor])
@@ -109,10 +132,31 @@ class RoundSerializer(serializers.ModelSerializer):
     class Meta:
         model = FusionRound
         fields = [
-            "id", "mode", "rule", "l2", "epochs", "preset", "sensors", "state", "progress", "attempts", "error",
-            "requested_by", "created_at", "started_at", "labelled_at", "finished_at", "duration_s",
-            "active_at", "sent_at", "degraded", "degraded_reason", "participants", "participant_count", "guides",
-        ]  # fmt: skip
+            "id",
+            "mode",
+            "rule",
+            "l2",
+            "epochs",
+            "preset",
+            "sensors",
+            "state",
+            "progress",
+            "attempts",
+            "error",
+            "requested_by",
+            "created_at",
+            "started_at",
+            "labelled_at",
+            "finished_at",
+            "duration_s",
+            "active_at",
+            "sent_at",
+            "degraded",
+            "degraded_reason",
+            "participants",
+            "participant_count",
+            "guides",
+        ]
 
     def _restricted(self) -> bool:
         """A robot is asking (staff, and code that passes no request, see everything)."""

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import re
 
-from django.http import FileResponse, HttpResponse
+from django.http import FileResponse
 from django.shortcuts import get_object_or_404
+from django.utils.decorators import method_decorator
+from django.views.decorators.http import condition
 from drf_spectacular.types import OpenApiTypes
 from drf_spectacular.utils import OpenApiParameter, OpenApiResponse, extend_schema
 from rest_framework import generics, status
@@ -151,9 +153,15 @@ class RoundListCreate(generics.ListAPIView):
         form.is_valid(raise_exception=True)
         d = form.validated_data
         r = round_start(
-            mode=d["mode"], rule=d.get("rule"), l2=d.get("l2"), epochs=d.get("epochs"), preset=d.get("preset"),
-            sensors=d.get("sensors"), upload_ids=d.get("uploads"), requested_by=request.user.get_username(),
-        )  # fmt: skip
+            mode=d["mode"],
+            rule=d.get("rule"),
+            l2=d.get("l2"),
+            epochs=d.get("epochs"),
+            preset=d.get("preset"),
+            sensors=d.get("sensors"),
+            upload_ids=d.get("uploads"),
+            requested_by=request.user.get_username(),
+        )
         return Response(RoundDetailSerializer(r, context={"request": request}).data, status=status.HTTP_201_CREATED)
 
 
@@ -196,6 +204,11 @@ class GuideLatest(APIView):
         return Response(GuideDetailSerializer(_guide(sensor, round_id)).data)
 
 
+def _weights_etag(request, sensor: str, round_id: int | None = None) -> str:
+    """The guide weights' ETag: their sha256 (Django's ``condition`` quotes it and answers If-None-Match)."""
+    return _guide(sensor, round_id).sha256
+
+
 class GuideWeights(APIView):
     permission_classes = [IsRobotOrStaff]
 
@@ -203,15 +216,11 @@ class GuideWeights(APIView):
         responses={(200, "application/octet-stream"): OpenApiTypes.BINARY, 304: None, **_errors(401, 404)},
         description="The guide's weights (fil wire format). ETag is the sha256; If-None-Match gives 304.",
     )
+    @method_decorator(condition(etag_func=_weights_etag))
     def get(self, request, sensor: str, round_id: int | None = None):
         guide = _guide(sensor, round_id)
-        etag = f'"{guide.sha256}"'
-        if etag in [t.strip() for t in request.headers.get("If-None-Match", "").split(",")]:
-            resp = HttpResponse(status=304)
-        else:
-            resp = FileResponse(guide.file.open("rb"), content_type="application/octet-stream")
-            resp["Content-Disposition"] = f'attachment; filename="guide-{sensor}-round{guide.round_id}.safetensors"'
-        resp["ETag"] = etag
+        resp = FileResponse(guide.file.open("rb"), content_type="application/octet-stream")
+        resp["Content-Disposition"] = f'attachment; filename="guide-{sensor}-round{guide.round_id}.safetensors"'
         resp["X-Fil-Sha256"] = guide.sha256
         resp["X-Fil-Round"] = str(guide.round_id)
         return resp
@@ -235,8 +244,9 @@ class RobotListCreate(generics.ListAPIView):
     def post(self, request):
         form = RobotSerializer(data=request.data)
         form.is_valid(raise_exception=True)
-        robot, token = robot_create(name=form.validated_data["name"], sensor=form.validated_data["sensor"],
-                                    owner=request.user)  # fmt: skip
+        robot, token = robot_create(
+            name=form.validated_data["name"], sensor=form.validated_data["sensor"], owner=request.user
+        )
         return Response({**RobotSerializer(robot).data, "token": token}, status=status.HTTP_201_CREATED)
 
 
@@ -251,8 +261,11 @@ class RobotDetail(generics.RetrieveUpdateAPIView):
 class RobotToken(APIView):
     permission_classes = [IsStaff]
 
-    @extend_schema(request=None, responses={201: TokenSerializer, **_errors(401, 403, 404)},
-                   description="Revoke the robot's tokens and issue a new one (shown once).")  # fmt: skip
+    @extend_schema(
+        request=None,
+        responses={201: TokenSerializer, **_errors(401, 403, 404)},
+        description="Revoke the robot's tokens and issue a new one (shown once).",
+    )
     def post(self, request, pk: int):
         robot = get_object_or_404(Robot, pk=pk)
         token_revoke(robot=robot)
@@ -281,10 +294,17 @@ class Health(APIView):
             return False
 
     @extend_schema(
-        parameters=[OpenApiParameter("scope", str, enum=["all", "web"], description="web: only this process and "
-                                     "its database (a container liveness check); all: database, broker, worker")],
+        parameters=[
+            OpenApiParameter(
+                "scope",
+                str,
+                enum=["all", "web"],
+                description="web: only this process and "
+                "its database (a container liveness check); all: database, broker, worker",
+            )
+        ],
         responses={200: HealthSerializer, 503: HealthSerializer},
-    )  # fmt: skip
+    )
     def get(self, request):
         body = health_check(web_only=request.query_params.get("scope") == "web")
         code = 200 if body["ok"] else 503

@@ -73,15 +73,25 @@ def _img(uri: str | None, alt: str):
     return format_html('<img src="{}" alt="{}" class="fil-plot">', uri, alt) if uri else "-"
 
 
-STATE_FIELDS = ("state", "degraded_text", "progress_text", "attempts", "error", "created_at", "started_at",
-                "labelled_at", "finished_at", "duration", "timings")  # fmt: skip
+STATE_FIELDS = (
+    "state",
+    "degraded_text",
+    "progress_text",
+    "attempts",
+    "error",
+    "created_at",
+    "started_at",
+    "labelled_at",
+    "finished_at",
+    "duration",
+    "timings",
+)
 LABEL_FIELDS = ("label_summary", "labels_plot", "spread_plot", "models_table", "audit_plot")
 
 
 @admin.register(FusionRound)
 class FusionRoundAdmin(ReadOnlyAdmin):
-    list_display = ("id", "state", "degraded", "mode", "rule", "participant_count", "scenes", "duration",
-                    "created_at")  # fmt: skip
+    list_display = ("id", "state", "degraded", "mode", "rule", "participant_count", "scenes", "duration", "created_at")
     list_filter = ("state", "degraded", "mode", "rule")
     actions = ["rerun_failed"]
     fieldsets = (
@@ -92,12 +102,33 @@ class FusionRoundAdmin(ReadOnlyAdmin):
         ("Guides", {"fields": ("guides_table", "guides_plot")}),
     )
     readonly_fields = (
-        "mode", "rule", "l2", "epochs", "preset", "sensors", "requested_by", "state", "degraded_text",
-        "progress_text", "attempts",
-        "error", "created_at", "started_at", "labelled_at", "finished_at", "duration", "timings",
-        "participants_table", "label_summary", "labels_plot", "spread_plot", "models_table", "audit_plot",
-        "guides_table", "guides_plot",
-    )  # fmt: skip
+        "mode",
+        "rule",
+        "l2",
+        "epochs",
+        "preset",
+        "sensors",
+        "requested_by",
+        "state",
+        "degraded_text",
+        "progress_text",
+        "attempts",
+        "error",
+        "created_at",
+        "started_at",
+        "labelled_at",
+        "finished_at",
+        "duration",
+        "timings",
+        "participants_table",
+        "label_summary",
+        "labels_plot",
+        "spread_plot",
+        "models_table",
+        "audit_plot",
+        "guides_table",
+        "guides_plot",
+    )
 
     def get_queryset(self, request):
         return super().get_queryset(request).prefetch_related("uploads")
@@ -136,11 +167,17 @@ class FusionRoundAdmin(ReadOnlyAdmin):
     def participants_table(self, r: FusionRound):
         left_out = {e["upload"]: e["reason"] for e in (r.stats or {}).get("excluded", [])}
         rows = [
-            (u.id, u.robot.name, u.sensor, f"{u.size:,}", u.sha256[:16],
-             ", ".join(f"{k}={v}" for k, v in u.metrics.items()) or "-",
-             f"left out: {left_out[u.id]}" if u.id in left_out else "fused")
+            (
+                u.id,
+                u.robot.name,
+                u.sensor,
+                f"{u.size:,}",
+                u.sha256[:16],
+                ", ".join(f"{k}={v}" for k, v in u.metrics.items()) or "-",
+                f"left out: {left_out[u.id]}" if u.id in left_out else "fused",
+            )
             for u in r.uploads.select_related("robot").order_by("id")
-        ]  # fmt: skip
+        ]
         headers = ("upload", "robot", "sensor", "bytes", "sha256", "reported metrics", "screening")
         return _table(headers, rows, "fil-participants")
 
@@ -178,12 +215,16 @@ class FusionRoundAdmin(ReadOnlyAdmin):
             )
 
         rows = [
-            (m["robot"], m["sensor"], f"{m['mae_to_label']:.4f}",
-             f"{audit[m['upload']]:.4f}" if m["upload"] in audit else "-", flag(screen.get(m["upload"])))
+            (
+                m["robot"],
+                m["sensor"],
+                f"{m['mae_to_label']:.4f}",
+                f"{audit[m['upload']]:.4f}" if m["upload"] in audit else "-",
+                flag(screen.get(m["upload"])),
+            )
             for m in r.stats.get("models", [])
-        ]  # fmt: skip
-        headers = ("robot", "sensor", "mean |output - fused label|", "MAE to audit labels",
-                   "disagreement score (MADs)")  # fmt: skip
+        ]
+        headers = ("robot", "sensor", "mean |output - fused label|", "MAE to audit labels", "disagreement score (MADs)")
         return _table(headers, rows)
 
     @admin.display(description="fused label vs audit")
@@ -193,10 +234,15 @@ class FusionRoundAdmin(ReadOnlyAdmin):
     @admin.display(description="guides")
     def guides_table(self, r: FusionRound):
         rows = [
-            (g.sensor, g.preset, g.sha256[:16], _num(g.metrics.get("val_mae_to_fused")),
-             _num(g.metrics.get("audit_mae")))
+            (
+                g.sensor,
+                g.preset,
+                g.sha256[:16],
+                _num(g.metrics.get("val_mae_to_fused")),
+                _num(g.metrics.get("audit_mae")),
+            )
             for g in r.guides.order_by("sensor")
-        ]  # fmt: skip
+        ]
         return _table(("sensor", "preset", "sha256", "val MAE to fused", "MAE to audit labels"), rows)
 
     @admin.display(description="training curves")
@@ -224,8 +270,18 @@ class UploadAdmin(ReadOnlyAdmin):
     list_filter = ("sensor", "preset")
     search_fields = ("robot__name", "sha256")
     exclude = ("file",)
-    readonly_fields = ("robot", "sensor", "preset", "num_classes", "spec_hash", "sha256", "size", "metrics",
-                       "idempotency_key", "received_at")  # fmt: skip
+    readonly_fields = (
+        "robot",
+        "sensor",
+        "preset",
+        "num_classes",
+        "spec_hash",
+        "sha256",
+        "size",
+        "metrics",
+        "idempotency_key",
+        "received_at",
+    )
 
     @admin.display(description="sha256")
     def short_sha(self, u: Upload) -> str:

@@ -73,10 +73,16 @@ def round_label_scenes(r: FusionRound) -> dict:
                 for e in screen["uploads"]:
                     e["excluded"] = e["upload"] in drop
                 excluded += [
-                    {"upload": e["upload"], "robot": e["robot"], "sensor": e["sensor"],
-                     "reason": f"the disagreement screening flagged it: {e['reason']}", "screen": None}
-                    for e in screen["uploads"] if e["excluded"]
-                ]  # fmt: skip
+                    {
+                        "upload": e["upload"],
+                        "robot": e["robot"],
+                        "sensor": e["sensor"],
+                        "reason": f"the disagreement screening flagged it: {e['reason']}",
+                        "screen": None,
+                    }
+                    for e in screen["uploads"]
+                    if e["excluded"]
+                ]
                 keep = [i for i, u in enumerate(uploads) if u.id not in drop]
                 uploads, models = [uploads[i] for i in keep], [models[i] for i in keep]
                 reported, rows = [reported[i] for i in keep], [rows[i] for i in keep]
@@ -89,21 +95,6 @@ def round_label_scenes(r: FusionRound) -> dict:
     t_fusion = time.perf_counter() - t0 - t_models - t_infer
     save_file({"labels": lab, "spread": spr}, str(out / "labels.safetensors"), metadata={"rule": r.rule})
 
-    per_model = [
-        {
-            "upload": u.id,
-            "robot": u.robot.name,
-            "sensor": u.sensor,
-            "mae_to_label": round(float(dev[i] / total), 5),
-            "reported_val_mae": reported[i],
-        }
-        for i, u in enumerate(uploads)
-    ]
-    by_sensor: dict[str, list[float]] = defaultdict(list)
-    for row in per_model:
-        by_sensor[row["sensor"]].append(row["mae_to_label"])
-    model_std = {u.id: v.std for u, v in zip(all_uploads, verdicts, strict=True)}
-    edges = np.linspace(-1.0, 1.0, 22)
     stats = {
         "scenes": total,
         "scene_folders": folders,
@@ -111,25 +102,51 @@ def round_label_scenes(r: FusionRound) -> dict:
         "excluded": excluded,
         "screen": screen,
         **label_summary(lab, spr),
-        "models": per_model,
-        "by_sensor": {
-            s: {
-                "models": len(v),
-                "mean_mae_to_label": float(np.mean(v)),
-                "output_histogram": {"counts": out_hist[s].tolist(), "edges": [round(float(e), 4) for e in edges]},
-            }
-            for s, v in by_sensor.items()
-        },
+        **_per_model(uploads, dev / total, reported, out_hist),
     }
+    model_std = {u.id: v.std for u, v in zip(all_uploads, verdicts, strict=True)}
     stats["collapse"] = _collapse(float(lab.std()), [model_std[u.id] for u in uploads])
     t1 = time.perf_counter()
     audit = _audit(models, uploads, r.rule, reported)
     if audit:
         stats["audit"] = audit
-    stats["timings"] = {"load_models_s": round(t_models, 3), "inference_s": round(t_infer, 3),
-                        "fusion_s": round(t_fusion, 3), "audit_s": round(time.perf_counter() - t1, 3),
-                        "model_scenes_per_s": round(len(all_uploads) * total / max(t_infer, 1e-9), 1)}  # fmt: skip
+    stats["timings"] = {
+        "load_models_s": round(t_models, 3),
+        "inference_s": round(t_infer, 3),
+        "fusion_s": round(t_fusion, 3),
+        "audit_s": round(time.perf_counter() - t1, 3),
+        "model_scenes_per_s": round(len(all_uploads) * total / max(t_infer, 1e-9), 1),
+    }
     return stats
+
+
+def _per_model(uploads, mae_to_label: np.ndarray, reported: list[float | None], out_hist: dict) -> dict:
+    """Each fused upload's disagreement with the labels, and per sensor its mean and its outputs' histogram."""
+    models = [
+        {
+            "upload": u.id,
+            "robot": u.robot.name,
+            "sensor": u.sensor,
+            "mae_to_label": round(float(mae_to_label[i]), 5),
+            "reported_val_mae": reported[i],
+        }
+        for i, u in enumerate(uploads)
+    ]
+    by_sensor: dict[str, list[float]] = defaultdict(list)
+    for row in models:
+        by_sensor[row["sensor"]].append(row["mae_to_label"])
+    edges = [round(float(e), 4) for e in np.linspace(-1.0, 1.0, 22)]
+    return {
+        "models": models,
+        "by_sensor": {
+            s: {
+                "models": len(v),
+                "mean_mae_to_label": float(np.mean(v)),
+                "output_histogram": {"counts": out_hist[s].tolist(), "edges": edges},
+            }
+            for s, v in by_sensor.items()
+        },
+    }
 
 
 def _outputs(r: FusionRound, models, scenes: ShardDataset, path, total: int) -> tuple[np.ndarray, list]:
@@ -192,12 +209,21 @@ def _screen(r: FusionRound, uploads, disagreement: np.ndarray) -> dict:
         "z_max": settings.FIL_FUSION_SCREEN_Z,
         "history_z_max": settings.FIL_FUSION_SCREEN_HISTORY_Z,
         "uploads": [
-            {"upload": u.id, "robot": u.robot.name, "sensor": u.sensor, "disagreement": round(float(d), 5),
-             "score": round(v.score, 3), "history_mean": round(v.history_mean, 3), "rounds": v.rounds,
-             "flagged": v.flagged, "excluded": False, "reason": v.reason}
+            {
+                "upload": u.id,
+                "robot": u.robot.name,
+                "sensor": u.sensor,
+                "disagreement": round(float(d), 5),
+                "score": round(v.score, 3),
+                "history_mean": round(v.history_mean, 3),
+                "rounds": v.rounds,
+                "flagged": v.flagged,
+                "excluded": False,
+                "reason": v.reason,
+            }
             for u, d, v in zip(uploads, disagreement, verdicts, strict=True)
         ],
-    }  # fmt: skip
+    }
 
 
 def _collapse(label_std: float, model_stds: list[float]) -> dict:

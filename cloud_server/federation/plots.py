@@ -41,8 +41,13 @@ def plot_labels(stats: dict) -> str | None:
             h = s["output_histogram"]
             total = max(1, sum(h["counts"]))
             scale = sum(stats["label"]["histogram"]["counts"]) / total  # same area as the fused labels
-            _bars(ax, {**h, "counts": [c * scale for c in h["counts"]]}, color=COLOURS.get(sensor), alpha=0.8,
-                  label=f"{sensor} models ({s['models']})")  # fmt: skip
+            _bars(
+                ax,
+                {**h, "counts": [c * scale for c in h["counts"]]},
+                color=COLOURS.get(sensor),
+                alpha=0.8,
+                label=f"{sensor} models ({s['models']})",
+            )
     ax.set_xlabel("steering")
     ax.set_ylabel("scenes")
     ax.set_title("labels: fused vs each sensor's private models")
@@ -87,8 +92,13 @@ def plot_guides(guides) -> str | None:
     fig, ax = plt.subplots(figsize=(6, 3))
     for g in guides:
         h = g.history.get("history", [])
-        ax.plot([r["epoch"] for r in h], [r["val_mae"] for r in h], marker="o", color=COLOURS.get(g.sensor),
-                label=f"{g.sensor} guide")  # fmt: skip
+        ax.plot(
+            [r["epoch"] for r in h],
+            [r["val_mae"] for r in h],
+            marker="o",
+            color=COLOURS.get(g.sensor),
+            label=f"{g.sensor} guide",
+        )
     ax.set_xlabel("epoch")
     ax.set_ylabel("validation MAE to fused labels")
     ax.set_title("guide training")

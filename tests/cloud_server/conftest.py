@@ -63,7 +63,9 @@ def scene_folders(tmp_path_factory):
 
 @pytest.fixture
 def scenes(db, scene_folders):
-    SceneCollection.objects.create(name="main", family="industrial", seed=1001, frames=160,
-                                   folder=str(scene_folders / "main"))  # fmt: skip
-    SceneCollection.objects.create(name="audit", family="industrial", seed=1501, frames=80,
-                                   folder=str(scene_folders / "audit"), audit=True)  # fmt: skip
+    SceneCollection.objects.create(
+        name="main", family="industrial", seed=1001, frames=160, folder=str(scene_folders / "main")
+    )
+    SceneCollection.objects.create(
+        name="audit", family="industrial", seed=1501, frames=80, folder=str(scene_folders / "audit"), audit=True
+    )

@@ -47,9 +47,11 @@ def test_rerun_action_requeues_failed_rounds(admin_client, finished, robots, dja
     failed = round_start(epochs=1)
     round_fail(failed.id, "boom")
     with django_capture_on_commit_callbacks() as queued:
-        resp = admin_client.post("/admin/federation/fusionround/",
-                                 {"action": "rerun_failed", "_selected_action": [failed.id, finished.id]},
-                                 follow=True)  # fmt: skip
+        resp = admin_client.post(
+            "/admin/federation/fusionround/",
+            {"action": "rerun_failed", "_selected_action": [failed.id, finished.id]},
+            follow=True,
+        )
     assert resp.status_code == 200
     failed.refresh_from_db()
     finished.refresh_from_db()
@@ -61,12 +63,15 @@ def test_rerun_action_requeues_failed_rounds(admin_client, finished, robots, dja
 def test_scene_collection_list_shows_the_databases_composition(admin_client, db):
     from cloud_server.federation.models import SceneCollection  # noqa: PLC0415
 
-    for name, fam, seed, w, sev, n, audit in (("a", "coast", 1, "normal", 0.0, 30, False),
-                                              ("b", "coast", 1, "fog", 0.6, 10, False),
-                                              ("c", "town", 2, "normal", 0.0, 20, False),
-                                              ("d", "town", 3, "normal", 0.0, 7, True)):  # fmt: skip
-        SceneCollection.objects.create(name=name, family=fam, seed=seed, weather=w, severity=sev, frames=n,
-                                       folder=f"/x/{name}", audit=audit)  # fmt: skip
+    for name, fam, seed, w, sev, n, audit in (
+        ("a", "coast", 1, "normal", 0.0, 30, False),
+        ("b", "coast", 1, "fog", 0.6, 10, False),
+        ("c", "town", 2, "normal", 0.0, 20, False),
+        ("d", "town", 3, "normal", 0.0, 7, True),
+    ):
+        SceneCollection.objects.create(
+            name=name, family=fam, seed=seed, weather=w, severity=sev, frames=n, folder=f"/x/{name}", audit=audit
+        )
     page = admin_client.get("/admin/federation/scenecollection/").content.decode()
     assert "The scene database&#x27;s composition" in page or "The scene database's composition" in page
     assert "60 training scenes over 2 tracks (7 audit scenes" in page

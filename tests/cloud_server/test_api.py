@@ -59,8 +59,9 @@ def test_staff_start_offline_rounds_robots_cannot(robots, scenes, staff_client, 
     upload_create(robot=robots["rgb"][0], data=model_bytes("rgb"), sensor="rgb", preset="fast")
     _error(client_for(robots["rgb"][1]).post("/api/v1/rounds/", {}, format="json"), 403, "permission_denied")
     with django_capture_on_commit_callbacks() as queued:
-        resp = staff_client.post("/api/v1/rounds/", {"rule": "trimmed_mean", "epochs": 3, "sensors": ["depth"]},
-                                 format="json")  # fmt: skip
+        resp = staff_client.post(
+            "/api/v1/rounds/", {"rule": "trimmed_mean", "epochs": 3, "sensors": ["depth"]}, format="json"
+        )
     assert resp.status_code == 201, resp.content
     body = resp.json()
     assert (body["rule"], body["epochs"], body["sensors"], body["state"]) == ("trimmed_mean", 3, ["depth"], "pending")
@@ -159,8 +160,13 @@ def test_schema_describes_every_endpoint_and_its_auth(client):
     assert resp.status_code == 200
     schema = resp.json()
     paths = schema["paths"]
-    for p in ("/api/v1/uploads/", "/api/v1/rounds/", "/api/v1/guides/{sensor}/weights/", "/api/v1/robots/me/",
-              "/api/v1/health/"):  # fmt: skip
+    for p in (
+        "/api/v1/uploads/",
+        "/api/v1/rounds/",
+        "/api/v1/guides/{sensor}/weights/",
+        "/api/v1/robots/me/",
+        "/api/v1/health/",
+    ):
         assert p in paths, p
     upload = paths["/api/v1/uploads/"]["post"]
     assert {"400", "401", "403", "409", "413", "415"} <= set(upload["responses"])

@@ -29,8 +29,10 @@ def collapse_check(settings):
 
 @pytest.fixture
 def untrained(robots):
-    return [upload_create(robot=robots[s][0], data=model_bytes(s, seed=i), sensor=s, preset="fast")[0]
-            for i, s in enumerate(("rgb", "depth", "segmentation"))]  # fmt: skip
+    return [
+        upload_create(robot=robots[s][0], data=model_bytes(s, seed=i), sensor=s, preset="fast")[0]
+        for i, s in enumerate(("rgb", "depth", "segmentation"))
+    ]
 
 
 @pytest.fixture

@@ -72,8 +72,12 @@ def test_a_bad_choice_is_named_without_echoing_the_input(robots):
 def test_djangos_request_limits_are_413_and_400_not_500(robots, settings):
     c = client_for(robots["rgb"][1])
     settings.DATA_UPLOAD_MAX_MEMORY_SIZE = 1000
-    form = {"file": SimpleUploadedFile("m.safetensors", model_bytes("rgb")), "sensor": "rgb", "preset": "fast",
-            "metrics": "{" + " " * 5000 + "}"}  # fmt: skip
+    form = {
+        "file": SimpleUploadedFile("m.safetensors", model_bytes("rgb")),
+        "sensor": "rgb",
+        "preset": "fast",
+        "metrics": "{" + " " * 5000 + "}",
+    }
     _error(c.post("/api/v1/uploads/", form, format="multipart"), 413, "too_large")
     settings.DATA_UPLOAD_MAX_MEMORY_SIZE = 1024 * 1024
     settings.DATA_UPLOAD_MAX_NUMBER_FIELDS = 10

@@ -10,8 +10,9 @@ ROOT = Path(__file__).resolve().parents[2]
 
 def _manage(tmp_path, *args: str, **env: str) -> subprocess.CompletedProcess:
     full = {"FIL_DATA_DIR": str(tmp_path), "PATH": "/usr/bin:/bin", **env}
-    return subprocess.run([sys.executable, "manage.py", *args], cwd=ROOT, env=full, capture_output=True, text=True,
-                          check=False)  # fmt: skip
+    return subprocess.run(
+        [sys.executable, "manage.py", *args], cwd=ROOT, env=full, capture_output=True, text=True, check=False
+    )
 
 
 def test_manage_check_passes(tmp_path):
@@ -26,8 +27,9 @@ def test_production_refuses_to_start_without_a_secret(tmp_path):
 
 
 def test_production_settings_pass_the_deploy_check_without_warnings(tmp_path):
-    res = _manage(tmp_path, "check", "--deploy", "--fail-level", "WARNING", DEBUG="0",
-                  SECRET_KEY=secrets.token_urlsafe(50))  # fmt: skip
+    res = _manage(
+        tmp_path, "check", "--deploy", "--fail-level", "WARNING", DEBUG="0", SECRET_KEY=secrets.token_urlsafe(50)
+    )
     assert res.returncode == 0, res.stdout + res.stderr
     assert "no issues (0 silenced)" in res.stdout
 

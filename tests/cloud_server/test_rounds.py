@@ -31,8 +31,10 @@ from .conftest import client_for, model_bytes
 
 @pytest.fixture
 def uploads(robots):
-    return [upload_create(robot=robots[s][0], data=model_bytes(s, seed=i), sensor=s, preset="fast")[0]
-            for i, s in enumerate(("rgb", "depth", "segmentation"))]  # fmt: skip
+    return [
+        upload_create(robot=robots[s][0], data=model_bytes(s, seed=i), sensor=s, preset="fast")[0]
+        for i, s in enumerate(("rgb", "depth", "segmentation"))
+    ]
 
 
 def _run(r: FusionRound) -> FusionRound:

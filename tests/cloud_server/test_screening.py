@@ -29,8 +29,10 @@ def _steers_left(sensor: str) -> bytes:
 
 @pytest.fixture
 def fleet(robots):
-    honest = [upload_create(robot=robots[s][0], data=model_bytes(s, seed=i), sensor=s, preset="fast")[0]
-              for i, s in enumerate(("rgb", "depth", "segmentation"))]  # fmt: skip
+    honest = [
+        upload_create(robot=robots[s][0], data=model_bytes(s, seed=i), sensor=s, preset="fast")[0]
+        for i, s in enumerate(("rgb", "depth", "segmentation"))
+    ]
     bad_robot, token = robot_create(name="left-depth", sensor="depth")
     bad, _ = upload_create(robot=bad_robot, data=_steers_left("depth"), sensor="depth", preset="fast")
     return honest, bad, token

@@ -135,8 +135,14 @@ def test_a_model_the_decoder_refuses_is_400_with_its_code(robots, settings, make
         from fil.policy import policy_spec_hash  # noqa: PLC0415
 
         m = policy_build("depth")
-        meta = {"format": "fil-policy", "format_version": "1", "sensor": "rgb", "preset": "fast", "num_classes": "0",
-                "spec_hash": policy_spec_hash("rgb")}  # fmt: skip
+        meta = {
+            "format": "fil-policy",
+            "format_version": "1",
+            "sensor": "rgb",
+            "preset": "fast",
+            "num_classes": "0",
+            "spec_hash": policy_spec_hash("rgb"),
+        }
         data = save(dict(m.state_dict()), metadata=meta)
     elif make == "paper_declared_fast":  # a valid paper-preset model sent with preset=fast
         data = policy_encode(policy_build("rgb", "paper"))

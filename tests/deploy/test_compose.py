@@ -64,8 +64,9 @@ def test_volumes_and_configuration_from_the_environment(services):
 
 
 def _management_commands() -> set[str]:
-    res = subprocess.run([sys.executable, "manage.py", "help", "--commands"], cwd=ROOT, capture_output=True,
-                         text=True, check=True)  # fmt: skip
+    res = subprocess.run(
+        [sys.executable, "manage.py", "help", "--commands"], cwd=ROOT, capture_output=True, text=True, check=True
+    )
     return set(res.stdout.split())
 
 
@@ -95,8 +96,13 @@ def test_every_command_exists_in_the_project(services):
 
 
 def test_flower_is_installed_for_the_monitor():
-    res = subprocess.run([str(BIN / "celery"), "-A", "cloud_server", "flower", "--help"], cwd=ROOT,
-                         capture_output=True, text=True, check=False)  # fmt: skip
+    res = subprocess.run(
+        [str(BIN / "celery"), "-A", "cloud_server", "flower", "--help"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        check=False,
+    )
     assert res.returncode == 0 and "monitoring" in res.stdout
 
 
@@ -135,9 +141,22 @@ def test_the_local_override_replaces_only_the_public_images():
 def test_docker_compose_itself_reads_the_file_and_the_local_override(tmp_path):
     env = tmp_path / "compose.env"
     env.write_text("".join(f"{k}={v}\n" for k, v in ENV.items()))
-    res = subprocess.run(["docker-compose", "--env-file", str(env), "-f", "docker-compose.yml", "-f",
-                          "docker-compose.local.yml", "config"], cwd=ROOT, capture_output=True, text=True,
-                         check=False)  # fmt: skip
+    res = subprocess.run(
+        [
+            "docker-compose",
+            "--env-file",
+            str(env),
+            "-f",
+            "docker-compose.yml",
+            "-f",
+            "docker-compose.local.yml",
+            "config",
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        check=False,
+    )
     assert res.returncode == 0, res.stderr
     merged = yaml.safe_load(res.stdout)["services"]
     assert merged["db"]["image"] == "fil-local/postgres:15" and merged["web"]["image"] == "fil-cloud"
@@ -148,8 +167,23 @@ def test_the_wheel_carries_every_file_the_packages_read(tmp_path):
     """The image installs the project from a wheel, not in place: templates and data must be in it."""
     import zipfile  # noqa: PLC0415
 
-    res = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
-                          "-w", str(tmp_path), str(ROOT)], capture_output=True, text=True, check=False)  # fmt: skip
+    res = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "wheel",
+            "--no-deps",
+            "--no-build-isolation",
+            "-q",
+            "-w",
+            str(tmp_path),
+            str(ROOT),
+        ],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
     assert res.returncode == 0, res.stderr
     (wheel,) = tmp_path.glob("fil_cloud-*.whl")
     names = set(zipfile.ZipFile(wheel).namelist())

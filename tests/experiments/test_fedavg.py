@@ -20,8 +20,9 @@ def _client(seed: int, n: int = 96) -> tuple[TensorSource, TensorSource]:
 def test_fedavg_rounds_average_two_clients_and_lower_the_validation_error():
     torch.set_num_threads(1)
     clients = [_client(1), _client(2)]
-    model, res = fedavg_train("depth", clients, rounds=3, local_epochs=1, cfg=TrainConfig(epochs=3, seed=0, lr=3e-3),
-                              progress=False)  # fmt: skip
+    model, res = fedavg_train(
+        "depth", clients, rounds=3, local_epochs=1, cfg=TrainConfig(epochs=3, seed=0, lr=3e-3), progress=False
+    )
     assert [h["epoch"] for h in res.history] == [0, 1, 2, 3]
     assert res.clients == 2 and res.rounds == 3
     assert res.history[-1]["val_mae"] < res.history[0]["val_mae"]

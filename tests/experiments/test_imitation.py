@@ -56,8 +56,12 @@ def test_smoke_study_writes_a_report_with_paired_comparisons(tmp_path):
     out = tmp_path / "imitation"
     run = subprocess.run(
         [sys.executable, "-m", "experiments.cli", "imitation", "--smoke", "--out", str(out)],
-        cwd=ROOT, capture_output=True, text=True, timeout=900, check=False,
-    )  # fmt: skip
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=900,
+        check=False,
+    )
     assert run.returncode == 0, run.stderr[-4000:]
     res = json.loads((out / "results.json").read_text())
     assert (out / "imitation.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -81,7 +85,11 @@ def test_smoke_study_writes_a_report_with_paired_comparisons(tmp_path):
     # a rerun reuses everything: nothing is collected, trained or driven again
     again = subprocess.run(
         [sys.executable, "-m", "experiments.cli", "imitation", "--smoke", "--out", str(out)],
-        cwd=ROOT, capture_output=True, text=True, timeout=900, check=False,
-    )  # fmt: skip
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=900,
+        check=False,
+    )
     assert again.returncode == 0 and "val MAE" not in again.stderr
     assert json.loads((out / "results.json").read_text())["cells"] == res["cells"]

@@ -29,19 +29,33 @@ KINDS = ("obstacle", "turn", "straight")
 def _outcomes(fails: list[bool], tracks: tuple[int, ...] = (100, 101)) -> list[dict]:
     per = len(fails) // len(tracks)
     return [
-        {"track_seed": tracks[i // per], "route": 0, "index": i % per, "kind": KINDS[i % 3], "detail": "",
-         "s": float(i), "passed": not f}
+        {
+            "track_seed": tracks[i // per],
+            "route": 0,
+            "index": i % per,
+            "kind": KINDS[i % 3],
+            "detail": "",
+            "s": float(i),
+            "passed": not f,
+        }
         for i, f in enumerate(fails)
-    ]  # fmt: skip
+    ]
 
 
 def _row(seed: int, method: str, robot: str | None, fails: list[bool], weather: str = "normal", sensor: str = "rgb"):
     o = _outcomes(fails)
     failed = sum(fails)
-    return {"seed": seed, "policy_id": f"{method}/{robot or sensor}", "method": method, "sensor": sensor,
-            "robot": robot, "weather": weather, "outcomes": o,
-            "challenges": {"failed": failed, "total": len(fails)},
-            "error_rate_pct": 100.0 * failed / len(fails)}  # fmt: skip
+    return {
+        "seed": seed,
+        "policy_id": f"{method}/{robot or sensor}",
+        "method": method,
+        "sensor": sensor,
+        "robot": robot,
+        "weather": weather,
+        "outcomes": o,
+        "challenges": {"failed": failed, "total": len(fails)},
+        "error_rate_pct": 100.0 * failed / len(fails),
+    }
 
 
 def _fails(rng: np.random.Generator, p: np.ndarray) -> list[bool]:
@@ -161,9 +175,11 @@ def test_informative_weathers_and_relative_reduction_only_where_defined():
     rows = []
     for s in (1, 2):
         for w, loc, tr in (("normal", 6, 3), ("fog", 12, 12)):
-            rows += [_row(s, "local", "rgb-1", [True] * loc + [False] * (12 - loc), w),
-                     _row(s, "fil-median", "rgb-1", [True] * tr + [False] * (12 - tr), w),
-                     _row(s, "straight", None, [True] * 11 + [False], w, sensor="all")]  # fmt: skip
+            rows += [
+                _row(s, "local", "rgb-1", [True] * loc + [False] * (12 - loc), w),
+                _row(s, "fil-median", "rgb-1", [True] * tr + [False] * (12 - tr), w),
+                _row(s, "straight", None, [True] * 11 + [False], w, sensor="all"),
+            ]
     info = informative_weathers(cfg, rows)
     assert info["rgb"]["normal"]["informative"] and not info["rgb"]["fog"]["informative"]
     red = relative_reduction(cfg, rows)
@@ -174,15 +190,19 @@ def test_informative_weathers_and_relative_reduction_only_where_defined():
 
 def test_with_a_weather_check_a_cell_counts_only_if_a_policy_trained_on_its_weather_cleared_it():
     cfg = config_for(
-        "smoke", robots=(("rgb", "town"), ("depth", "rural")), weathers=("normal", "fog", "rain"),
+        "smoke",
+        robots=(("rgb", "town"), ("depth", "rural")),
+        weathers=("normal", "fog", "rain"),
         weather_check=(("rgb", "fog", 12.0), ("rgb", "rain", 25.0), ("depth", "fog", 40.0)),
-    )  # fmt: skip
+    )
     rows = []
     for sensor in ("rgb", "depth"):
         for w in cfg.weathers:  # arms far below the floor everywhere: the floor rule would count every cell
-            rows += [_row(1, "local", f"{sensor}-1", [True] * 2 + [False] * 10, w, sensor=sensor),
-                     _row(1, "fil-median", f"{sensor}-1", [True] * 2 + [False] * 10, w, sensor=sensor),
-                     _row(1, "straight", None, [True] * 12, w, sensor="all")]  # fmt: skip
+            rows += [
+                _row(1, "local", f"{sensor}-1", [True] * 2 + [False] * 10, w, sensor=sensor),
+                _row(1, "fil-median", f"{sensor}-1", [True] * 2 + [False] * 10, w, sensor=sensor),
+                _row(1, "straight", None, [True] * 12, w, sensor="all"),
+            ]
     info = informative_weathers(cfg, rows)
     assert {s: [w for w, v in ws.items() if v["informative"]] for s, ws in info.items()} == {
         "rgb": ["normal", "fog", "rain"],  # 25% is at the threshold: it counts

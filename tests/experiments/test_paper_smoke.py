@@ -38,8 +38,12 @@ def _reject_constant(name: str):
 def _run(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run(
         [sys.executable, "-m", "experiments.cli", "paper", "--size", "smoke", *args],
-        cwd=ROOT, capture_output=True, text=True, timeout=900, check=False,
-    )  # fmt: skip
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=900,
+        check=False,
+    )
 
 
 @pytest.mark.slow
@@ -59,9 +63,18 @@ def test_smoke_run_in_two_parts_writes_a_complete_report_with_kept_models(tmp_pa
     for png in ("endpoints.png", "table1.png", "table2.png", "fig10.png"):
         assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     md = (out / "report.md").read_text()
-    headings = ["## Primary endpoints", "## Table 1", "## Table 2", "## Fig. 10", "## Secondary comparisons",
-                "## Informative weathers", "## What we found", "## Fusion", "## Time per seed",
-                "## Kept models"]  # fmt: skip
+    headings = [
+        "## Primary endpoints",
+        "## Table 1",
+        "## Table 2",
+        "## Fig. 10",
+        "## Secondary comparisons",
+        "## Informative weathers",
+        "## What we found",
+        "## Fusion",
+        "## Time per seed",
+        "## Kept models",
+    ]
     assert [md.index(h) for h in headings] == sorted(md.index(h) for h in headings)  # primary endpoints first
     for name in METHODS.values():
         assert name in md
@@ -124,15 +137,41 @@ def test_smoke_run_in_two_parts_writes_a_complete_report_with_kept_models(tmp_pa
     assert len(index) == sum(len(m["policies"]) for m in _manifests(out / "work", cfg.seeds))
     general = next(m for m in index if m["role"] == "general" and m["seed"] == cfg.seeds[0] and m["sensor"] == "rgb")
     assert general["family"] == "town"
-    row = next(e for e in evals if e["seed"] == general["seed"] and e["robot"] == general["robot"]
-               and e["method"] == "local" and e["weather"] == "normal")  # fmt: skip
+    row = next(
+        e
+        for e in evals
+        if e["seed"] == general["seed"]
+        and e["robot"] == general["robot"]
+        and e["method"] == "local"
+        and e["weather"] == "normal"
+    )
     tracks = ",".join(str(t) for t in dict.fromkeys(c[0] for c in data["challenges"][str(general["seed"])]))
     drive = subprocess.run(
-        [sys.executable, "-m", "sim.cli", "evaluate", "--policy", str(out / "models" / general["path"]),
-         "--family", "neighborhood", "--seeds", tracks, "--starts", str(cfg.eval_starts),
-         "--track-length", str(cfg.eval_track_length), "--weather", "normal", "--json"],
-        cwd=ROOT, capture_output=True, text=True, timeout=300, check=True,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "sim.cli",
+            "evaluate",
+            "--policy",
+            str(out / "models" / general["path"]),
+            "--family",
+            "neighborhood",
+            "--seeds",
+            tracks,
+            "--starts",
+            str(cfg.eval_starts),
+            "--track-length",
+            str(cfg.eval_track_length),
+            "--weather",
+            "normal",
+            "--json",
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=True,
+    )
     again = json.loads(drive.stdout)["outcomes"]
     assert "".join("1" if o["passed"] else "0" for o in again) == row["passed"]
 
@@ -163,10 +202,25 @@ def _guides_smoke(paper: Path, out: Path, cfg) -> None:
     """``fil-experiment guides --smoke`` on the finished smoke run: the paper's arm and the informative
     one (depth's guide without the rain and snow scenes it cannot see), driven beside the robots' own."""
     res = subprocess.run(
-        [sys.executable, "-m", "experiments.cli", "guides", "--from", str(paper), "--size", "smoke", "--out",
-         str(out), "--smoke"],
-        cwd=ROOT, capture_output=True, text=True, timeout=900, check=False,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "experiments.cli",
+            "guides",
+            "--from",
+            str(paper),
+            "--size",
+            "smoke",
+            "--out",
+            str(out),
+            "--smoke",
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=900,
+        check=False,
+    )
     assert res.returncode == 0, res.stderr[-4000:]
     folder = out / "validation"
     assert (out / "work" / "parts.json").exists()  # one work folder for both splits: guides trained once
@@ -193,10 +247,27 @@ def _robustness_smoke(paper: Path, out: Path, cfg) -> None:
     """``fil-experiment robustness --smoke`` on the finished smoke run: every fault and rule in label
     error, the clean round and two faults in closed loop, the report's structure and its figure."""
     res = subprocess.run(
-        [sys.executable, "-m", "experiments.cli", "robustness", "--from", str(paper), "--size", "smoke", "--out",
-         str(out), "--smoke", "--closed-loop-seeds", str(cfg.seeds[0])],
-        cwd=ROOT, capture_output=True, text=True, timeout=900, check=False,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "experiments.cli",
+            "robustness",
+            "--from",
+            str(paper),
+            "--size",
+            "smoke",
+            "--out",
+            str(out),
+            "--smoke",
+            "--closed-loop-seeds",
+            str(cfg.seeds[0]),
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=900,
+        check=False,
+    )
     assert res.returncode == 0, res.stderr[-4000:]
     assert "faulty uploads made" in res.stderr and "closed loop 'clean, median, checks'" in res.stderr
     md = (out / "report.md").read_text()

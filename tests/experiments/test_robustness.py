@@ -98,8 +98,17 @@ def test_config_refuses_counts_the_fleet_cannot_have():
 
 
 def _row(seed, fault, rule, mode, mae, count=(2, 6), faulty=("a", "b"), left=None, failed=None):
-    row = {"seed": seed, "count": list(count), "draw": 0, "fault": fault, "rule": rule, "mode": mode,
-           "faulty": [] if fault == CLEAN else list(faulty), "left_out": left or {}, "failed": failed}  # fmt: skip
+    row = {
+        "seed": seed,
+        "count": list(count),
+        "draw": 0,
+        "fault": fault,
+        "rule": rule,
+        "mode": mode,
+        "faulty": [] if fault == CLEAN else list(faulty),
+        "left_out": left or {},
+        "failed": failed,
+    }
     if failed is None:
         row |= {"audit_mae": mae, "degraded": None}
     return row

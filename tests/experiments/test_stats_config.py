@@ -50,8 +50,13 @@ def test_fields_added_later_keep_an_older_runs_digest_until_they_change():
     recorded = json.loads((ROOT / "reports" / "paper" / "work" / "config.json").read_text())["digest"]
     assert SIZES["paper-2026-12"].digest() == recorded
     assert SIZES["full"].digest() != recorded  # the next run is another configuration, in another folder
-    for change in ({"robot_tracks": 6}, {"weighting": "steer"}, {"scene_weather_share": 0.3}, {"own_family": True},
-                   {"transfers": ("median", "median-all")}):  # fmt: skip
+    for change in (
+        {"robot_tracks": 6},
+        {"weighting": "steer"},
+        {"scene_weather_share": 0.3},
+        {"own_family": True},
+        {"transfers": ("median", "median-all")},
+    ):
         assert config_for("paper-2026-12", **change).digest() != recorded, change
 
 

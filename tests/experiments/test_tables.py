@@ -9,12 +9,24 @@ from experiments.tables import table1, table2
 
 
 def _row(seed, method, sensor, weather, failed, total=10, robot=None):
-    counts = {"obstacle": {"total": 2, "failed": min(failed, 2)}, "turn": {"total": 4, "failed": 0},
-              "straight": {"total": total - 6, "failed": failed - min(failed, 2)}}  # fmt: skip
-    return {"seed": seed, "method": method, "sensor": sensor, "robot": robot, "weather": weather,
-            "error_rate_pct": 100.0 * failed / total, "hit_obstacle_pct": 50.0 * min(failed, 2),
-            "missed_turns_pct": 0.0, "straight_mistakes_pct": 100.0 * (failed - min(failed, 2)) / (total - 6),
-            "counts": counts, "challenges": {"total": total, "failed": failed}}  # fmt: skip
+    counts = {
+        "obstacle": {"total": 2, "failed": min(failed, 2)},
+        "turn": {"total": 4, "failed": 0},
+        "straight": {"total": total - 6, "failed": failed - min(failed, 2)},
+    }
+    return {
+        "seed": seed,
+        "method": method,
+        "sensor": sensor,
+        "robot": robot,
+        "weather": weather,
+        "error_rate_pct": 100.0 * failed / total,
+        "hit_obstacle_pct": 50.0 * min(failed, 2),
+        "missed_turns_pct": 0.0,
+        "straight_mistakes_pct": 100.0 * (failed - min(failed, 2)) / (total - 6),
+        "counts": counts,
+        "challenges": {"total": total, "failed": failed},
+    }
 
 
 @pytest.fixture

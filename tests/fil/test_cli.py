@@ -32,8 +32,24 @@ def test_train_transfer_fuse_guide_inspect(tmp_path, capsys):
     data = _dataset(tmp_path / "d")
     model = tmp_path / "m.safetensors"
     hist = tmp_path / "h.json"
-    assert main(["train", "--data", str(data), "--sensor", "rgb", "--out", str(model), "--epochs", "2",
-                 "--history", str(hist)]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "train",
+                "--data",
+                str(data),
+                "--sensor",
+                "rgb",
+                "--out",
+                str(model),
+                "--epochs",
+                "2",
+                "--history",
+                str(hist),
+            ]
+        )
+        == 0
+    )
     out = capsys.readouterr()
     assert "best validation MAE" in out.out and "rgb policy, preset fast" in out.err
     h = json.loads(hist.read_text())
@@ -53,8 +69,24 @@ def test_train_transfer_fuse_guide_inspect(tmp_path, capsys):
     fused = load_file(labels)
     assert fused["labels"].shape == (96,) and (fused["spread"] >= 0).all()
     guide = tmp_path / "g.safetensors"
-    assert main(["guide", "--scenes", str(data), "--labels", str(labels), "--sensor", "depth", "--out", str(guide),
-                 "--epochs", "1"]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "guide",
+                "--scenes",
+                str(data),
+                "--labels",
+                str(labels),
+                "--sensor",
+                "depth",
+                "--out",
+                str(guide),
+                "--epochs",
+                "1",
+            ]
+        )
+        == 0
+    )
     assert policy_load(guide).sensor == "depth"
 
 
@@ -78,10 +110,26 @@ def test_the_world_drives_a_policy_file(tmp_path):
     driver = SteeringPolicy.from_file(path)
     assert driver.sensor == "depth" and -1.0 <= driver(np.zeros((64, 64), np.float32)) <= 1.0
     res = subprocess.run(
-        [sys.executable, "-m", "sim.cli", "evaluate", "--policy", str(path), "--family", "town", "--seeds", "1",
-         "--starts", "1", "--json"],
-        capture_output=True, text=True, timeout=300, check=False,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "sim.cli",
+            "evaluate",
+            "--policy",
+            str(path),
+            "--family",
+            "town",
+            "--seeds",
+            "1",
+            "--starts",
+            "1",
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
     assert res.returncode == 0, res.stderr
     d = json.loads(res.stdout)
     assert d["policy"] == str(path) and d["counts"]["turn"]["total"] > 0
@@ -92,6 +140,9 @@ def test_the_world_refuses_a_bad_policy_file(tmp_path):
     path.write_bytes(b"\x00" * 64)
     res = subprocess.run(
         [sys.executable, "-m", "sim.cli", "evaluate", "--policy", str(path), "--seeds", "1", "--starts", "1"],
-        capture_output=True, text=True, timeout=300, check=False,
-    )  # fmt: skip
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
     assert res.returncode != 0 and "not a usable policy file" in res.stderr

@@ -23,9 +23,15 @@ BACKENDS = ["embedded"] + (["production"] if HAVE_PRODUCTION or os.environ.get("
 # The stack's tests fuse untrained or barely trained models (they test the system, not learning), whose
 # labels collapse: the collapse check is off (tests/cloud_server/test_degraded.py tests it; the compose
 # tests run it with robots trained enough).
-SETTINGS = {"FIL_GUIDE_EPOCHS": "2", "FIL_TORCH_THREADS": "1", "FIL_WORKER_STALE_S": "20",
-            "FIL_ROUND_STALE_S": "20", "FIL_ROUND_SWEEP_S": "5", "FIL_DEGRADED_LABEL_STD": "0",
-            "FIL_DEGRADED_MODEL_STD": "0"}  # fmt: skip
+SETTINGS = {
+    "FIL_GUIDE_EPOCHS": "2",
+    "FIL_TORCH_THREADS": "1",
+    "FIL_WORKER_STALE_S": "20",
+    "FIL_ROUND_STALE_S": "20",
+    "FIL_ROUND_SWEEP_S": "5",
+    "FIL_DEGRADED_LABEL_STD": "0",
+    "FIL_DEGRADED_MODEL_STD": "0",
+}
 
 
 def _fresh_postgres() -> tuple[str, str]:
@@ -53,8 +59,9 @@ def stack(request, tmp_path_factory):
             pytest.fail("CI must test PostgreSQL and Redis: FIL_TEST_POSTGRES_URL and FIL_TEST_REDIS_URL are not set")
         database, db_url = _fresh_postgres()
         broker = f"{os.environ['FIL_TEST_REDIS_URL'].rstrip('/')}/{secrets.randbelow(15) + 1}"
-    cloud = LocalCloud(tmp_path_factory.mktemp(f"stack-{backend}"), database_url=db_url, broker_url=broker,
-                       settings=SETTINGS)  # fmt: skip
+    cloud = LocalCloud(
+        tmp_path_factory.mktemp(f"stack-{backend}"), database_url=db_url, broker_url=broker, settings=SETTINGS
+    )
     cloud.backend = backend
     try:
         cloud.setup()

@@ -41,9 +41,14 @@ def test_compose_services_run_online_fil(tmp_path):
             pytest.fail("CI must run this against PostgreSQL and Redis")
         pytest.skip("needs PostgreSQL and Redis (make test starts them)")
     staff_pw = secrets.token_urlsafe(10)
-    settings = {"SECRET_KEY": secrets.token_urlsafe(50), "FIL_STAFF_PASSWORD": staff_pw, "FIL_ONLINE_EVERY": "3",
-                "FIL_FLOWER_PASSWORD": secrets.token_urlsafe(10),
-                "FIL_GUIDE_EPOCHS": "2", "FIL_ROBOT_FRAMES": "2000"}  # fmt: skip
+    settings = {
+        "SECRET_KEY": secrets.token_urlsafe(50),
+        "FIL_STAFF_PASSWORD": staff_pw,
+        "FIL_ONLINE_EVERY": "3",
+        "FIL_FLOWER_PASSWORD": secrets.token_urlsafe(10),
+        "FIL_GUIDE_EPOCHS": "2",
+        "FIL_ROBOT_FRAMES": "2000",
+    }
     services = compose(settings)["services"]
     database, db_url = _fresh_postgres()
     port = free_port()
@@ -74,8 +79,9 @@ def test_compose_services_run_online_fil(tmp_path):
 
     def start(name: str) -> subprocess.Popen:
         log = open(tmp_path / f"{name}.log", "w")  # noqa: SIM115
-        procs[name] = subprocess.Popen(cmd_of(name), cwd=ROOT, env=env_of(name), stdout=log,
-                                       stderr=subprocess.STDOUT, start_new_session=True)  # fmt: skip
+        procs[name] = subprocess.Popen(
+            cmd_of(name), cwd=ROOT, env=env_of(name), stdout=log, stderr=subprocess.STDOUT, start_new_session=True
+        )
         return procs[name]
 
     def logs() -> str:
@@ -96,8 +102,10 @@ def test_compose_services_run_online_fil(tmp_path):
         init = start("init")
         assert init.wait(timeout=300) == 0, logs()
         assert sorted(p.name for p in (tmp_path / "tokens").iterdir()) == [
-            "depth-1.token", "rgb-1.token", "segmentation-1.token"
-        ]  # fmt: skip
+            "depth-1.token",
+            "rgb-1.token",
+            "segmentation-1.token",
+        ]
         for r in ROBOTS:
             start(r)
         for r in ROBOTS:

@@ -10,12 +10,40 @@ from onebox.cloud import BIN, ROOT
 
 def test_the_demo_runs_the_whole_pipeline_and_stops_everything(tmp_path):
     out = tmp_path / "demo"
-    cmd = [str(BIN / "fil-demo"), "--quick", "--no-serve", "--out", str(out), "--scene-frames", "100",
-           "--audit-frames", "30", "--frames", "2000", "--epochs", "3", "--transfer-epochs", "2", "--guide-epochs",
-           "2", "--weathers", "normal,fog", "--starts", "1", "--tracks", "2", "--weighting", "steer",
-           "--scene-tracks", "2", "--weather-share", "0.25"]  # fmt: skip
-    res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=900, stdin=subprocess.DEVNULL,
-                         check=False)  # fmt: skip
+    cmd = [
+        str(BIN / "fil-demo"),
+        "--quick",
+        "--no-serve",
+        "--out",
+        str(out),
+        "--scene-frames",
+        "100",
+        "--audit-frames",
+        "30",
+        "--frames",
+        "2000",
+        "--epochs",
+        "3",
+        "--transfer-epochs",
+        "2",
+        "--guide-epochs",
+        "2",
+        "--weathers",
+        "normal,fog",
+        "--starts",
+        "1",
+        "--tracks",
+        "2",
+        "--weighting",
+        "steer",
+        "--scene-tracks",
+        "2",
+        "--weather-share",
+        "0.25",
+    ]
+    res = subprocess.run(
+        cmd, cwd=ROOT, capture_output=True, text=True, timeout=900, stdin=subprocess.DEVNULL, check=False
+    )
     assert res.returncode == 0, res.stdout[-4000:] + res.stderr[-2000:]
     for step in ("step 1/5", "step 2/5", "step 3/5", "step 4/5", "step 5/5", "every process stopped"):
         assert step in res.stdout, step
@@ -43,11 +71,34 @@ def test_a_faulty_robot_in_the_demo_is_left_out_and_the_round_goes_on(tmp_path):
     """``--faulty constant:1``: the last robot uploads a constant policy over real HTTP; the real worker's
     round leaves it out with the reason, publishes every guide, and every robot transfers."""
     out = tmp_path / "demo"
-    cmd = [str(BIN / "fil-demo"), "--quick", "--no-serve", "--out", str(out), "--scene-frames", "100",
-           "--audit-frames", "30", "--frames", "2000", "--epochs", "3", "--transfer-epochs", "2", "--guide-epochs",
-           "2", "--weathers", "normal", "--starts", "1", "--faulty", "constant:1"]  # fmt: skip
-    res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=900, stdin=subprocess.DEVNULL,
-                         check=False)  # fmt: skip
+    cmd = [
+        str(BIN / "fil-demo"),
+        "--quick",
+        "--no-serve",
+        "--out",
+        str(out),
+        "--scene-frames",
+        "100",
+        "--audit-frames",
+        "30",
+        "--frames",
+        "2000",
+        "--epochs",
+        "3",
+        "--transfer-epochs",
+        "2",
+        "--guide-epochs",
+        "2",
+        "--weathers",
+        "normal",
+        "--starts",
+        "1",
+        "--faulty",
+        "constant:1",
+    ]
+    res = subprocess.run(
+        cmd, cwd=ROOT, capture_output=True, text=True, timeout=900, stdin=subprocess.DEVNULL, check=False
+    )
     assert res.returncode == 0, res.stdout[-4000:] + res.stderr[-2000:]
     assert "segmentation-highway-1 (segmentation in highway, FAULTY: constant)" in res.stdout
     assert "left out upload" in res.stdout and "it steers +1.000 whatever it sees" in res.stdout

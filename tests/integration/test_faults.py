@@ -58,8 +58,24 @@ def _redis(stack, action: str) -> None:
     if action == "stop":
         subprocess.run(["redis-cli", "-p", port, "shutdown", "nosave"], check=False, capture_output=True, timeout=30)
     else:
-        subprocess.run(["redis-server", "--bind", "127.0.0.1", "--port", port, "--daemonize", "yes", "--save", "",
-                        "--appendonly", "no"], check=True, capture_output=True, timeout=30)  # fmt: skip
+        subprocess.run(
+            [
+                "redis-server",
+                "--bind",
+                "127.0.0.1",
+                "--port",
+                port,
+                "--daemonize",
+                "yes",
+                "--save",
+                "",
+                "--appendonly",
+                "no",
+            ],
+            check=True,
+            capture_output=True,
+            timeout=30,
+        )
         for _ in range(100):
             ping = subprocess.run(["redis-cli", "-p", port, "ping"], check=False, capture_output=True, timeout=5)
             if ping.returncode == 0:
@@ -131,8 +147,11 @@ def test_a_database_restart_under_uploads_stores_each_upload_exactly_once(stack,
     t.start()
     time.sleep(0.8)  # a couple of uploads in, the database goes away and comes back
     root = Path(__file__).resolve().parents[2]
-    subprocess.run([str(root / "scripts" / "services.sh"), "restart-pg", os.environ["FIL_TEST_SERVICES_DIR"]],
-                   check=True, timeout=120)  # fmt: skip
+    subprocess.run(
+        [str(root / "scripts" / "services.sh"), "restart-pg", os.environ["FIL_TEST_SERVICES_DIR"]],
+        check=True,
+        timeout=120,
+    )
     t.join(timeout=600)
     assert not errors, f"{errors}\n{stack.logs()}"
     mine = client._json("GET", "uploads/?limit=100")

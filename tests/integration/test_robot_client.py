@@ -73,8 +73,24 @@ def test_run_offline_end_to_end_sends_only_models_and_small_json(stack, fake_clo
     stop = threading.Event()
     operator = threading.Thread(target=_operator_starts_a_round_when_uploads_arrive, args=(stack, 1, stop))
     operator.start()
-    base = ["--home", str(tmp_path / "car"), "--server", proxy.url, "--token", token, "--sensor", "depth",
-            "--family", "rural", "--frames", "400", "--epochs", "2", "--transfer-epochs", "2"]  # fmt: skip
+    base = [
+        "--home",
+        str(tmp_path / "car"),
+        "--server",
+        proxy.url,
+        "--token",
+        token,
+        "--sensor",
+        "depth",
+        "--family",
+        "rural",
+        "--frames",
+        "400",
+        "--epochs",
+        "2",
+        "--transfer-epochs",
+        "2",
+    ]
     try:
         assert robot_main([*base, "run", "--mode", "offline", "--no-evaluate", "--wait", "300"]) == 0
     finally:
@@ -117,8 +133,20 @@ def test_clear_errors_for_a_bad_token_and_a_missing_guide(stack, tmp_path, capsy
 def test_an_upload_for_an_unreachable_cloud_waits_in_the_outbox(stack, tmp_path, capsys):
     token = stack.create_robot("rgb-car", "rgb")
     home = tmp_path / "rgb"
-    base = ["--home", str(home), "--token", token, "--sensor", "rgb", "--family", "town", "--frames", "200",
-            "--epochs", "1"]  # fmt: skip
+    base = [
+        "--home",
+        str(home),
+        "--token",
+        token,
+        "--sensor",
+        "rgb",
+        "--family",
+        "town",
+        "--frames",
+        "200",
+        "--epochs",
+        "1",
+    ]
     assert robot_main([*base, "collect"]) == 0 and robot_main([*base, "train"]) == 0
     assert robot_main([*base, "--server", "http://127.0.0.1:9", "upload"]) == 3  # nothing listens on port 9
     assert "waits in" in capsys.readouterr().out

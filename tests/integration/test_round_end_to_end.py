@@ -75,8 +75,11 @@ def test_a_full_round_through_the_worker(stack, trained_models):
         assert w.headers["ETag"] == f'"{meta["sha256"]}"'
         model = policy_decode(w.content, expected_sensor=sensor).to_model()
         assert model.sensor == sensor
-        same = requests.get(f"{stack.url}/api/v1/guides/{sensor}/weights/", timeout=30,
-                            headers={**h, "If-None-Match": w.headers["ETag"]})  # fmt: skip
+        same = requests.get(
+            f"{stack.url}/api/v1/guides/{sensor}/weights/",
+            timeout=30,
+            headers={**h, "If-None-Match": w.headers["ETag"]},
+        )
         assert same.status_code == 304
 
     health = staff.health()
@@ -141,8 +144,16 @@ def test_concurrent_retries_with_one_key_store_one_upload(stack, trained_models)
 
 
 CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-                 "--disable-component-update", "--disable-sync", "--no-first-run", "--disable-quic"]  # fmt: skip
+CHROMIUM_ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+    "--disable-quic",
+]
 ARTIFACTS = Path(__file__).resolve().parents[2] / "test-artifacts"
 
 

@@ -25,13 +25,30 @@ def _cloud(fake_cloud, degraded: bool, round_state: str = "published"):
         if seen.path.endswith("/weights/"):
             return 200, {"Content-Type": "application/octet-stream", "ETag": f'"{SHA}"'}, GUIDE
         if "/guides/depth/" in seen.path:
-            return json_reply(200, {"round": 4, "sensor": "depth", "sha256": SHA, "degraded": degraded,
-                                    "degraded_reason": REASON if degraded else ""})  # fmt: skip
+            return json_reply(
+                200,
+                {
+                    "round": 4,
+                    "sensor": "depth",
+                    "sha256": SHA,
+                    "degraded": degraded,
+                    "degraded_reason": REASON if degraded else "",
+                },
+            )
         if seen.path.startswith("/api/v1/uploads/"):
             return json_reply(200, {"id": 9, "rounds": [4]})
         if seen.path.startswith("/api/v1/rounds/4/"):
-            return json_reply(200, {"id": 4, "state": round_state, "progress": {}, "error": "",
-                                    "degraded": degraded, "degraded_reason": REASON if degraded else ""})  # fmt: skip
+            return json_reply(
+                200,
+                {
+                    "id": 4,
+                    "state": round_state,
+                    "progress": {},
+                    "error": "",
+                    "degraded": degraded,
+                    "degraded_reason": REASON if degraded else "",
+                },
+            )
         return json_reply(404, {"error": {"code": "not_found", "message": seen.path}})
 
     return fake_cloud(script)
@@ -39,8 +56,9 @@ def _cloud(fake_cloud, degraded: bool, round_state: str = "published"):
 
 def _robot(tmp_path, cloud, **kw) -> tuple[Robot, list[str]]:
     said: list[str] = []
-    cfg = RobotConfig(home=tmp_path / "robot", sensor="depth", family="rural", server_url=cloud.url,
-                      token="fil_x.y", **kw)  # fmt: skip
+    cfg = RobotConfig(
+        home=tmp_path / "robot", sensor="depth", family="rural", server_url=cloud.url, token="fil_x.y", **kw
+    )
     return Robot(cfg, log=said.append), said
 
 

@@ -20,8 +20,9 @@ UPLOADED = {"id": 7, "sha256": hashlib.sha256(MODEL).hexdigest(), "rounds": [], 
 
 
 def _client(cloud, **kw) -> CloudClient:
-    return CloudClient(cloud.url if hasattr(cloud, "url") else cloud, "fil_x.y", retries=kw.pop("retries", 4),
-                       backoff=0.01, **kw)  # fmt: skip
+    return CloudClient(
+        cloud.url if hasattr(cloud, "url") else cloud, "fil_x.y", retries=kw.pop("retries", 4), backoff=0.01, **kw
+    )
 
 
 def test_5xx_is_retried_until_it_works(fake_cloud):

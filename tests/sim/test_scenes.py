@@ -25,8 +25,9 @@ def test_scenes_spread_over_tracks_and_a_share_in_every_bad_weather():
     assert sum(v for k, v in s["by_weather"].items() if k != "normal") == 2000
     # weathers and severities take turns: 20 weather collections over 4 weathers x 3 severities
     assert len(s["by_weather_severity"]) == 12
-    assert all(len({(x.weather, x.severity) for x in plan if x.family == f and x.weather != "normal"}) == 4
-               for f in FAMILIES)  # fmt: skip
+    assert all(
+        len({(x.weather, x.severity) for x in plan if x.family == f and x.weather != "normal"}) == 4 for f in FAMILIES
+    )
     # track seeds never repeat, and track 0 keeps the one-track seed
     assert len({(x.family, x.seed) for x in plan}) == 20
     assert {x.seed for x in plan if x.family == "coast"} == {1001, 11001, 21001, 31001}

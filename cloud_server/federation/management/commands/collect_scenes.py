@@ -44,8 +44,11 @@ class Command(BaseCommand):
         parser.add_argument("--severity", type=float, default=0.5, help="without --weather-share: the severity")
         parser.add_argument("--tracks", type=int, default=1, help="tracks per family, the scenes spread over them")
         parser.add_argument("--weather-share", type=float, default=0.0, help="share of scenes in bad weather")
-        parser.add_argument("--severities", default=",".join(f"{s:g}" for s in DEFAULT_SEVERITIES),
-                            help="with --weather-share: graded severities, taking turns")  # fmt: skip
+        parser.add_argument(
+            "--severities",
+            default=",".join(f"{s:g}" for s in DEFAULT_SEVERITIES),
+            help="with --weather-share: graded severities, taking turns",
+        )
         parser.add_argument("--replace", action="store_true", help="recapture collections that exist")
 
     def handle(self, *args, **o) -> None:
@@ -79,8 +82,9 @@ class Command(BaseCommand):
         try:
             if o["weather_share"] > 0:
                 bad = tuple(w for w in weathers if w != "normal") or tuple(w for w in WEATHERS if w != "normal")
-                return scene_plan(families, frames, o["tracks"], o["weather_share"], bad, _floats(o["severities"]),
-                                  seed)  # fmt: skip
+                return scene_plan(
+                    families, frames, o["tracks"], o["weather_share"], bad, _floats(o["severities"]), seed
+                )
             plan = scene_plan(families, frames, o["tracks"], first_seed=seed)
         except ValueError as e:
             raise CommandError(str(e)) from None
@@ -100,14 +104,20 @@ class Command(BaseCommand):
             self.stdout.write(f"{name}: exists, kept (use --replace to recapture)")
             return
         folder = root / name
-        cfg = CollectConfig(spec.family, spec.seed, spec.frames, unlabeled=not audit, weather=spec.weather,
-                            severity=spec.severity)  # fmt: skip
+        cfg = CollectConfig(
+            spec.family, spec.seed, spec.frames, unlabeled=not audit, weather=spec.weather, severity=spec.severity
+        )
         stats = collect(cfg, folder)
         SceneCollection.objects.update_or_create(
             name=name,
             defaults={
-                "family": spec.family, "seed": cfg.seed, "weather": spec.weather, "severity": cfg.severity,
-                "frames": stats.frames, "folder": str(folder), "audit": audit,
+                "family": spec.family,
+                "seed": cfg.seed,
+                "weather": spec.weather,
+                "severity": cfg.severity,
+                "frames": stats.frames,
+                "folder": str(folder),
+                "audit": audit,
             },
-        )  # fmt: skip
+        )
         self.stdout.write(f"{name}: {stats.frames} scenes in {folder}")

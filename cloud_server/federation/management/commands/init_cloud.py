@@ -38,8 +38,13 @@ class Command(BaseCommand):
             call_command("createsuperuser", interactive=False, verbosity=0)
             self.stdout.write(f"staff user {user} created")
         if o["scene_frames"] > 0:
-            call_command("collect_scenes", families=o["scene_families"], frames=o["scene_frames"],
-                         audit_frames=o["audit_frames"], stdout=self.stdout)  # fmt: skip
+            call_command(
+                "collect_scenes",
+                families=o["scene_families"],
+                frames=o["scene_frames"],
+                audit_frames=o["audit_frames"],
+                stdout=self.stdout,
+            )
         pairs = [p.split(":") for p in o["robots"].split(",") if p]
         if pairs and not o["token_dir"]:
             raise CommandError("--token-dir is needed to hand the robots their tokens")
