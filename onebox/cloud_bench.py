@@ -32,10 +32,11 @@ import numpy as np
 import requests
 
 from fil.policy import policy_build
+from fil.sensors import SENSOR_NAMES
 from fil.wire import policy_decode, policy_encode
 from onebox.cloud import ROOT, LocalCloud
 
-SENSORS = ("rgb", "depth", "segmentation")
+SENSORS = SENSOR_NAMES
 FLEET_MODELS, FLEET_SCENES = 100, 10_000  # issue 16's fleet round
 FLEET_TOTAL_TARGET_S, FLEET_RATIO_TARGET, FLEET_RSS_TARGET_MB = 120.0, 0.8, 2048.0
 

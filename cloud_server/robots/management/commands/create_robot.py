@@ -1,6 +1,7 @@
 from django.core.management.base import BaseCommand, CommandError
 
 from cloud_server.robots.services import RobotError, robot_create
+from fil.sensors import SENSOR_NAMES
 
 
 class Command(BaseCommand):
@@ -8,7 +9,7 @@ class Command(BaseCommand):
 
     def add_arguments(self, parser) -> None:
         parser.add_argument("--name", required=True)
-        parser.add_argument("--sensor", required=True, choices=["rgb", "depth", "segmentation"])
+        parser.add_argument("--sensor", required=True, choices=SENSOR_NAMES)
 
     def handle(self, *args, name: str, sensor: str, **options) -> None:
         try:
