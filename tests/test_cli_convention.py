@@ -101,3 +101,23 @@ def test_interruptible_passes_results_through():
         return 3
 
     assert main([]) == 3 and main.__name__ == "main"
+
+
+VALID = {  # a command line each script parses; the environment check stops it before anything runs
+    "fil": ["inspect", "m.safetensors"],
+    "fil-sim": ["bench"],
+    "fil-robot": ["collect"],
+    "fil-demo": [],
+    "fil-experiment": ["bench"],
+    "fil-bench": [],
+}
+
+
+@pytest.mark.parametrize("script", sorted(SCRIPTS))
+def test_a_bad_environment_value_is_a_usage_error_naming_it(script, monkeypatch, capsys):
+    assert set(VALID) == set(SCRIPTS), "give the new script a command line here"
+    monkeypatch.setenv("FIL_LOG_FORMAT", "xml")
+    with pytest.raises(SystemExit) as info:
+        _main(SCRIPTS[script])(VALID[script])
+    assert info.value.code == 2
+    assert "FIL_LOG_FORMAT='xml'" in capsys.readouterr().err
