@@ -7,6 +7,7 @@ fil-experiment robustness [--from reports/fil] [--size SIZE] --out reports/robus
                           [--closed-loop-seeds 1,2] [--faults random,constant,...] [--smoke]
 fil-experiment guides [--from reports/fil] [--size SIZE] --out reports/guides [--seeds 1,2,3,4]
                       [--split validation|test] [--arms paper,informative,more,more-informative,expert] [--smoke]
+fil-experiment compare --run reports/full --baseline-run reports/fil --out reports/full/compare-fil
 fil-experiment bench ...   (moved to fil-bench; kept one release)
 
 A run may be made in parts into one folder (``--seeds 1,2,3,4`` then ``--seeds 5,6,7,8``); the report
@@ -240,6 +241,26 @@ def cmd_guides(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_compare(args: argparse.Namespace) -> int:
+    from experiments.compare_runs import compare_runs, write_compare  # noqa: PLC0415
+
+    runs = []
+    for folder in (args.run, args.baseline_run):
+        work = Path(folder) / "work" if (Path(folder) / "work" / "config.json").exists() else Path(folder)
+        try:
+            runs.append((run_size(work, None)[1], work))
+        except ValueError as e:
+            raise SystemExit(f"error: {e}") from None
+    methods = tuple(m for m in args.methods.split(",") if m)
+    try:
+        res = compare_runs(runs[0], runs[1], methods, args.split, args.seeds)
+    except ValueError as e:
+        raise SystemExit(f"error: {e}") from None
+    path = write_compare(res, Path(args.out), "fil-experiment " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
+    print(path.read_text())
+    return 0
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     from onebox.system_bench import run_bench  # noqa: PLC0415 (moved there; this alias goes next release)
 
@@ -323,6 +344,14 @@ def _study_parsers(sub) -> None:
     g.add_argument("--smoke", action="store_true", help="two arms, for CI")
     g.add_argument("--workers", type=int, default=None, help="processes (default 2)")
     g.set_defaults(fn=cmd_guides)
+    c = sub.add_parser("compare", help="two finished paper runs, method by method, paired on their common seeds")
+    c.add_argument("--run", required=True, help="the run whose change is measured (its folder)")
+    c.add_argument("--baseline-run", required=True, help="the run it is measured against")
+    c.add_argument("--methods", default="guide-median,fil-median,local", help="comma-separated methods")
+    c.add_argument("--seeds", type=_ints, default=None, help="seeds to pair (default: all finished in both)")
+    c.add_argument("--split", default="test", choices=SPLITS)
+    c.add_argument("--out", required=True, help="where compare.md and compare.json go")
+    c.set_defaults(fn=cmd_compare)
     b = sub.add_parser("bench", help="moved to fil-bench (kept one release)")
     b.add_argument("--quick", action="store_true")
     b.add_argument("--out", default="reports/bench")
