@@ -25,7 +25,7 @@ import sys
 from pathlib import Path
 
 from experiments.config import SIZES, SPLITS, config_for
-from fil.clikit import interruptible, parse, parser
+from fil.clikit import UsageError, interruptible, parse, parser
 
 # The paper's Table 1 and Table 2 as printed (a copy of the shared record), printed beside ours.
 PAPER_TABLES = Path(__file__).with_name("paper_tables.json")
@@ -87,7 +87,7 @@ def cmd_paper(args: argparse.Namespace) -> int:
         cfg = config_for(size, seeds=args.seeds, workers=args.workers, keep_data=args.keep_data or None)
         cfg.eval_family(args.split)
     except ValueError as e:
-        raise SystemExit(f"error: {e}") from None
+        raise UsageError(str(e)) from None
     paper_path = Path(args.paper) if args.paper else PAPER_TABLES
     paper = json.loads(paper_path.read_text())
     out = Path(args.out)
@@ -146,7 +146,7 @@ def cmd_imitation(args: argparse.Namespace) -> int:
             **({"eval_tracks": 1, "eval_track_length": 300.0, "eval_starts": 1} if args.smoke else {}),
         )
     except ValueError as e:
-        raise SystemExit(f"error: {e}") from None
+        raise UsageError(str(e)) from None
     res = run_study(cfg, Path(args.out), workers=args.workers or 2)
     path = write_study_report(res, Path(args.out), "fil-experiment " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
     print(path.read_text())
@@ -164,7 +164,7 @@ def cmd_weather(args: argparse.Namespace) -> int:
             **({**small, "eval_starts": 1, "weathers": ("normal", "fog")} if args.smoke else {}),
         )
     except ValueError as e:
-        raise SystemExit(f"error: {e}") from None
+        raise UsageError(str(e)) from None
     res = run_check(cfg, Path(args.out), workers=args.workers or 2)
     path = write_report(res, Path(args.out), "fil-experiment " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
     print(path.read_text())
@@ -197,7 +197,7 @@ def cmd_robustness(args: argparse.Namespace) -> int:
             workers=args.workers or 2,
         )
     except ValueError as e:
-        raise SystemExit(f"error: {e}") from None
+        raise UsageError(str(e)) from None
     restored = models_restore(manifests, source / "models")
     if restored:
         print(f"restored {restored} kept models into {work}", file=sys.stderr)
@@ -229,7 +229,7 @@ def cmd_guides(args: argparse.Namespace) -> int:
         if args.smoke:
             gc = smoke_config(gc)
     except ValueError as e:
-        raise SystemExit(f"error: {e}") from None
+        raise UsageError(str(e)) from None
     restored = models_restore(manifests, source / "models")
     if restored:
         print(f"restored {restored} kept models into {work}", file=sys.stderr)
@@ -250,12 +250,12 @@ def cmd_compare(args: argparse.Namespace) -> int:
         try:
             runs.append((run_size(work, None)[1], work))
         except ValueError as e:
-            raise SystemExit(f"error: {e}") from None
+            raise UsageError(str(e)) from None
     methods = tuple(m for m in args.methods.split(",") if m)
     try:
         res = compare_runs(runs[0], runs[1], methods, args.split, args.seeds)
     except ValueError as e:
-        raise SystemExit(f"error: {e}") from None
+        raise UsageError(str(e)) from None
     path = write_compare(res, Path(args.out), "fil-experiment " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
     print(path.read_text())
     return 0

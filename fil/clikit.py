@@ -19,6 +19,11 @@ EXIT_EPILOG = "exit codes: 0 done, 1 failed, 2 bad usage, 3 pending (run again l
 DISTRIBUTION = "fil-cloud"
 
 
+class UsageError(ValueError):
+    """Bad usage the parser could not see (an option value that cannot work together with the others, a
+    folder that holds no run): the command ends with the message and exit 2."""
+
+
 def version() -> str:
     try:
         return metadata.version(DISTRIBUTION)
@@ -69,7 +74,8 @@ def flatten(groups: list[list[str]] | None) -> list[str]:
 
 
 def interruptible(main: Callable[[list[str] | None], int]) -> Callable[[list[str] | None], int]:
-    """Ctrl-C ends a command with 130 and one line, not a traceback and never 0."""
+    """Ctrl-C ends a command with 130 and one line, not a traceback and never 0; a :class:`UsageError`
+    with its message and 2."""
 
     def run(argv: list[str] | None = None) -> int:
         try:
@@ -77,6 +83,9 @@ def interruptible(main: Callable[[list[str] | None], int]) -> Callable[[list[str
         except KeyboardInterrupt:
             print("interrupted", file=sys.stderr)
             return EXIT_INTERRUPTED
+        except UsageError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return EXIT_USAGE
 
     run.__doc__, run.__name__, run.__wrapped__ = main.__doc__, main.__name__, main
     return run

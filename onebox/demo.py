@@ -25,7 +25,7 @@ import threading
 import time
 from pathlib import Path
 
-from fil.clikit import EXIT_INTERRUPTED, interruptible, parse, parser
+from fil.clikit import EXIT_INTERRUPTED, UsageError, interruptible, parse, parser
 from fil.faults import FAULTS
 from fil.fusion import FUSION_RULE_NAMES
 from fil.weighting import WEIGHTINGS
@@ -99,7 +99,7 @@ def _parse_robots(text: str, per_sensor: int, first_seed: int = 1, tracks: int =
         try:
             sensor, family = item.split(":")
         except ValueError:
-            raise SystemExit(f"error: --fleet takes sensor:family pairs, got {item!r}") from None
+            raise UsageError(f"--fleet takes sensor:family pairs, got {item!r}") from None
         for i in range(per_sensor):
             seeds = ",".join(str(first_seed + 10 * i + t) for t in range(tracks))
             out.append({"name": f"{sensor}-{family}-{i + 1}", "sensor": sensor, "family": family, "seed": seeds})
@@ -175,7 +175,7 @@ def _robots_register(args: argparse.Namespace, staff: StaffClient, out: Path) ->
     robots = _parse_robots(args.robots, args.robots_per_sensor, args.seed, args.tracks)
     fault, n_faulty = args.faulty
     if n_faulty >= len(robots):
-        raise SystemExit(f"error: --faulty asks for {n_faulty} faulty robots of {len(robots)}: leave one honest")
+        raise UsageError(f"--faulty asks for {n_faulty} faulty robots of {len(robots)}: leave one honest")
     for r in robots[len(robots) - n_faulty :]:  # the last ones: the first robot of each sensor stays honest
         r["fault"] = fault
     for r in robots:

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from fil.clikit import EXIT_EPILOG, comma_list, flatten, interruptible, version
+from fil.clikit import EXIT_EPILOG, UsageError, comma_list, flatten, interruptible, version
 
 ROOT = Path(__file__).resolve().parent.parent
 # fil-cloud is Django's manage.py command line (its own --help, --version and -v), not one of ours
@@ -95,12 +95,25 @@ def test_fil_takes_comma_separated_and_space_separated_folders(monkeypatch):
     assert seen["args"].models == ["a.st", "b.st", "c.st"] and seen["args"].scenes == ["s1", "s2"]
 
 
+def test_a_usage_error_the_parser_could_not_see_exits_2(tmp_path, capsys):
+    from experiments.cli import main as experiment  # noqa: PLC0415
+
+    assert experiment(["compare", "--run", str(tmp_path), "--baseline-run", str(tmp_path), "--out", "x"]) == 2
+    assert "holds no paper run" in capsys.readouterr().err
+
+
 def test_interruptible_passes_results_through():
     @interruptible
     def main(argv=None) -> int:
         return 3
 
     assert main([]) == 3 and main.__name__ == "main"
+
+    @interruptible
+    def refuses(argv=None) -> int:
+        raise UsageError("--every must be at most --epochs")
+
+    assert refuses([]) == 2
 
 
 VALID = {  # a command line each script parses; the environment check stops it before anything runs

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pytest
 
+from fil.clikit import UsageError
 from onebox.demo import _faulty, _parse_robots, build_parser
 
 
@@ -22,5 +23,5 @@ def test_robots_are_sensor_family_pairs():
     robots = _parse_robots("rgb:town,depth:rural", per_sensor=2, first_seed=1, tracks=2)
     assert [r["name"] for r in robots] == ["rgb-town-1", "rgb-town-2", "depth-rural-1", "depth-rural-2"]
     assert robots[1]["seed"] == "11,12"
-    with pytest.raises(SystemExit, match="sensor:family"):
+    with pytest.raises(UsageError, match="sensor:family"):
         _parse_robots("rgb", per_sensor=1)
