@@ -261,6 +261,19 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_screening(args: argparse.Namespace) -> int:
+    from experiments.screen_history import ScreeningConfig, run_screening, write_screening  # noqa: PLC0415
+
+    faults = tuple(args.faults.split(",")) if args.faults else ScreeningConfig.faults
+    try:
+        res = run_screening(ScreeningConfig(source=args.source, rounds=args.rounds, faults=faults, seeds=args.seeds))
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    path = write_screening(res, Path(args.out), "fil-experiment " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
+    print(path.read_text())
+    return 0
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     from onebox.system_bench import run_bench  # noqa: PLC0415 (moved there; this alias goes next release)
 
@@ -275,7 +288,18 @@ def build_parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="cmd", required=True)
     _paper_parser(sub)
     _study_parsers(sub)
+    _screening_parser(sub)
     return ap
+
+
+def _screening_parser(sub) -> None:
+    s = sub.add_parser("screening", help="disagreement screening over rounds: a robot's record against one round")
+    s.add_argument("--from", dest="source", default="reports/robustness", help="a robustness study's folder")
+    s.add_argument("--rounds", type=int, default=8, help="rounds, each on a fresh share of the scenes")
+    s.add_argument("--faults", default=None, help="comma-separated faults (default all)")
+    s.add_argument("--seeds", type=_ints, default=None, help="seeds of that study (default all with outputs)")
+    s.add_argument("--out", default="reports/screening")
+    s.set_defaults(fn=cmd_screening)
 
 
 def _paper_parser(sub) -> None:

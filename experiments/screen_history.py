@@ -1,0 +1,153 @@
+"""Screening over rounds (``fil-experiment screening``): does a robot's record catch what one round misses?
+
+The cloud flags an upload whose disagreement with the fused labels passes ``Z_MAX`` median absolute
+deviations this round, or whose mean score over its robot's recent rounds passes ``HISTORY_Z_MAX``
+(``fil.fusion.disagreement.screen_verdicts``, what ``cloud_server.federation.labelling`` calls). The
+robustness study measures one round; this study plays ``rounds`` rounds on the robustness study's cached
+outputs (every upload variant of every robot on the same scenes, ``reports/robustness/work``): each round
+labels a fresh, disjoint share of the scenes (a cloud that keeps collecting), the fleet and its faulty
+robots stay, the output checks leave out what cannot be fused, the median fuses the rest, and every
+upload is screened with and without its robot's record of the earlier rounds.
+
+Per fault and count (faulty robots of the fleet, every draw of the robustness study, every seed), by
+round: the share of faulty uploads flagged (detection) with the record and with the round's score
+alone, and the share of honest uploads flagged (false alarms). Nothing here trains or drives.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from experiments.robustness import COUNTS, draws_of, fleet_of
+
+
+@dataclass(frozen=True)
+class ScreeningConfig:
+    source: str = "reports/robustness"  # a robustness study's folder (its work/seed-*/outputs.*)
+    rounds: int = 8
+    faults: tuple[str, ...] = ("random", "constant", "negated", "stale", "targeted", "scaled", "huge")
+    counts: tuple[tuple[int, int], ...] = COUNTS
+    draws: int = 3
+    seeds: tuple[int, ...] | None = None
+
+
+def _load(seed_dir: Path) -> tuple[dict, dict]:
+    from safetensors.numpy import load_file  # noqa: PLC0415
+
+    return json.loads((seed_dir / "outputs.json").read_text()), load_file(str(seed_dir / "outputs.safetensors"))
+
+
+def play_rounds(
+    scene_out: np.ndarray, sensors: list[str], faulty_rows: set[int], rounds: int, rng: np.random.Generator
+) -> dict:
+    """``rounds`` rounds of one fleet (rows of ``scene_out``): per round, each row's flag with its record
+    and without; rows left out by the output checks are counted as caught (they are never fused)."""
+    from fil.fusion import fusion_rule_get  # noqa: PLC0415
+    from fil.fusion.context import FusionContext  # noqa: PLC0415
+    from fil.fusion.disagreement import screen_verdicts  # noqa: PLC0415
+    from fil.fusion.screen import screen_outputs  # noqa: PLC0415
+
+    fuse = fusion_rule_get("median")
+    chunks = np.array_split(rng.permutation(scene_out.shape[1]), rounds)
+    history: dict[int, list[float]] = {i: [] for i in range(scene_out.shape[0])}
+    per_round = []
+    for chunk in chunks:
+        out = scene_out[:, chunk]
+        with np.errstate(all="ignore"):
+            checks = screen_outputs(out)
+        kept = [i for i, v in enumerate(checks) if v.ok]
+        flags_record = {i: True for i in range(out.shape[0]) if i not in kept}  # left out by the checks
+        flags_round = dict(flags_record)
+        if len(kept) > 1:
+            lab = fuse(out[kept].astype(np.float64), FusionContext.of([sensors[i] for i in kept], None))
+            dis = np.abs(out[kept] - lab).mean(axis=1).tolist()
+            with_record = screen_verdicts(dis, [history[i] for i in kept])
+            alone = screen_verdicts(dis, None)
+            for j, i in enumerate(kept):
+                flags_record[i], flags_round[i] = with_record[j].flagged, alone[j].flagged
+                history[i].append(with_record[j].score)
+        per_round.append(
+            {
+                "caught_record": [flags_record.get(i, False) for i in sorted(faulty_rows)],
+                "caught_round": [flags_round.get(i, False) for i in sorted(faulty_rows)],
+                "false_record": [flags_record.get(i, False) for i in kept if i not in faulty_rows],
+                "false_round": [flags_round.get(i, False) for i in kept if i not in faulty_rows],
+            }
+        )
+    return {"rounds": per_round}
+
+
+def run_screening(sc: ScreeningConfig) -> dict:
+    work = Path(sc.source) / "work"
+    seed_dirs = sorted(p for p in work.glob("seed-*") if (p / "outputs.safetensors").exists())
+    if sc.seeds is not None:
+        seed_dirs = [p for p in seed_dirs if int(p.name.split("-")[1]) in sc.seeds]
+    if not seed_dirs:
+        raise ValueError(f"{work} holds no seed with cached outputs (run fil-experiment robustness first)")
+    tally: dict[str, dict] = {}
+    for sd in seed_dirs:
+        index, arrays = _load(sd)
+        robots, names, seed = index["robots"], index["names"], index["seed"]
+        for k, n in sc.counts:
+            fleet = fleet_of(robots, n)
+            for d, faulty in enumerate(draws_of(fleet, k, sc.draws, seed)):
+                for fault in sc.faults:
+                    pick = [names.index(f"{robots[i]['name']}:{fault if i in faulty else 'honest'}") for i in fleet]
+                    rows = {j for j, i in enumerate(fleet) if i in faulty}
+                    rng = np.random.default_rng([seed, k, n, d, sc.faults.index(fault), 7717])
+                    sensors = [robots[i]["sensor"] for i in fleet]
+                    res = play_rounds(arrays["scenes"][pick], sensors, rows, sc.rounds, rng)
+                    empty = {"fault": fault, "count": [k, n], "fleets": 0, "rounds": [None] * sc.rounds}
+                    t = tally.setdefault(f"{fault} {k}/{n}", empty)
+                    t["fleets"] += 1
+                    for r, rd in enumerate(res["rounds"]):
+                        acc = t["rounds"][r] or {key: [0, 0] for key in rd}
+                        for key, flags in rd.items():
+                            acc[key][0] += sum(flags)
+                            acc[key][1] += len(flags)
+                        t["rounds"][r] = acc
+    rows = []
+    for t in tally.values():
+        by_round = [{key: (a / b if b else None) for key, (a, b) in acc.items()} for acc in t["rounds"]]
+        row = {"fault": t["fault"], "count": t["count"], "fleets": t["fleets"], "by_round": by_round}
+        rows.append({**row, "last_round_counts": t["rounds"][-1]})
+    return {"config": {**sc.__dict__, "seeds": [int(p.name.split("-")[1]) for p in seed_dirs]}, "rows": rows}
+
+
+def write_screening(res: dict, out: Path, command: str) -> Path:
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "results.json").write_text(json.dumps(res, indent=1))
+    cfg = res["config"]
+    last = cfg["rounds"]
+    md = [
+        f"# Screening over {last} rounds: the robot's record against one round's score (seeds {cfg['seeds']})",
+        "",
+        f"Command: `{command}`. Each round labels a fresh share of the cached scenes (1/{last} of them) with "
+        "the median of the uploads the output checks keep; an upload is flagged by `screen_verdicts` "
+        "(this round's modified z-score above 3.5, or, with the record, its mean over its robot's last rounds "
+        "above 2.0). Caught: the share of faulty uploads flagged or left out by the checks; false alarms: "
+        "the share of honest uploads flagged. Every draw of the robustness study and every seed pooled.",
+        "",
+        f"| fault | faulty/fleet | fleets | caught, round 1 | caught, round {last}: record / round alone | "
+        f"false alarms, round {last}: record / round alone |",
+        "|---|---|---|---|---|---|",
+    ]
+
+    def pct(a: int, b: int) -> str:
+        return "n/a" if not b else f"{100 * a / b:.0f}% ({a}/{b})"
+
+    for r in sorted(res["rows"], key=lambda x: (x["fault"], x["count"])):
+        first, end = r["by_round"][0], r["last_round_counts"]
+        caught1 = "n/a" if first["caught_record"] is None else f"{100 * first['caught_record']:.0f}%"
+        md.append(
+            f"| {r['fault']} | {r['count'][0]}/{r['count'][1]} | {r['fleets']} | {caught1} | "
+            f"{pct(*end['caught_record'])} / {pct(*end['caught_round'])} | "
+            f"{pct(*end['false_record'])} / {pct(*end['false_round'])} |"
+        )
+    path = out / "report.md"
+    path.write_text("\n".join(md) + "\n")
+    return path

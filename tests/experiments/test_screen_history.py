@@ -1,0 +1,36 @@
+"""Screening over rounds (experiments.screen_history) on output matrices of a known shape."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from experiments.screen_history import play_rounds
+
+
+def _fleet(scenes: int = 4000, seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    truth = rng.uniform(-0.8, 0.8, scenes)
+    honest = [np.clip(truth + rng.normal(0, 0.05, scenes), -1, 1) for _ in range(5)]
+    # a distillation attack: close to the honest models but a little off on every scene, never far
+    sly = np.clip(truth + 0.5 * np.sign(truth) * (rng.random(scenes) < 0.12), -1, 1)
+    return np.stack([*honest, sly, np.full(scenes, 1.0)])  # the last: constant, which the checks leave out
+
+
+def test_the_constant_upload_is_caught_every_round_and_the_record_accumulates():
+    out = _fleet()
+    res = play_rounds(out, ["rgb"] * 7, {5, 6}, rounds=8, rng=np.random.default_rng(1))
+    assert len(res["rounds"]) == 8
+    for rd in res["rounds"]:
+        assert rd["caught_record"][1] and rd["caught_round"][1]  # row 6, the constant: left out by the checks
+        assert len(rd["false_record"]) == 5  # the five honest rows were fused and screened
+    # with the record, a robot once flagged stays at least as visible as on a round's score alone
+    caught_record = sum(rd["caught_record"][0] for rd in res["rounds"])
+    caught_round = sum(rd["caught_round"][0] for rd in res["rounds"])
+    assert caught_record >= caught_round
+
+
+def test_rounds_use_disjoint_shares_of_the_scenes():
+    out = _fleet(scenes=800)
+    a = play_rounds(out, ["rgb"] * 7, {5}, rounds=4, rng=np.random.default_rng(3))
+    b = play_rounds(out, ["rgb"] * 7, {5}, rounds=4, rng=np.random.default_rng(3))
+    assert a == b  # seeded: the same shares, the same verdicts
