@@ -38,6 +38,11 @@ def _ints(text: str) -> tuple[int, ...]:
         raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
 
 
+def _command_line() -> str:
+    """This invocation as a shell line, for a report's ``Command:``."""
+    return "fil-experiment " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+
+
 def run_size(work: Path, size: str | None):
     """(size name, configuration) of the paper run in ``work``: the size whose configuration's digest
     its stamp records, or ``size`` if given and it matches."""
@@ -112,9 +117,7 @@ def cmd_paper(args: argparse.Namespace) -> int:
             raise SystemExit(f"error: {e}") from None
         say(f"this part took {wall / 60:.1f} min for {len(cfg.seeds)} seed(s)")
     total_wall, parts = parts_wall(work)
-    command = (
-        "fil-experiment " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if args.command is None else args.command
-    )
+    command = _command_line() if args.command is None else args.command
     if args.split == "test":
         models_keep(manifests, out / "models")
     reused_path = work / "reused.json"
@@ -148,7 +151,7 @@ def cmd_imitation(args: argparse.Namespace) -> int:
     except ValueError as e:
         raise UsageError(str(e)) from None
     res = run_study(cfg, Path(args.out), workers=args.workers or 2)
-    path = write_study_report(res, Path(args.out), "fil-experiment " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
+    path = write_study_report(res, Path(args.out), _command_line())
     print(path.read_text())
     return 0
 
@@ -166,7 +169,7 @@ def cmd_weather(args: argparse.Namespace) -> int:
     except ValueError as e:
         raise UsageError(str(e)) from None
     res = run_check(cfg, Path(args.out), workers=args.workers or 2)
-    path = write_report(res, Path(args.out), "fil-experiment " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
+    path = write_report(res, Path(args.out), _command_line())
     print(path.read_text())
     return 0
 
@@ -202,7 +205,7 @@ def cmd_robustness(args: argparse.Namespace) -> int:
     if restored:
         print(f"restored {restored} kept models into {work}", file=sys.stderr)
     res = run_robustness(rc, Path(args.out))
-    path = write_report(res, rc, Path(args.out), "fil-experiment " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
+    path = write_report(res, rc, Path(args.out), _command_line())
     print(path.read_text())
     return 0
 
@@ -236,7 +239,7 @@ def cmd_guides(args: argparse.Namespace) -> int:
     res = run_guide_study(gc, Path(args.out))  # one work folder for both splits: guides trained once
     out = Path(args.out) / gc.split
     out.mkdir(parents=True, exist_ok=True)
-    path = write_report(res, gc, out, "fil-experiment " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
+    path = write_report(res, gc, out, _command_line())
     print(path.read_text())
     return 0
 
@@ -256,7 +259,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
         res = compare_runs(runs[0], runs[1], methods, args.split, args.seeds)
     except ValueError as e:
         raise UsageError(str(e)) from None
-    path = write_compare(res, Path(args.out), "fil-experiment " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
+    path = write_compare(res, Path(args.out), _command_line())
     print(path.read_text())
     return 0
 
@@ -269,7 +272,7 @@ def cmd_screening(args: argparse.Namespace) -> int:
         res = run_screening(ScreeningConfig(source=args.source, rounds=args.rounds, faults=faults, seeds=args.seeds))
     except ValueError as e:
         raise UsageError(str(e)) from None
-    path = write_screening(res, Path(args.out), "fil-experiment " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
+    path = write_screening(res, Path(args.out), _command_line())
     print(path.read_text())
     return 0
 
