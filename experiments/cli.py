@@ -19,6 +19,7 @@ tables.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import shlex
 import sys
@@ -277,6 +278,24 @@ def cmd_screening(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_ood(args: argparse.Namespace) -> int:
+    from experiments.ood_study import OodConfig, run_ood, write_ood  # noqa: PLC0415
+
+    cfg = OodConfig(run=args.source, data=args.data, seeds=args.seeds, keep_data=args.keep_data)
+    if args.choose_on:
+        cfg = dataclasses.replace(cfg, choose_on=args.choose_on)
+    if args.smoke:
+        cfg = dataclasses.replace(cfg, powers=(1.0,), boot=200)
+    try:
+        _, paper = run_size(Path(args.source) / "work", None)
+        res = run_ood(cfg, paper, Path(args.out))
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    path = write_ood(res, Path(args.out), _command_line())
+    print(path.read_text())
+    return 0
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     from onebox.system_bench import run_bench  # noqa: PLC0415 (moved there; this alias goes next release)
 
@@ -292,7 +311,20 @@ def build_parser() -> argparse.ArgumentParser:
     _paper_parser(sub)
     _study_parsers(sub)
     _screening_parser(sub)
+    _ood_parser(sub)
     return ap
+
+
+def _ood_parser(sub) -> None:
+    o = sub.add_parser("ood", help="label quality of the fusion weighted by out-of-distribution scores, from a run")
+    o.add_argument("--from", dest="source", default="reports/full", help="a paper run's folder")
+    o.add_argument("--data", default=None, help="a folder with the seeds' frames (laid out as the run's work)")
+    o.add_argument("--seeds", type=_ints, default=None, help="seeds of that run (default all with robots)")
+    o.add_argument("--choose-on", type=_ints, default=None, help="the seeds the rule is chosen on (default 3,4)")
+    o.add_argument("--keep-data", action="store_true", help="keep recaptured frames")
+    o.add_argument("--smoke", action="store_true", help="one power, a small bootstrap (CI)")
+    o.add_argument("--out", default="reports/ood")
+    o.set_defaults(fn=cmd_ood)
 
 
 def _screening_parser(sub) -> None:

@@ -22,9 +22,11 @@ import torch
 from experiments.config import TRANSFER_NAMES, ExperimentConfig
 from experiments.fedavg import fedavg_train
 from fil.dataset import ShardDataset
+from fil.fusion import SCORED_RULES
 from fil.fusion.label import fusion_label_batches
 from fil.fusion.report import fusion_audit, label_summary
 from fil.guide import guide_train
+from fil.ood import FeatureStats
 from fil.policy import policy_build
 from fil.runtime import policy_load, policy_save
 from fil.sources import DatasetSource
@@ -268,6 +270,10 @@ class _Seed:
         cfg, cloud = self.cfg, self.cloud
         uploads = [policy_load(r["robot"].model_path("general")) for r in self.robots]
         reported = [r["val_mae"] for r in self.robots]
+        # the feature statistics each upload carries (fil.ood), for the rules that score every scene
+        feats = None
+        if any(rule in SCORED_RULES for rule in cfg.rules):
+            feats = [self.feature_stats(r, m) for r, m in zip(self.robots, uploads, strict=True)]
         scenes = ShardDataset(scene_folders, list(cfg.sensors), require_labels=False)
         audit = ShardDataset(audit_folders, list(cfg.sensors)) if audit_folders else None
         fusion: dict[str, dict] = {}
@@ -283,7 +289,7 @@ class _Seed:
                     self.add(f"guide-{rule}", sensor, m, history=str(h))
                 self.log(f"fusion {rule}: reused from an interrupted run of this seed")
                 continue
-            labels, stats = self.label(uploads, reported, scenes, audit, audit_family, rule, t)
+            labels, stats = self.label(uploads, (reported, feats), scenes, audit, audit_family, rule, t)
             fusion[rule] = stats
             stats_path.write_text(json.dumps(stats, indent=1))
             self.log(
@@ -295,10 +301,21 @@ class _Seed:
             self.log(f"guides ({rule}) trained for {', '.join(cfg.sensors)}")
         return fusion
 
-    def label(self, uploads, reported, scenes, audit, audit_family, rule: str, t0: float):
+    @staticmethod
+    def feature_stats(robot: dict, model) -> FeatureStats:
+        """A robot's feature statistics as its upload carries them: kept from its training, else computed
+        on its own frames (a model reused from an earlier run)."""
+        path = robot["robot"].feature_stats_path("general")
+        if path.exists():
+            return FeatureStats.from_json(json.loads(path.read_text()), model)
+        return robot["robot"].feature_stats(model)
+
+    def label(self, uploads, known, scenes, audit, audit_family, rule: str, t0: float):
         """The fused labels of every scene with ``rule``, and the label statistics (``label_s``: the time since
-        ``t0`` to the labels, the audit not counted; then the audit)."""
-        parts = list(fusion_label_batches(uploads, scenes.all().batches(LABEL_BATCH), rule, reported))
+        ``t0`` to the labels, the audit not counted; then the audit). ``known``: what the cloud knows of each
+        upload, (its reported validation error, its feature statistics or None)."""
+        reported, feats = known
+        parts = list(fusion_label_batches(uploads, scenes.all().batches(LABEL_BATCH), rule, reported, feats))
         labels = np.concatenate([fb.labels for fb in parts]).astype(np.float32)
         summary = label_summary(labels, np.concatenate([fb.spread for fb in parts]))
         stats = {
@@ -310,7 +327,7 @@ class _Seed:
         }
         if audit is not None:  # label quality per model and per scene family: who knows which scenes
             fam = np.array(audit_family)[audit.folder_of_row[audit.all().rows]]
-            a = fusion_audit(uploads, audit.all().batches(LABEL_BATCH), rule, reported, groups=fam)
+            a = fusion_audit(uploads, audit.all().batches(LABEL_BATCH), rule, reported, groups=fam, stats=feats)
             names = [r["name"] for r in self.robots]
             stats["audit_fused_mae"] = a["fused_mae"]
             stats["audit_model_mae"] = dict(zip(names, a["model_mae"], strict=True))

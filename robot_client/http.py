@@ -125,11 +125,23 @@ class CloudClient(ApiSession):
     def health(self) -> dict:
         return self._json("GET", "health/")
 
-    def upload(self, model: bytes, *, sensor: str, preset: str, metrics: dict[str, float], key: str) -> dict:
-        """Send a model in the wire format (checked here first, so that nothing else can be sent)."""
+    def upload(
+        self,
+        model: bytes,
+        *,
+        sensor: str,
+        preset: str,
+        metrics: dict[str, float],
+        key: str,
+        feature_stats: dict | None = None,
+    ) -> dict:
+        """Send a model in the wire format (checked here first, so that nothing else can be sent), with its
+        feature statistics (:class:`fil.ood.FeatureStats` as JSON) if given: summaries, never frames."""
         policy_decode(model, expected_sensor=sensor, expected_preset=preset)
         files = {"file": ("model.safetensors", model, "application/octet-stream")}
         form = {"sensor": sensor, "preset": preset, "metrics": json.dumps(metrics)}
+        if feature_stats is not None:
+            form["feature_stats"] = json.dumps(feature_stats)
         return self._request("POST", "uploads/", files=files, data=form, headers={"Idempotency-Key": key}).json()
 
     def upload_get(self, upload_id: int) -> dict:

@@ -29,12 +29,23 @@ class Outbox:
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
 
-    def add(self, model: bytes, *, sensor: str, preset: str, metrics: dict, key: str | None = None) -> Pending:
+    def add(
+        self,
+        model: bytes,
+        *,
+        sensor: str,
+        preset: str,
+        metrics: dict,
+        key: str | None = None,
+        feature_stats: dict | None = None,
+    ) -> Pending:
         key = key or str(uuid.uuid4())
         tmp = self.folder / f".{key}.tmp"
         tmp.write_bytes(model)
         os.replace(tmp, self.folder / f"{key}.safetensors")
         meta = {"sensor": sensor, "preset": preset, "metrics": metrics}
+        if feature_stats is not None:
+            meta["feature_stats"] = feature_stats
         (self.folder / f"{key}.json").write_text(json.dumps(meta))  # written last: marks the entry complete
         return Pending(key, self.folder / f"{key}.safetensors", meta)
 

@@ -22,6 +22,7 @@ import torch
 
 from fil.dataset import ShardDataset
 from fil.faults import DATA_FAULTS, fault_apply, fault_check, fault_train
+from fil.ood import FeatureStats, feature_stats_compute
 from fil.policy import PolicyNet, policy_build, policy_describe
 from fil.runtime import SteeringPolicy, policy_load, policy_save
 from fil.sources import DatasetSource
@@ -165,6 +166,7 @@ class Robot:
         self.log(policy_describe(model))
         res = train_bc(model, train, val, self.cfg.train_config(epochs), desc=f"{self.cfg.sensor} general")
         sha = policy_save(model, self.model_path("general"))
+        self.save_feature_stats(model, "general")
         base = mean_baseline_mae(train, val) if val is not None else float("nan")
         self._history("general", res, mean_baseline_mae=base, sha256=sha)
         self.log(
@@ -172,6 +174,21 @@ class Robot:
             f"{self.model_path('general')}"
         )
         return res
+
+    def feature_stats_path(self, name: str) -> Path:
+        return self.home / "models" / f"{name}.features.json"
+
+    def feature_stats(self, model: PolicyNet) -> FeatureStats:
+        """The statistics of ``model``'s features on this robot's own frames (fil.ood)."""
+        torch.set_num_threads(self.cfg.threads)
+        ds = ShardDataset(self.data_folders(), [self.cfg.sensor])
+        return feature_stats_compute(model, ds, seed=self.cfg.seed)
+
+    def save_feature_stats(self, model: PolicyNet, name: str) -> Path:
+        """Keep the statistics beside the model; the upload carries them to the cloud."""
+        path = self.feature_stats_path(name)
+        path.write_text(json.dumps(self.feature_stats(model).to_json()))
+        return path
 
     def transfer(
         self, epochs: int | None = None, unfreeze_last_block: bool = False, layers: str = "head"
@@ -231,12 +248,19 @@ class Robot:
         model = self.load(name)
         if self.cfg.fault:
             self.log(f"upload: this robot is faulty ({self.cfg.fault}): it sends that, not its {name} policy")
-        data = policy_encode(self.as_uploaded(model))
+        sent = self.as_uploaded(model)
+        data = policy_encode(sent)
         if metrics is None:
             hist = self.home / "history" / f"{name}.json"
             best = json.loads(hist.read_text()).get("best_val_mae") if hist.exists() else None
             metrics = {"val_mae": float(best)} if best is not None else {}
-        pending = self.outbox.add(data, sensor=self.cfg.sensor, preset=model.preset.name, metrics=metrics)
+        pending = self.outbox.add(
+            data,
+            sensor=self.cfg.sensor,
+            preset=model.preset.name,
+            metrics=metrics,
+            feature_stats=self._upload_stats(name, sent),
+        )
         sent = self.outbox.flush(self.client(), log=self.log)  # an unreachable cloud leaves it waiting
         mine = [b for b in sent if b.get("idempotency_key") == pending.key]
         if not mine:
@@ -255,6 +279,20 @@ class Robot:
             f"{'round ' + ', '.join(map(str, rounds)) if rounds else 'not in a round yet'}"
         )
         return body
+
+    def _upload_stats(self, name: str, sent: PolicyNet) -> dict | None:
+        """The feature statistics of the model sent: kept from training, or (for a faulty robot, which
+        sends something else) of what it sends; None if its frames are gone."""
+        path = self.feature_stats_path(name)
+        if self.cfg.fault is None and path.exists():
+            return json.loads(path.read_text())
+        if not all((f / "meta.json").exists() for f in self.data_folders()):
+            return None
+        try:
+            return self.feature_stats(sent).to_json()
+        except ValueError as e:  # a model whose features are all constant has no statistics to send
+            self.log(f"upload: no feature statistics for this model ({e})")
+            return None
 
     def degraded_refusal(self, meta: dict) -> str | None:
         """Why this robot will not move onto the guide ``meta`` describes, or None (it is not degraded, or

@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 from django.urls import reverse
+from drf_spectacular.utils import extend_schema_field
 from rest_framework import serializers
 
 from cloud_server.federation.models import FusionRound, RoundMode, Upload
@@ -62,12 +63,21 @@ class UploadCreateSerializer(serializers.Serializer):
         trim_whitespace=False,
         help_text="local training metrics as JSON text: a flat object of at most 50 names and numbers",
     )
+    feature_stats = serializers.CharField(
+        required=False,
+        max_length=64 * 1024,
+        trim_whitespace=False,
+        help_text="the policy's feature statistics on the robot's own frames as JSON text (fil.ood.FeatureStats: "
+        "format, layer, mean, var, threshold, frames); summaries, never frames. Optional: without them the "
+        "out-of-distribution rules give the upload the others' median weight",
+    )
 
 
 class UploadSerializer(serializers.ModelSerializer):
     robot = serializers.CharField(source="robot.name")
     rounds = serializers.PrimaryKeyRelatedField(many=True, read_only=True)
     exclusions = serializers.SerializerMethodField(help_text="rounds whose screening left this model out, and why")
+    feature_stats = serializers.SerializerMethodField(help_text="layer and frames of the features' statistics, if sent")
 
     class Meta:
         model = Upload
@@ -85,7 +95,13 @@ class UploadSerializer(serializers.ModelSerializer):
             "received_at",
             "rounds",
             "exclusions",
+            "feature_stats",
         ]
+
+    @extend_schema_field({"type": "object", "nullable": True})
+    def get_feature_stats(self, obj: Upload) -> dict | None:
+        st = obj.feature_stats
+        return None if not st else {"layer": st["layer"], "units": len(st["mean"]), "frames": st["frames"]}
 
     def get_exclusions(self, obj: Upload) -> list[dict]:
         return [{"round": r.id, "reason": _excluded(r)[obj.id]} for r in obj.rounds.all() if obj.id in _excluded(r)]

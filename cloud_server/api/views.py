@@ -43,6 +43,7 @@ from cloud_server.robots.services import robot_create, token_issue, token_revoke
 from fil.strict_json import StrictJsonError, strict_loads
 
 METRICS_MAX_BYTES = 16 * 1024  # 50 short names and numbers fit in a few kB
+FEATURE_STATS_MAX_BYTES = 64 * 1024  # two vectors of at most 1024 numbers (256 in the widest layer)
 IDEMPOTENCY_KEY = re.compile(r"[\x21-\x7e]{1,200}")  # the Upload field holds 200 characters
 
 SENSORS = [c for c, _ in SENSOR_CHOICES]
@@ -86,6 +87,12 @@ class UploadListCreate(generics.ListAPIView):
                 metrics = strict_loads(metrics, max_bytes=METRICS_MAX_BYTES, max_depth=2)
             except StrictJsonError as e:
                 raise ValidationError({"metrics": f"not valid JSON: {e}"}) from None
+        feature_stats = form.validated_data.get("feature_stats")
+        if feature_stats is not None:
+            try:
+                feature_stats = strict_loads(feature_stats, max_bytes=FEATURE_STATS_MAX_BYTES, max_depth=2)
+            except StrictJsonError as e:
+                raise ValidationError({"feature_stats": f"not valid JSON: {e}"}) from None
         key = request.headers.get("Idempotency-Key")
         if key is not None and not IDEMPOTENCY_KEY.fullmatch(key):
             raise ValidationError(
@@ -98,6 +105,7 @@ class UploadListCreate(generics.ListAPIView):
             preset=form.validated_data["preset"],
             metrics=metrics,
             idempotency_key=key,
+            feature_stats=feature_stats,
         )
         body = UploadSerializer(upload).data
         headers = {"Idempotent-Replayed": "true"} if replayed else {}

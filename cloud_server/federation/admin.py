@@ -266,10 +266,10 @@ class FusionRoundAdmin(ReadOnlyAdmin):
 
 @admin.register(Upload)
 class UploadAdmin(ReadOnlyAdmin):
-    list_display = ("id", "robot", "sensor", "preset", "size", "short_sha", "received_at")
+    list_display = ("id", "robot", "sensor", "preset", "size", "short_sha", "features", "received_at")
     list_filter = ("sensor", "preset")
     search_fields = ("robot__name", "sha256")
-    exclude = ("file",)
+    exclude = ("file", "feature_stats")
     readonly_fields = (
         "robot",
         "sensor",
@@ -279,9 +279,17 @@ class UploadAdmin(ReadOnlyAdmin):
         "sha256",
         "size",
         "metrics",
+        "features",
         "idempotency_key",
         "received_at",
     )
+
+    @admin.display(description="feature statistics")
+    def features(self, u: Upload) -> str:
+        st = u.feature_stats
+        if not st:
+            return "none sent"
+        return f"{st['layer']}: {len(st['mean'])} units over {st['frames']:,} frames, threshold {st['threshold']:.3g}"
 
     @admin.display(description="sha256")
     def short_sha(self, u: Upload) -> str:

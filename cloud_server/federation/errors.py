@@ -33,6 +33,11 @@ class InvalidMetrics(FederationError):
     code = "invalid_metrics"
 
 
+class InvalidFeatureStats(FederationError):
+    status = 400
+    code = "invalid_feature_stats"
+
+
 class NoParticipants(FederationError):
     status = 409
     code = "no_participants"

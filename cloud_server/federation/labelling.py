@@ -15,13 +15,14 @@ from cloud_server.federation.models import FusionRound
 from cloud_server.federation.rounds import round_progress
 from cloud_server.federation.selectors import round_dir, scene_folders
 from fil.dataset import ShardDataset
-from fil.fusion import fusion_rule_get
+from fil.fusion import SCORED_RULES, fusion_rule_get
 from fil.fusion.collapse import label_collapse
 from fil.fusion.context import FusionContext
 from fil.fusion.disagreement import HISTORY_ROUNDS, screen_verdicts
-from fil.fusion.label import model_outputs
+from fil.fusion.label import model_outputs_scored
 from fil.fusion.report import fusion_audit, label_summary
 from fil.fusion.screen import OutputChecks
+from fil.ood import FeatureStats, FeatureStatsError
 from fil.runtime import policy_load
 
 BATCH = 256
@@ -45,25 +46,18 @@ def round_label_scenes(r: FusionRound) -> dict:
     # ONE inference pass: every model on its own sensor's view of every scene, streamed in batches into an
     # output matrix on disk (4 bytes a model and scene); the checks, the fusion and the screening's second
     # fusion all read that matrix, so no model runs twice and memory holds one batch of frames
-    matrix_path = out / "outputs.f32"
-    matrix, verdicts = _outputs(r, models, scenes, matrix_path, total)
+    matrix_path, scores_path = out / "outputs.f32", out / "scores.f32"
+    stats_of = feature_stats_of(uploads, models) if r.rule in SCORED_RULES else None
+    matrix, scores, verdicts = _outputs(r, models, scenes, (matrix_path, scores_path), total, stats_of)
     t_infer = time.perf_counter() - t0 - t_models
     try:
         # a model whose outputs cannot be fused (NaN, out of range, constant) is left out with its reason
         # and the round goes on with the rest
         all_uploads = list(uploads)
-        excluded = [
-            {"upload": u.id, "robot": u.robot.name, "sensor": u.sensor, "reason": v.reason, "screen": v.to_dict()}
-            for u, v in zip(uploads, verdicts, strict=True)
-            if not v.ok
-        ]
-        rows = [i for i, v in enumerate(verdicts) if v.ok]
+        excluded, rows = _checked(uploads, verdicts)
         uploads, models = [uploads[i] for i in rows], [models[i] for i in rows]
-        if not models:
-            reasons = "; ".join(f"upload {e['upload']}: {e['reason']}" for e in excluded)
-            raise NoUsableModels(f"every model of the round was left out by the screening ({reasons})")
         reported = reported_errors(uploads)
-        lab, spr, dev, out_hist = _fuse(r, matrix, rows, [m.sensor for m in models], reported)
+        lab, spr, dev, out_hist = _fuse(r, matrix, rows, [m.sensor for m in models], reported, scores)
         # disagreement screening (fil.fusion.disagreement): each upload against the others, and its robot's record
         screen = None
         if settings.FIL_FUSION_SCREEN != "off":
@@ -86,12 +80,13 @@ def round_label_scenes(r: FusionRound) -> dict:
                 keep = [i for i, u in enumerate(uploads) if u.id not in drop]
                 uploads, models = [uploads[i] for i in keep], [models[i] for i in keep]
                 reported, rows = [reported[i] for i in keep], [rows[i] for i in keep]
-                lab, spr, dev, out_hist = _fuse(r, matrix, rows, [m.sensor for m in models], reported)
+                lab, spr, dev, out_hist = _fuse(r, matrix, rows, [m.sensor for m in models], reported, scores)
             elif drop:
                 screen["note"] = "every upload was flagged: none excluded"
     finally:
-        del matrix
+        del matrix, scores
         matrix_path.unlink(missing_ok=True)
+        scores_path.unlink(missing_ok=True)
     t_fusion = time.perf_counter() - t0 - t_models - t_infer
     save_file({"labels": lab, "spread": spr}, str(out / "labels.safetensors"), metadata={"rule": r.rule})
 
@@ -107,9 +102,7 @@ def round_label_scenes(r: FusionRound) -> dict:
     model_std = {u.id: v.std for u, v in zip(all_uploads, verdicts, strict=True)}
     stats["collapse"] = _collapse(float(lab.std()), [model_std[u.id] for u in uploads])
     t1 = time.perf_counter()
-    audit = _audit(models, uploads, r.rule, reported)
-    if audit:
-        stats["audit"] = audit
+    stats |= _audit_and_stats_count(models, uploads, r.rule, reported, stats_of)
     stats["timings"] = {
         "load_models_s": round(t_models, 3),
         "inference_s": round(t_infer, 3),
@@ -118,6 +111,20 @@ def round_label_scenes(r: FusionRound) -> dict:
         "model_scenes_per_s": round(len(all_uploads) * total / max(t_infer, 1e-9), 1),
     }
     return stats
+
+
+def _checked(uploads, verdicts) -> tuple[list[dict], list[int]]:
+    """(the uploads the output checks leave out, with their reasons; the rows of those kept)."""
+    excluded = [
+        {"upload": u.id, "robot": u.robot.name, "sensor": u.sensor, "reason": v.reason, "screen": v.to_dict()}
+        for u, v in zip(uploads, verdicts, strict=True)
+        if not v.ok
+    ]
+    rows = [i for i, v in enumerate(verdicts) if v.ok]
+    if not rows:
+        reasons = "; ".join(f"upload {e['upload']}: {e['reason']}" for e in excluded)
+        raise NoUsableModels(f"every model of the round was left out by the screening ({reasons})")
+    return excluded, rows
 
 
 def _per_model(uploads, mae_to_label: np.ndarray, reported: list[float | None], out_hist: dict) -> dict:
@@ -149,29 +156,37 @@ def _per_model(uploads, mae_to_label: np.ndarray, reported: list[float | None], 
     }
 
 
-def _outputs(r: FusionRound, models, scenes: ShardDataset, path, total: int) -> tuple[np.ndarray, list]:
-    """The (models, scenes) output matrix, written batch by batch to ``path`` (float32), and each
-    model's verdict of the output checks (fil.fusion.screen), from the same pass."""
-    matrix = np.lib.format.open_memmap(path, mode="w+", dtype=np.float32, shape=(len(models), total))
+def _outputs(r: FusionRound, models, scenes: ShardDataset, paths, total: int, stats) -> tuple:
+    """The (models, scenes) output matrix, written batch by batch to ``paths[0]`` (float32), with
+    ``stats`` (each upload's feature statistics, for a scored rule) each model's score of each scene to
+    ``paths[1]`` (else None), and each model's verdict of the output checks (fil.fusion.screen), all
+    from the same pass."""
+    shape = (len(models), total)
+    matrix = np.lib.format.open_memmap(paths[0], mode="w+", dtype=np.float32, shape=shape)
+    scores = None if stats is None else np.lib.format.open_memmap(paths[1], mode="w+", dtype=np.float32, shape=shape)
     checks = OutputChecks(len(models))
     done = 0
     round_progress(r.id, stage="labelling", fraction=0.0)
-    for i, outputs in enumerate(model_outputs(models, scenes.all().batches(BATCH), threads=settings.FIL_LABEL_THREADS)):
+    passes = model_outputs_scored(models, scenes.all().batches(BATCH), stats, threads=settings.FIL_LABEL_THREADS)
+    for i, (outputs, sc) in enumerate(passes):
         checks.add(outputs)
         with np.errstate(over="ignore", invalid="ignore"):
             matrix[:, done : done + outputs.shape[1]] = outputs
+            if scores is not None:
+                scores[:, done : done + outputs.shape[1]] = sc
         done += outputs.shape[1]
         if i % 4 == 3 or done == total:
             round_progress(r.id, stage="labelling", fraction=round(0.5 * done / total, 4), scenes_labelled=done)
-    return matrix, checks.verdicts()
+    return matrix, scores, checks.verdicts()
 
 
 FUSE_CHUNK = 8192  # scenes per slice of the output matrix when fusing
 
 
-def _fuse(r: FusionRound, matrix: np.ndarray, rows: list[int], sensors: list[str], reported: list[float | None]):
+def _fuse(r: FusionRound, matrix: np.ndarray, rows: list[int], sensors: list[str], reported, scores=None):
     """Fuse the matrix's ``rows`` (the models kept) slice by slice: labels, spread, each model's summed
-    |output - label|, output histograms per sensor."""
+    |output - label|, output histograms per sensor. ``scores``: the models' scores of the scenes (a
+    scored rule), sliced the same way."""
     fuse = fusion_rule_get(r.rule)
     ctx = FusionContext.of(sensors, reported)
     labels, spread, dev = [], [], np.zeros(len(rows))
@@ -180,7 +195,8 @@ def _fuse(r: FusionRound, matrix: np.ndarray, rows: list[int], sensors: list[str
     rows_of = {s: [i for i, x in enumerate(sensors) if x == s] for s in out_hist}
     for a in range(0, matrix.shape[1], FUSE_CHUNK):
         outputs = np.asarray(matrix[rows, a : a + FUSE_CHUNK], dtype=np.float64)
-        lab = fuse(outputs, ctx)
+        sc = None if scores is None else np.asarray(scores[rows, a : a + FUSE_CHUNK], dtype=np.float64)
+        lab = fuse(outputs, ctx.with_scores(sc))
         labels.append(lab.astype(np.float32))
         spread.append((outputs.max(0) - outputs.min(0)).astype(np.float32))
         dev += np.abs(outputs - lab).sum(axis=1)
@@ -250,14 +266,36 @@ def reported_errors(uploads) -> list[float | None]:
     return out
 
 
-def _audit(models, uploads, rule: str, reported: list[float | None]) -> dict | None:
+def _audit_and_stats_count(models, uploads, rule: str, reported, stats_of) -> dict:
+    """The audit's figures, and for a scored rule how many uploads sent feature statistics."""
+    out = {}
+    audit = _audit(models, uploads, rule, reported, None if stats_of is None else feature_stats_of(uploads, models))
+    if stats_of is not None:
+        out["feature_stats"] = {"sent": sum(s is not None for s in stats_of), "of": len(stats_of)}
+    if audit:
+        out["audit"] = audit
+    return out
+
+
+def feature_stats_of(uploads, models) -> list[FeatureStats | None]:
+    """Each upload's feature statistics (checked when it arrived; checked again against its model)."""
+    out: list[FeatureStats | None] = []
+    for u, m in zip(uploads, models, strict=True):
+        try:
+            out.append(None if not u.feature_stats else FeatureStats.from_json(u.feature_stats, m))
+        except FeatureStatsError:
+            out.append(None)
+    return out
+
+
+def _audit(models, uploads, rule: str, reported: list[float | None], stats=None) -> dict | None:
     """Fused labels against the expert on the audit subset (never used for training): fil.fusion.report,
     the experiment's audit too, with each model's error named by its upload."""
     folders = scene_folders(audit=True)
     if not folders:
         return None
     ds = ShardDataset(folders, sorted({m.sensor for m in models}), require_labels=True)
-    a = fusion_audit(models, ds.all().batches(BATCH), rule, reported)
+    a = fusion_audit(models, ds.all().batches(BATCH), rule, reported, stats=stats)
     a["model_mae"] = [
         {"upload": u.id, "robot": u.robot.name, "sensor": u.sensor, "mae": round(float(mae), 5)}
         for u, mae in zip(uploads, a["model_mae"], strict=True)

@@ -21,6 +21,9 @@ class Upload(models.Model):
     size = models.PositiveBigIntegerField()
     file = models.FileField(upload_to="uploads/%Y/%m/%d/")
     metrics = models.JSONField(default=dict, blank=True)  # numbers the robot reports (validated: numbers only)
+    # the robot's summary of its policy's features on its own frames (fil.ood.FeatureStats, checked against the
+    # model): a few hundred numbers, never a frame; the competence-aware rules score every scene with it
+    feature_stats = models.JSONField(null=True, blank=True)
     idempotency_key = models.CharField(max_length=200, null=True, blank=True)
     received_at = models.DateTimeField(auto_now_add=True)
 

@@ -8,11 +8,12 @@ import math
 from django.conf import settings
 from django.db import IntegrityError, transaction
 
-from cloud_server.federation.errors import IdempotencyConflict, InvalidMetrics, SensorNotAllowed
+from cloud_server.federation.errors import IdempotencyConflict, InvalidFeatureStats, InvalidMetrics, SensorNotAllowed
 from cloud_server.federation.files import dated_folder, discard, write_whole
 from cloud_server.federation.models import OnlineCounter, RoundMode, Upload
 from cloud_server.federation.rounds import round_start
 from cloud_server.robots.models import Robot
+from fil.ood import FeatureStats, FeatureStatsError
 from fil.wire import policy_decode
 from sim.classes import NUM_CLASSES
 
@@ -47,9 +48,17 @@ def _replay(robot: Robot, key: str, sha256: str) -> Upload | None:
 
 
 def upload_create(
-    *, robot: Robot, data: bytes, sensor: str, preset: str, metrics: object = None, idempotency_key: str | None = None
+    *,
+    robot: Robot,
+    data: bytes,
+    sensor: str,
+    preset: str,
+    metrics: object = None,
+    idempotency_key: str | None = None,
+    feature_stats: object = None,
 ) -> tuple[Upload, bool]:
-    """Check and store a private model; returns (upload, replayed). Nothing is stored unless all checks pass."""
+    """Check and store a private model; returns (upload, replayed). Nothing is stored unless all checks pass.
+    ``feature_stats``: the parsed JSON of the features' statistics the robot sent (fil.ood), or None."""
     sha256 = hashlib.sha256(data).hexdigest()
     if idempotency_key:
         existing = _replay(robot, idempotency_key, sha256)
@@ -68,6 +77,12 @@ def upload_create(
         expected_preset=preset,
         expected_num_classes=NUM_CLASSES if sensor == "segmentation" else 0,
     )
+    clean_stats = None
+    if feature_stats is not None:
+        try:  # checked against the decoded model: a known layer of the width it has, finite numbers
+            clean_stats = FeatureStats.from_json(feature_stats, decoded.to_model()).to_json()
+        except FeatureStatsError as e:
+            raise InvalidFeatureStats(str(e)) from None
     # the whole file first, under a name of its own; the row after it, so a row always finds its file
     name = write_whole(dated_folder("uploads"), f"{sha256[:32]}.safetensors", data)
     try:
@@ -81,6 +96,7 @@ def upload_create(
                 sha256=sha256,
                 size=len(data),
                 metrics=clean_metrics,
+                feature_stats=clean_stats,
                 idempotency_key=idempotency_key or None,
             )
             upload.file.name = name

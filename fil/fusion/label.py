@@ -17,9 +17,10 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from fil.fusion import fusion_rule_get
+from fil.fusion import SCORED_RULES, fusion_rule_get
 from fil.fusion.context import FusionContext
 from fil.fusion.summary import label_summary
+from fil.ood import FeatureStats, outputs_and_features
 from fil.policy import PolicyNet, inference_copy
 from fil.sensors import preprocess
 
@@ -53,16 +54,20 @@ def fusion_label_batches(
     scene_batches: Iterable[dict[str, np.ndarray]],
     rule: str = "median",
     val_mae: Sequence[float | None] | None = None,
+    stats: Sequence[FeatureStats | None] | None = None,
 ) -> Iterator[FusionBatch]:
     """Fuse scene batch by scene batch; each batch is a dict of raw arrays keyed by sensor name.
-    ``val_mae``: the validation error each model's upload reported (for the competence-aware rules)."""
+    ``val_mae``: the validation error each model's upload reported; ``stats``: the feature statistics
+    each upload carried (None where one sent none), scored on every scene for the rules that read them."""
     if not models:
         raise ValueError("fusion needs at least one private model")
     fuse = fusion_rule_get(rule)
     ctx = FusionContext.of([m.sensor for m in models], val_mae)
     ctx.check(len(models))
-    for outputs in model_outputs(models, scene_batches):
-        yield FusionBatch(outputs, fuse(outputs, ctx), outputs.max(0) - outputs.min(0), outputs.std(0))
+    scored = stats if rule in SCORED_RULES else None
+    for outputs, scores in model_outputs_scored(models, scene_batches, scored):
+        fb_ctx = ctx.with_scores(scores)
+        yield FusionBatch(outputs, fuse(outputs, fb_ctx), outputs.max(0) - outputs.min(0), outputs.std(0))
 
 
 def model_outputs(
@@ -79,8 +84,24 @@ def model_outputs(
     ``threads``: how many models run at once, each in its own thread (torch releases the GIL inside its
     kernels, so with one torch thread each two threads give about 1.97x; intra-op threads give 1.72x).
     Each sensor's view of a batch is preprocessed once and shared, read-only, by its models."""
+    for outputs, _ in model_outputs_scored(models, scene_batches, None, channels_last, threads):
+        yield outputs
+
+
+def model_outputs_scored(
+    models: Sequence[PolicyNet],
+    scene_batches: Iterable[dict[str, np.ndarray]],
+    stats: Sequence[FeatureStats | None] | None,
+    channels_last: bool = True,
+    threads: int = 1,
+) -> Iterator[tuple[np.ndarray, np.ndarray | None]]:
+    """As :func:`model_outputs`, with each model's out-of-distribution score on each scene
+    (:mod:`fil.ood`) from the same forward pass: a (models, scenes) matrix, NaN for a model whose
+    statistics are None; None for all when ``stats`` is None."""
     if threads < 1:
         raise ValueError(f"threads must be at least 1; got {threads}")
+    if stats is not None and len(stats) != len(models):
+        raise ValueError(f"{len(stats)} feature statistics for {len(models)} models")
     models = [inference_copy(m) for m in models] if channels_last else [m.eval() for m in models]
     slices = [list(range(k, len(models), threads)) for k in range(min(threads, len(models)))]  # sensors mixed
     pool = ThreadPoolExecutor(len(slices), thread_name_prefix="fil-label") if len(slices) > 1 else None
@@ -95,21 +116,41 @@ def model_outputs(
                 if key not in inputs:
                     x = preprocess(m.sensor, batch[m.sensor], m.num_classes)
                     inputs[key] = x.contiguous(memory_format=torch.channels_last) if channels_last else x
-            run = functools.partial(_run, models, inputs)
-            rows: list[np.ndarray] = [np.zeros(0)] * len(models)
+            run = functools.partial(_run, models, inputs, stats)
+            rows: list[tuple[np.ndarray, np.ndarray | None]] = [(np.zeros(0), None)] * len(models)
             for idx, outs in zip(slices, pool.map(run, slices) if pool else map(run, slices), strict=True):
                 for i, o in zip(idx, outs, strict=True):
                     rows[i] = o
-            yield np.stack(rows).astype(np.float64)
+            outputs = np.stack([o for o, _ in rows]).astype(np.float64)
+            if stats is None:
+                yield outputs, None
+            else:
+                nan = np.full(outputs.shape[1], np.nan)
+                yield outputs, np.stack([nan if sc is None else sc for _, sc in rows])
     finally:
         if pool is not None:
             pool.shutdown()
 
 
-def _run(models: list[PolicyNet], inputs: dict[tuple[str, int], torch.Tensor], idx: list[int]) -> list[np.ndarray]:
-    """Models ``idx`` on their sensors' inputs (in the calling thread)."""
+def _run(
+    models: list[PolicyNet],
+    inputs: dict[tuple[str, int], torch.Tensor],
+    stats: Sequence[FeatureStats | None] | None,
+    idx: list[int],
+) -> list[tuple[np.ndarray, np.ndarray | None]]:
+    """Models ``idx`` on their sensors' inputs (in the calling thread), with their scores if they have
+    statistics."""
+    out = []
     with torch.no_grad():  # per thread: autograd's mode is thread-local
-        return [models[i](inputs[(models[i].sensor, models[i].num_classes)]).reshape(-1).numpy() for i in idx]
+        for i in idx:
+            m, st = models[i], None if stats is None else stats[i]
+            x = inputs[(m.sensor, m.num_classes)]
+            if st is None:
+                out.append((m(x).reshape(-1).numpy(), None))
+            else:
+                y, f = outputs_and_features(m, x, st.layer)
+                out.append((y.reshape(-1).numpy(), st.score(f.double().numpy())))
+    return out
 
 
 def _cat(parts: list[np.ndarray]) -> np.ndarray:
@@ -121,12 +162,13 @@ def fusion_label(
     scene_batches: Iterable[dict[str, np.ndarray]],
     rule: str = "median",
     val_mae: Sequence[float | None] | None = None,
+    stats: Sequence[FeatureStats | None] | None = None,
 ) -> FusionResult:
     """Labels for every scene, in the order the batches came, with the spread and per-model agreement."""
     labels, spread, std = [], [], []
     dev_sum = np.zeros(len(models))
     out_sum = np.zeros(len(models))
-    for fb in fusion_label_batches(models, scene_batches, rule, val_mae):
+    for fb in fusion_label_batches(models, scene_batches, rule, val_mae, stats):
         labels.append(fb.labels.astype(np.float32))
         spread.append(fb.spread.astype(np.float32))
         std.append(fb.std.astype(np.float32))

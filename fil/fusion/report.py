@@ -13,6 +13,7 @@ import numpy as np
 
 from fil.fusion.label import fusion_label_batches
 from fil.fusion.summary import histogram, label_summary
+from fil.ood import FeatureStats
 from fil.policy import PolicyNet
 
 AUDIT_SAMPLE = 500  # pairs of (fused, expert) label kept for a scatter plot
@@ -26,10 +27,12 @@ def fusion_audit(
     val_mae: Sequence[float | None] | None = None,
     groups: np.ndarray | None = None,
     sample: int = AUDIT_SAMPLE,
+    stats: Sequence[FeatureStats | None] | None = None,
 ) -> dict:
     """Fuse the audit scenes as the round fuses its own, and score against the expert's ``steering`` that
     each batch carries: ``fused_mae``, ``model_mae`` (one per model, in order), with ``groups`` (a label per
-    scene, in batch order) the same per group in ``by_group``, and a thinned ``sample`` of (fused, expert)."""
+    scene, in batch order) the same per group in ``by_group``, and a thinned ``sample`` of (fused, expert).
+    ``stats``: the uploads' feature statistics, for the rules that score scenes (:mod:`fil.ood`)."""
     fused, expert, outputs = [], [], []
 
     def with_expert():
@@ -37,7 +40,7 @@ def fusion_audit(
             expert.append(np.asarray(b["steering"], dtype=np.float64))
             yield b
 
-    for fb in fusion_label_batches(models, with_expert(), rule, val_mae):
+    for fb in fusion_label_batches(models, with_expert(), rule, val_mae, stats):
         fused.append(fb.labels)
         outputs.append(fb.outputs)
     f, e = np.concatenate(fused), np.concatenate(expert)

@@ -78,3 +78,19 @@ def test_scene_collection_list_shows_the_databases_composition(admin_client, db)
     assert "<th>fog 0.6</th>" in page
     assert "<tr><td>coast</td><td>30</td><td>10</td><td>40</td></tr>" in page
     assert "<li>fog 0.6: visibility 76 m</li>" in page  # the severity in physical units
+
+
+def test_an_uploads_page_says_which_feature_statistics_it_carried(admin_client, robots):
+    import numpy as np  # noqa: PLC0415
+
+    from fil.ood import FeatureStats  # noqa: PLC0415
+
+    stats = FeatureStats("pooled", np.zeros(64), np.ones(64), 1.5, 4000).to_json()
+    with_stats = upload_create(
+        robot=robots["rgb"][0], data=model_bytes("rgb", 0), sensor="rgb", preset="fast", feature_stats=stats
+    )[0]
+    without = upload_create(robot=robots["depth"][0], data=model_bytes("depth", 1), sensor="depth", preset="fast")[0]
+    page = admin_client.get(f"/admin/federation/upload/{with_stats.id}/change/").content.decode()
+    assert "pooled: 64 units over 4,000 frames, threshold 1.5" in page
+    assert "none sent" in admin_client.get(f"/admin/federation/upload/{without.id}/change/").content.decode()
+    assert "none sent" in admin_client.get("/admin/federation/upload/").content.decode()

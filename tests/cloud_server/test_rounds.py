@@ -315,3 +315,42 @@ def test_a_stale_round_can_be_rerun_a_fresh_one_cannot(uploads, scenes, broker, 
     with django_capture_on_commit_callbacks(execute=True):
         assert round_rerun(r.id).state == RoundState.PENDING
     assert broker.sent == [(LABEL_TASK, [r.id])]
+
+
+def test_an_ood_weighted_round_scores_every_scene_with_the_statistics_the_uploads_carried(
+    robots, scenes, scene_folders
+):
+    from fil.dataset import ShardDataset  # noqa: PLC0415
+    from fil.fusion.context import FusionContext  # noqa: PLC0415
+    from fil.fusion.label import model_outputs_scored  # noqa: PLC0415
+    from fil.fusion.ood_weighted import fuse_ood_weighted  # noqa: PLC0415
+    from fil.ood import FeatureStats, feature_stats_compute  # noqa: PLC0415
+    from fil.runtime import policy_load  # noqa: PLC0415
+
+    sent = {}
+    for i, s in enumerate(("rgb", "depth", "segmentation")):
+        data = model_bytes(s, seed=i)
+        stats = None
+        if s == "rgb":  # statistics of its features on these very scenes: they are its home
+            model = policy_decode(data).to_model()
+            home = ShardDataset(scene_folders / "main", ["rgb"], require_labels=False)
+            stats = feature_stats_compute(model, home).to_json()
+        elif s == "depth":  # statistics of a far-away home: every scene is strange to it
+            stats = FeatureStats("pooled", np.full(64, 50.0), np.ones(64), 1.0, 100).to_json()
+        sent[s] = upload_create(robot=robots[s][0], data=data, sensor=s, preset="fast", feature_stats=stats)[0]
+    r = round_start(epochs=1, sensors=["rgb"], rule="ood_weighted")
+    assert round_label_run(r.id)
+    r.refresh_from_db()
+    assert r.stats["feature_stats"] == {"sent": 2, "of": 3}
+    labels = load_file(str(round_dir(r.id) / "labels.safetensors"))["labels"]
+    ups = list(r.uploads.order_by("id"))
+    models = [policy_load(u.file.path) for u in ups]
+    st = [None if not u.feature_stats else FeatureStats.from_json(u.feature_stats) for u in ups]
+    ds = ShardDataset(scene_folders / "main", ["rgb", "depth", "segmentation"], require_labels=False)
+    passes = list(model_outputs_scored(models, ds.all().batches(64), st))
+    outputs = np.concatenate([o for o, _ in passes], axis=1)
+    scores = np.concatenate([sc for _, sc in passes], axis=1)
+    assert np.isnan(scores[2]).all() and (scores[1] > 100).all()
+    expected = fuse_ood_weighted(outputs, FusionContext.of([m.sensor for m in models]).with_scores(scores))
+    assert np.allclose(labels, expected, atol=1e-5)
+    assert not np.allclose(expected, np.median(outputs, axis=0), atol=1e-5)  # the scores changed the labels

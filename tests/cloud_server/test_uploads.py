@@ -292,3 +292,46 @@ def test_the_sweep_removes_old_orphans_and_stray_parts_and_keeps_what_rows_refer
     out = io.StringIO()
     call_command("sweep_files", "--grace-s", "0", stdout=out)
     assert "removed uploads/2026/01/01/c-3.safetensors" in out.getvalue() and "1 removed, 1 kept" in out.getvalue()
+
+
+def _feature_stats(units: int = 64, **change) -> str:
+    body = {
+        "format": "fil-feature-stats/1",
+        "layer": "pooled",
+        "mean": [0.1] * units,
+        "var": [0.5] * units,
+        "threshold": 2.0,
+        "frames": 4000,
+    }
+    return json.dumps(body | change)
+
+
+def test_feature_statistics_travel_with_the_upload_and_are_kept(robots):
+    resp = _post(client_for(robots["rgb"][1]), model_bytes("rgb"), feature_stats=_feature_stats())
+    assert resp.status_code == 201, resp.content
+    assert resp.json()["feature_stats"] == {"layer": "pooled", "units": 64, "frames": 4000}
+    u = Upload.objects.get(pk=resp.json()["id"])
+    assert u.feature_stats["mean"] == [0.1] * 64 and u.feature_stats["threshold"] == 2.0
+    plain = _post(client_for(robots["rgb"][1]), model_bytes("rgb", seed=1))
+    assert plain.status_code == 201 and plain.json()["feature_stats"] is None  # optional
+
+
+@pytest.mark.parametrize(
+    ("stats", "code", "reason"),
+    [
+        (_feature_stats(units=32), "invalid_feature_stats", "has 64 units; the statistics have 32"),
+        (_feature_stats(layer="conv1"), "invalid_feature_stats", "unknown feature layer 'conv1'"),
+        (_feature_stats(threshold=-1), "invalid_feature_stats", "threshold must be a finite number above 0"),
+        (_feature_stats(extra=[1]), "invalid_feature_stats", "unknown keys ['extra']"),
+        (_feature_stats().replace("0.5", "NaN", 1), "invalid", "not valid JSON"),
+        ('{"mean": [[[[1]]]]}', "invalid", "not valid JSON"),
+        ("[1, 2]", "invalid_feature_stats", "must be a JSON object"),
+    ],
+)
+def test_malformed_feature_statistics_are_400_naming_the_problem_and_nothing_is_stored(
+    robots, settings, stats, code, reason
+):
+    resp = _post(client_for(robots["rgb"][1]), model_bytes("rgb"), feature_stats=stats)
+    body = _error(resp, 400, code)
+    assert reason in json.dumps(body)
+    assert not Upload.objects.exists() and not _stored(settings)

@@ -196,6 +196,35 @@ def test_smoke_run_in_two_parts_writes_a_complete_report_with_kept_models(tmp_pa
 
     _robustness_smoke(out, tmp_path / "robustness", cfg)
     _guides_smoke(out, tmp_path / "guides", cfg)
+    _ood_smoke(out, tmp_path / "ood", cfg)
+
+
+def _cli(args: list[str], timeout: int) -> subprocess.CompletedProcess:
+    """``fil-experiment ARGS`` from the checkout, its output captured."""
+    cmd = [sys.executable, "-m", "experiments.cli", *args]
+    return subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=timeout, check=False)
+
+
+def _ood_smoke(paper: Path, out: Path, cfg) -> None:
+    """``fil-experiment ood --smoke`` on the finished smoke run (which kept no frames): it recaptures each
+    seed's frames, scores the audit scenes, chooses on the first seed and confirms on the second."""
+    first = str(cfg.seeds[0])
+    args = ["ood", "--from", str(paper), "--out", str(out), "--smoke", "--choose-on", first]
+    res = _cli(args, timeout=900)
+    assert res.returncode == 0, res.stderr[-4000:]
+    data = json.loads((out / "results.json").read_text(), parse_constant=_reject_constant)
+    assert [s["seed"] for s in data["seeds"]] == list(cfg.seeds)
+    for s in data["seeds"]:
+        assert s["frames"] == "recaptured" and not (out / "work" / "frames" / f"seed-{s['seed']}").exists()
+        assert {"median", "ood_weighted:pooled:p1", "ood_error_weighted:penultimate:p1"} <= set(s["mae"])
+        assert all(0 <= v["all"] < 2 for v in s["mae"].values())
+        for robot in s["scores"]["pooled"].values():
+            assert robot["auroc_other_family"] is None or 0 <= robot["auroc_other_family"] <= 1
+    md = (out / "report.md").read_text()
+    assert f"**Chosen on seeds [{first}]**" in md and f"**Confirmation on seeds [{cfg.seeds[1]}]**" in md
+    assert (out / "mae.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    again = _cli(args, timeout=300)
+    assert again.returncode == 0 and "reused" in again.stdout  # every seed's figures are kept
 
 
 def _guides_smoke(paper: Path, out: Path, cfg) -> None:

@@ -12,6 +12,7 @@ import time
 import pytest
 import requests
 
+from fil.ood import FeatureStats
 from fil.wire import policy_decode
 from robot_client.cli import main as robot_main
 
@@ -43,7 +44,7 @@ def _operator_starts_a_round_when_uploads_arrive(stack, n: int, stop: threading.
 
 
 def _check_bodies(recorded) -> dict[str, int]:
-    kinds = {"empty": 0, "json": 0, "model": 0}
+    kinds = {"empty": 0, "json": 0, "model": 0, "feature_stats": 0}
     for r in recorded:
         ctype = r.headers.get("Content-Type", "")
         if not r.body:
@@ -57,10 +58,18 @@ def _check_bodies(recorded) -> dict[str, int]:
             parts = list(msg.iter_parts())
             files = [p for p in parts if p.get_filename()]
             assert len(files) == 1, f"{r.path}: {len(files)} files in one request"
-            policy_decode(files[0].get_payload(decode=True))  # the one file is a wire-format model
+            model = policy_decode(files[0].get_payload(decode=True)).to_model()  # the one file is a model
             for p in parts:
-                if not p.get_filename():
-                    assert len(p.get_payload(decode=True)) < 1024, f"a large form field {p.get_param('name')}"
+                if p.get_filename():
+                    continue
+                payload = p.get_payload(decode=True)
+                if p.get_param("name", header="content-disposition") == "feature_stats":
+                    # a summary of the model's own features (two vectors of its layer's width), never a frame
+                    st = FeatureStats.from_json(json.loads(payload), model)
+                    assert st.width <= 256 and len(payload) < 16 * 1024
+                    kinds["feature_stats"] += 1
+                else:
+                    assert len(payload) < 1024, f"a large form field {p.get_param('name')}"
             kinds["model"] += 1
         else:
             raise AssertionError(f"{r.method} {r.path} sent a {ctype!r} body of {len(r.body)} bytes")
@@ -106,7 +115,7 @@ def test_run_offline_end_to_end_sends_only_models_and_small_json(stack, fake_clo
     assert robot_main([*base, "guide"]) == 0
     assert "is unchanged" in capsys.readouterr().out
     kinds = _check_bodies(proxy.requests)
-    assert kinds["model"] == 1 and kinds["empty"] >= 3
+    assert kinds["model"] == 1 and kinds["feature_stats"] == 1 and kinds["empty"] >= 3
     weights = [r for r in proxy.requests if r.path.endswith("/weights/")]
     assert len(weights) == 2 and "If-None-Match" in weights[-1].headers
 
