@@ -190,9 +190,14 @@ def feature_stats_compute(
     model: PolicyNet, dataset, layer: str = DEFAULT_LAYER, seed: int = 0, batch_size: int = 256
 ) -> FeatureStats:
     """A robot's statistics from its own dataset (a :class:`fil.dataset.ShardDataset` with its sensor):
-    whole episodes held out for the threshold, at most ``MAX_FRAMES`` frames spread over the data."""
+    whole episodes held out for the threshold (frames, if it has one episode only), at most ``MAX_FRAMES``
+    frames spread over the data."""
     train, val = dataset.split(HELD_OUT, seed=seed)
     rng = np.random.default_rng([seed, 7919])
+    if not len(val):  # one episode only: hold out frames instead (they resemble the training ones more)
+        rows = rng.permutation(len(dataset))
+        cut = max(1, round(HELD_OUT * len(rows)))
+        train, val = type(train)(dataset, rows[cut:]), type(train)(dataset, rows[:cut])
     views = []
     for view, share in ((train, 1 - HELD_OUT), (val, HELD_OUT)):
         cap = max(1, int(MAX_FRAMES * share))

@@ -184,10 +184,17 @@ class Robot:
         ds = ShardDataset(self.data_folders(), [self.cfg.sensor])
         return feature_stats_compute(model, ds, seed=self.cfg.seed)
 
-    def save_feature_stats(self, model: PolicyNet, name: str) -> Path:
-        """Keep the statistics beside the model; the upload carries them to the cloud."""
+    def save_feature_stats(self, model: PolicyNet, name: str) -> Path | None:
+        """Keep the statistics beside the model; the upload carries them to the cloud. A model whose
+        features have none (every unit constant) is kept without: its uploads go without them."""
         path = self.feature_stats_path(name)
-        path.write_text(json.dumps(self.feature_stats(model).to_json()))
+        path.unlink(missing_ok=True)  # never the statistics of an earlier model
+        try:
+            stats = self.feature_stats(model)
+        except ValueError as e:
+            self.log(f"train: no feature statistics for this model ({e}); its uploads carry none")
+            return None
+        path.write_text(json.dumps(stats.to_json()))
         return path
 
     def transfer(

@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from fil.dataset import ShardDataset, dataset_write
+from fil.faults import fault_apply
 from fil.fusion import FUSION_RULE_NAMES, SCORED_RULES, fusion_rule_get
 from fil.fusion.context import FusionContext
 from fil.fusion.error_weighted import fuse_error_weighted
@@ -79,6 +80,13 @@ def test_statistics_from_a_robots_dataset_hold_out_whole_episodes(rgb, tmp_path)
     assert st.threshold == pytest.approx(np.median(st.distance(features_of(rgb, val.batches(32), "pooled"))))
 
 
+def test_a_dataset_of_one_episode_holds_out_frames(rgb, tmp_path):
+    arrays = synthetic_arrays(40, size=64, episode_len=40)  # one episode: no whole episode to hold out
+    ds = ShardDataset(dataset_write(tmp_path / "one", arrays, CLASSES, shard_frames=20), ["rgb"])
+    st = feature_stats_compute(rgb, ds, "pooled")
+    assert st.frames == 32 and st.threshold > 0
+
+
 def test_the_score_tells_another_family_from_home(sim_data):
     # even an untrained net's pooled features tell rural scenes from town ones (their colours and layout)
     model = policy_build("rgb", seed=0).eval()
@@ -144,7 +152,7 @@ def test_the_scored_pass_gives_the_same_outputs_and_each_models_own_scores():
 
 
 def test_labelling_and_the_audit_pass_the_statistics_to_the_scored_rules():
-    stranger = policy_build("rgb", seed=3)
+    stranger = fault_apply(policy_build("rgb", seed=3), "constant")  # always +1: outside the others' range
     models = [policy_build("rgb", seed=1), policy_build("rgb", seed=2), stranger, stranger, stranger]
     scenes = {"rgb": synthetic_arrays(12, size=64)["rgb"], "steering": np.zeros(12)}
     own = [features_of(m, [scenes], "pooled") for m in models[:2]]  # these scenes are the first two's home
@@ -154,8 +162,8 @@ def test_labelling_and_the_audit_pass_the_statistics_to_the_scored_rules():
     assert np.allclose(plain.labels, plain.outputs[2])  # three strangers outvote the two that know
     (fb,) = list(fusion_label_batches(models, [scenes], "ood_weighted", stats=st))
     lo, hi = fb.outputs[:2].min(0), fb.outputs[:2].max(0)
-    assert ((lo - 1e-9 <= fb.labels) & (fb.labels <= hi + 1e-9)).all()
-    assert not np.isclose(fb.labels, fb.outputs[2]).any()
+    assert ((lo - 1e-9 <= fb.labels) & (fb.labels <= hi + 1e-9)).all()  # the two that know decide
+    assert (fb.outputs[2] > hi + 0.5).all()
     audit = fusion_audit(models, [scenes], "ood_weighted", stats=st)
     assert audit["fused_mae"] == pytest.approx(float(np.abs(fb.labels).mean()), abs=1e-6)
 
