@@ -1,4 +1,4 @@
-"""Fusion that knows what each robot has seen (``fil-experiment ood``): label quality of ``ood_weighted``.
+"""Fusion that knows what each robot has seen (``fil-experiment ood``): label quality of the ood rules.
 
 From a paper run's robots (their general policies and their own demonstration frames) and its cloud
 database (the expert-labelled audit scenes, which only measure), for every seed: each robot's feature

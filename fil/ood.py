@@ -33,6 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from fil.dataset import DatasetView
 from fil.policy import PolicyNet
 from fil.sensors import preprocess
 
@@ -197,11 +198,11 @@ def feature_stats_compute(
     if not len(val):  # one episode only: hold out frames instead (they resemble the training ones more)
         rows = rng.permutation(len(dataset))
         cut = max(1, round(HELD_OUT * len(rows)))
-        train, val = type(train)(dataset, rows[cut:]), type(train)(dataset, rows[:cut])
+        train, val = DatasetView(dataset, rows[cut:]), DatasetView(dataset, rows[:cut])
     views = []
     for view, share in ((train, 1 - HELD_OUT), (val, HELD_OUT)):
         cap = max(1, int(MAX_FRAMES * share))
         rows = view.rows if len(view) <= cap else np.sort(rng.choice(view.rows, cap, replace=False))
-        views.append(type(view)(dataset, rows))
+        views.append(DatasetView(dataset, rows))
     tr, va = (features_of(model, v.batches(batch_size), layer) for v in views)
     return feature_stats_fit(tr, va, layer)

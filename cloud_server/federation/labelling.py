@@ -102,7 +102,8 @@ def round_label_scenes(r: FusionRound) -> dict:
     model_std = {u.id: v.std for u, v in zip(all_uploads, verdicts, strict=True)}
     stats["collapse"] = _collapse(float(lab.std()), [model_std[u.id] for u in uploads])
     t1 = time.perf_counter()
-    stats |= _audit_and_stats_count(models, uploads, r.rule, reported, stats_of)
+    sent = None if stats_of is None else dict(zip([u.id for u in all_uploads], stats_of, strict=True))
+    stats |= _audit_and_stats_count(models, uploads, r.rule, reported, sent)
     stats["timings"] = {
         "load_models_s": round(t_models, 3),
         "inference_s": round(t_infer, 3),
@@ -266,12 +267,13 @@ def reported_errors(uploads) -> list[float | None]:
     return out
 
 
-def _audit_and_stats_count(models, uploads, rule: str, reported, stats_of) -> dict:
-    """The audit's figures, and for a scored rule how many uploads sent feature statistics."""
+def _audit_and_stats_count(models, uploads, rule: str, reported, sent: dict | None) -> dict:
+    """The audit's figures, and for a scored rule (``sent``: every upload's checked statistics by id) how
+    many uploads sent feature statistics."""
     out = {}
-    audit = _audit(models, uploads, rule, reported, None if stats_of is None else feature_stats_of(uploads, models))
-    if stats_of is not None:
-        out["feature_stats"] = {"sent": sum(s is not None for s in stats_of), "of": len(stats_of)}
+    audit = _audit(models, uploads, rule, reported, None if sent is None else [sent[u.id] for u in uploads])
+    if sent is not None:
+        out["feature_stats"] = {"sent": sum(s is not None for s in sent.values()), "of": len(sent)}
     if audit:
         out["audit"] = audit
     return out
