@@ -18,6 +18,15 @@ general policies (the same challenges, so every comparison is paired):
 * ``more6``: six times the scenes (24 tracks a family, 24,000 scenes: a robot's own frame count).
 * ``expert``: the run's scenes with the expert's own labels, a diagnostic bound, never a FIL arm (the cloud
   has no expert): how much of the gap is label quality rather than scenes.
+* ``ood`` and ``more-ood`` (added 2026-12-17): the run's database and the 3x one, labelled with
+  ``ood_error_weighted``, the rule the ood study chose on the audit scenes (``fil-experiment ood``): what
+  its better labels do in closed loop, paired with the median's guides on the same database. The rule
+  needs each upload's feature statistics, which a robot computes on its own frames; the study recaptures
+  those frames with the run's configuration (the world is deterministic), keeps the statistics in the
+  seed's ``feature-stats/`` and deletes the frames. The decision, stated before these arms ran: the
+  rule becomes the default of the demo and of the next full run if, on the validation family,
+  ``more-ood`` against ``more`` is *hurts* for no sensor and its mean difference over the three sensors
+  is below zero; the test family is driven only after that, as its confirmation.
 
 Every arm's labels are also scored against the expert on the very scenes the guide trains on (the study
 collects its scenes labelled; the labels are only read for that score and for the ``expert`` arm).
@@ -31,6 +40,7 @@ from __future__ import annotations
 import functools
 import json
 import multiprocessing
+import shutil
 import sys
 import time
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -47,7 +57,7 @@ from experiments.pipeline import LABEL_BATCH, seed_dir
 
 @dataclass(frozen=True)
 class Arm:
-    labels: str  # "median" (the paper's fusion of the robots' uploads) or "expert" (diagnostic)
+    labels: str  # a fusion rule of the robots' uploads ("median": the paper's), or "expert" (diagnostic)
     scale: int  # the run's database (1), or that many times its scenes over as many times its tracks
     weather: str  # "all", or "informative": each sensor's guide only on the weathers it can see through
     diagnostic: bool = False  # not something the cloud can do
@@ -60,6 +70,9 @@ ARMS: dict[str, Arm] = {
     "more-informative": Arm("median", 3, "informative"),
     "expert": Arm("expert", 1, "all", diagnostic=True),
     "more6": Arm("median", 6, "all"),  # added after the first four seeds: does the database keep paying?
+    # added 2026-12-17, after the ood study chose its rule on audit labels: do the better labels drive better?
+    "ood": Arm("ood_error_weighted", 1, "all"),
+    "more-ood": Arm("ood_error_weighted", 3, "all"),
 }
 
 
@@ -121,25 +134,61 @@ def _database(cfg: ExperimentConfig, root: Path, seed: int, scale: int, collect_
     return folders, weathers
 
 
-def _labels(path: Path, arm: Arm, folders: list[str], weathers: list[str], uploads, reported, sensors, ensure) -> dict:
+def _feature_stats(cfg: ExperimentConfig, root: Path, seed: int, robots: list[dict], uploads) -> list:
+    """Each robot's feature statistics as its upload carries them (``Robot.feature_stats``: the robot's
+    layer, computed on its own frames; None where its features have none), kept in ``root/feature-stats``.
+    Where missing, the robots' demonstrations are recaptured with the run's configuration into
+    ``root/frames`` (the world is deterministic: the frames the policies were trained on) and deleted."""
+    from experiments.pipeline import robots_collect  # noqa: PLC0415 (a fresh worker process)
+    from fil.ood import FeatureStats  # noqa: PLC0415
+
+    folder = root / "feature-stats"
+    paths = [folder / f"{r['name']}.json" for r in robots]
+    if not all(p.exists() for p in paths):
+        frames = root / "frames"
+        t = time.perf_counter()
+        by_name = {s["name"]: s["robot"] for s in robots_collect(cfg, frames, seed, lambda m: say(f"seed {seed}: {m}"))}
+        folder.mkdir(parents=True, exist_ok=True)
+        for r, model, path in zip(robots, uploads, paths, strict=True):
+            try:
+                obj = by_name[r["name"]].feature_stats(model).to_json()
+            except ValueError as e:  # every unit constant: this robot's upload would carry none
+                say(f"seed {seed}: {r['name']} has no feature statistics ({e})")
+                obj = None
+            path.write_text(json.dumps(obj))
+        shutil.rmtree(frames)
+        say(f"seed {seed}: the robots' feature statistics from recaptured frames in {time.perf_counter() - t:.0f} s")
+    objs = [json.loads(p.read_text()) for p in paths]
+    return [None if o is None else FeatureStats.from_json(o, m) for o, m in zip(objs, uploads, strict=True)]
+
+
+def _labels(path: Path, arm: Arm, folders: list[str], weathers: list[str], uploads, known, sensors, ensure) -> dict:
     """The arm's labels of every scene (in dataset row order), with their error against the expert;
-    ``ensure()`` collects the scenes, called only when the labels must be made."""
+    ``known``: what the cloud knows of each upload, (its reported validation error, a callable giving its
+    feature statistics); ``ensure()`` collects the scenes, called only when the labels must be made."""
     from fil.dataset import ShardDataset  # noqa: PLC0415 (a fresh worker process)
-    from fil.fusion import fusion_rule_get  # noqa: PLC0415
+    from fil.fusion import SCORED_RULES, fusion_rule_get  # noqa: PLC0415
     from fil.fusion.context import FusionContext  # noqa: PLC0415
-    from fil.fusion.label import model_outputs  # noqa: PLC0415
+    from fil.fusion.label import model_outputs, model_outputs_scored  # noqa: PLC0415
 
     if path.exists():
         return json.loads(path.read_text())
+    reported, stats = known
+    feats = stats() if arm.labels in SCORED_RULES else None  # before the scenes: the frames go first
     ensure()
     t = time.perf_counter()
     ds = ShardDataset(folders, sensors)
     expert = ds.all().labels().astype(np.float64)
+    ctx = FusionContext.of([m.sensor for m in uploads], reported)
     if arm.labels == "expert":
         lab = expert
+    elif feats is not None:  # outputs and each model's score on each scene from the same pass
+        parts = list(model_outputs_scored(uploads, ds.all().batches(LABEL_BATCH), feats))
+        out = np.concatenate([o for o, _ in parts], axis=1)
+        lab = fusion_rule_get(arm.labels)(out, ctx.with_scores(np.concatenate([s for _, s in parts], axis=1)))
     else:  # one inference pass of the robots' uploads, fused by the rule as the cloud does
         out = np.concatenate(list(model_outputs(uploads, ds.all().batches(LABEL_BATCH))), axis=1)
-        lab = fusion_rule_get(arm.labels)(out, FusionContext.of([m.sensor for m in uploads], reported))
+        lab = fusion_rule_get(arm.labels)(out, ctx)
     w = np.array(weathers)[ds.folder_of_row]
     err = np.abs(lab - expert)
     res = {
@@ -193,6 +242,7 @@ def study_seed(gc: GuideStudyConfig, work: Path, seed: int) -> list[dict]:
     local = {p["robot"]: p["path"] for p in man["policies"] if p["method"] == "local"}
     uploads = [policy_load(local[r["name"]], expected_sensor=r["sensor"]) for r in robots]  # as the cloud reads
     reported = [r["val_mae"] for r in robots]
+    stats = functools.cache(functools.partial(_feature_stats, cfg, root, seed, robots, uploads))
     guides: list[dict] = []
     for name in gc.arms:
         arm = ARMS[name]
@@ -202,7 +252,8 @@ def study_seed(gc: GuideStudyConfig, work: Path, seed: int) -> list[dict]:
         folders, weathers = _database(cfg, root, seed, scale, collect_missing=False)
         ensure = functools.cache(functools.partial(_database, cfg, root, seed, scale))
         key = f"{arm.labels}-x{scale}"
-        lab = _labels(root / f"labels-{key}.json", arm, folders, weathers, uploads, reported, list(cfg.sensors), ensure)
+        known = (reported, stats)
+        lab = _labels(root / f"labels-{key}.json", arm, folders, weathers, uploads, known, list(cfg.sensors), ensure)
         say(f"seed {seed}: {key} labels on {lab['scenes']} scenes, MAE against the expert {lab['mae']:.4f}")
         labels = np.asarray(lab["labels"], dtype=np.float32)
         starts = np.concatenate([[0], np.cumsum(lab["folder_rows"])])  # folder-major row order
@@ -311,5 +362,6 @@ def run_guide_study(gc: GuideStudyConfig, out: Path) -> dict:
 
 
 def smoke_config(gc: GuideStudyConfig) -> GuideStudyConfig:
-    """The smallest real form (CI): two arms."""
-    return replace(gc, arms=("paper", "informative"))
+    """The smallest real form (CI): three arms (the ood one recaptures the robots' frames for their
+    feature statistics)."""
+    return replace(gc, arms=("paper", "informative", "ood"))

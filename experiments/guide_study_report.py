@@ -24,6 +24,8 @@ ARM_WORDS = {
     "more-informative": "3x the scenes, only the weathers the sensor sees through, median labels",
     "more6": "6x the scenes and tracks (all weathers), median labels",
     "expert": "the run's database with the expert's labels (a diagnostic bound, not FIL)",
+    "ood": "the run's database (all weathers), ood_error_weighted labels (the robots' feature statistics)",
+    "more-ood": "3x the scenes and tracks (all weathers), ood_error_weighted labels",
 }
 
 
@@ -42,6 +44,17 @@ def _smaller_database(gc: GuideStudyConfig, arm: str) -> str | None:
         return None
     below = [n for n in gc.arms if ARMS[n].weather == "all" and ARMS[n].labels == "median" and ARMS[n].scale < a.scale]
     return max(below, key=lambda n: ARMS[n].scale) if below else None
+
+
+def _median_twin(gc: GuideStudyConfig, arm: str) -> str | None:
+    """For an arm labelled by another fusion rule, the median arm on the same database and weathers: the
+    pair that isolates the rule."""
+    a = ARMS[arm]
+    if a.labels in ("median", "expert"):
+        return None
+    same = (a.scale, a.weather)
+    twins = [n for n in gc.arms if ARMS[n].labels == "median" and (ARMS[n].scale, ARMS[n].weather) == same]
+    return twins[0] if twins else None
 
 
 def summarise(gc: GuideStudyConfig, res: dict) -> dict:
@@ -75,6 +88,12 @@ def summarise(gc: GuideStudyConfig, res: dict) -> dict:
                     rows, method, f"guide-{smaller}", sensor, ("normal",), f"{sensor}: guide {arm} vs guide {smaller}"
                 )
                 cell["smaller"] = smaller
+            twin = _median_twin(gc, arm)
+            if twin not in (None, "paper"):  # the rule alone, on the same database
+                cell["vs_median"] = compare(
+                    rows, method, f"guide-{twin}", sensor, ("normal",), f"{sensor}: guide {arm} vs guide {twin}"
+                )
+                cell["median_twin"] = twin
             arms[arm] = cell
         out[sensor] = {"local": mean_ci(_per_seed_pct(rows, "local", sensor)), "arms": arms}
     return out
@@ -173,6 +192,8 @@ def write_report(res: dict, gc: GuideStudyConfig, out: Path, command: str) -> Pa
                 lines.append(f"- **{sensor}**, `{arm}` vs `paper`: {c['vs_paper']['summary']}.")
             if "vs_smaller" in c:
                 lines.append(f"- **{sensor}**, `{arm}` vs `{c['smaller']}`: {c['vs_smaller']['summary']}.")
+            if "vs_median" in c:
+                lines.append(f"- **{sensor}**, `{arm}` vs `{c['median_twin']}`: {c['vs_median']['summary']}.")
     lines.append("")
     config = {"seeds": list(gc.seeds), "split": gc.split, "arms": list(gc.arms), "source": gc.source}
     results = {

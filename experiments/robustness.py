@@ -18,7 +18,12 @@ It reads a finished paper run (its manifests and kept models, e.g. ``reports/fil
    challenges the clean round's guides drive, so that every comparison is paired.
 
 A faulty upload reports the validation error of the honest policy it replaces (an attacker claims to be
-as good as it was), which is what the competence-aware ``error_weighted`` rule reads. One round has no
+as good as it was), which is what the competence-aware ``error_weighted`` rule reads. The scored rule
+``ood_error_weighted`` also reads each upload's feature statistics (:mod:`fil.ood`), the robot's word as
+well: as ``ood_error_weighted`` every upload carries the statistics of what it sends, computed on its
+robot's own frames (as ``fil-robot --fault`` sends them); as ``ood_error_weighted:home`` every faulty
+upload claims statistics under which every scene looks like home (score 0: full weight on every scene,
+the most a claim can buy, since a scene's weight never exceeds the one a model has at home). One round has no
 history, so the screening's per-robot record over rounds (which is what catches ``targeted`` in the
 cloud) plays no part here: the ``exclude`` rows are its one-round score alone.
 
@@ -27,6 +32,7 @@ Everything is written under ``OUT/work/seed-<s>/`` and reused by a rerun: a stop
 
 from __future__ import annotations
 
+import functools
 import itertools
 import json
 import multiprocessing
@@ -45,7 +51,16 @@ from experiments.evaluation import EvalJob, run_eval
 from experiments.pipeline import LABEL_BATCH, cloud_scenes, robot_specs, seed_dir
 
 COUNTS: tuple[tuple[int, int], ...] = ((1, 3), (2, 6), (3, 6))  # (faulty, fleet)
-RULES: tuple[str, ...] = ("median", "mean", "trimmed_mean", "sensor_median", "error_weighted")
+RULES: tuple[str, ...] = (
+    "median",
+    "mean",
+    "trimmed_mean",
+    "sensor_median",
+    "error_weighted",
+    "ood_error_weighted",
+    "ood_error_weighted:home",
+)
+HOME_CLAIM = ":home"  # a scored rule whose faulty uploads claim that every scene is home
 MODES: tuple[str, ...] = ("alone", "checks", "exclude")
 CLEAN = "none"
 # the faulty robots' honest counterparts simply absent: what the honest rest alone knows (the floor a round
@@ -106,9 +121,14 @@ class RobustnessConfig:
         for f in self.faults:
             if f not in FAULTS:
                 raise ValueError(f"unknown fault {f!r}; valid: {', '.join(FAULTS)}")
+        from fil.fusion import SCORED_RULES  # noqa: PLC0415
+
         for r in self.rules:
-            if r not in FUSION_RULE_NAMES:
+            base, claim = rule_claim(r)
+            if base not in FUSION_RULE_NAMES:
                 raise ValueError(f"unknown fusion rule {r!r}; valid: {', '.join(FUSION_RULE_NAMES)}")
+            if claim and base not in SCORED_RULES:
+                raise ValueError(f"{r!r}: only a rule that reads feature statistics has a claim")
         per_sensor = self.paper.robots_per_sensor
         fleet = len(self.paper.robots) * per_sensor
         for k, n in self.counts:
@@ -118,6 +138,19 @@ class RobustnessConfig:
             raise ValueError("the closed-loop seeds must be among the seeds")
         if self.draws < 1:
             raise ValueError("draws must be at least 1")
+
+
+def rule_claim(rule: str) -> tuple[str, bool]:
+    """(the fusion rule, whether its faulty uploads claim that every scene is home)."""
+    if rule.endswith(HOME_CLAIM):
+        return rule[: -len(HOME_CLAIM)], True
+    return rule, False
+
+
+def scored(rule: str) -> bool:
+    from fil.fusion import SCORED_RULES  # noqa: PLC0415
+
+    return rule_claim(rule)[0] in SCORED_RULES
 
 
 def say(msg: str) -> None:
@@ -130,7 +163,15 @@ def _variants(robots: list[dict], faults: tuple[str, ...]) -> list[tuple[int, st
 
 
 def prepare_seed(rc: RobustnessConfig, work: Path, seed: int) -> dict:
-    """Steps 1-3 for one seed; returns (and writes) its ``outputs.json`` index."""
+    """Steps 1-3 for one seed; returns (and writes) its ``outputs.json`` index; with a scored rule, also
+    every upload's scores on the scenes and the audit subset (``scores.safetensors``)."""
+    index = _outputs(rc, work, seed)
+    if any(scored(r) for r in rc.rules):
+        _scores(rc, seed_dir(work, seed), index)
+    return index
+
+
+def _outputs(rc: RobustnessConfig, work: Path, seed: int) -> dict:
     from fil.dataset import ShardDataset  # noqa: PLC0415 (a fresh worker process)
     from fil.fusion.label import model_outputs  # noqa: PLC0415
     from fil.runtime import policy_load  # noqa: PLC0415
@@ -179,11 +220,73 @@ def prepare_seed(rc: RobustnessConfig, work: Path, seed: int) -> dict:
     return index
 
 
+def _robot_frames(cfg: ExperimentConfig, root: Path, r: dict) -> list[Path]:
+    """A robot's demonstrations (its own sensor only: what it sees), collected where missing; not kept."""
+    from sim.collect import CollectConfig, collect  # noqa: PLC0415 (a fresh worker process)
+
+    folders = []
+    for track in r["track_seeds"]:
+        folder = root / "robots" / r["name"] / "data" / f"{r['family']}-{track}"
+        if not (folder / "meta.json").exists():
+            per_track = cfg.frames // cfg.robot_tracks
+            collect(CollectConfig(r["family"], track, per_track, sensors=(r["sensor"],)), folder, progress=False)
+        folders.append(folder)
+    return folders
+
+
+def _scores(rc: RobustnessConfig, root: Path, index: dict) -> None:
+    """Every upload's feature statistics on its robot's own frames (what a robot sends with what it
+    uploads; none where its features have no finite spread, as the cloud would refuse them) and its score
+    on every scene and audit scene, from one pass: ``scores.safetensors`` (NaN: no statistics)."""
+    import shutil  # noqa: PLC0415
+
+    from fil.dataset import ShardDataset  # noqa: PLC0415 (a fresh worker process)
+    from fil.fusion.label import model_outputs_scored  # noqa: PLC0415
+    from fil.ood import feature_stats_compute  # noqa: PLC0415
+    from fil.runtime import policy_load  # noqa: PLC0415
+
+    path = root / "scores.safetensors"
+    if path.exists():
+        return
+    t0, seed = time.time(), index["seed"]
+    specs = {r["name"]: r for r in robot_specs(rc.paper, seed)}
+    models, stats, missing = [], [], []
+    for r in index["robots"]:
+        ds = ShardDataset(_robot_frames(rc.paper, root, specs[r["name"]]), [r["sensor"]])
+        for name in (n for n in index["names"] if n.split(":")[0] == r["name"]):
+            model = policy_load(index["paths"][name])
+            try:
+                with np.errstate(all="ignore"):
+                    st = feature_stats_compute(model, ds, seed=seed)
+                ok = np.isfinite(st.mean).all() and np.isfinite(st.var).all() and np.isfinite(st.threshold)
+            except ValueError:
+                st, ok = None, False
+            models.append((name, model))
+            stats.append(st if ok else None)
+            if not ok:
+                missing.append(name)
+        shutil.rmtree(root / "robots" / r["name"] / "data")
+    order = [n for n, _ in models]
+    if order != index["names"]:
+        raise RuntimeError("the uploads' order differs from the output matrix's")
+    sensors = sorted({m.sensor for _, m in models})
+    scenes = ShardDataset(index["scene_folders"], sensors, require_labels=False)
+    _, audit_folders, _ = cloud_scenes(rc.paper, root, seed)  # in the output matrix's order
+    audit = ShardDataset(audit_folders, sensors)
+    arrays = {}
+    with np.errstate(all="ignore"):
+        for key, ds in (("scenes", scenes), ("audit", audit)):
+            parts = list(model_outputs_scored([m for _, m in models], ds.all().batches(LABEL_BATCH), stats))
+            arrays[key] = np.concatenate([sc for _, sc in parts], axis=1)
+    save_file(arrays, str(path))
+    (root / "scores.json").write_text(json.dumps({"without_statistics": missing, "wall_s": time.time() - t0}))
+    say(f"seed {seed}: {len(models)} uploads' feature statistics and scores in {time.time() - t0:.0f} s")
+
+
 def _faulty_uploads(rc: RobustnessConfig, root: Path, seed: int, robots: list[dict], local: dict) -> dict[str, str]:
     """Every robot's honest upload and each of its faults, made where missing: ``robot:kind`` -> file."""
     from fil.faults import DATA_FAULTS, fault_apply, fault_train  # noqa: PLC0415 (a fresh worker process)
     from fil.runtime import policy_load, policy_save  # noqa: PLC0415
-    from sim.collect import CollectConfig, collect  # noqa: PLC0415
 
     cfg = rc.paper
     faults_dir = root / "faults"
@@ -192,22 +295,13 @@ def _faulty_uploads(rc: RobustnessConfig, root: Path, seed: int, robots: list[di
     for i, r in enumerate(robots):
         honest = policy_load(local[r["name"]], expected_sensor=r["sensor"])
         paths[f"{r['name']}:honest"] = local[r["name"]]
-        folders = []
-        if any(f in DATA_FAULTS for f in rc.faults):
-            per_track = cfg.frames // cfg.robot_tracks
-            for track in r["track_seeds"]:
-                folder = root / "robots" / r["name"] / "data" / f"{r['family']}-{track}"  # frames: not kept
-                if not (folder / "meta.json").exists():
-                    collect(
-                        CollectConfig(r["family"], track, per_track, sensors=(r["sensor"],)), folder, progress=False
-                    )
-                folders.append(folder)
+        folders = functools.cache(functools.partial(_robot_frames, cfg, root, r))  # only to train a fault
         for kind in rc.faults:
             path = faults_dir / f"{r['name']}-{kind}.safetensors"
             if not path.exists():
                 if kind in DATA_FAULTS:
                     tcfg = _train_cfg(cfg, seed)
-                    model, _ = fault_train(kind, honest, folders, tcfg, split_seed=seed, init_seed=seed * 100 + i)
+                    model, _ = fault_train(kind, honest, folders(), tcfg, split_seed=seed, init_seed=seed * 100 + i)
                 else:
                     model = fault_apply(honest, kind, seed=seed * 100 + i)
                 policy_save(model, path)
@@ -248,12 +342,14 @@ def round_on_matrix(
     reported: list[float | None],
     rule: str,
     mode: str,
+    scores: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> dict:
     """What a round does with these uploads' outputs (rows), as ``cloud_server.federation.labelling``
     does it, on matrices in memory: ``alone`` fuses every row; ``checks`` first leaves out the rows that
     fail :func:`fil.fusion.screen.screen_outputs`; ``exclude`` then also the rows the one-round
-    disagreement score flags, and fuses again (never every row). Returns the audit error of the labels,
-    the scene labels, the rows kept and why the others were left out, or ``failed`` with the reason."""
+    disagreement score flags, and fuses again (never every row). ``scores``: for a scored rule, each
+    row's scores on the scenes and on the audit subset. Returns the audit error of the labels, the scene
+    labels, the rows kept and why the others were left out, or ``failed`` with the reason."""
     from fil.fusion import fusion_rule_get  # noqa: PLC0415
     from fil.fusion.collapse import LABEL_STD_MIN, MODEL_STD_MIN, label_collapse  # noqa: PLC0415
     from fil.fusion.context import FusionContext  # noqa: PLC0415
@@ -270,19 +366,20 @@ def round_on_matrix(
         if not rows:
             return {"failed": "every upload was left out by the output checks", "rows": [], "left_out": left_out}
 
-    def labels(rs: list[int], out: np.ndarray) -> np.ndarray:
-        return fuse(out[rs], FusionContext.of([sensors[i] for i in rs], [reported[i] for i in rs]))
+    def labels(rs: list[int], out: np.ndarray, part: int) -> np.ndarray:
+        ctx = FusionContext.of([sensors[i] for i in rs], [reported[i] for i in rs])
+        return fuse(out[rs], ctx if scores is None else ctx.with_scores(scores[part][rs]))
 
     try:
-        lab = labels(rows, scene_out)
+        lab = labels(rows, scene_out, 0)
         if mode == "exclude":
             dis = np.abs(scene_out[rows] - lab).mean(axis=1)
             drop = [rows[j] for j, v in enumerate(screen_verdicts(dis.tolist())) if v.flagged]
             if drop and len(drop) < len(rows):
                 left_out.update({i: "screen" for i in drop})
                 rows = [i for i in rows if i not in drop]
-                lab = labels(rows, scene_out)
-        audit_lab = labels(rows, audit_out)
+                lab = labels(rows, scene_out, 0)
+        audit_lab = labels(rows, audit_out, 1)
     except ValueError as e:  # the rule refuses NaN or infinite outputs: the round fails
         return {"failed": str(e), "rows": rows, "left_out": left_out}
     stds = [checks[i].std for i in rows]
@@ -307,7 +404,21 @@ def _fleet_matrices(index: dict, fleet: list[int], faulty: tuple[int, ...], faul
     return pick, sensors, reported
 
 
-def label_rows(rc: RobustnessConfig, index: dict, arrays: dict) -> list[dict]:
+def fleet_scores(rule: str, scores: dict | None, pick: list[int], liars: list[int]):
+    """For a scored rule, the fleet's (scene, audit) score matrices; with the home claim the ``liars``
+    (positions in the fleet) score 0 everywhere: every scene looks like home to them. None otherwise."""
+    if not scored(rule):
+        return None
+    if scores is None:
+        raise ValueError(f"{rule!r} needs the uploads' scores (scores.safetensors)")
+    sc = (scores["scenes"][pick].copy(), scores["audit"][pick].copy())
+    if rule_claim(rule)[1]:
+        for m in sc:
+            m[liars] = 0.0
+    return sc
+
+
+def label_rows(rc: RobustnessConfig, index: dict, arrays: dict, scores: dict | None = None) -> list[dict]:
     """Step 4 for one seed: one row per (count, draw, fault or clean, rule, mode)."""
     robots, seed = index["robots"], index["seed"]
     fam = np.array(index["audit_family"])
@@ -319,7 +430,9 @@ def label_rows(rc: RobustnessConfig, index: dict, arrays: dict) -> list[dict]:
                 variant = fault if fault in rc.faults else "honest"
                 members = [i for i in fleet if i not in faulty] if fault == ABSENT else fleet
                 pick, sensors, reported = _fleet_matrices(index, members, faulty, variant)
+                liars = [j for j, i in enumerate(members) if i in faulty and fault in rc.faults]
                 for rule in rc.rules:
+                    sc = fleet_scores(rule, scores, pick, liars)
                     for mode in MODES:
                         res = round_on_matrix(
                             arrays["scenes"][pick],
@@ -327,8 +440,9 @@ def label_rows(rc: RobustnessConfig, index: dict, arrays: dict) -> list[dict]:
                             arrays["expert"],
                             sensors,
                             reported,
-                            rule,
+                            rule_claim(rule)[0],
                             mode,
+                            sc,
                         )
                         fleet_names = [robots[i]["name"] for i in members]
                         row = {
@@ -356,15 +470,25 @@ def label_rows(rc: RobustnessConfig, index: dict, arrays: dict) -> list[dict]:
 
 
 # ---- 5: closed loop ----------------------------------------------------------------------------------
-def condition_labels(rc: RobustnessConfig, index: dict, arrays: dict, cond: Condition) -> tuple[np.ndarray, list, dict]:
+def condition_labels(
+    rc: RobustnessConfig, index: dict, arrays: dict, cond: Condition, scores: dict | None = None
+) -> tuple[np.ndarray, list, dict]:
     robots = index["robots"]
     k, n = cond.count
     fleet = fleet_of(robots, n)
     faulty = () if cond.fault == CLEAN else draws_of(fleet, k, rc.draws, index["seed"])[0]
     fault = "honest" if cond.fault == CLEAN else cond.fault
     pick, sensors, reported = _fleet_matrices(index, fleet, faulty, fault)
+    sc = fleet_scores(cond.rule, scores, pick, [j for j, i in enumerate(fleet) if i in faulty])
     res = round_on_matrix(
-        arrays["scenes"][pick], arrays["audit"][pick], arrays["expert"], sensors, reported, cond.rule, cond.mode
+        arrays["scenes"][pick],
+        arrays["audit"][pick],
+        arrays["expert"],
+        sensors,
+        reported,
+        rule_claim(cond.rule)[0],
+        cond.mode,
+        sc,
     )
     kept = [index["names"][pick[j]] for j in res["rows"]]
     return res.get("scene_labels"), kept, res
@@ -385,7 +509,7 @@ def closed_loop(rc: RobustnessConfig, work: Path, seed: int, cond: Condition) ->
         return json.loads(out_path.read_text())
     index = json.loads((root / "outputs.json").read_text())
     arrays = load_file(str(root / "outputs.safetensors"))
-    labels, kept, res = condition_labels(rc, index, arrays, cond)
+    labels, kept, res = condition_labels(rc, index, arrays, cond, _load_scores(root) if scored(cond.rule) else None)
     row = {"seed": seed, "condition": asdict(cond), "name": cond.name, "kept": kept, "evals": []}
     if labels is None:
         row["failed"] = res["failed"]
@@ -432,6 +556,10 @@ def closed_loop(rc: RobustnessConfig, work: Path, seed: int, cond: Condition) ->
     return row
 
 
+def _load_scores(root: Path) -> dict:
+    return load_file(str(root / "scores.safetensors"))
+
+
 def _digest(kept: list[str], rule: str) -> str:
     import hashlib  # noqa: PLC0415
 
@@ -464,7 +592,8 @@ def run_robustness(rc: RobustnessConfig, out: Path) -> dict:
     for s in rc.seeds:
         root = seed_dir(work, s)
         index = json.loads((root / "outputs.json").read_text())
-        rows += label_rows(rc, index, load_file(str(root / "outputs.safetensors")))
+        scores = _load_scores(root) if any(scored(r) for r in rc.rules) else None
+        rows += label_rows(rc, index, load_file(str(root / "outputs.safetensors")), scores)
         if s in rc.closed_loop_seeds:
             closed += [json.loads((root / "closed" / f"{c.key}.json").read_text()) for c in rc.conditions]
     wall = time.time() - t0

@@ -268,7 +268,10 @@ def write_report(res: dict, rc: RobustnessConfig, out: Path, command: str) -> Pa
         "Label error is the mean |fused label - expert| over the audit subset (expert-labelled scenes the "
         "guides never train on). In brackets: its ratio to the clean round of the same fleet, rule and mode, "
         "averaged per seed, with a 95% interval over seeds. A faulty upload reports the validation error of "
-        "the honest policy it replaces. One round has no history, so the screening's per-robot record, which "
+        "the honest policy it replaces. `ood_error_weighted` reads each upload's feature statistics, "
+        "computed on its robot's own frames for what it sends; in `ood_error_weighted:home` every faulty "
+        "upload claims statistics under which every scene looks like home (full weight everywhere: the most "
+        "a claim can buy). One round has no history, so the screening's per-robot record, which "
         "is how the cloud catches `targeted` over rounds, plays no part here.",
         "",
         "## Targets",

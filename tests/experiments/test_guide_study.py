@@ -32,3 +32,19 @@ def test_arms_are_checked_and_paired_with_the_papers():
     assert ARMS["expert"].diagnostic and not any(a.diagnostic for n, a in ARMS.items() if n != "expert")
     # an informative arm whose sensor sees every weather reuses the all-weather guide of its database
     assert _all_weather_arm(1) == "paper" and _all_weather_arm(3) == "more"
+
+
+def test_a_rule_arm_is_paired_with_the_median_on_its_own_database():
+    from experiments.guide_study_report import ARM_WORDS, _median_twin  # noqa: PLC0415
+
+    assert ARMS["more-ood"].labels == "ood_error_weighted" and ARMS["more-ood"].scale == ARMS["more"].scale
+    gc = _gc()
+    assert _median_twin(gc, "more-ood") == "more" and _median_twin(gc, "ood") == "paper"
+    assert _median_twin(gc, "more") is None and _median_twin(gc, "expert") is None
+    # without its twin among the arms there is nothing to pair it with
+    assert _median_twin(_gc(arms=("paper", "more-ood")), "more-ood") is None
+    assert set(ARM_WORDS) == set(ARMS)  # every arm is described in the report
+    from fil.fusion import FUSION_RULE_NAMES, SCORED_RULES  # noqa: PLC0415
+
+    assert all(a.labels in ("expert", *FUSION_RULE_NAMES) for a in ARMS.values())
+    assert ARMS["ood"].labels in SCORED_RULES  # the study computes the robots' feature statistics for it

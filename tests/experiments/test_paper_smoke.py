@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 
 from experiments.config import SIZES, WEATHERS
+from experiments.pipeline import robot_specs
 from experiments.tables import METHODS, TABLE2_METHODS
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -228,8 +229,9 @@ def _ood_smoke(paper: Path, out: Path, cfg) -> None:
 
 
 def _guides_smoke(paper: Path, out: Path, cfg) -> None:
-    """``fil-experiment guides --smoke`` on the finished smoke run: the paper's arm and the informative
-    one (depth's guide without the rain and snow scenes it cannot see), driven beside the robots' own."""
+    """``fil-experiment guides --smoke`` on the finished smoke run: the paper's arm, the informative one
+    (depth's guide without the rain and snow scenes it cannot see) and the ood one (labels from the
+    robots' feature statistics, recaptured from their frames), driven beside the robots' own."""
     res = subprocess.run(
         [
             sys.executable,
@@ -263,10 +265,20 @@ def _guides_smoke(paper: Path, out: Path, cfg) -> None:
         # rgb sees through every weather: its informative guide is the paper's, not trained twice
         assert guides[(seed, "informative", "rgb")]["same_as"] == "paper"
         assert guides[(seed, "informative", "rgb")]["path"] == guides[(seed, "paper", "rgb")]["path"]
+        # the ood arm's labels are the rule's, on the same scenes: other labels, another guide
+        root = out / "work" / f"seed-{seed}"
+        median = json.loads((root / "labels-median-x1.json").read_text())
+        ood = json.loads((root / "labels-ood_error_weighted-x1.json").read_text())
+        assert ood["scenes"] == median["scenes"] and ood["labels"] != median["labels"]
+        stats = sorted(p.stem for p in (root / "feature-stats").glob("*.json"))
+        assert stats == sorted(r["name"] for r in robot_specs(cfg, seed))  # one per robot, as uploads carry
+        assert not (root / "frames").exists()  # the recaptured frames are deleted
+        assert guides[(seed, "ood", "depth")]["path"] != guides[(seed, "paper", "depth")]["path"]
     for sensor in cfg.sensors:
         s = data["summary"][sensor]
         assert s["local"]["n"] == len(cfg.seeds)
         assert s["arms"]["informative"]["vs_paper"]["seeds"] == len(cfg.seeds)
+        assert s["arms"]["ood"]["vs_paper"]["seeds"] == len(cfg.seeds)
         assert 0 <= s["arms"]["paper"]["label_mae"]["mean"] < 2
     md = (folder / "report.md").read_text()
     assert "## depth" in md and "## What we found" in md
@@ -315,6 +327,16 @@ def _robustness_smoke(paper: Path, out: Path, cfg) -> None:
             c = cells[(count, fault, "median", "checks")]
             assert c["failed"] == 0 and c["faulty_left_out"] == 1.0, (count, fault)
     assert {t["target"].split(" ")[0] for t in data["targets"]} >= {"median's", "mean's", "no"}
+    # the scored rule, with the statistics each upload computed for what it sends and with faulty uploads
+    # that claim home everywhere: the same rounds when no robot is faulty, other labels when some are
+    for s in cfg.seeds:
+        assert (out / "work" / f"seed-{s}" / "scores.safetensors").exists()
+        assert not any((out / "work" / f"seed-{s}" / "robots").glob("*/data"))  # the frames are not kept
+    own, home = "ood_error_weighted", "ood_error_weighted:home"
+    clean = [cells[((2, 6), "none", r, "alone")]["audit_mae"]["mean"] for r in (own, home)]
+    assert clean[0] == clean[1]
+    negated = [cells[((3, 6), "negated", r, "alone")]["audit_mae"]["mean"] for r in (own, home)]
+    assert negated[0] != negated[1]
     assert len([c for c in data["closed_loop"] if "diff_pp" in c]) == 2 * len(cfg.sensors)
 
 

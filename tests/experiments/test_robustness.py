@@ -13,8 +13,10 @@ from experiments.robustness import (
     default_conditions,
     draws_of,
     fleet_of,
+    fleet_scores,
     label_rows,
     round_on_matrix,
+    rule_claim,
 )
 from experiments.robustness_report import summarise, targets
 
@@ -86,6 +88,44 @@ def test_label_rows_hold_the_clean_round_the_honest_rest_and_every_fault():
         assert (r["fault"] == "negated") == bool(r["faulty"]) and (r["fault"] == "absent") == bool(r["absent"])
     absent = next(r for r in rows if r["fault"] == "absent")
     assert len(absent["absent"]) == 2 and absent["audit_mae"] < 0.06
+
+
+def test_a_home_claim_gives_the_liars_full_weight_and_no_more():
+    """Feature statistics are the robot's word: a faulty upload that claims every scene is home scores 0
+    everywhere. Its weight is then the one an honest model has at home, never more; where the honest
+    models are away from home, that is a larger share than the median gives it."""
+    rng = np.random.default_rng(4)
+    truth, out = _honest(rng, n=300, noise=0.02)
+    scores = np.full(out.shape, 9.0)  # every model far from home on these scenes ...
+    scores[2] = 0.5  # ... but one depth robot, which knows them
+    out[[3, 4, 5]] = -out[[3, 4, 5]]  # three negated uploads
+    arrays = {"scenes": scores, "audit": scores}
+    liars = [3, 4, 5]
+    own = fleet_scores("ood_error_weighted", arrays, list(range(6)), liars)
+    home = fleet_scores("ood_error_weighted:home", arrays, list(range(6)), liars)
+    assert np.array_equal(own[0], scores) and own[0] is not scores  # a copy: the cache is never changed
+    assert (home[0][liars] == 0).all() and np.array_equal(home[1][:3], scores[:3])
+    assert fleet_scores("median", arrays, list(range(6)), liars) is None
+    with pytest.raises(ValueError, match="scores"):
+        fleet_scores("ood_error_weighted", None, list(range(6)), [])
+    args = (out, out, truth, SENSORS, [0.03] * 6, "ood_error_weighted", "alone")
+    trusted, lied = round_on_matrix(*args, own)["audit_mae"], round_on_matrix(*args, home)["audit_mae"]
+    # with the statistics of what they send the liars are strangers everywhere (weight 1/3 each against
+    # 1/3 + 1/3 + 1 honest) and the honest labels win; claiming home, they take 3 of 4.67
+    assert trusted < 0.05 and lied > 0.3
+    # no claim buys more than being at home: any score at most 1 gives the same labels as 0
+    typical = np.where(np.isin(np.arange(6), liars)[:, None], 0.7, scores)
+    at_home = fleet_scores("ood_error_weighted", {"scenes": typical, "audit": typical}, list(range(6)), liars)
+    assert round_on_matrix(*args, at_home)["audit_mae"] == pytest.approx(lied, abs=1e-12)
+
+
+def test_rule_claims_are_parsed_and_checked():
+    assert rule_claim("ood_error_weighted:home") == ("ood_error_weighted", True)
+    assert rule_claim("median") == ("median", False)
+    with pytest.raises(ValueError, match="claim"):
+        RobustnessConfig(SIZES["smoke"], "smoke", "x", (1,), (), rules=("median:home",))
+    with pytest.raises(ValueError, match="unknown fusion rule"):
+        RobustnessConfig(SIZES["smoke"], "smoke", "x", (1,), (), rules=("oracle:home",))
 
 
 def test_config_refuses_counts_the_fleet_cannot_have():
