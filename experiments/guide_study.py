@@ -162,6 +162,39 @@ def _feature_stats(cfg: ExperimentConfig, root: Path, seed: int, robots: list[di
     return [None if o is None else FeatureStats.from_json(o, m) for o, m in zip(objs, uploads, strict=True)]
 
 
+# a frame where the expert's steering departs from what keeping its lane would steer by more than this is
+# an avoidance frame: the decisive moments of an obstacle, a minority of the scenes (10-17% here)
+AVOID_MIN = 0.1
+
+
+def _avoidance(folders: list[str], sensors: list[str], expert: np.ndarray, lab: np.ndarray) -> dict:
+    """The labels' error on the avoidance frames and on the rest (``lane_steering``, recorded with every
+    labelled frame): an average over all scenes hides how a rule does where driving is decided."""
+    from fil.dataset import ShardDataset  # noqa: PLC0415 (a fresh worker process)
+
+    lane = ShardDataset(folders, sensors).row_values("lane_steering").astype(np.float64)
+    avoid = np.abs(expert - lane) > AVOID_MIN
+    err = np.abs(lab - expert)
+    return {
+        "avoid_share": float(avoid.mean()),
+        "mae_avoid": float(err[avoid].mean()) if avoid.any() else None,
+        "mae_rest": float(err[~avoid].mean()) if (~avoid).any() else None,
+    }
+
+
+def _with_avoidance(path: Path, res: dict, folders: list[str], sensors: list[str]) -> dict:
+    """A kept labels file made before the avoidance figures existed gains them where its scenes are at
+    hand (never collected again for a diagnostic)."""
+    if "mae_avoid" in res or not all((Path(f) / "meta.json").exists() for f in folders):
+        return res
+    from fil.dataset import ShardDataset  # noqa: PLC0415
+
+    expert = ShardDataset(folders, sensors).all().labels().astype(np.float64)
+    res |= _avoidance(folders, sensors, expert, np.asarray(res["labels"], dtype=np.float64))
+    path.write_text(json.dumps(res))
+    return res
+
+
 def _labels(path: Path, arm: Arm, folders: list[str], weathers: list[str], uploads, known, sensors, ensure) -> dict:
     """The arm's labels of every scene (in dataset row order), with their error against the expert;
     ``known``: what the cloud knows of each upload, (its reported validation error, a callable giving its
@@ -172,7 +205,7 @@ def _labels(path: Path, arm: Arm, folders: list[str], weathers: list[str], uploa
     from fil.fusion.label import model_outputs, model_outputs_scored  # noqa: PLC0415
 
     if path.exists():
-        return json.loads(path.read_text())
+        return _with_avoidance(path, json.loads(path.read_text()), folders, sensors)
     reported, stats = known
     feats = stats() if arm.labels in SCORED_RULES else None  # before the scenes: the frames go first
     ensure()
@@ -195,6 +228,7 @@ def _labels(path: Path, arm: Arm, folders: list[str], weathers: list[str], uploa
         "labels": lab.astype(np.float32).tolist(),
         "mae": float(err.mean()),
         "mae_by_weather": {x: float(err[w == x].mean()) for x in sorted(set(weathers))},
+        **_avoidance(folders, sensors, expert, lab),
         "scenes": len(lab),
         "folder_rows": np.bincount(ds.folder_of_row, minlength=len(folders)).tolist(),
         "label_s": time.perf_counter() - t,
@@ -275,6 +309,8 @@ def study_seed(gc: GuideStudyConfig, work: Path, seed: int) -> list[dict]:
                     "best_val_mae": h["best_val_mae"],
                     "label_mae": lab["mae"],
                     "label_mae_by_weather": lab["mae_by_weather"],
+                    "label_mae_avoid": lab.get("mae_avoid"),
+                    "label_mae_rest": lab.get("mae_rest"),
                 }
             )
     rows = _drive(gc, root, man, robots, local, guides)

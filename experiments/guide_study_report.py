@@ -13,7 +13,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from experiments.guide_study import ARMS, GuideStudyConfig
+from experiments.guide_study import ARMS, AVOID_MIN, GuideStudyConfig
 from experiments.paired import compare
 from experiments.stats import finite_json, fmt_ci, mean_ci
 
@@ -74,6 +74,11 @@ def summarise(gc: GuideStudyConfig, res: dict) -> dict:
                     for w in sorted({w for g in mine for w in g["label_mae_by_weather"]})
                 },
                 "best_val_mae": mean_ci([g["best_val_mae"] for g in mine]),
+                # where driving is decided (frames the expert steers off its lane for an obstacle) and the rest
+                "label_mae_avoid": mean_ci(
+                    [g["label_mae_avoid"] for g in mine if g.get("label_mae_avoid") is not None]
+                ),
+                "label_mae_rest": mean_ci([g["label_mae_rest"] for g in mine if g.get("label_mae_rest") is not None]),
                 "same_as": sorted({g["same_as"] for g in mine}),
                 "diagnostic": ARMS[arm].diagnostic,
                 "vs_local": compare(rows, method, "local", sensor, ("normal",), f"{sensor}: guide {arm} vs local"),
@@ -174,13 +179,16 @@ def write_report(res: dict, gc: GuideStudyConfig, out: Path, command: str) -> Pa
         weathers = sorted({w for c in s["arms"].values() for w in c["label_mae_by_weather"]})
         lines += [
             "",
-            "Labels' MAE against the expert by the scenes' weather (the scenes each arm's labels cover):",
+            "Labels' MAE against the expert by the scenes' weather (the scenes each arm's labels cover), and on "
+            "the avoidance frames (where the expert steers off its lane for an obstacle by more than "
+            f"{AVOID_MIN}) against the rest (n/a: labels kept from before this was measured, their scenes gone):",
             "",
-            "| arm | " + " | ".join(weathers) + " |",
-            "|---|" + "---|" * len(weathers),
+            "| arm | " + " | ".join(weathers) + " | avoidance frames | the rest |",
+            "|---|" + "---|" * (len(weathers) + 2),
         ]
         for arm, c in s["arms"].items():
             cells = [fmt_ci(c["label_mae_by_weather"].get(w, {"mean": None}), 4) for w in weathers]
+            cells += [fmt_ci(c["label_mae_avoid"], 4), fmt_ci(c["label_mae_rest"], 4)]
             lines.append(f"| `{arm}` | " + " | ".join(cells) + " |")
         lines.append("")
     lines += [f"![guides]({png})", "", "## What we found", ""]

@@ -48,3 +48,37 @@ def test_a_rule_arm_is_paired_with_the_median_on_its_own_database():
 
     assert all(a.labels in ("expert", *FUSION_RULE_NAMES) for a in ARMS.values())
     assert ARMS["ood"].labels in SCORED_RULES  # the study computes the robots' feature statistics for it
+
+
+def test_labels_are_scored_apart_where_the_expert_swerves(tmp_path):
+    """The avoidance frames (the expert off its lane for an obstacle) are scored apart from the rest, and
+    a labels file kept from before gains the figures when its scenes are at hand."""
+    import json  # noqa: PLC0415
+
+    import numpy as np  # noqa: PLC0415
+
+    from experiments.guide_study import AVOID_MIN, _avoidance, _with_avoidance  # noqa: PLC0415
+    from fil.dataset import dataset_write  # noqa: PLC0415
+
+    n = 40
+    expert = np.linspace(-0.5, 0.5, n).astype(np.float32)
+    lane = expert.copy()
+    lane[:10] += 2 * AVOID_MIN  # 10 frames where the expert swerves
+    arrays = {
+        "depth": np.zeros((n, 8, 8), np.float32),
+        "steering": expert,
+        "lane_steering": lane,
+        "episode": (np.arange(n) // 10).astype(np.int32),
+    }
+    folder = str(dataset_write(tmp_path / "scenes", arrays, ("background",), shard_frames=16))
+    lab = expert.astype(np.float64) + np.where(np.arange(n) < 10, 0.3, 0.01)  # wrong where it matters
+    got = _avoidance([folder], ["depth"], expert.astype(np.float64), lab)
+    assert got["avoid_share"] == pytest.approx(0.25)
+    assert got["mae_avoid"] == pytest.approx(0.3) and got["mae_rest"] == pytest.approx(0.01)
+    kept = tmp_path / "labels.json"
+    old = {"labels": lab.tolist(), "mae": float(np.abs(lab - expert).mean())}
+    kept.write_text(json.dumps(old))
+    assert _with_avoidance(kept, dict(old), [folder], ["depth"])["mae_avoid"] == pytest.approx(0.3)
+    assert json.loads(kept.read_text())["mae_rest"] == pytest.approx(0.01)  # written back
+    gone = _with_avoidance(kept, dict(old), [str(tmp_path / "gone")], ["depth"])
+    assert "mae_avoid" not in gone  # its scenes are gone: never collected again for a diagnostic
