@@ -142,10 +142,18 @@ def cmd_imitation(args: argparse.Namespace) -> int:
 
     table = SMOKE_RECIPES if args.smoke else RECIPES
     recipes = tuple(args.recipes.split(",")) if args.recipes else tuple(table)[: 2 if args.smoke else 3]
+    robots = StudyConfig.robots
+    if args.sensors:
+        wanted = args.sensors.split(",")
+        unknown = sorted(set(wanted) - {s for s, _ in robots})
+        if unknown:
+            raise UsageError(f"no robot of sensor {', '.join(unknown)}; valid: {', '.join(s for s, _ in robots)}")
+        robots = tuple(r for r in robots if r[0] in wanted)
     try:
         cfg = StudyConfig(
             **({"seeds": args.seeds} if args.seeds else {"seeds": (1, 2)} if args.smoke else {}),
             recipes=recipes,
+            robots=robots,
             smoke=args.smoke,
             **({"eval_tracks": 1, "eval_track_length": 300.0, "eval_starts": 1} if args.smoke else {}),
         )
@@ -366,6 +374,7 @@ def _study_parsers(sub) -> None:
     m.add_argument("--out", default="reports/imitation")
     m.add_argument("--seeds", type=_ints, default=None, help="study seeds (default 1,2,3,4)")
     m.add_argument("--recipes", default=None, help="comma-separated recipe names; the first is the baseline")
+    m.add_argument("--sensors", default=None, help="comma-separated sensors whose robots train (default: all)")
     m.add_argument("--smoke", action="store_true", help="the smallest real run, for CI")
     m.add_argument("--workers", type=int, default=None, help="processes (default 2)")
     m.set_defaults(fn=cmd_imitation)

@@ -40,11 +40,13 @@ class Recipe:
     frames: int
     epochs: int
     weighting: str = "none"
+    preset: str | None = None  # the policy's preset; None: the study's (``fast``)
 
     @property
     def label(self) -> str:
         w = "" if self.weighting == "none" else f", {self.weighting}-weighted"
-        return f"{self.frames:,} frames over {self.tracks} track(s), {self.epochs} epochs{w}"
+        p = "" if self.preset is None else f", preset `{self.preset}`"
+        return f"{self.frames:,} frames over {self.tracks} track(s), {self.epochs} epochs{w}{p}"
 
 
 RECIPES: dict[str, Recipe] = {
@@ -52,10 +54,14 @@ RECIPES: dict[str, Recipe] = {
     "six-tracks": Recipe(tracks=6, frames=12000, epochs=10),
     "six-tracks-steer": Recipe(tracks=6, frames=12000, epochs=10, weighting="steer"),
     "twelve-tracks": Recipe(tracks=12, frames=24000, epochs=6),
+    # added 2026-12-17 for rgb's obstacles: the net's width, and the resolution its stem throws away
+    "twelve-tracks-wide": Recipe(tracks=12, frames=24000, epochs=6, preset="wide"),
+    "twelve-tracks-fine": Recipe(tracks=12, frames=24000, epochs=6, preset="fine"),
 }
 SMOKE_RECIPES = {
     "one-track": Recipe(tracks=1, frames=400, epochs=1),  # two episodes: one of them validates
     "two-tracks-steer": Recipe(tracks=2, frames=800, epochs=1, weighting="steer"),
+    "two-tracks-fine": Recipe(tracks=2, frames=800, epochs=1, preset="fine"),
 }
 
 
@@ -84,6 +90,8 @@ class StudyConfig:
             raise ValueError("give at least one recipe")
         for name in self.recipes:
             self.recipe(name)
+        if not self.robots:
+            raise ValueError("give at least one robot (sensor)")
         if self.family == SIZES["full"].heldout:
             raise ValueError("the imitation study chooses recipes: it must not drive in the test family")
 
@@ -126,7 +134,7 @@ def train_robot(cfg: StudyConfig, root: Path, seed: int, sensor: str, family: st
             ds = ShardDataset(folders, [sensor])
             train, val = ds.split(0.2, seed=seed)
             tr, va = DatasetSource(train, sensor), DatasetSource(val, sensor)
-            model = policy_build(sensor, cfg.preset, ds.num_classes, seed=seed * 100 + index)
+            model = policy_build(sensor, r.preset or cfg.preset, ds.num_classes, seed=seed * 100 + index)
             tc = TrainConfig(
                 epochs=r.epochs,
                 lr=cfg.lr,

@@ -51,6 +51,24 @@ def test_the_recipes_keep_frames_per_track_whole():
         assert r.frames % r.tracks == 0 and r.frames // r.tracks >= 1000
 
 
+def test_a_recipe_trains_with_its_own_preset(tmp_path):
+    """A recipe may name the policy's preset (the mid-size ones against ``fast``); the robot trains that
+    net on its own demonstrations and the history records the recipe."""
+    from experiments.imitation import SMOKE_RECIPES, train_robot  # noqa: PLC0415
+    from fil.runtime import policy_load  # noqa: PLC0415
+
+    assert RECIPES["twelve-tracks-fine"].preset == "fine" and RECIPES["twelve-tracks-wide"].preset == "wide"
+    assert "preset `fine`" in SMOKE_RECIPES["two-tracks-fine"].label
+    cfg = StudyConfig(recipes=("two-tracks-fine",), robots=(("rgb", "town"),), smoke=True)
+    (row,) = train_robot(cfg, tmp_path, 1, "rgb", "town", 0)
+    model = policy_load(row["path"])
+    assert model.preset.name == "fine" and model.preset.first_stride == 1
+    hist = json.loads(Path(row["history"]).read_text())
+    assert hist["recipe"]["preset"] == "fine" and hist["frames"] == 800
+    with pytest.raises(ValueError, match="at least one robot"):
+        StudyConfig(robots=())
+
+
 @pytest.mark.slow
 def test_smoke_study_writes_a_report_with_paired_comparisons(tmp_path):
     out = tmp_path / "imitation"
