@@ -1,12 +1,14 @@
 import pytest
 
 from fil.bench import run_bench
+from fil.presets import PRESET_NAMES
 
 
 def test_quick_bench_reports_every_figure_beside_its_baseline():
     lines = []
     res = run_bench(quick=True, log=lines.append)
-    assert set(res["train"]) == {f"{p}/{s}" for p in ("fast", "paper") for s in ("rgb", "depth", "segmentation")}
+    assert {"fast", "paper", "wide", "fine"} <= set(PRESET_NAMES)  # every preset's training rate is a figure
+    assert set(res["train"]) == {f"{p}/{s}" for p in PRESET_NAMES for s in ("rgb", "depth", "segmentation")}
     assert all(v["samples_per_s"] > 0 for v in res["train"].values())
     t = res["transfer"]
     assert t["full_backprop_epoch_s"] > 0 and t["cached_head_epoch_s"] > 0
