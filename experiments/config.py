@@ -109,7 +109,7 @@ class ExperimentConfig:
     eval_track_length: float = 900.0
     eval_starts: int = 3
     eval_robots: int = 2  # robots per sensor whose own policies are evaluated (1 halves the cost)
-    preset: str = "fast"
+    preset: str = "fast"  # every policy's net (fil.presets), unless sensor_presets names another for its sensor
     # local (general) and FedAvg training. 12 epochs (300 updates on 1,600 frames) left the depth policies
     # barely better than predicting the mean steering in a first full run, so they get 30.
     epochs: int = 30
@@ -133,6 +133,9 @@ class ExperimentConfig:
     # the weather check's measured error, (sensor, weather, % failed), of every checked cell; empty: the
     # floor rule (INFORMATIVE_MARGIN_PP) decides, as in the 8-seed run
     weather_check: tuple[tuple[str, str, float], ...] = ()
+    # added 2026-12-17: (sensor, preset) pairs, the net of that sensor's every policy (the robots' own,
+    # FedAvg's, the oracle's, the cloud's guide and so the transferred ones) where it differs from preset
+    sensor_presets: tuple[tuple[str, str], ...] = ()
     workers: int = 2  # processes
     keep_data: bool = False
     extra: dict = field(default_factory=dict, compare=False, hash=False)
@@ -182,6 +185,19 @@ class ExperimentConfig:
         for s, _ in self.robots:
             if s not in SENSORS:
                 raise ValueError(f"unknown sensor {s!r}; valid: {', '.join(SENSORS)}")
+        from fil.presets import PRESET_NAMES  # noqa: PLC0415
+
+        for cell in ((None, self.preset), *self.sensor_presets):
+            if len(cell) != 2 or (cell[0] is not None and cell[0] not in SENSORS) or cell[1] not in PRESET_NAMES:
+                raise ValueError(
+                    f"a preset is one of {', '.join(PRESET_NAMES)}, a sensor's a (sensor, preset) pair; got {cell!r}"
+                )
+        if len({s for s, _ in self.sensor_presets}) != len(self.sensor_presets):
+            raise ValueError("sensor_presets names a sensor twice")
+
+    def preset_of(self, sensor: str) -> str:
+        """The preset of ``sensor``'s policies: its entry in sensor_presets, else preset."""
+        return dict(self.sensor_presets).get(sensor, self.preset)
 
     @property
     def sensors(self) -> tuple[str, ...]:
@@ -219,6 +235,7 @@ ADDED_DEFAULTS = {
     "own_family": False,
     "weather_model": "haze-2026-12",
     "weather_check": [],
+    "sensor_presets": [],
 }
 
 # The weather check of 2026-12-16 (reports/weather: `fil-experiment weather`, 2 seeds, validation family,

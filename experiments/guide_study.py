@@ -27,6 +27,14 @@ general policies (the same challenges, so every comparison is paired):
   rule becomes the default of the demo and of the next full run if, on the validation family,
   ``more-ood`` against ``more`` is *hurts* for no sensor and its mean difference over the three sensors
   is below zero; the test family is driven only after that, as its confirmation.
+* ``more-fine`` (added 2026-12-17): the 3x database and the median's labels, each guide with the `fine`
+  preset (fast's layout with a stride-1 stem, 4x the pixels in every block, about 4x the training time):
+  the imitation study found it takes rgb's own-family obstacles hit from 41% to 13%, and the ``expert``
+  arm shows that perfect labels barely move the rgb guide, so the guide's capacity, not its labels, may be
+  what its obstacles lack. Paired with ``more`` (``vs_preset``). The decision, stated before the arm ran:
+  a sensor's guide takes `fine` in the next full run if ``more-fine`` against ``more`` is *helps* for that
+  sensor on the validation family (within noise keeps `fast`, four times cheaper); the test family is
+  driven only after that, as its confirmation.
 
 Every arm's labels are also scored against the expert on the very scenes the guide trains on (the study
 collects its scenes labelled; the labels are only read for that score and for the ``expert`` arm).
@@ -61,6 +69,7 @@ class Arm:
     scale: int  # the run's database (1), or that many times its scenes over as many times its tracks
     weather: str  # "all", or "informative": each sensor's guide only on the weathers it can see through
     diagnostic: bool = False  # not something the cloud can do
+    preset: str | None = None  # the guide's preset; None: the run's (its robots' and guides' own)
 
 
 ARMS: dict[str, Arm] = {
@@ -73,6 +82,9 @@ ARMS: dict[str, Arm] = {
     # added 2026-12-17, after the ood study chose its rule on audit labels: do the better labels drive better?
     "ood": Arm("ood_error_weighted", 1, "all"),
     "more-ood": Arm("ood_error_weighted", 3, "all"),
+    # added 2026-12-17, after the imitation study found rgb's stride-1 `fine` preset avoids obstacles its
+    # `fast` one hits (own family 13% vs 41%): is the guide's capacity what its obstacles lack?
+    "more-fine": Arm("median", 3, "all", preset="fine"),
 }
 
 
@@ -237,27 +249,76 @@ def _labels(path: Path, arm: Arm, folders: list[str], weathers: list[str], uploa
     return res
 
 
+def _guide_done(path: Path, driven: Path) -> bool:
+    """Whether a guide needs no training: its history is kept, and its file is at hand or its evaluation on
+    the split is kept (guides' files are not kept in the repository; their histories and evaluations are)."""
+    return path.with_suffix(".json").exists() and (path.exists() or driven.exists())
+
+
+def _eval_path(root: Path, split: str, policy_id: str) -> Path:
+    return root / EVAL_DIRS[split] / f"{policy_id.replace('/', '_')}.json"
+
+
 def _guide(
-    path: Path, folders: list[str], labels: np.ndarray, sensor: str, cfg: ExperimentConfig, seed: int, ensure
+    path: Path,
+    folders: list[str],
+    labels: np.ndarray | None,
+    sensor: str,
+    cfg: ExperimentConfig,
+    seed: int,
+    ensure,
+    preset: str | None = None,
+    driven: Path | None = None,
 ) -> dict:
-    """A guide trained with the run's guide recipe (reused when its file and history exist; ``ensure()``
-    collects the scenes before training)."""
+    """A guide trained with the run's guide recipe and ``preset`` (the run's if None); reused when done
+    (``_guide_done``, with ``driven`` its evaluation's file); ``ensure()`` collects the scenes first."""
     from fil.guide import guide_train  # noqa: PLC0415
     from fil.runtime import policy_save  # noqa: PLC0415
     from fil.train import TrainConfig  # noqa: PLC0415
 
     hist = path.with_suffix(".json")
-    if not (path.exists() and hist.exists()):
+    if not _guide_done(path, driven if driven is not None else path):
+        if labels is None:
+            raise ValueError(f"{path.name} must be trained but its labels were not made")
         ensure()
         t = time.perf_counter()
         gcfg = TrainConfig(
             epochs=cfg.guide_epochs, lr=cfg.lr, l2=cfg.l2, seed=seed, threads=1, patience=cfg.guide_epochs + 1
         )
-        model, res = guide_train(folders, labels, sensor, cfg.preset, gcfg, progress=False)
+        preset = preset or cfg.preset_of(sensor)
+        model, res = guide_train(folders, labels, sensor, preset, gcfg, progress=False)
         path.parent.mkdir(parents=True, exist_ok=True)
         policy_save(model, path)
-        hist.write_text(json.dumps({**res.to_dict(), "scenes": len(labels), "train_s": time.perf_counter() - t}))
+        took = time.perf_counter() - t
+        hist.write_text(json.dumps({**res.to_dict(), "scenes": len(labels), "preset": preset, "train_s": took}))
     return json.loads(hist.read_text())
+
+
+def _label_summary(root: Path, key: str, lab: dict | None = None) -> dict | None:
+    """The figures of a seed's labels by one rule on one database, without the labels themselves: kept
+    (``label-summary-KEY.json``) when ``lab`` is given, else read back, else taken from an earlier part's
+    guide rows (made before this file existed); None where none is at hand."""
+    path = root / f"label-summary-{key}.json"
+    if lab is not None:
+        summary = {k: v for k, v in lab.items() if k != "labels"}
+        path.write_text(json.dumps(summary))
+        return summary
+    if path.exists():
+        return json.loads(path.read_text())
+    for split in EVAL_DIRS:
+        f = root / f"guides-{split}.json"
+        rows = json.loads(f.read_text())["guides"] if f.exists() else []
+        mine = [g for g in rows if g["arm"] in ARMS and f"{ARMS[g['arm']].labels}-x{ARMS[g['arm']].scale}" == key]
+        if mine:
+            g = max(mine, key=lambda g: g["scenes"])
+            return {
+                "mae": g["label_mae"],
+                "mae_by_weather": g["label_mae_by_weather"],
+                "mae_avoid": g.get("label_mae_avoid"),
+                "mae_rest": g.get("label_mae_rest"),
+                "scenes": g["scenes"],
+            }
+    return None
 
 
 def _all_weather_arm(scale: int) -> str:
@@ -282,22 +343,33 @@ def study_seed(gc: GuideStudyConfig, work: Path, seed: int) -> list[dict]:
         arm = ARMS[name]
         scale = arm.scale
         # the scenes are collected only if labels or a guide must be made (a finished study reports again
-        # without its frames, which are not kept)
+        # without its scenes, labels or guides' files, none of which the repository keeps)
         folders, weathers = _database(cfg, root, seed, scale, collect_missing=False)
         ensure = functools.cache(functools.partial(_database, cfg, root, seed, scale))
         key = f"{arm.labels}-x{scale}"
-        known = (reported, stats)
-        lab = _labels(root / f"labels-{key}.json", arm, folders, weathers, uploads, known, list(cfg.sensors), ensure)
-        say(f"seed {seed}: {key} labels on {lab['scenes']} scenes, MAE against the expert {lab['mae']:.4f}")
-        labels = np.asarray(lab["labels"], dtype=np.float32)
-        starts = np.concatenate([[0], np.cumsum(lab["folder_rows"])])  # folder-major row order
+        plan = []
         for sensor in cfg.sensors:
             keep = [i for i, w in enumerate(weathers) if arm.weather == "all" or gc.informative(sensor, w)]
             # a sensor that sees through every weather has the all-weather arm's guide
             src = name if len(keep) < len(folders) or arm.weather == "all" else _all_weather_arm(scale)
-            rows = np.concatenate([np.arange(starts[i], starts[i + 1]) for i in keep])
             path = root / "guides" / f"{src}-{sensor}.safetensors"
-            h = _guide(path, [folders[i] for i in keep], labels[rows], sensor, cfg, seed, ensure)
+            plan.append((sensor, keep, src, path, _eval_path(root, gc.split, f"guide-{name}/{sensor}")))
+        done = all(_guide_done(path, driven) for *_, path, driven in plan)
+        lab = _label_summary(root, key) if done else None
+        labels = None
+        if lab is None:
+            known = (reported, stats)
+            path = root / f"labels-{key}.json"
+            lab = _labels(path, arm, folders, weathers, uploads, known, list(cfg.sensors), ensure)
+            labels = np.asarray(lab["labels"], dtype=np.float32)
+            _label_summary(root, key, lab)
+        say(f"seed {seed}: {key} labels on {lab['scenes']} scenes, MAE against the expert {lab['mae']:.4f}")
+        for sensor, keep, src, path, driven in plan:
+            sub = None
+            if labels is not None:
+                starts = np.concatenate([[0], np.cumsum(lab["folder_rows"])])  # folder-major row order
+                sub = labels[np.concatenate([np.arange(starts[i], starts[i + 1]) for i in keep])]
+            h = _guide(path, [folders[i] for i in keep], sub, sensor, cfg, seed, ensure, arm.preset, driven)
             say(f"seed {seed}: guide {name}/{sensor} on {h['scenes']} scenes, best val MAE {h['best_val_mae']:.4f}")
             guides.append(
                 {
@@ -306,7 +378,9 @@ def study_seed(gc: GuideStudyConfig, work: Path, seed: int) -> list[dict]:
                     "path": str(path),
                     "scenes": h["scenes"],
                     "same_as": src,
+                    "preset": h.get("preset", arm.preset or cfg.preset_of(sensor)),
                     "best_val_mae": h["best_val_mae"],
+                    "train_s": h.get("train_s"),
                     "label_mae": lab["mae"],
                     "label_mae_by_weather": lab["mae_by_weather"],
                     "label_mae_avoid": lab.get("mae_avoid"),
@@ -331,7 +405,7 @@ def _drive(gc: GuideStudyConfig, root: Path, man: dict, robots: list[dict], loca
     family = cfg.eval_family(gc.split)
     rows = []
     for pid, method, sensor, robot, path in jobs:
-        out = root / EVAL_DIRS[gc.split] / f"{pid.replace('/', '_')}.json"
+        out = _eval_path(root, gc.split, pid)
         job = EvalJob(
             seed,
             pid,

@@ -26,6 +26,7 @@ ARM_WORDS = {
     "expert": "the run's database with the expert's labels (a diagnostic bound, not FIL)",
     "ood": "the run's database (all weathers), ood_error_weighted labels (the robots' feature statistics)",
     "more-ood": "3x the scenes and tracks (all weathers), ood_error_weighted labels",
+    "more-fine": "3x the scenes and tracks (all weathers), median labels, guides with the `fine` preset",
 }
 
 
@@ -54,6 +55,17 @@ def _median_twin(gc: GuideStudyConfig, arm: str) -> str | None:
         return None
     same = (a.scale, a.weather)
     twins = [n for n in gc.arms if ARMS[n].labels == "median" and (ARMS[n].scale, ARMS[n].weather) == same]
+    return twins[0] if twins else None
+
+
+def _preset_twin(gc: GuideStudyConfig, arm: str) -> str | None:
+    """For an arm whose guides take another preset, the arm with the same labels, database and weathers
+    and the run's preset: the pair that isolates the guide's net."""
+    a = ARMS[arm]
+    if a.preset is None:
+        return None
+    same = (a.labels, a.scale, a.weather)
+    twins = [n for n in gc.arms if ARMS[n].preset is None and (ARMS[n].labels, ARMS[n].scale, ARMS[n].weather) == same]
     return twins[0] if twins else None
 
 
@@ -99,6 +111,14 @@ def summarise(gc: GuideStudyConfig, res: dict) -> dict:
                     rows, method, f"guide-{twin}", sensor, ("normal",), f"{sensor}: guide {arm} vs guide {twin}"
                 )
                 cell["median_twin"] = twin
+            twin = _preset_twin(gc, arm)
+            if twin not in (None, "paper"):  # the guide's net alone, on the same labels
+                cell["vs_preset"] = compare(
+                    rows, method, f"guide-{twin}", sensor, ("normal",), f"{sensor}: guide {arm} vs guide {twin}"
+                )
+                cell["preset_twin"] = twin
+            cell["presets"] = sorted({g.get("preset") or gc.paper.preset for g in mine})
+            cell["train_s"] = mean_ci([g["train_s"] for g in mine if g.get("train_s") is not None])
             arms[arm] = cell
         out[sensor] = {"local": mean_ci(_per_seed_pct(rows, "local", sensor)), "arms": arms}
     return out
@@ -144,7 +164,8 @@ def write_report(res: dict, gc: GuideStudyConfig, out: Path, command: str) -> Pa
         f"Command: `{command}`. {len(gc.seeds)} seed(s) of the finished `{gc.size}` run in `{gc.source}` "
         f"(its robots' general policies are the uploads); {wall:.1f} min of this machine over "
         f"{len(parts)} part(s). Every guide is trained with the run's guide recipe "
-        f"({gc.paper.guide_epochs} epochs, preset `{gc.paper.preset}`) and driven in normal weather on the "
+        f"({gc.paper.guide_epochs} epochs, preset `{gc.paper.preset}` unless the arm names another) and driven "
+        "in normal weather on the "
         f"seed's {gc.paper.eval_tracks} `{family}` track(s), {gc.paper.eval_starts} starts, beside the robots' "
         "own general policies on the same challenges. Differences: arm minus baseline in points of challenges "
         "failed, with the hierarchical bootstrap and paired-t 95% intervals over seeds; a word other than "
@@ -165,15 +186,17 @@ def write_report(res: dict, gc: GuideStudyConfig, out: Path, command: str) -> Pa
             "",
             f"The robots' own general policies: {fmt_ci(s['local'])}% failed.",
             "",
-            "| arm | scenes | labels vs expert MAE | guide's best val MAE | failed % | vs local | vs `paper` |",
-            "|---|---|---|---|---|---|---|",
+            "| arm | scenes | labels vs expert MAE | guide's preset, train s | guide's best val MAE | failed % "
+            "| vs local | vs `paper` |",
+            "|---|---|---|---|---|---|---|---|",
         ]
         for arm, c in s["arms"].items():
             note = " (diagnostic)" if c["diagnostic"] else ""
             same = f" (= `{c['same_as'][0]}`'s guide)" if c["same_as"] != [arm] else ""
             lines.append(
                 f"| `{arm}`{note}{same} | {c['scenes']['mean']:.0f} | {fmt_ci(c['label_mae'], 4)} | "
-                f"{fmt_ci(c['best_val_mae'], 4)} | {fmt_ci(c['failed_pct'])} | {_ci(c['vs_local'])} | "
+                f"{', '.join(c['presets'])}, {fmt_ci(c['train_s'], 0)} | {fmt_ci(c['best_val_mae'], 4)} | "
+                f"{fmt_ci(c['failed_pct'])} | {_ci(c['vs_local'])} | "
                 f"{_ci(c['vs_paper']) if 'vs_paper' in c else '(baseline)'} |"
             )
         weathers = sorted({w for c in s["arms"].values() for w in c["label_mae_by_weather"]})
@@ -202,6 +225,8 @@ def write_report(res: dict, gc: GuideStudyConfig, out: Path, command: str) -> Pa
                 lines.append(f"- **{sensor}**, `{arm}` vs `{c['smaller']}`: {c['vs_smaller']['summary']}.")
             if "vs_median" in c:
                 lines.append(f"- **{sensor}**, `{arm}` vs `{c['median_twin']}`: {c['vs_median']['summary']}.")
+            if "vs_preset" in c:
+                lines.append(f"- **{sensor}**, `{arm}` vs `{c['preset_twin']}`: {c['vs_preset']['summary']}.")
     lines.append("")
     config = {"seeds": list(gc.seeds), "split": gc.split, "arms": list(gc.arms), "source": gc.source}
     results = {

@@ -117,7 +117,7 @@ def robots_collect(cfg: ExperimentConfig, root: Path, seed: int, log: Callable[[
             family=r["family"],
             seeds=tuple(r["track_seeds"]),
             frames=cfg.frames // cfg.robot_tracks,  # per track
-            preset=cfg.preset,
+            preset=cfg.preset_of(r["sensor"]),
             epochs=cfg.epochs,
             transfer_epochs=cfg.transfer_epochs,
             lr=cfg.lr,
@@ -249,7 +249,7 @@ class _Seed:
             done = _done(path, hist_path)
             if done is None:
                 train, val, k = robot.sources()
-                model = policy_build(r["sensor"], self.cfg.preset, k, seed=self.seed * 100 + r["index"])
+                model = policy_build(r["sensor"], self.cfg.preset_of(r["sensor"]), k, seed=self.seed * 100 + r["index"])
                 res = train_bc(
                     model,
                     train,
@@ -350,7 +350,7 @@ class _Seed:
             return
         e = self.cfg.guide_epochs
         gcfg = TrainConfig(epochs=e, lr=self.cfg.lr, l2=self.cfg.l2, seed=self.seed, threads=1, patience=e + 1)
-        model, res = guide_train(scene_folders, labels, sensor, self.cfg.preset, gcfg, progress=True)
+        model, res = guide_train(scene_folders, labels, sensor, self.cfg.preset_of(sensor), gcfg, progress=True)
         policy_save(model, path)
         extra = {}
         if audit is not None:
@@ -376,7 +376,7 @@ class _Seed:
                 cfg.epochs // cfg.fedavg_local_epochs,
                 cfg.fedavg_local_epochs,
                 _train_cfg(cfg, cfg.epochs, self.seed),
-                preset=cfg.preset,
+                preset=cfg.preset_of(sensor),
                 num_classes=sources[0][2],
                 desc=f"[seed {self.seed}] fedavg {sensor}",
             )
@@ -398,7 +398,7 @@ class _Seed:
                 continue
             pooled = ShardDataset(folders, [sensor])
             tr, va = pooled.split(0.2, seed=self.seed)
-            model = policy_build(sensor, cfg.preset, pooled.num_classes, seed=self.seed * 100 + 99)
+            model = policy_build(sensor, cfg.preset_of(sensor), pooled.num_classes, seed=self.seed * 100 + 99)
             res = train_bc(
                 model,
                 DatasetSource(tr, sensor),

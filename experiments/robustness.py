@@ -524,9 +524,8 @@ def closed_loop(rc: RobustnessConfig, work: Path, seed: int, cond: Condition) ->
             )
             for sensor in cfg.sensors:
                 t = time.perf_counter()
-                model, _ = guide_train(
-                    index["scene_folders"], labels.astype(np.float32), sensor, cfg.preset, gcfg, progress=False
-                )
+                lab, preset = labels.astype(np.float32), cfg.preset_of(sensor)
+                model, _ = guide_train(index["scene_folders"], lab, sensor, preset, gcfg, progress=False)
                 path = root / "closed" / "guides" / f"{cond.key}-{sensor}.safetensors"
                 path.parent.mkdir(parents=True, exist_ok=True)
                 policy_save(model, path)

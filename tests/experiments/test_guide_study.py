@@ -3,7 +3,7 @@
 import pytest
 
 from experiments.config import SIZES, WEATHER_CHECK_MAX_PCT
-from experiments.guide_study import ARMS, GuideStudyConfig, _all_weather_arm
+from experiments.guide_study import ARMS, GuideStudyConfig, _all_weather_arm, _guide_done, _label_summary
 
 
 def _gc(**kw) -> GuideStudyConfig:
@@ -82,3 +82,40 @@ def test_labels_are_scored_apart_where_the_expert_swerves(tmp_path):
     assert json.loads(kept.read_text())["mae_rest"] == pytest.approx(0.01)  # written back
     gone = _with_avoidance(kept, dict(old), [str(tmp_path / "gone")], ["depth"])
     assert "mae_avoid" not in gone  # its scenes are gone: never collected again for a diagnostic
+
+
+def test_a_preset_arm_is_paired_with_its_twin_on_the_same_labels():
+    from experiments.guide_study_report import _preset_twin  # noqa: PLC0415
+    from fil.presets import PRESET_NAMES  # noqa: PLC0415
+
+    fine = ARMS["more-fine"]
+    assert fine.preset in PRESET_NAMES and (fine.labels, fine.scale, fine.weather) == ("median", 3, "all")
+    assert _preset_twin(_gc(), "more-fine") == "more"
+    assert _preset_twin(_gc(), "more") is None and _preset_twin(_gc(), "more-ood") is None
+    assert _preset_twin(_gc(arms=("paper", "more-fine")), "more-fine") is None
+
+
+def test_a_finished_arm_reports_again_without_its_labels_or_guides(tmp_path):
+    """Guides' files and labels are not kept in the repository: a guide whose history and evaluation are
+    kept needs no training, and its labels' figures come from the kept summary, else an earlier part's
+    rows; an arm with neither must make its labels."""
+    import json  # noqa: PLC0415
+
+    guide = tmp_path / "guides" / "more-rgb.safetensors"
+    driven = tmp_path / "evals-validation" / "guide-more_rgb.json"
+    guide.parent.mkdir()
+    driven.parent.mkdir()
+    assert not _guide_done(guide, driven)
+    guide.with_suffix(".json").write_text("{}")
+    assert not _guide_done(guide, driven)  # a history without the guide or its evaluation
+    driven.write_text("{}")
+    assert _guide_done(guide, driven)
+    assert _label_summary(tmp_path, "median-x3") is None
+    row = {"arm": "more", "sensor": "rgb", "scenes": 12000, "label_mae": 0.07, "label_mae_by_weather": {"fog": 0.08}}
+    (tmp_path / "guides-validation.json").write_text(json.dumps({"seed": 1, "guides": [row]}))
+    got = _label_summary(tmp_path, "median-x3")
+    assert got["mae"] == 0.07 and got["mae_by_weather"] == {"fog": 0.08} and got["mae_avoid"] is None
+    assert _label_summary(tmp_path, "median-x1") is None  # another database's labels
+    lab = {"labels": [0.1, 0.2], "mae": 0.05, "mae_by_weather": {}, "scenes": 2, "folder_rows": [2]}
+    kept = _label_summary(tmp_path, "median-x3", lab)
+    assert "labels" not in kept and _label_summary(tmp_path, "median-x3") == kept  # the kept one wins

@@ -56,6 +56,7 @@ def test_fields_added_later_keep_an_older_runs_digest_until_they_change():
         {"scene_weather_share": 0.3},
         {"own_family": True},
         {"transfers": ("median", "median-all")},
+        {"sensor_presets": (("rgb", "fine"),)},
     ):
         assert config_for("paper-2026-12", **change).digest() != recorded, change
 
@@ -76,6 +77,10 @@ def test_fields_added_later_keep_an_older_runs_digest_until_they_change():
         ({"weighting": "obstacles"}, "unknown weighting"),
         ({"robot_tracks": 0}, "robot_tracks"),
         ({"scene_weather_share": 1.0}, "scene_weather_share"),
+        ({"preset": "huge"}, "a preset is one of"),
+        ({"sensor_presets": (("rgb", "huge"),)}, "a preset is one of"),
+        ({"sensor_presets": (("lidar", "fine"),)}, "a preset is one of"),
+        ({"sensor_presets": (("rgb", "fine"), ("rgb", "wide"))}, "names a sensor twice"),
     ],
 )
 def test_bad_configuration_is_refused_with_a_reason(overrides, message):
@@ -102,3 +107,10 @@ def test_the_full_run_in_reports_fil_keeps_its_size_and_the_next_one_differs_onl
     old, new = SIZES["full-2026-12-16"].to_dict(), SIZES["full"].to_dict()
     assert {k for k in old if old[k] != new[k]} == {"scene_frames", "scene_tracks"}
     assert (new["scene_frames"], new["scene_tracks"]) == (3 * old["scene_frames"], 3 * old["scene_tracks"])
+
+
+def test_a_sensor_may_take_its_own_preset_and_the_others_keep_the_runs():
+    cfg = config_for("full", sensor_presets=(("rgb", "fine"),))
+    assert cfg.preset_of("rgb") == "fine" and cfg.preset_of("depth") == cfg.preset_of("segmentation") == "fast"
+    assert all(SIZES["full"].preset_of(s) == "fast" for s in SIZES["full"].sensors)
+    assert cfg.digest() != SIZES["full"].digest()
