@@ -36,6 +36,15 @@ general policies (the same challenges, so every comparison is paired):
   sensor on the validation family (within noise keeps `fast`, four times cheaper); the test family is
   driven only after that, as its confirmation.
 
+* ``more-obstacles`` and ``more-expert-obstacles`` (added 2026-12-17, after ``more-fine`` drove within noise of
+  ``more``: every guide's failures are obstacles, with the expert's labels too): the 3x database with the
+  median's labels, and (a diagnostic) the expert's, each guide trained with the scenes whose own segmentation
+  view shows an obstacle ahead entered ``OBSTACLE_REPEAT`` times an epoch (``fil.guide.obstacle_repeats``:
+  the cloud's own capture, no labels). Paired with ``more`` (``vs_sampling``), and the expert's with the
+  median's (``vs_median``). The decision, stated before the arms ran: the cloud's guides take the
+  oversampling (the demo's, compose's and the next full run's) if ``more-obstacles`` against ``more`` is
+  *hurts* for no sensor and its mean over the sensors is below zero; the test family confirms after.
+
 Every arm's labels are also scored against the expert on the very scenes the guide trains on (the study
 collects its scenes labelled; the labels are only read for that score and for the ``expert`` arm).
 
@@ -62,6 +71,11 @@ from experiments.config import ExperimentConfig
 from experiments.evaluation import EVAL_DIRS, EvalJob, run_eval
 from experiments.pipeline import LABEL_BATCH, seed_dir
 
+# a scene with an obstacle ahead enters a guide's epoch this often in the obstacle arms: the database's
+# avoidance frames go from about 10% of the scenes to about 22% of the samples, a robot's own share (18%);
+# set from that arithmetic on seed 1's scenes before any of these guides was driven, never tuned
+OBSTACLE_REPEAT = 4
+
 
 @dataclass(frozen=True)
 class Arm:
@@ -70,6 +84,7 @@ class Arm:
     weather: str  # "all", or "informative": each sensor's guide only on the weathers it can see through
     diagnostic: bool = False  # not something the cloud can do
     preset: str | None = None  # the guide's preset; None: the run's (its robots' and guides' own)
+    obstacles: int = 1  # times a scene with an obstacle ahead enters a training epoch (fil.guide.obstacle_repeats)
 
 
 ARMS: dict[str, Arm] = {
@@ -85,6 +100,10 @@ ARMS: dict[str, Arm] = {
     # added 2026-12-17, after the imitation study found rgb's stride-1 `fine` preset avoids obstacles its
     # `fast` one hits (own family 13% vs 41%): is the guide's capacity what its obstacles lack?
     "more-fine": Arm("median", 3, "all", preset="fine"),
+    # added 2026-12-17, after more-fine: every guide's failures are obstacles (rgb 85%, depth 51%,
+    # segmentation 42% hit; turns and straights about 0%), with the expert's labels too (95%, 51%, 49%)
+    "more-obstacles": Arm("median", 3, "all", obstacles=OBSTACLE_REPEAT),
+    "more-expert-obstacles": Arm("expert", 3, "all", diagnostic=True, obstacles=OBSTACLE_REPEAT),
 }
 
 
@@ -267,12 +286,13 @@ def _guide(
     cfg: ExperimentConfig,
     seed: int,
     ensure,
-    preset: str | None = None,
+    arm: Arm | None = None,
     driven: Path | None = None,
 ) -> dict:
-    """A guide trained with the run's guide recipe and ``preset`` (the run's if None); reused when done
-    (``_guide_done``, with ``driven`` its evaluation's file); ``ensure()`` collects the scenes first."""
-    from fil.guide import guide_train  # noqa: PLC0415
+    """A guide trained with the run's guide recipe, the arm's preset (the run's if None) and its obstacle
+    repeats; reused when done (``_guide_done``, with ``driven`` its evaluation's file); ``ensure()``
+    collects the scenes first."""
+    from fil.guide import guide_train, obstacle_repeats  # noqa: PLC0415
     from fil.runtime import policy_save  # noqa: PLC0415
     from fil.train import TrainConfig  # noqa: PLC0415
 
@@ -285,12 +305,16 @@ def _guide(
         gcfg = TrainConfig(
             epochs=cfg.guide_epochs, lr=cfg.lr, l2=cfg.l2, seed=seed, threads=1, patience=cfg.guide_epochs + 1
         )
-        preset = preset or cfg.preset_of(sensor)
-        model, res = guide_train(folders, labels, sensor, preset, gcfg, progress=False)
+        preset = (arm.preset if arm else None) or cfg.preset_of(sensor)
+        extra, repeats = {}, None
+        if arm is not None and arm.obstacles > 1:
+            repeats = obstacle_repeats(folders, arm.obstacles)
+            extra = {"obstacle_scenes": int((repeats > 1).sum()), "train_samples_repeated": int(repeats.sum())}
+        model, res = guide_train(folders, labels, sensor, preset, gcfg, progress=False, repeats=repeats)
         path.parent.mkdir(parents=True, exist_ok=True)
         policy_save(model, path)
         took = time.perf_counter() - t
-        hist.write_text(json.dumps({**res.to_dict(), "scenes": len(labels), "preset": preset, "train_s": took}))
+        hist.write_text(json.dumps({**res.to_dict(), "scenes": len(labels), "preset": preset, "train_s": took} | extra))
     return json.loads(hist.read_text())
 
 
@@ -322,7 +346,11 @@ def _label_summary(root: Path, key: str, lab: dict | None = None) -> dict | None
 
 
 def _all_weather_arm(scale: int) -> str:
-    return next(n for n, a in ARMS.items() if a.scale == scale and a.weather == "all" and a.labels == "median")
+    return next(
+        n
+        for n, a in ARMS.items()
+        if (a.scale, a.weather, a.labels, a.preset, a.obstacles) == (scale, "all", "median", None, 1)
+    )
 
 
 def study_seed(gc: GuideStudyConfig, work: Path, seed: int) -> list[dict]:
@@ -369,7 +397,7 @@ def study_seed(gc: GuideStudyConfig, work: Path, seed: int) -> list[dict]:
             if labels is not None:
                 starts = np.concatenate([[0], np.cumsum(lab["folder_rows"])])  # folder-major row order
                 sub = labels[np.concatenate([np.arange(starts[i], starts[i + 1]) for i in keep])]
-            h = _guide(path, [folders[i] for i in keep], sub, sensor, cfg, seed, ensure, arm.preset, driven)
+            h = _guide(path, [folders[i] for i in keep], sub, sensor, cfg, seed, ensure, arm, driven)
             say(f"seed {seed}: guide {name}/{sensor} on {h['scenes']} scenes, best val MAE {h['best_val_mae']:.4f}")
             guides.append(
                 {

@@ -27,6 +27,9 @@ ARM_WORDS = {
     "ood": "the run's database (all weathers), ood_error_weighted labels (the robots' feature statistics)",
     "more-ood": "3x the scenes and tracks (all weathers), ood_error_weighted labels",
     "more-fine": "3x the scenes and tracks (all weathers), median labels, guides with the `fine` preset",
+    "more-obstacles": "3x the scenes and tracks (all weathers), median labels, scenes with an obstacle ahead "
+    "entered 4x an epoch",
+    "more-expert-obstacles": "the same with the expert's labels (a diagnostic bound, not FIL)",
 }
 
 
@@ -47,26 +50,33 @@ def _smaller_database(gc: GuideStudyConfig, arm: str) -> str | None:
     return max(below, key=lambda n: ARMS[n].scale) if below else None
 
 
-def _median_twin(gc: GuideStudyConfig, arm: str) -> str | None:
-    """For an arm labelled by another fusion rule, the median arm on the same database and weathers: the
-    pair that isolates the rule."""
+def _twin(gc: GuideStudyConfig, arm: str, differs: str) -> str | None:
+    """The arm among the study's that differs from ``arm`` only in ``differs`` (an :class:`Arm` field), at
+    that field's plain value: the pair that isolates it. None where ``arm`` is plain there or has no twin."""
+    plain = {"labels": "median", "preset": None, "obstacles": 1}[differs]
     a = ARMS[arm]
-    if a.labels in ("median", "expert"):
+    if getattr(a, differs) == plain:
         return None
-    same = (a.scale, a.weather)
-    twins = [n for n in gc.arms if ARMS[n].labels == "median" and (ARMS[n].scale, ARMS[n].weather) == same]
+    fields = ("labels", "scale", "weather", "preset", "obstacles")
+    same = {f: (plain if f == differs else getattr(a, f)) for f in fields}
+    twins = [n for n in gc.arms if all(getattr(ARMS[n], f) == v for f, v in same.items())]
     return twins[0] if twins else None
+
+
+def _median_twin(gc: GuideStudyConfig, arm: str) -> str | None:
+    """For an arm labelled otherwise (another fusion rule, or the expert), the median's arm on the same
+    database, weathers and guides: the pair that isolates the labels."""
+    return _twin(gc, arm, "labels")
 
 
 def _preset_twin(gc: GuideStudyConfig, arm: str) -> str | None:
-    """For an arm whose guides take another preset, the arm with the same labels, database and weathers
-    and the run's preset: the pair that isolates the guide's net."""
-    a = ARMS[arm]
-    if a.preset is None:
-        return None
-    same = (a.labels, a.scale, a.weather)
-    twins = [n for n in gc.arms if ARMS[n].preset is None and (ARMS[n].labels, ARMS[n].scale, ARMS[n].weather) == same]
-    return twins[0] if twins else None
+    """For an arm whose guides take another preset, the arm with the run's preset: the guide's net alone."""
+    return _twin(gc, arm, "preset")
+
+
+def _sampling_twin(gc: GuideStudyConfig, arm: str) -> str | None:
+    """For an arm whose guides repeat the obstacle scenes, the arm without: the sampling alone."""
+    return _twin(gc, arm, "obstacles")
 
 
 def summarise(gc: GuideStudyConfig, res: dict) -> dict:
@@ -117,6 +127,12 @@ def summarise(gc: GuideStudyConfig, res: dict) -> dict:
                     rows, method, f"guide-{twin}", sensor, ("normal",), f"{sensor}: guide {arm} vs guide {twin}"
                 )
                 cell["preset_twin"] = twin
+            twin = _sampling_twin(gc, arm)
+            if twin not in (None, "paper"):  # the obstacle scenes' repeats alone, on the same labels
+                cell["vs_sampling"] = compare(
+                    rows, method, f"guide-{twin}", sensor, ("normal",), f"{sensor}: guide {arm} vs guide {twin}"
+                )
+                cell["sampling_twin"] = twin
             cell["presets"] = sorted({g.get("preset") or gc.paper.preset for g in mine})
             cell["train_s"] = mean_ci([g["train_s"] for g in mine if g.get("train_s") is not None])
             arms[arm] = cell
@@ -227,6 +243,8 @@ def write_report(res: dict, gc: GuideStudyConfig, out: Path, command: str) -> Pa
                 lines.append(f"- **{sensor}**, `{arm}` vs `{c['median_twin']}`: {c['vs_median']['summary']}.")
             if "vs_preset" in c:
                 lines.append(f"- **{sensor}**, `{arm}` vs `{c['preset_twin']}`: {c['vs_preset']['summary']}.")
+            if "vs_sampling" in c:
+                lines.append(f"- **{sensor}**, `{arm}` vs `{c['sampling_twin']}`: {c['vs_sampling']['summary']}.")
     lines.append("")
     config = {"seeds": list(gc.seeds), "split": gc.split, "arms": list(gc.arms), "source": gc.source}
     results = {

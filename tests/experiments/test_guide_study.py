@@ -29,7 +29,8 @@ def test_arms_are_checked_and_paired_with_the_papers():
         _gc(arms=("more",))
     with pytest.raises(ValueError, match="split"):
         _gc(split="train")
-    assert ARMS["expert"].diagnostic and not any(a.diagnostic for n, a in ARMS.items() if n != "expert")
+    # the expert's labels are a diagnostic, never something the cloud can do
+    assert all(a.diagnostic == (a.labels == "expert") for a in ARMS.values())
     # an informative arm whose sensor sees every weather reuses the all-weather guide of its database
     assert _all_weather_arm(1) == "paper" and _all_weather_arm(3) == "more"
 
@@ -40,7 +41,8 @@ def test_a_rule_arm_is_paired_with_the_median_on_its_own_database():
     assert ARMS["more-ood"].labels == "ood_error_weighted" and ARMS["more-ood"].scale == ARMS["more"].scale
     gc = _gc()
     assert _median_twin(gc, "more-ood") == "more" and _median_twin(gc, "ood") == "paper"
-    assert _median_twin(gc, "more") is None and _median_twin(gc, "expert") is None
+    assert _median_twin(gc, "more") is None and _median_twin(gc, "expert") == "paper"
+    assert _median_twin(gc, "more-expert-obstacles") == "more-obstacles"  # the labels alone, same sampling
     # without its twin among the arms there is nothing to pair it with
     assert _median_twin(_gc(arms=("paper", "more-ood")), "more-ood") is None
     assert set(ARM_WORDS) == set(ARMS)  # every arm is described in the report
@@ -93,6 +95,16 @@ def test_a_preset_arm_is_paired_with_its_twin_on_the_same_labels():
     assert _preset_twin(_gc(), "more-fine") == "more"
     assert _preset_twin(_gc(), "more") is None and _preset_twin(_gc(), "more-ood") is None
     assert _preset_twin(_gc(arms=("paper", "more-fine")), "more-fine") is None
+
+
+def test_an_obstacle_arm_is_paired_with_its_twin_without_the_repeats():
+    from experiments.guide_study import OBSTACLE_REPEAT  # noqa: PLC0415
+    from experiments.guide_study_report import _sampling_twin  # noqa: PLC0415
+
+    assert ARMS["more-obstacles"].obstacles == OBSTACLE_REPEAT > 1
+    assert _sampling_twin(_gc(), "more-obstacles") == "more" and _sampling_twin(_gc(), "more") is None
+    assert _sampling_twin(_gc(), "more-expert-obstacles") is None  # no expert arm on the 3x database
+    assert _all_weather_arm(3) == "more"  # never an arm with another net or sampling
 
 
 def test_a_finished_arm_reports_again_without_its_labels_or_guides(tmp_path):
