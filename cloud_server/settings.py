@@ -105,6 +105,12 @@ FIL_FUSION_RULE = env("FIL_FUSION_RULE", default="median")
 FIL_FUSION_L2 = env.float("FIL_FUSION_L2", default=1e-5)
 FIL_GUIDE_EPOCHS = env.int("FIL_GUIDE_EPOCHS", default=10)
 FIL_GUIDE_PRESET = env("FIL_GUIDE_PRESET", default="fast")
+# a scene whose own segmentation capture shows an obstacle on the road ahead enters each epoch of a guide's
+# training this many times (fil.guide.obstacle_repeats; 1: every scene once). The guides' study chose 4 on
+# the validation family (reports/guides): obstacles are the guides' failures, and one scene in ten
+FIL_GUIDE_OBSTACLE_REPEAT = env.int("FIL_GUIDE_OBSTACLE_REPEAT", default=4)
+if FIL_GUIDE_OBSTACLE_REPEAT < 1:
+    raise ImproperlyConfigured(f"FIL_GUIDE_OBSTACLE_REPEAT must be at least 1, not {FIL_GUIDE_OBSTACLE_REPEAT}")
 FIL_GUIDE_SENSORS = env.list("FIL_GUIDE_SENSORS", default=["rgb", "depth", "segmentation"])
 # a round whose fused labels have collapsed (fil.fusion.collapse: label spread across scenes, or most
 # private models near-constant, below these) is marked degraded; its guides are trained and published only

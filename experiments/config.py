@@ -61,6 +61,13 @@ CHOICES: dict[str, dict[str, str]] = {
         "split": "none",
         "note": "from issue 13's text (the paper's database: many environments, bad weather); not tuned",
     },
+    "the guides' obstacle sampling of full (a scene with an obstacle ahead 4x an epoch)": {
+        "split": "validation",
+        "note": "the guides' study, 4 seeds of full-2026-12-16, reports/guides (2026-12-17): against the same "
+        "labels once an epoch, rgb -1.6 pp (helps), depth +0.0, segmentation -1.6 (within noise); the rule "
+        "stated before the arm ran (hurts for no sensor, mean below zero) adopts it. The repeat (4) was set by "
+        "arithmetic on seed 1's scenes (avoidance frames from 10% to a robot's ~20%), not tuned",
+    },
     "the cloud's scene database size of full (2,400 scenes a family over 12 tracks, was 800 over 4)": {
         "split": "validation",
         "note": "the guides' study, 4 seeds of full-2026-12-16, reports/guides (2026-12-16): three times the "
@@ -136,6 +143,9 @@ class ExperimentConfig:
     # added 2026-12-17: (sensor, preset) pairs, the net of that sensor's every policy (the robots' own,
     # FedAvg's, the oracle's, the cloud's guide and so the transferred ones) where it differs from preset
     sensor_presets: tuple[tuple[str, str], ...] = ()
+    # added 2026-12-17: times a cloud scene with an obstacle ahead (its segmentation capture) enters each
+    # epoch of a guide's training (fil.guide.obstacle_repeats; the cloud's FIL_GUIDE_OBSTACLE_REPEAT)
+    guide_obstacle_repeat: int = 1
     workers: int = 2  # processes
     keep_data: bool = False
     extra: dict = field(default_factory=dict, compare=False, hash=False)
@@ -192,6 +202,8 @@ class ExperimentConfig:
                 raise ValueError(
                     f"a preset is one of {', '.join(PRESET_NAMES)}, a sensor's a (sensor, preset) pair; got {cell!r}"
                 )
+        if self.guide_obstacle_repeat < 1:
+            raise ValueError("guide_obstacle_repeat must be at least 1 (1: every scene once)")
         if len({s for s, _ in self.sensor_presets}) != len(self.sensor_presets):
             raise ValueError("sensor_presets names a sensor twice")
 
@@ -236,6 +248,7 @@ ADDED_DEFAULTS = {
     "weather_model": "haze-2026-12",
     "weather_check": [],
     "sensor_presets": [],
+    "guide_obstacle_repeat": 1,
 }
 
 # The weather check of 2026-12-16 (reports/weather: `fil-experiment weather`, 2 seeds, validation family,
@@ -278,8 +291,11 @@ COMPETENT = {
 SIZES: dict[str, ExperimentConfig] = {
     # the next full run: the paper's experiment over 8 seeds with competent robots, the cloud's weather and
     # its database three times as large as in the run of 2026-12-16 (2,400 scenes a family over 12 tracks:
-    # the guides' study on the validation family, reports/guides); run it in parts
-    "full": ExperimentConfig(**{**COMPETENT, "scene_frames": 2400, "scene_tracks": 12}),
+    # the guides' study on the validation family, reports/guides), and its guides trained with the scenes
+    # that show an obstacle ahead four times an epoch (the same study, 2026-12-17); run it in parts
+    "full": ExperimentConfig(**{**COMPETENT, "scene_frames": 2400, "scene_tracks": 12, "guide_obstacle_repeat": 4}),
+    # the full run of 2026-12-17 (reports/full, 4 seeds): the 3x database, every scene once an epoch
+    "full-2026-12-17": ExperimentConfig(**{**COMPETENT, "scene_frames": 2400, "scene_tracks": 12}),
     # the full run of 2026-12-16 (reports/fil, 4 seeds): the cloud's database 800 scenes a family over 4 tracks
     "full-2026-12-16": ExperimentConfig(**COMPETENT),
     # the 8-seed run reported in reports/paper (2026-12-15/16): robots on one track, 2,000 frames, 30 epochs;
@@ -329,6 +345,7 @@ SIZES: dict[str, ExperimentConfig] = {
         own_family=True,
         weather_model=WEATHER_MODEL,
         weather_check=WEATHER_CHECK_2026_12_16,  # so that the guides' study has weathers a sensor cannot see
+        guide_obstacle_repeat=4,
     ),
 }
 

@@ -84,7 +84,8 @@ class Arm:
     weather: str  # "all", or "informative": each sensor's guide only on the weathers it can see through
     diagnostic: bool = False  # not something the cloud can do
     preset: str | None = None  # the guide's preset; None: the run's (its robots' and guides' own)
-    obstacles: int = 1  # times a scene with an obstacle ahead enters a training epoch (fil.guide.obstacle_repeats)
+    # times a scene with an obstacle ahead enters a training epoch (fil.guide.obstacle_repeats); None: the run's
+    obstacles: int | None = None
 
 
 ARMS: dict[str, Arm] = {
@@ -307,8 +308,9 @@ def _guide(
         )
         preset = (arm.preset if arm else None) or cfg.preset_of(sensor)
         extra, repeats = {}, None
-        if arm is not None and arm.obstacles > 1:
-            repeats = obstacle_repeats(folders, arm.obstacles)
+        n = (arm.obstacles if arm else None) or cfg.guide_obstacle_repeat
+        if n > 1:
+            repeats = obstacle_repeats(folders, n)
             extra = {"obstacle_scenes": int((repeats > 1).sum()), "train_samples_repeated": int(repeats.sum())}
         model, res = guide_train(folders, labels, sensor, preset, gcfg, progress=False, repeats=repeats)
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -349,7 +351,7 @@ def _all_weather_arm(scale: int) -> str:
     return next(
         n
         for n, a in ARMS.items()
-        if (a.scale, a.weather, a.labels, a.preset, a.obstacles) == (scale, "all", "median", None, 1)
+        if (a.scale, a.weather, a.labels, a.preset, a.obstacles) == (scale, "all", "median", None, None)
     )
 
 

@@ -53,7 +53,7 @@ def _smaller_database(gc: GuideStudyConfig, arm: str) -> str | None:
 def _twin(gc: GuideStudyConfig, arm: str, differs: str) -> str | None:
     """The arm among the study's that differs from ``arm`` only in ``differs`` (an :class:`Arm` field), at
     that field's plain value: the pair that isolates it. None where ``arm`` is plain there or has no twin."""
-    plain = {"labels": "median", "preset": None, "obstacles": 1}[differs]
+    plain = {"labels": "median", "preset": None, "obstacles": None}[differs]
     a = ARMS[arm]
     if getattr(a, differs) == plain:
         return None

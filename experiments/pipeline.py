@@ -25,7 +25,7 @@ from fil.dataset import ShardDataset
 from fil.fusion import SCORED_RULES
 from fil.fusion.label import fusion_label_batches
 from fil.fusion.report import fusion_audit, label_summary
-from fil.guide import guide_train
+from fil.guide import guide_train, obstacle_repeats
 from fil.ood import FeatureStats
 from fil.policy import policy_build
 from fil.runtime import policy_load, policy_save
@@ -350,7 +350,10 @@ class _Seed:
             return
         e = self.cfg.guide_epochs
         gcfg = TrainConfig(epochs=e, lr=self.cfg.lr, l2=self.cfg.l2, seed=self.seed, threads=1, patience=e + 1)
-        model, res = guide_train(scene_folders, labels, sensor, self.cfg.preset_of(sensor), gcfg, progress=True)
+        n = self.cfg.guide_obstacle_repeat
+        repeats = obstacle_repeats(scene_folders, n) if n > 1 else None
+        preset = self.cfg.preset_of(sensor)
+        model, res = guide_train(scene_folders, labels, sensor, preset, gcfg, progress=True, repeats=repeats)
         policy_save(model, path)
         extra = {}
         if audit is not None:

@@ -263,6 +263,12 @@ def _reused_lines(reused: dict | None, seeds: list[int]) -> list[str]:
     ]
 
 
+def _obstacle_words(cfg) -> str:
+    """The guides' obstacle sampling, where the run has one."""
+    n = cfg.guide_obstacle_repeat
+    return f" (a scene with an obstacle ahead {n}x an epoch)" if n > 1 else ""
+
+
 def _sensor_presets(cfg) -> str:
     """The sensors whose policies take another preset, as the setup sentence names them."""
     return "".join(f" (`{p}` for {s})" for s, p in cfg.sensor_presets)
@@ -317,7 +323,8 @@ def write_report(
         f"{cfg.eval_tracks} track(s) of {cfg.eval_track_length:.0f} m per seed, {cfg.eval_starts} starts, "
         f"severity {cfg.severity} for rain/snow/fog/dust. Preset `{cfg.preset}`{_sensor_presets(cfg)}, "
         f"{cfg.epochs} epochs local and FedAvg "
-        f"({cfg.fedavg_local_epochs} per round), {cfg.oracle_epochs} oracle, {cfg.guide_epochs} guide, "
+        f"({cfg.fedavg_local_epochs} per round), {cfg.oracle_epochs} oracle, "
+        f"{cfg.guide_epochs} guide{_obstacle_words(cfg)}, "
         f"{cfg.transfer_epochs} transfer. Seeds {seeds} (tracks, scenes and training seeds all change with the seed). "
         "Every policy of a seed drives the same challenges (same tracks, starts and weather seeds).",
         "",

@@ -497,7 +497,7 @@ def condition_labels(
 def closed_loop(rc: RobustnessConfig, work: Path, seed: int, cond: Condition) -> dict:
     """Guides of every sensor trained on the condition's labels and driven in the test family; reused
     when the same uploads and rule were already run under another condition's name."""
-    from fil.guide import guide_train  # noqa: PLC0415 (a fresh worker process)
+    from fil.guide import guide_train, obstacle_repeats  # noqa: PLC0415 (a fresh worker process)
     from fil.runtime import policy_save  # noqa: PLC0415
     from fil.train import TrainConfig  # noqa: PLC0415
 
@@ -524,8 +524,9 @@ def closed_loop(rc: RobustnessConfig, work: Path, seed: int, cond: Condition) ->
             )
             for sensor in cfg.sensors:
                 t = time.perf_counter()
-                lab, preset = labels.astype(np.float32), cfg.preset_of(sensor)
-                model, _ = guide_train(index["scene_folders"], lab, sensor, preset, gcfg, progress=False)
+                lab, preset, n = labels.astype(np.float32), cfg.preset_of(sensor), cfg.guide_obstacle_repeat
+                reps = obstacle_repeats(index["scene_folders"], n) if n > 1 else None
+                model, _ = guide_train(index["scene_folders"], lab, sensor, preset, gcfg, progress=False, repeats=reps)
                 path = root / "closed" / "guides" / f"{cond.key}-{sensor}.safetensors"
                 path.parent.mkdir(parents=True, exist_ok=True)
                 policy_save(model, path)

@@ -17,8 +17,8 @@ from cloud_server.federation.models import FusionRound
 from cloud_server.federation.rounds import round_progress
 from cloud_server.federation.selectors import round_dir, scene_folders
 from cloud_server.guides.models import Guide
-from fil.dataset import ShardDataset
-from fil.guide import guide_train
+from fil.dataset import DatasetError, ShardDataset
+from fil.guide import guide_train, obstacle_repeats
 from fil.sources import DatasetSource
 from fil.train import EpochRecord, TrainConfig, evaluate_errors
 from fil.wire import policy_encode
@@ -27,6 +27,19 @@ from fil.wire import policy_encode
 def _finite(v: float) -> float | None:
     """JSON fields take no NaN (PostgreSQL refuses it): a validation error over no frames is None."""
     return float(v) if v is not None and math.isfinite(v) else None
+
+
+def _obstacle_repeats(folders: list[str]) -> tuple[np.ndarray | None, dict]:
+    """The scenes' repeats in a guide's epochs (FIL_GUIDE_OBSTACLE_REPEAT), and what the guide's metrics
+    record of them; a database without segmentation captures trains every scene once, and says so."""
+    n = settings.FIL_GUIDE_OBSTACLE_REPEAT
+    if n == 1:
+        return None, {"obstacle_repeat": 1}
+    try:
+        repeats = obstacle_repeats(folders, n)
+    except DatasetError as e:  # scenes captured without segmentation: nothing to select obstacles by
+        return None, {"obstacle_repeat": 1, "note": f"no obstacle sampling: {e}"}
+    return repeats, {"obstacle_repeat": n, "obstacle_scenes": int((repeats > 1).sum()), "scenes": len(repeats)}
 
 
 def guide_train_for_round(r: FusionRound, sensor: str) -> Guide:
@@ -40,8 +53,12 @@ def guide_train_for_round(r: FusionRound, sensor: str) -> Guide:
         round_progress(r.id, **{f"guide_{sensor}": progress})
 
     t0 = time.perf_counter()
-    model, result = guide_train(folders, labels, sensor, r.preset, cfg, progress=False, on_epoch=on_epoch)
+    repeats, sampling = _obstacle_repeats(folders)
+    model, result = guide_train(
+        folders, labels, sensor, r.preset, cfg, progress=False, on_epoch=on_epoch, repeats=repeats
+    )
     metrics = {"val_mae_to_fused": _finite(result.best_val_mae), "best_epoch": result.best_epoch, "train_s": 0.0}
+    metrics["sampling"] = sampling
     audit = scene_folders(audit=True)
     if audit:
         ds = ShardDataset(audit, [sensor])

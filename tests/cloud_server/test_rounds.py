@@ -354,3 +354,25 @@ def test_an_ood_weighted_round_scores_every_scene_with_the_statistics_the_upload
     expected = fuse_ood_weighted(outputs, FusionContext.of([m.sensor for m in models]).with_scores(scores))
     assert np.allclose(labels, expected, atol=1e-5)
     assert not np.allclose(expected, np.median(outputs, axis=0), atol=1e-5)  # the scores changed the labels
+
+
+def test_a_guide_samples_the_obstacle_scenes_as_configured_and_records_it(uploads, scenes, settings):
+    """FIL_GUIDE_OBSTACLE_REPEAT: the scenes whose own segmentation capture shows an obstacle ahead enter
+    each epoch that many times; the guide's metrics say how many such scenes the database had."""
+    from cloud_server.federation.selectors import scene_folders  # noqa: PLC0415
+    from fil.guide import obstacle_repeats  # noqa: PLC0415
+
+    trained = {}
+    for repeat in (1, 4):
+        settings.FIL_GUIDE_OBSTACLE_REPEAT = repeat
+        trained[repeat] = _run(round_start(epochs=1, sensors=["depth"])).guides.get()
+    assert trained[1].metrics["sampling"] == {"obstacle_repeat": 1}
+    expected = obstacle_repeats(scene_folders(), 4)
+    assert (expected > 1).any()  # the test's database has obstacles ahead, or this checks nothing
+    assert trained[4].metrics["sampling"] == {
+        "obstacle_repeat": 4,
+        "obstacle_scenes": int((expected > 1).sum()),
+        "scenes": len(expected),
+    }
+    # the repeats went into the training view (the rounds' seeds differ, so their splits may too)
+    assert trained[4].history["train_samples"] > trained[1].history["train_samples"]

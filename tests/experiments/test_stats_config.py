@@ -57,6 +57,7 @@ def test_fields_added_later_keep_an_older_runs_digest_until_they_change():
         {"own_family": True},
         {"transfers": ("median", "median-all")},
         {"sensor_presets": (("rgb", "fine"),)},
+        {"guide_obstacle_repeat": 4},
     ):
         assert config_for("paper-2026-12", **change).digest() != recorded, change
 
@@ -81,6 +82,7 @@ def test_fields_added_later_keep_an_older_runs_digest_until_they_change():
         ({"sensor_presets": (("rgb", "huge"),)}, "a preset is one of"),
         ({"sensor_presets": (("lidar", "fine"),)}, "a preset is one of"),
         ({"sensor_presets": (("rgb", "fine"), ("rgb", "wide"))}, "names a sensor twice"),
+        ({"guide_obstacle_repeat": 0}, "guide_obstacle_repeat"),
     ],
 )
 def test_bad_configuration_is_refused_with_a_reason(overrides, message):
@@ -104,7 +106,7 @@ def test_weights_average_is_weighted_by_samples_and_keeps_counters():
 def test_the_full_run_in_reports_fil_keeps_its_size_and_the_next_one_differs_only_in_the_database():
     recorded = json.loads((ROOT / "reports" / "fil" / "work" / "config.json").read_text())["digest"]
     assert SIZES["full-2026-12-16"].digest() == recorded
-    old, new = SIZES["full-2026-12-16"].to_dict(), SIZES["full"].to_dict()
+    old, new = SIZES["full-2026-12-16"].to_dict(), SIZES["full-2026-12-17"].to_dict()
     assert {k for k in old if old[k] != new[k]} == {"scene_frames", "scene_tracks"}
     assert (new["scene_frames"], new["scene_tracks"]) == (3 * old["scene_frames"], 3 * old["scene_tracks"])
 
@@ -114,3 +116,11 @@ def test_a_sensor_may_take_its_own_preset_and_the_others_keep_the_runs():
     assert cfg.preset_of("rgb") == "fine" and cfg.preset_of("depth") == cfg.preset_of("segmentation") == "fast"
     assert all(SIZES["full"].preset_of(s) == "fast" for s in SIZES["full"].sensors)
     assert cfg.digest() != SIZES["full"].digest()
+
+
+def test_the_run_in_reports_full_keeps_its_size_and_the_next_full_samples_the_obstacle_scenes():
+    recorded = json.loads((ROOT / "reports" / "full" / "work" / "config.json").read_text())["digest"]
+    assert SIZES["full-2026-12-17"].digest() == recorded
+    old, new = SIZES["full-2026-12-17"].to_dict(), SIZES["full"].to_dict()
+    assert {k for k in old if old[k] != new[k]} == {"guide_obstacle_repeat"}
+    assert (old["guide_obstacle_repeat"], new["guide_obstacle_repeat"]) == (1, 4)
