@@ -269,6 +269,49 @@ def _labels(path: Path, arm: Arm, folders: list[str], weathers: list[str], uploa
     return res
 
 
+def _rules_table(path: Path, folders: list[str], uploads, robots, known, sensors, ensure) -> dict:
+    """Every fusion rule's labels of the database against the expert's, on all scenes, on the avoidance
+    frames and the rest, and on the scenes the cloud's own segmentation shows an obstacle ahead of
+    (``fil.guide.obstacle_repeats``); beside them each upload's own outputs, and the per-scene best upload
+    (the most any choice among the uploads could reach: a bound, it reads the expert's labels). Kept in
+    ``path``; the scenes are collected (``ensure()``) only when it is missing."""
+    from fil.dataset import ShardDataset  # noqa: PLC0415 (a fresh worker process)
+    from fil.fusion import FUSION_RULE_NAMES, fusion_rule_get  # noqa: PLC0415
+    from fil.fusion.context import FusionContext  # noqa: PLC0415
+    from fil.fusion.label import model_outputs_scored  # noqa: PLC0415
+    from fil.guide import obstacle_repeats  # noqa: PLC0415
+
+    if path.exists():
+        return json.loads(path.read_text())
+    reported, stats = known
+    feats = stats()  # before the scenes: the robots' recaptured frames go first
+    ensure()
+    ds = ShardDataset(folders, sensors)
+    parts = list(model_outputs_scored(uploads, ds.all().batches(LABEL_BATCH), feats))
+    out = np.concatenate([o for o, _ in parts], axis=1)
+    ctx = FusionContext.of([m.sensor for m in uploads], reported).with_scores(
+        np.concatenate([sc for _, sc in parts], axis=1)
+    )
+    expert = ds.all().labels().astype(np.float64)
+    lane = ds.row_values("lane_steering").astype(np.float64)
+    where = {"avoid": np.abs(expert - lane) > AVOID_MIN, "obstacle_scenes": obstacle_repeats(folders, 2) > 1}
+    where["rest"] = ~where["avoid"]
+
+    def figures(lab: np.ndarray) -> dict:
+        err = np.abs(lab - expert)
+        return {"all": float(err.mean())} | {k: float(err[m].mean()) if m.any() else None for k, m in where.items()}
+
+    res = {
+        "scenes": len(expert),
+        "shares": {k: float(m.mean()) for k, m in where.items()},
+        "rules": {rule: figures(fusion_rule_get(rule)(out, ctx)) for rule in FUSION_RULE_NAMES},
+        "uploads": {r["name"]: figures(out[i]) for i, r in enumerate(robots)},
+        "best_upload_bound": figures(out[np.argmin(np.abs(out - expert), axis=0), np.arange(out.shape[1])]),
+    }
+    path.write_text(json.dumps(res, indent=1))
+    return res
+
+
 def _guide_done(path: Path, driven: Path) -> bool:
     """Whether a guide needs no training: its history is kept, and its file is at hand or its evaluation on
     the split is kept (guides' files are not kept in the repository; their histories and evaluations are)."""
@@ -355,6 +398,12 @@ def _all_weather_arm(scale: int) -> str:
     )
 
 
+def rules_scale(gc: GuideStudyConfig) -> int:
+    """The database every rule's labels are tabled on: ``more``'s (the one the full run adopted) where
+    the study has that arm, else ``paper``'s."""
+    return ARMS["more" if "more" in gc.arms else "paper"].scale
+
+
 def study_seed(gc: GuideStudyConfig, work: Path, seed: int) -> list[dict]:
     """Every arm's guides for one seed, then their evaluations and the robots' own; returns the rows."""
     from fil.runtime import policy_load  # noqa: PLC0415 (a fresh worker process)
@@ -417,6 +466,14 @@ def study_seed(gc: GuideStudyConfig, work: Path, seed: int) -> list[dict]:
                     "label_mae_rest": lab.get("mae_rest"),
                 }
             )
+    # every rule's labels on the largest database the study's median arms train on
+    scale = rules_scale(gc)
+    folders, _ = _database(cfg, root, seed, scale, collect_missing=False)
+    ensure = functools.cache(functools.partial(_database, cfg, root, seed, scale))
+    path = root / f"rules-x{scale}.json"
+    table = _rules_table(path, folders, uploads, robots, (reported, stats), list(cfg.sensors), ensure)
+    avoid = ", ".join(f"{k} {v['avoid']:.4f}" for k, v in table["rules"].items() if v["avoid"] is not None)
+    say(f"seed {seed}: the rules' labels on the x{scale} database, MAE on the avoidance frames: {avoid or 'none'}")
     rows = _drive(gc, root, man, robots, local, guides)
     (root / f"guides-{gc.split}.json").write_text(json.dumps({"seed": seed, "guides": guides}, indent=1))
     return rows
@@ -493,9 +550,12 @@ def run_guide_study(gc: GuideStudyConfig, out: Path) -> dict:
         }
     )
     parts_path.write_text(json.dumps(parts, indent=1))
+    scale = rules_scale(gc)
     return {
         "rows": sorted(rows, key=lambda r: (r["seed"], r["policy_id"])),
         "guides": guides,
+        "rules": {s: json.loads((seed_dir(work, s) / f"rules-x{scale}.json").read_text()) for s in gc.seeds},
+        "rules_scale": scale,
         "wall_s": wall,
         "parts": parts,
     }

@@ -166,6 +166,66 @@ def _plot(gc: GuideStudyConfig, summary: dict, path: Path) -> None:
     plt.close(fig)
 
 
+RULE_COLUMNS = (
+    ("all", "all scenes"),
+    ("avoid", "avoidance frames"),
+    ("rest", "the rest"),
+    ("obstacle_scenes", "obstacle scenes"),
+)
+
+
+def rules_summary(res: dict) -> dict:
+    """Mean and 95% interval over seeds of each rule's, each upload's and the bound's label error."""
+    tables = list(res.get("rules", {}).values())
+    if not tables:
+        return {}
+
+    def cells(get) -> dict:
+        return {k: mean_ci([v for t in tables if (v := get(t).get(k)) is not None]) for k, _ in RULE_COLUMNS}
+
+    rules = {r: cells(lambda t, r=r: t["rules"][r]) for r in tables[0]["rules"]}
+    # uploads by sensor (the robots of a sensor pooled: one row per sensor, a value per robot and seed)
+    by_sensor: dict[str, list[dict]] = defaultdict(list)
+    for t in tables:
+        for name, v in t["uploads"].items():
+            by_sensor[name.rsplit("-", 1)[0]].append(v)
+    uploads = {
+        s: {k: mean_ci([v[k] for v in vs if v.get(k) is not None]) for k, _ in RULE_COLUMNS}
+        for s, vs in by_sensor.items()
+    }
+    shares = {k: mean_ci([t["shares"][k] for t in tables]) for k in tables[0]["shares"]}
+    return {"rules": rules, "uploads": uploads, "bound": cells(lambda t: t["best_upload_bound"]), "shares": shares}
+
+
+def _rules_lines(res: dict) -> list[str]:
+    summ = rules_summary(res)
+    if not summ:
+        return []
+    head = " | ".join(w for _, w in RULE_COLUMNS)
+    sh = summ["shares"]
+    lines = [
+        f"## Every rule's labels on the {res['rules_scale']}x database",
+        "",
+        "Label MAE against the expert, mean ± 95% over seeds, of every fusion rule on the scenes the guides "
+        f"train on; avoidance frames: the expert off its lane for an obstacle by more than {AVOID_MIN} "
+        f"({fmt_ci(sh['avoid'], 3)} of the scenes); obstacle scenes: the cloud's own segmentation shows an "
+        f"obstacle ahead ({fmt_ci(sh['obstacle_scenes'], 3)}; `fil.guide.obstacle_repeats`). Below the rules, "
+        "each sensor's uploads alone (their robots pooled), and the best upload scene by scene: a bound on any "
+        "choice among the uploads, which needs the expert's labels to make.",
+        "",
+        f"| labels | {head} |",
+        "|---|" + "---|" * len(RULE_COLUMNS),
+    ]
+
+    def row(label: str, c: dict) -> str:
+        return f"| {label} | " + " | ".join(fmt_ci(c[k], 4) for k, _ in RULE_COLUMNS) + " |"
+
+    lines += [row(f"`{name}`", c) for name, c in summ["rules"].items()]
+    lines += [row(f"{name} uploads alone", c) for name, c in summ["uploads"].items()]
+    lines.append(row("the best upload, scene by scene (bound)", summ["bound"]))
+    return [*lines, ""]
+
+
 def write_report(res: dict, gc: GuideStudyConfig, out: Path, command: str) -> Path:
     out = Path(out)
     summary = summarise(gc, res)
@@ -230,6 +290,7 @@ def write_report(res: dict, gc: GuideStudyConfig, out: Path, command: str) -> Pa
             cells += [fmt_ci(c["label_mae_avoid"], 4), fmt_ci(c["label_mae_rest"], 4)]
             lines.append(f"| `{arm}` | " + " | ".join(cells) + " |")
         lines.append("")
+    lines += _rules_lines(res)
     lines += [f"![guides]({png})", "", "## What we found", ""]
     for sensor, s in summary.items():
         for arm, c in s["arms"].items():
@@ -252,6 +313,7 @@ def write_report(res: dict, gc: GuideStudyConfig, out: Path, command: str) -> Pa
         "summary": summary,
         "guides": res["guides"],
         "evaluations": res["rows"],
+        "rules_labels": rules_summary(res),
         "parts": res["parts"],
     }
     (out / "results.json").write_text(json.dumps(finite_json(results), indent=1, allow_nan=False))

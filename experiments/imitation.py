@@ -134,7 +134,7 @@ def train_robot(cfg: StudyConfig, root: Path, seed: int, sensor: str, family: st
             ds = ShardDataset(folders, [sensor])
             train, val = ds.split(0.2, seed=seed)
             tr, va = DatasetSource(train, sensor), DatasetSource(val, sensor)
-            model = policy_build(sensor, r.preset or cfg.preset_of(sensor), ds.num_classes, seed=seed * 100 + index)
+            model = policy_build(sensor, r.preset or cfg.preset, ds.num_classes, seed=seed * 100 + index)
             tc = TrainConfig(
                 epochs=r.epochs,
                 lr=cfg.lr,

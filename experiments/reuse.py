@@ -19,14 +19,16 @@ import json
 import shutil
 from pathlib import Path
 
-from experiments.config import ExperimentConfig
+from experiments.config import ADDED_DEFAULTS, ExperimentConfig
 from experiments.evaluation import EVAL_DIRS, OWN_DIR, OWN_FAMILY, REFERENCES
 from experiments.models import _kept_path
 from experiments.pipeline import seed_dir
 
 # fields that reach only the cloud's scene database, its labels and its guides: a run differing in these
 # alone trains the same robots, FedAvg and oracle
-CLOUD_ONLY = frozenset({"scene_frames", "scene_tracks", "scene_weather_share", "audit_frames", "guide_epochs"})
+CLOUD_ONLY = frozenset(
+    {"scene_frames", "scene_tracks", "scene_weather_share", "audit_frames", "guide_epochs", "guide_obstacle_repeat"}
+)
 # methods whose policies and evaluations do not depend on the cloud's database
 INDEPENDENT = frozenset({"local", "fedavg", "oracle"})
 
@@ -51,7 +53,8 @@ def check_reusable(cfg: ExperimentConfig, source_work: Path) -> str:
         raise ReuseError(f"{source_work} holds no experiment run (no config.json)")
     old = json.loads(stamp.read_text())
     mine = json.loads(json.dumps(cfg.to_dict()))  # tuples as lists, as the stamp stores them
-    theirs = {**mine, **old["config"]}  # a field added since that run is at its default there (the digest rule)
+    # a field added since that run began is at its default there (the digest rule), never at this run's
+    theirs = {**mine, **ADDED_DEFAULTS, **old["config"]}
     other = _differing(mine, theirs) - CLOUD_ONLY
     if other:
         raise ReuseError(

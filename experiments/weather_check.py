@@ -110,7 +110,7 @@ def train_weather(cfg: WeatherCheckConfig, root: Path, seed: int, sensor: str, f
     ds = ShardDataset([Path(f) for f in folders], [sensor])
     train, val = ds.split(0.2, seed=seed)
     tr, va = DatasetSource(train, sensor), DatasetSource(val, sensor)
-    model = policy_build(sensor, cfg.preset_of(sensor), ds.num_classes, seed=seed * 100 + SENSORS.index(sensor))
+    model = policy_build(sensor, cfg.preset, ds.num_classes, seed=seed * 100 + SENSORS.index(sensor))
     tc = TrainConfig(epochs=cfg.epochs, lr=cfg.lr, l2=cfg.l2, seed=seed, threads=1, patience=cfg.epochs + 1)
     res = train_bc(model, tr, va, tc, progress=False)
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -15,6 +15,7 @@ import pytest
 from experiments.config import SIZES, WEATHERS
 from experiments.pipeline import robot_specs
 from experiments.tables import METHODS, TABLE2_METHODS
+from fil.fusion import FUSION_RULE_NAMES
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -274,6 +275,13 @@ def _guides_smoke(paper: Path, out: Path, cfg) -> None:
         assert stats == sorted(r["name"] for r in robot_specs(cfg, seed))  # one per robot, as uploads carry
         assert not (root / "frames").exists()  # the recaptured frames are deleted
         assert guides[(seed, "ood", "depth")]["path"] != guides[(seed, "paper", "depth")]["path"]
+        # every rule's labels tabled on the same scenes: the median's are the paper arm's own
+        table = json.loads((root / "rules-x1.json").read_text())
+        assert set(table["rules"]) == set(FUSION_RULE_NAMES) and table["scenes"] == median["scenes"]
+        assert table["rules"]["median"]["all"] == pytest.approx(median["mae"], abs=1e-6)
+        assert table["rules"]["ood_error_weighted"]["all"] == pytest.approx(ood["mae"], abs=1e-6)
+        assert sorted(table["uploads"]) == stats and 0 <= table["shares"]["obstacle_scenes"] <= 1
+    assert set(data["rules_labels"]["rules"]) == set(FUSION_RULE_NAMES)
     for sensor in cfg.sensors:
         s = data["summary"][sensor]
         assert s["local"]["n"] == len(cfg.seeds)

@@ -134,3 +134,19 @@ def test_reuse_refuses_a_run_whose_robots_differ(tmp_path: Path) -> None:
     # the database's fields alone are fine
     assert {"scene_frames", "scene_tracks"} <= CLOUD_ONLY
     check_reusable(config_for("smoke", scene_frames=999, scene_tracks=5), source / "work")
+
+
+def test_a_field_added_since_the_source_run_counts_at_its_default_there(tmp_path: Path) -> None:
+    """A stamp written before a field existed holds that field's default: a run that sets it otherwise
+    differs from the source, and is refused where the field reaches the robots."""
+    source = _source_run(tmp_path, config_for("smoke"))
+    stamp = source / "work" / "config.json"
+    old = json.loads(stamp.read_text())
+    for added in ("sensor_presets", "guide_obstacle_repeat"):
+        old["config"].pop(added)
+    stamp.write_text(json.dumps(old))
+    with pytest.raises(ReuseError, match="sensor_presets"):  # rgb's robots would train another net
+        check_reusable(config_for("smoke", sensor_presets=(("rgb", "fine"),)), source / "work")
+    # the guides' sampling reaches only the cloud's guides: the robots are the source's
+    assert "guide_obstacle_repeat" in CLOUD_ONLY
+    check_reusable(config_for("smoke", guide_obstacle_repeat=2), source / "work")
