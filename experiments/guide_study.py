@@ -45,6 +45,15 @@ general policies (the same challenges, so every comparison is paired):
   oversampling (the demo's, compose's and the next full run's) if ``more-obstacles`` against ``more`` is
   *hurts* for no sensor and its mean over the sensors is below zero; the test family confirms after.
 
+* ``more-obstacles-rgb-fine`` (added 2026-12-17, after the table of every rule's labels showed that no rule
+  gets the avoidance frames right and that every sensor's uploads alone err more there than the median):
+  ``more-obstacles`` with the rgb robots retrained with the `fine` preset on their own recaptured frames,
+  with the run's recipe (the imitation study: their own-family obstacles hit 13% against 41%), uploaded in
+  place of the run's. Paired with ``more-obstacles`` (``vs_uploads``). The decision, stated before the arm
+  ran: the next full run gives rgb's robots `fine` (``sensor_presets``) if ``more-obstacles-rgb-fine``
+  against ``more-obstacles`` is *hurts* for no sensor and below zero on average; the test family confirms
+  after. (The guides stay `fast`; the run would train rgb's guide with `fine` too, as its robots'.)
+
 Every arm's labels are also scored against the expert on the very scenes the guide trains on (the study
 collects its scenes labelled; the labels are only read for that score and for the ``expert`` arm).
 
@@ -86,6 +95,13 @@ class Arm:
     preset: str | None = None  # the guide's preset; None: the run's (its robots' and guides' own)
     # times a scene with an obstacle ahead enters a training epoch (fil.guide.obstacle_repeats); None: the run's
     obstacles: int | None = None
+    # (sensor, preset): that sensor's robots retrained with the preset on their own (recaptured) frames,
+    # with the run's recipe, and uploaded instead of the run's; () the run's uploads
+    uploads: tuple[tuple[str, str], ...] = ()
+
+    @property
+    def uploads_tag(self) -> str:
+        return "".join(f"-{s}-{p}" for s, p in self.uploads)
 
 
 ARMS: dict[str, Arm] = {
@@ -105,6 +121,9 @@ ARMS: dict[str, Arm] = {
     # segmentation 42% hit; turns and straights about 0%), with the expert's labels too (95%, 51%, 49%)
     "more-obstacles": Arm("median", 3, "all", obstacles=OBSTACLE_REPEAT),
     "more-expert-obstacles": Arm("expert", 3, "all", diagnostic=True, obstacles=OBSTACLE_REPEAT),
+    # added 2026-12-17, after the rules' table: no rule gets the obstacles right, the uploads do not know them;
+    # do more competent rgb robots (fine: own-family obstacles hit 13% against 41%) make better labels?
+    "more-obstacles-rgb-fine": Arm("median", 3, "all", obstacles=OBSTACLE_REPEAT, uploads=(("rgb", "fine"),)),
 }
 
 
@@ -139,6 +158,71 @@ class GuideStudyConfig:
 
 def say(msg: str) -> None:
     print(f"[guides {time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr, flush=True)
+
+
+def _retrained(cfg: ExperimentConfig, root: Path, seed: int, robots: list[dict], arm: Arm) -> dict[str, dict]:
+    """The robots of ``arm.uploads``' sensors retrained with their preset, as the run's local step trains
+    (``experiments.pipeline``: the robot's own frames, recaptured with the run's configuration, the run's
+    epochs and seeds): by robot name, its file, reported validation error and feature statistics (JSON),
+    kept in ``root/uploads-TAG/``; the recaptured frames are deleted."""
+    from experiments.pipeline import _train_cfg, robots_collect  # noqa: PLC0415 (a fresh worker process)
+    from fil.policy import policy_build  # noqa: PLC0415
+    from fil.runtime import policy_save  # noqa: PLC0415
+    from fil.train import train_bc  # noqa: PLC0415
+
+    want = dict(arm.uploads)
+    folder = root / f"uploads{arm.uploads_tag}"
+    mine = [r for r in robots if r["sensor"] in want]
+    todo = [r for r in mine if not all((folder / f"{r['name']}{x}").exists() for x in (".json", ".safetensors"))]
+    if todo:
+        frames = root / f"frames{arm.uploads_tag}"
+        pcfg = replace(cfg, sensor_presets=arm.uploads)
+        by_name = {
+            s["name"]: s["robot"]
+            for s in robots_collect(pcfg, frames, seed, lambda m: say(f"seed {seed}: {m}"), sensors=tuple(want))
+        }
+        folder.mkdir(parents=True, exist_ok=True)
+        for r in todo:
+            t = time.perf_counter()
+            robot = by_name[r["name"]]
+            train, val, k = robot.sources()
+            model = policy_build(r["sensor"], want[r["sensor"]], k, seed=seed * 100 + r["index"])
+            res = train_bc(model, train, val, _train_cfg(cfg, cfg.epochs, seed), progress=False)
+            policy_save(model, folder / f"{r['name']}.safetensors")
+            try:
+                stats = robot.feature_stats(model).to_json()
+            except ValueError:  # every unit constant: its upload would carry none
+                stats = None
+            rec = {"preset": want[r["sensor"]], "val_mae": res.best_val_mae, "train_s": time.perf_counter() - t}
+            (folder / f"{r['name']}.json").write_text(json.dumps(rec | {"history": res.to_dict(), "stats": stats}))
+            say(f"seed {seed}: {r['name']} retrained with {rec['preset']}, val MAE {res.best_val_mae:.4f}")
+        shutil.rmtree(frames)
+    kept = {r["name"]: json.loads((folder / f"{r['name']}.json").read_text()) for r in mine}
+    return {name: rec | {"path": str(folder / f"{name}.safetensors")} for name, rec in kept.items()}
+
+
+def _with_uploads(cfg: ExperimentConfig, root: Path, seed: int, robots, arm: Arm, uploads, reported, stats):
+    """The uploads and what the cloud knows of them, (reported errors, statistics callable), with
+    ``arm.uploads``' robots retrained (``_retrained``) in place of the run's."""
+    from fil.ood import FeatureStats  # noqa: PLC0415 (a fresh worker process)
+    from fil.runtime import policy_load  # noqa: PLC0415
+
+    new = _retrained(cfg, root, seed, robots, arm)
+    ups = [policy_load(new[r["name"]]["path"]) if r["name"] in new else m for r, m in zip(robots, uploads, strict=True)]
+    rep = [new[r["name"]]["val_mae"] if r["name"] in new else v for r, v in zip(robots, reported, strict=True)]
+
+    def feats() -> list:
+        old = stats()
+        out = []
+        for i, (r, m) in enumerate(zip(robots, ups, strict=True)):
+            if r["name"] not in new:
+                out.append(old[i])
+            else:
+                obj = new[r["name"]]["stats"]
+                out.append(None if obj is None else FeatureStats.from_json(obj, m))
+        return out
+
+    return ups, (rep, feats)
 
 
 def _database(cfg: ExperimentConfig, root: Path, seed: int, scale: int, collect_missing: bool = True):
@@ -363,6 +447,11 @@ def _guide(
     return json.loads(hist.read_text())
 
 
+def _labels_key(arm: Arm) -> str:
+    """What an arm's labels depend on: the rule, the database and the uploads."""
+    return f"{arm.labels}-x{arm.scale}{arm.uploads_tag}"
+
+
 def _label_summary(root: Path, key: str, lab: dict | None = None) -> dict | None:
     """The figures of a seed's labels by one rule on one database, without the labels themselves: kept
     (``label-summary-KEY.json``) when ``lab`` is given, else read back, else taken from an earlier part's
@@ -377,7 +466,7 @@ def _label_summary(root: Path, key: str, lab: dict | None = None) -> dict | None
     for split in EVAL_DIRS:
         f = root / f"guides-{split}.json"
         rows = json.loads(f.read_text())["guides"] if f.exists() else []
-        mine = [g for g in rows if g["arm"] in ARMS and f"{ARMS[g['arm']].labels}-x{ARMS[g['arm']].scale}" == key]
+        mine = [g for g in rows if g["arm"] in ARMS and _labels_key(ARMS[g["arm"]]) == key]
         if mine:
             g = max(mine, key=lambda g: g["scenes"])
             return {
@@ -394,7 +483,7 @@ def _all_weather_arm(scale: int) -> str:
     return next(
         n
         for n, a in ARMS.items()
-        if (a.scale, a.weather, a.labels, a.preset, a.obstacles) == (scale, "all", "median", None, None)
+        if (a.scale, a.weather, a.labels, a.preset, a.obstacles, a.uploads) == (scale, "all", "median", None, None, ())
     )
 
 
@@ -425,7 +514,7 @@ def study_seed(gc: GuideStudyConfig, work: Path, seed: int) -> list[dict]:
         # without its scenes, labels or guides' files, none of which the repository keeps)
         folders, weathers = _database(cfg, root, seed, scale, collect_missing=False)
         ensure = functools.cache(functools.partial(_database, cfg, root, seed, scale))
-        key = f"{arm.labels}-x{scale}"
+        key = _labels_key(arm)
         plan = []
         for sensor in cfg.sensors:
             keep = [i for i, w in enumerate(weathers) if arm.weather == "all" or gc.informative(sensor, w)]
@@ -437,9 +526,13 @@ def study_seed(gc: GuideStudyConfig, work: Path, seed: int) -> list[dict]:
         lab = _label_summary(root, key) if done else None
         labels = None
         if lab is None:
-            known = (reported, stats)
+            ups, known = (
+                (uploads, (reported, stats))
+                if not arm.uploads
+                else _with_uploads(cfg, root, seed, robots, arm, uploads, reported, stats)
+            )
             path = root / f"labels-{key}.json"
-            lab = _labels(path, arm, folders, weathers, uploads, known, list(cfg.sensors), ensure)
+            lab = _labels(path, arm, folders, weathers, ups, known, list(cfg.sensors), ensure)
             labels = np.asarray(lab["labels"], dtype=np.float32)
             _label_summary(root, key, lab)
         say(f"seed {seed}: {key} labels on {lab['scenes']} scenes, MAE against the expert {lab['mae']:.4f}")
@@ -562,6 +655,6 @@ def run_guide_study(gc: GuideStudyConfig, out: Path) -> dict:
 
 
 def smoke_config(gc: GuideStudyConfig) -> GuideStudyConfig:
-    """The smallest real form (CI): three arms (the ood one recaptures the robots' frames for their
-    feature statistics)."""
-    return replace(gc, arms=("paper", "informative", "ood"))
+    """The smallest real form (CI): four arms (the ood one recaptures the robots' frames for their
+    feature statistics; the last retrains rgb's robots with `fine` as its uploads)."""
+    return replace(gc, arms=("paper", "informative", "ood", "more-obstacles-rgb-fine"))

@@ -30,6 +30,7 @@ ARM_WORDS = {
     "more-obstacles": "3x the scenes and tracks (all weathers), median labels, scenes with an obstacle ahead "
     "entered 4x an epoch",
     "more-expert-obstacles": "the same with the expert's labels (a diagnostic bound, not FIL)",
+    "more-obstacles-rgb-fine": "`more-obstacles` with the rgb robots retrained with the `fine` preset as uploads",
 }
 
 
@@ -53,11 +54,11 @@ def _smaller_database(gc: GuideStudyConfig, arm: str) -> str | None:
 def _twin(gc: GuideStudyConfig, arm: str, differs: str) -> str | None:
     """The arm among the study's that differs from ``arm`` only in ``differs`` (an :class:`Arm` field), at
     that field's plain value: the pair that isolates it. None where ``arm`` is plain there or has no twin."""
-    plain = {"labels": "median", "preset": None, "obstacles": None}[differs]
+    plain = {"labels": "median", "preset": None, "obstacles": None, "uploads": ()}[differs]
     a = ARMS[arm]
     if getattr(a, differs) == plain:
         return None
-    fields = ("labels", "scale", "weather", "preset", "obstacles")
+    fields = ("labels", "scale", "weather", "preset", "obstacles", "uploads")
     same = {f: (plain if f == differs else getattr(a, f)) for f in fields}
     twins = [n for n in gc.arms if all(getattr(ARMS[n], f) == v for f, v in same.items())]
     return twins[0] if twins else None
@@ -77,6 +78,11 @@ def _preset_twin(gc: GuideStudyConfig, arm: str) -> str | None:
 def _sampling_twin(gc: GuideStudyConfig, arm: str) -> str | None:
     """For an arm whose guides repeat the obstacle scenes, the arm without: the sampling alone."""
     return _twin(gc, arm, "obstacles")
+
+
+def _uploads_twin(gc: GuideStudyConfig, arm: str) -> str | None:
+    """For an arm whose uploads come from retrained robots, the arm with the run's uploads."""
+    return _twin(gc, arm, "uploads")
 
 
 def summarise(gc: GuideStudyConfig, res: dict) -> dict:
@@ -133,6 +139,12 @@ def summarise(gc: GuideStudyConfig, res: dict) -> dict:
                     rows, method, f"guide-{twin}", sensor, ("normal",), f"{sensor}: guide {arm} vs guide {twin}"
                 )
                 cell["sampling_twin"] = twin
+            twin = _uploads_twin(gc, arm)
+            if twin not in (None, "paper"):  # the retrained robots' uploads alone, the same guides' recipe
+                cell["vs_uploads"] = compare(
+                    rows, method, f"guide-{twin}", sensor, ("normal",), f"{sensor}: guide {arm} vs guide {twin}"
+                )
+                cell["uploads_twin"] = twin
             cell["presets"] = sorted({g.get("preset") or gc.paper.preset for g in mine})
             cell["train_s"] = mean_ci([g["train_s"] for g in mine if g.get("train_s") is not None])
             arms[arm] = cell
@@ -226,6 +238,16 @@ def _rules_lines(res: dict) -> list[str]:
     return [*lines, ""]
 
 
+# (the comparison's key in a cell, the key naming the arm it is paired with)
+PAIRS = (
+    ("vs_smaller", "smaller"),
+    ("vs_median", "median_twin"),
+    ("vs_preset", "preset_twin"),
+    ("vs_uploads", "uploads_twin"),
+    ("vs_sampling", "sampling_twin"),
+)
+
+
 def write_report(res: dict, gc: GuideStudyConfig, out: Path, command: str) -> Path:
     out = Path(out)
     summary = summarise(gc, res)
@@ -298,14 +320,9 @@ def write_report(res: dict, gc: GuideStudyConfig, out: Path, command: str) -> Pa
                 lines.append(f"- **{sensor}**, `paper` guide vs the robots' own: {c['vs_local']['summary']}.")
             else:
                 lines.append(f"- **{sensor}**, `{arm}` vs `paper`: {c['vs_paper']['summary']}.")
-            if "vs_smaller" in c:
-                lines.append(f"- **{sensor}**, `{arm}` vs `{c['smaller']}`: {c['vs_smaller']['summary']}.")
-            if "vs_median" in c:
-                lines.append(f"- **{sensor}**, `{arm}` vs `{c['median_twin']}`: {c['vs_median']['summary']}.")
-            if "vs_preset" in c:
-                lines.append(f"- **{sensor}**, `{arm}` vs `{c['preset_twin']}`: {c['vs_preset']['summary']}.")
-            if "vs_sampling" in c:
-                lines.append(f"- **{sensor}**, `{arm}` vs `{c['sampling_twin']}`: {c['vs_sampling']['summary']}.")
+            for key, other in PAIRS:  # each arm against the arm it differs from in one respect
+                if key in c:
+                    lines.append(f"- **{sensor}**, `{arm}` vs `{c[other]}`: {c[key]['summary']}.")
     lines.append("")
     config = {"seeds": list(gc.seeds), "split": gc.split, "arms": list(gc.arms), "source": gc.source}
     results = {

@@ -106,10 +106,13 @@ def _done(model: Path, history: Path) -> dict | None:
     return None
 
 
-def robots_collect(cfg: ExperimentConfig, root: Path, seed: int, log: Callable[[str], None]) -> list[dict]:
-    """The seed's robots (``robot_specs`` with a :class:`Robot` each, under ``root/robots``), their private
-    demonstrations collected where missing (every sensor captured, so that the oracle can pool them)."""
-    robots = robot_specs(cfg, seed)
+def robots_collect(
+    cfg: ExperimentConfig, root: Path, seed: int, log: Callable[[str], None], sensors: tuple[str, ...] | None = None
+) -> list[dict]:
+    """The seed's robots (``robot_specs`` with a :class:`Robot` each, under ``root/robots``; only those of
+    ``sensors`` if given), their private demonstrations collected where missing (every sensor captured, so
+    that the oracle can pool them)."""
+    robots = [r for r in robot_specs(cfg, seed) if sensors is None or r["sensor"] in sensors]
     for r in robots:
         rc = RobotConfig(
             home=root / "robots" / r["name"],

@@ -131,3 +131,13 @@ def test_a_finished_arm_reports_again_without_its_labels_or_guides(tmp_path):
     lab = {"labels": [0.1, 0.2], "mae": 0.05, "mae_by_weather": {}, "scenes": 2, "folder_rows": [2]}
     kept = _label_summary(tmp_path, "median-x3", lab)
     assert "labels" not in kept and _label_summary(tmp_path, "median-x3") == kept  # the kept one wins
+
+
+def test_an_uploads_arm_is_paired_with_the_runs_uploads_and_labelled_apart():
+    from experiments.guide_study_report import _uploads_twin  # noqa: PLC0415
+
+    arm = ARMS["more-obstacles-rgb-fine"]
+    assert arm.uploads == (("rgb", "fine"),) and arm.uploads_tag == "-rgb-fine"
+    assert ARMS["more-obstacles"].uploads_tag == ""  # the run's uploads: the labels' key is unchanged
+    assert _uploads_twin(_gc(), "more-obstacles-rgb-fine") == "more-obstacles"
+    assert _uploads_twin(_gc(), "more-obstacles") is None

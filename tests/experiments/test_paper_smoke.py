@@ -281,6 +281,13 @@ def _guides_smoke(paper: Path, out: Path, cfg) -> None:
         assert table["rules"]["median"]["all"] == pytest.approx(median["mae"], abs=1e-6)
         assert table["rules"]["ood_error_weighted"]["all"] == pytest.approx(ood["mae"], abs=1e-6)
         assert sorted(table["uploads"]) == stats and 0 <= table["shares"]["obstacle_scenes"] <= 1
+        # the rgb robots retrained with `fine` on their recaptured frames: kept, frames gone, other labels
+        retrained = {p.stem: json.loads(p.read_text()) for p in (root / "uploads-rgb-fine").glob("*.json")}
+        assert sorted(retrained) == sorted(r["name"] for r in robot_specs(cfg, seed) if r["sensor"] == "rgb")
+        assert all(v["preset"] == "fine" and v["val_mae"] > 0 for v in retrained.values())
+        assert not (root / "frames-rgb-fine").exists()
+        fine = json.loads((root / "labels-median-x3-rgb-fine.json").read_text())
+        assert fine["scenes"] > median["scenes"]  # labelled apart, on the 3x database
     assert set(data["rules_labels"]["rules"]) == set(FUSION_RULE_NAMES)
     for sensor in cfg.sensors:
         s = data["summary"][sensor]
