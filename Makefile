@@ -52,7 +52,7 @@ bench: venv system-deps
 # full's); the 8-seed run in reports/paper is --size paper-2026-12. Seeds finished there lend their local,
 # FedAvg and oracle policies and evaluations, which the database does not touch (--reuse, experiments/reuse.py).
 experiment: venv
-	$(BIN)/fil-experiment paper --out reports/full-sampled --reuse reports/full $(EXPERIMENT_ARGS)
+	$(BIN)/fil-experiment paper --out reports/full-fine $(EXPERIMENT_ARGS)
 
 # which recipe makes the robots' own policies competent, chosen on the validation family
 imitation: venv

@@ -68,6 +68,15 @@ CHOICES: dict[str, dict[str, str]] = {
         "stated before the arm ran (hurts for no sensor, mean below zero) adopts it. The repeat (4) was set by "
         "arithmetic on seed 1's scenes (avoidance frames from 10% to a robot's ~20%), not tuned",
     },
+    "rgb's preset in full (`fine`: the stride-1 stem, for its robots and so its guide and transfers)": {
+        "split": "validation",
+        "note": "the guides' study, arm more-obstacles-rgb-fine, 4 seeds of full-2026-12-16, reports/guides "
+        "(2026-12-17): the rgb robots retrained with fine as uploads, against the run's: guides rgb +2.4 pp, "
+        "segmentation -1.2 (within noise), depth -4.4 (unclear), mean -1.1; the rule stated before the arm "
+        "ran (hurts for no sensor, mean below zero) adopts it. The fused labels erred less on the avoidance "
+        "frames (0.0751 against 0.0797) and more elsewhere; the imitation study had found fine rgb robots "
+        "hit 13% of their own family's obstacles against 41%",
+    },
     "the cloud's scene database size of full (2,400 scenes a family over 12 tracks, was 800 over 4)": {
         "split": "validation",
         "note": "the guides' study, 4 seeds of full-2026-12-16, reports/guides (2026-12-16): three times the "
@@ -292,8 +301,17 @@ SIZES: dict[str, ExperimentConfig] = {
     # the next full run: the paper's experiment over 8 seeds with competent robots, the cloud's weather and
     # its database three times as large as in the run of 2026-12-16 (2,400 scenes a family over 12 tracks:
     # the guides' study on the validation family, reports/guides), and its guides trained with the scenes
-    # that show an obstacle ahead four times an epoch (the same study, 2026-12-17); run it in parts
-    "full": ExperimentConfig(**{**COMPETENT, "scene_frames": 2400, "scene_tracks": 12, "guide_obstacle_repeat": 4}),
+    # that show an obstacle ahead four times an epoch, and rgb's robots (so its guide and transfers) with the
+    # stride-1 `fine` preset (both the same study, 2026-12-17); run it in parts
+    "full": ExperimentConfig(
+        **{
+            **COMPETENT,
+            "scene_frames": 2400,
+            "scene_tracks": 12,
+            "guide_obstacle_repeat": 4,
+            "sensor_presets": (("rgb", "fine"),),
+        }
+    ),
     # the full run of 2026-12-17 (reports/full, 4 seeds): the 3x database, every scene once an epoch
     "full-2026-12-17": ExperimentConfig(**{**COMPETENT, "scene_frames": 2400, "scene_tracks": 12}),
     # the full run of 2026-12-16 (reports/fil, 4 seeds): the cloud's database 800 scenes a family over 4 tracks

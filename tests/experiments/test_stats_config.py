@@ -112,15 +112,16 @@ def test_the_full_run_in_reports_fil_keeps_its_size_and_the_next_one_differs_onl
 
 
 def test_a_sensor_may_take_its_own_preset_and_the_others_keep_the_runs():
-    cfg = config_for("full", sensor_presets=(("rgb", "fine"),))
+    cfg = config_for("full-2026-12-17", sensor_presets=(("rgb", "fine"),))
     assert cfg.preset_of("rgb") == "fine" and cfg.preset_of("depth") == cfg.preset_of("segmentation") == "fast"
-    assert all(SIZES["full"].preset_of(s) == "fast" for s in SIZES["full"].sensors)
-    assert cfg.digest() != SIZES["full"].digest()
+    assert all(SIZES["full-2026-12-17"].preset_of(s) == "fast" for s in SIZES["full"].sensors)
+    assert cfg.digest() != SIZES["full-2026-12-17"].digest()
 
 
 def test_the_run_in_reports_full_keeps_its_size_and_the_next_full_samples_the_obstacle_scenes():
     recorded = json.loads((ROOT / "reports" / "full" / "work" / "config.json").read_text())["digest"]
     assert SIZES["full-2026-12-17"].digest() == recorded
     old, new = SIZES["full-2026-12-17"].to_dict(), SIZES["full"].to_dict()
-    assert {k for k in old if old[k] != new[k]} == {"guide_obstacle_repeat"}
+    assert {k for k in old if old[k] != new[k]} == {"guide_obstacle_repeat", "sensor_presets"}
     assert (old["guide_obstacle_repeat"], new["guide_obstacle_repeat"]) == (1, 4)
+    assert SIZES["full"].preset_of("rgb") == "fine" and SIZES["full"].preset_of("depth") == "fast"
