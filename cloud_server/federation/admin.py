@@ -19,6 +19,13 @@ def _num(v: object) -> str:
     return f"{v:.4f}" if isinstance(v, int | float) else "-"
 
 
+def _sampling(s: dict | None) -> str:
+    """How a guide sampled its scenes (FIL_GUIDE_OBSTACLE_REPEAT), from its metrics."""
+    if not s or s.get("obstacle_repeat", 1) == 1:
+        return s.get("note", "each scene once") if s else "-"
+    return f"{s['obstacle_scenes']:,} of {s['scenes']:,}, {s['obstacle_repeat']}x an epoch"
+
+
 def scene_composition() -> dict | None:
     """Training scenes by family and weather, and what each weather's severity means in physical units."""
     rows = list(SceneCollection.objects.values_list("family", "seed", "weather", "severity", "frames", "audit"))
@@ -240,10 +247,12 @@ class FusionRoundAdmin(ReadOnlyAdmin):
                 g.sha256[:16],
                 _num(g.metrics.get("val_mae_to_fused")),
                 _num(g.metrics.get("audit_mae")),
+                _sampling(g.metrics.get("sampling")),
             )
             for g in r.guides.order_by("sensor")
         ]
-        return _table(("sensor", "preset", "sha256", "val MAE to fused", "MAE to audit labels"), rows)
+        headers = ("sensor", "preset", "sha256", "val MAE to fused", "MAE to audit labels", "obstacle scenes")
+        return _table(headers, rows)
 
     @admin.display(description="training curves")
     def guides_plot(self, r: FusionRound):

@@ -40,6 +40,8 @@ def test_round_list_and_detail(admin_client, finished):
     assert "val_mae=0.1" in page  # reported metrics of the participants
     assert "160 scenes" in page and "against the audit subset" in page
     assert page.count('class="fil-plot"') == 4  # labels, spread, audit, training curves
+    sampling = finished.guides.get(sensor="rgb").metrics["sampling"]  # FIL_GUIDE_OBSTACLE_REPEAT's default, 4
+    assert f"{sampling['obstacle_scenes']:,} of 160, 4x an epoch" in page
     assert 'name="_save"' not in page  # read-only
 
 
