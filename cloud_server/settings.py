@@ -105,6 +105,10 @@ FIL_FUSION_RULE = env("FIL_FUSION_RULE", default="median")
 FIL_FUSION_L2 = env.float("FIL_FUSION_L2", default=1e-5)
 FIL_GUIDE_EPOCHS = env.int("FIL_GUIDE_EPOCHS", default=10)
 FIL_GUIDE_PRESET = env("FIL_GUIDE_PRESET", default="fast")
+# sensor=preset pairs (e.g. "rgb=fine"): a sensor whose guide takes another preset than FIL_GUIDE_PRESET.
+# The experiment's full run gives rgb `fine` (its robots and guide); a robot fine-tunes whatever preset its
+# guide has, so rgb robots that trained `fast` move onto a `fine` policy with their first transfer
+FIL_GUIDE_SENSOR_PRESETS = env.dict("FIL_GUIDE_SENSOR_PRESETS", default={})
 # a scene whose own segmentation capture shows an obstacle on the road ahead enters each epoch of a guide's
 # training this many times (fil.guide.obstacle_repeats; 1: every scene once). The guides' study chose 4 on
 # the validation family (reports/guides): obstacles are the guides' failures, and one scene in ten

@@ -154,6 +154,7 @@ class RoundSerializer(serializers.ModelSerializer):
             "l2",
             "epochs",
             "preset",
+            "sensor_presets",
             "sensors",
             "state",
             "progress",
@@ -242,7 +243,20 @@ class RoundCreateSerializer(serializers.Serializer):
     l2 = serializers.FloatField(min_value=0.0, max_value=1.0, required=False)
     epochs = serializers.IntegerField(min_value=1, max_value=500, required=False)
     preset = _choice(PRESET_NAMES, required=False)
+    sensor_presets = serializers.DictField(
+        child=_choice(PRESET_NAMES),
+        required=False,
+        help_text="sensor -> preset of that sensor's guide, where it differs from preset (default: the server's)",
+    )
     sensors = serializers.ListField(child=_choice(SENSOR_CHOICES), required=False, allow_empty=False)
+
+    def validate_sensor_presets(self, value: dict) -> dict:
+        valid = [c for c, _ in SENSOR_CHOICES]
+        unknown = sorted(set(value) - set(valid))
+        if unknown:  # named, cut short: the input may be huge
+            raise serializers.ValidationError(f"unknown sensor {unknown[0][:40]!r}; valid: {', '.join(valid)}")
+        return value
+
     uploads = serializers.ListField(
         child=serializers.IntegerField(min_value=1, max_value=MAX_ID),
         required=False,

@@ -166,6 +166,7 @@ class RoundListCreate(generics.ListAPIView):
             l2=d.get("l2"),
             epochs=d.get("epochs"),
             preset=d.get("preset"),
+            sensor_presets=d.get("sensor_presets"),
             sensors=d.get("sensors"),
             upload_ids=d.get("uploads"),
             requested_by=request.user.get_username(),

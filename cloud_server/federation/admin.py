@@ -102,7 +102,7 @@ class FusionRoundAdmin(ReadOnlyAdmin):
     list_filter = ("state", "degraded", "mode", "rule")
     actions = ["rerun_failed"]
     fieldsets = (
-        ("Round", {"fields": ("mode", "rule", "l2", "epochs", "preset", "sensors", "requested_by")}),
+        ("Round", {"fields": ("mode", "rule", "l2", "epochs", "preset", "sensor_presets", "sensors", "requested_by")}),
         ("State", {"fields": STATE_FIELDS}),
         ("Participants", {"fields": ("participants_table",)}),
         ("Label statistics", {"fields": LABEL_FIELDS}),
@@ -114,6 +114,7 @@ class FusionRoundAdmin(ReadOnlyAdmin):
         "l2",
         "epochs",
         "preset",
+        "sensor_presets",
         "sensors",
         "requested_by",
         "state",

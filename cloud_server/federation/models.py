@@ -77,6 +77,8 @@ class FusionRound(models.Model):
     l2 = models.FloatField(default=1e-5)
     epochs = models.PositiveIntegerField(default=10)
     preset = models.CharField(max_length=40, default="fast")
+    # {sensor: preset} where a sensor's guide takes another preset than ``preset`` (FIL_GUIDE_SENSOR_PRESETS)
+    sensor_presets = models.JSONField(default=dict, blank=True)
     sensors = models.JSONField(default=list)  # guide sensor types to train
     scene_limit = models.PositiveIntegerField(null=True, blank=True)  # use at most this many scenes
     uploads = models.ManyToManyField(Upload, related_name="rounds", blank=True)
@@ -104,6 +106,10 @@ class FusionRound(models.Model):
 
     def __str__(self) -> str:
         return f"round {self.pk} ({self.mode}, {self.state})"
+
+    def preset_of(self, sensor: str) -> str:
+        """The preset of ``sensor``'s guide: its entry in sensor_presets, else the round's preset."""
+        return (self.sensor_presets or {}).get(sensor, self.preset)
 
     @property
     def duration_s(self) -> float | None:

@@ -58,17 +58,25 @@ def round_start(
     l2: float | None = None,
     epochs: int | None = None,
     preset: str | None = None,
+    sensor_presets: dict[str, str] | None = None,
     sensors: list[str] | None = None,
     upload_ids: list[int] | None = None,
     requested_by: str = "",
 ) -> FusionRound:
     rule = rule or settings.FIL_FUSION_RULE
     preset = preset or settings.FIL_GUIDE_PRESET
+    # a round that names the presets gets exactly those; else the settings' (a round with only ``preset``
+    # given takes it for every sensor)
+    if sensor_presets is None:
+        sensor_presets = {} if preset != settings.FIL_GUIDE_PRESET else dict(settings.FIL_GUIDE_SENSOR_PRESETS)
     sensors = list(dict.fromkeys(sensors or settings.FIL_GUIDE_SENSORS))
     _check_choice("fusion rule", rule, FUSION_RULE_NAMES)
     _check_choice("preset", preset, PRESET_NAMES)
     for s in sensors:
         _check_choice("sensor", s, SENSOR_NAMES)
+    for s, p in sensor_presets.items():
+        _check_choice("sensor", s, SENSOR_NAMES)
+        _check_choice(f"{s}'s preset", p, PRESET_NAMES)
     if upload_ids:
         uploads = list(Upload.objects.filter(id__in=upload_ids))
         missing = sorted(set(upload_ids) - {u.id for u in uploads})
@@ -86,6 +94,7 @@ def round_start(
         l2=settings.FIL_FUSION_L2 if l2 is None else float(l2),
         epochs=epochs or settings.FIL_GUIDE_EPOCHS,
         preset=preset,
+        sensor_presets={s: p for s, p in sensor_presets.items() if p != preset},
         sensors=sensors,
         requested_by=requested_by,
         progress={"stage": "queued", "fraction": 0.0},

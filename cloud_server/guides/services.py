@@ -54,8 +54,9 @@ def guide_train_for_round(r: FusionRound, sensor: str) -> Guide:
 
     t0 = time.perf_counter()
     repeats, sampling = _obstacle_repeats(folders)
+    preset = r.preset_of(sensor)
     model, result = guide_train(
-        folders, labels, sensor, r.preset, cfg, progress=False, on_epoch=on_epoch, repeats=repeats
+        folders, labels, sensor, preset, cfg, progress=False, on_epoch=on_epoch, repeats=repeats
     )
     metrics = {"val_mae_to_fused": _finite(result.best_val_mae), "best_epoch": result.best_epoch, "train_s": 0.0}
     metrics["sampling"] = sampling
@@ -69,7 +70,7 @@ def guide_train_for_round(r: FusionRound, sensor: str) -> Guide:
     guide = Guide(
         round=r,
         sensor=sensor,
-        preset=r.preset,
+        preset=preset,
         num_classes=model.num_classes,
         sha256=sha,
         size=len(data),

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pytest
 
+from cloud_server.federation.models import FusionRound
 from cloud_server.federation.rounds import round_start
 from cloud_server.federation.services import upload_create
 from cloud_server.federation.tasks import round_guide_run, round_label_run
@@ -191,3 +192,17 @@ def test_staff_rerun_a_failed_round_over_the_api(robots, scenes, staff_client, d
     assert resp.status_code == 202 and resp.json()["state"] == "pending" and len(queued) == 1
     _error(client_for(robots["rgb"][1]).post(f"/api/v1/rounds/{r.id}/rerun/"), 403, "permission_denied")
     _error(staff_client.post("/api/v1/rounds/9999/rerun/"), 404, "not_found")
+
+
+def test_staff_give_a_sensors_guide_its_own_preset_and_bad_names_are_refused(
+    robots, scenes, staff_client, django_capture_on_commit_callbacks
+):
+    upload_create(robot=robots["rgb"][0], data=model_bytes("rgb"), sensor="rgb", preset="fast")
+    with django_capture_on_commit_callbacks():
+        resp = staff_client.post("/api/v1/rounds/", {"sensor_presets": {"rgb": "fine"}}, format="json")
+    assert resp.status_code == 201, resp.content
+    assert resp.json()["sensor_presets"] == {"rgb": "fine"} and resp.json()["preset"] == "fast"
+    for bad, named in (({"lidar": "fine"}, "lidar"), ({"rgb": "huge"}, "not one of")):
+        body = _error(staff_client.post("/api/v1/rounds/", {"sensor_presets": bad}, format="json"), 400, "invalid")
+        assert named in str(body["fields"]["sensor_presets"])
+    assert FusionRound.objects.count() == 1  # nothing of a refused request is stored

@@ -24,6 +24,7 @@ from cloud_server.federation.rounds import (
 from cloud_server.federation.services import upload_create
 from cloud_server.federation.tasks import round_guide_run, round_label_run
 from cloud_server.guides.models import Guide
+from fil.errors import UnknownNameError
 from fil.wire import policy_decode
 
 from .conftest import client_for, model_bytes
@@ -376,3 +377,21 @@ def test_a_guide_samples_the_obstacle_scenes_as_configured_and_records_it(upload
     }
     # the repeats went into the training view (the rounds' seeds differ, so their splits may too)
     assert trained[4].history["train_samples"] > trained[1].history["train_samples"]
+
+
+def test_a_sensors_guide_takes_its_own_preset_from_the_settings_or_the_round(uploads, scenes, settings):
+    """FIL_GUIDE_SENSOR_PRESETS, or the round's sensor_presets: that sensor's guide is trained, stored and
+    served with its preset; the others keep the round's."""
+    settings.FIL_GUIDE_SENSOR_PRESETS = {"rgb": "fine"}
+    settings.FIL_GUIDE_OBSTACLE_REPEAT = 1
+    r = _run(round_start(epochs=1, sensors=["rgb", "depth"]))
+    assert r.sensor_presets == {"rgb": "fine"} and r.preset_of("depth") == r.preset == "fast"
+    guides = {g.sensor: g for g in r.guides.all()}
+    assert guides["rgb"].preset == "fine" and guides["depth"].preset == "fast"
+    decoded = policy_decode(guides["rgb"].file.read(), expected_sensor="rgb", expected_preset="fine")
+    assert decoded.preset == "fine"  # the decoder checked it against the wire format too
+    # a round that names its presets gets exactly those; one that names only a preset takes it everywhere
+    assert round_start(epochs=1, sensor_presets={}).sensor_presets == {}
+    assert round_start(epochs=1, preset="wide").sensor_presets == {}
+    with pytest.raises(UnknownNameError, match="rgb's preset"):
+        round_start(epochs=1, sensor_presets={"rgb": "huge"})
