@@ -28,6 +28,8 @@ from pathlib import Path
 from fil.clikit import EXIT_INTERRUPTED, UsageError, interruptible, parse, parser
 from fil.faults import FAULTS
 from fil.fusion import FUSION_RULE_NAMES
+from fil.presets import PRESET_NAMES
+from fil.sensors import SENSOR_NAMES
 from fil.weighting import WEIGHTINGS
 from onebox.cloud import BIN, ROOT, LocalCloud
 from onebox.demo_report import write_report
@@ -39,6 +41,9 @@ DEFAULT_ROBOTS = "rgb:town,depth:rural,segmentation:highway"
 # the robot's family is the lever; steering-weighted loss did not help), scaled to the demo's time budget
 DEMO_TRACKS = 6
 DEMO_WEIGHTING = "none"
+# sensor=preset pairs of the robots and guides whose preset is not `fast`: the experiment's full run's
+# choice (rgb's robots and guide with the stride-1 `fine` preset, the guides' study, 2026-12-17)
+DEMO_PRESETS = "rgb=fine"
 
 
 def say(msg: str) -> None:
@@ -114,6 +119,20 @@ def _faulty(text: str) -> tuple[str, int]:
     return kind, int(count)
 
 
+def _presets(text: str) -> dict[str, str]:
+    """``sensor=preset`` pairs, comma-separated (empty: every sensor `fast`)."""
+    out: dict[str, str] = {}
+    for item in filter(None, (t.strip() for t in text.split(","))):
+        sensor, _, preset = item.partition("=")
+        if sensor not in SENSOR_NAMES or preset not in PRESET_NAMES or sensor in out:
+            raise argparse.ArgumentTypeError(
+                f"expected sensor=preset pairs, each sensor once, sensors {', '.join(SENSOR_NAMES)}, presets "
+                f"{', '.join(PRESET_NAMES)}; got {item!r}"
+            )
+        out[sensor] = preset
+    return out
+
+
 def _robot_cmd(args: argparse.Namespace, cloud: LocalCloud, r: dict) -> list[str]:
     """The ``fil-robot`` command line of one demo robot, up to its subcommand."""
     return [
@@ -140,6 +159,8 @@ def _robot_cmd(args: argparse.Namespace, cloud: LocalCloud, r: dict) -> list[str
         "1",
         "--weighting",
         args.weighting,
+        "--preset",
+        args.presets.get(r["sensor"], "fast"),
         *(["--fault", r["fault"]] if r.get("fault") else []),
     ]
 
@@ -265,6 +286,7 @@ def run(args: argparse.Namespace) -> int:
             "FIL_FUSION_RULE": args.rule,
             "FIL_TORCH_THREADS": "1",
             "FIL_FUSION_SCREEN": args.screen,
+            "FIL_GUIDE_SENSOR_PRESETS": ",".join(f"{s}={p}" for s, p in args.presets.items()),
         },
     )
     fleet = Fleet()
@@ -333,6 +355,12 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--seed", type=int, default=1, help="first track seed of the robots' private data")
     ap.add_argument("--tracks", type=int, default=DEMO_TRACKS, help="tracks each robot demonstrates on")
     ap.add_argument("--weighting", default=DEMO_WEIGHTING, choices=WEIGHTINGS, help="BC loss weighting")
+    ap.add_argument(
+        "--presets",
+        type=_presets,
+        default=_presets(DEMO_PRESETS),
+        help=f"sensor=preset pairs of the robots and guides not `fast` (default {DEMO_PRESETS}; '' for none)",
+    )
     ap.add_argument("--scene-tracks", type=int, default=1, help="tracks per family in the cloud's scenes")
     ap.add_argument("--weather-share", type=float, default=0.0, help="share of cloud scenes in bad weather")
     ap.add_argument("--rule", default="median", choices=FUSION_RULE_NAMES)

@@ -25,3 +25,16 @@ def test_robots_are_sensor_family_pairs():
     assert robots[1]["seed"] == "11,12"
     with pytest.raises(UsageError, match="sensor:family"):
         _parse_robots("rgb", per_sensor=1)
+
+
+def test_presets_are_sensor_preset_pairs_and_the_default_is_the_full_runs(capsys):
+    from experiments.config import SIZES  # noqa: PLC0415
+    from onebox.demo import _presets  # noqa: PLC0415
+
+    assert build_parser().parse_args([]).presets == dict(SIZES["full"].sensor_presets) == {"rgb": "fine"}
+    assert build_parser().parse_args(["--presets", ""]).presets == {}
+    assert _presets("depth=wide, rgb=fine") == {"depth": "wide", "rgb": "fine"}
+    for bad in ("rgb", "lidar=fine", "rgb=huge", "rgb=fine,rgb=fast"):
+        with pytest.raises(SystemExit):
+            build_parser().parse_args(["--presets", bad])
+        assert "sensor=preset" in capsys.readouterr().err
