@@ -165,10 +165,8 @@ def _retrained(cfg: ExperimentConfig, root: Path, seed: int, robots: list[dict],
     (``experiments.pipeline``: the robot's own frames, recaptured with the run's configuration, the run's
     epochs and seeds): by robot name, its file, reported validation error and feature statistics (JSON),
     kept in ``root/uploads-TAG/``; the recaptured frames are deleted."""
-    from experiments.pipeline import _train_cfg, robots_collect  # noqa: PLC0415 (a fresh worker process)
-    from fil.policy import policy_build  # noqa: PLC0415
+    from experiments.pipeline import robots_collect, train_general  # noqa: PLC0415 (a fresh worker process)
     from fil.runtime import policy_save  # noqa: PLC0415
-    from fil.train import train_bc  # noqa: PLC0415
 
     want = dict(arm.uploads)
     folder = root / f"uploads{arm.uploads_tag}"
@@ -185,9 +183,7 @@ def _retrained(cfg: ExperimentConfig, root: Path, seed: int, robots: list[dict],
         for r in todo:
             t = time.perf_counter()
             robot = by_name[r["name"]]
-            train, val, k = robot.sources()
-            model = policy_build(r["sensor"], want[r["sensor"]], k, seed=seed * 100 + r["index"])
-            res = train_bc(model, train, val, _train_cfg(cfg, cfg.epochs, seed), progress=False)
+            model, res, _ = train_general(cfg, seed, r, robot, want[r["sensor"]], progress=False)
             policy_save(model, folder / f"{r['name']}.safetensors")
             try:
                 stats = robot.feature_stats(model).to_json()

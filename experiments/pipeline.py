@@ -92,6 +92,20 @@ def _train_cfg(cfg: ExperimentConfig, epochs: int, seed: int) -> TrainConfig:
     return TrainConfig(epochs=epochs, lr=cfg.lr, l2=cfg.l2, seed=seed, threads=1, patience=epochs + 1)
 
 
+def train_general(
+    cfg: ExperimentConfig, seed: int, spec: dict, robot: Robot, preset: str | None = None, progress: bool = True
+):
+    """Step 2 for one robot (``robot_specs`` entry ``spec``): its general policy trained on its own frames
+    with the run's recipe and seeds, in ``preset`` (the sensor's, by default). Returns (model, the
+    training's result, (train, validation sources))."""
+    train, val, k = robot.sources()
+    preset = preset or cfg.preset_of(spec["sensor"])
+    model = policy_build(spec["sensor"], preset, k, seed=seed * 100 + spec["index"])
+    desc = f"[seed {seed}] {spec['name']} local"
+    res = train_bc(model, train, val, _train_cfg(cfg, cfg.epochs, seed), progress=progress, desc=desc)
+    return model, res, (train, val)
+
+
 def _history(path: Path, d: dict) -> str:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(d, indent=1))
@@ -251,15 +265,7 @@ class _Seed:
             path, hist_path = robot.model_path("general"), robot.home / "history" / "general.json"
             done = _done(path, hist_path)
             if done is None:
-                train, val, k = robot.sources()
-                model = policy_build(r["sensor"], self.cfg.preset_of(r["sensor"]), k, seed=self.seed * 100 + r["index"])
-                res = train_bc(
-                    model,
-                    train,
-                    val,
-                    _train_cfg(self.cfg, self.cfg.epochs, self.seed),
-                    desc=f"[seed {self.seed}] {r['name']} local",
-                )
+                model, res, (train, val) = train_general(self.cfg, self.seed, r, robot)
                 policy_save(model, path)
                 done = {**res.to_dict(), "mean_baseline_mae": mean_baseline_mae(train, val) if val else None}
                 _history(hist_path, done)
