@@ -47,12 +47,13 @@ bench: venv system-deps
 	$(BIN)/fil-bench --out results/bench
 
 # the paper's Table 1, Table 2 and Fig. 10 over eight seeds with competent robots, the baselines and paired
-# intervals (about 80 minutes of this machine per seed, estimated; in parts: make experiment EXPERIMENT_ARGS=--seeds=1,2
-# then 3,4 ...). reports/fil holds 4 seeds of --size full-2026-12-16 (the cloud's database a third of
-# full's); the 8-seed run in reports/paper is --size paper-2026-12. Seeds finished there lend their local,
-# FedAvg and oracle policies and evaluations, which the database does not touch (--reuse, experiments/reuse.py).
+# intervals, in parts: make experiment EXPERIMENT_ARGS=--seeds=1,2 then 3,4 ... (two seeds at a time on two
+# cores). reports/full holds 4 seeds of --size full-2026-12-17, reports/fil 4 of full-2026-12-16, reports/paper
+# 8 of paper-2026-12. The seeds finished in reports/full lend their depth and segmentation robots' local,
+# FedAvg and oracle policies and evaluations, which neither the database nor rgb's preset touch; rgb's are
+# trained afresh with `fine` (--reuse, experiments/reuse.py).
 experiment: venv
-	$(BIN)/fil-experiment paper --out reports/full-fine $(EXPERIMENT_ARGS)
+	$(BIN)/fil-experiment paper --out reports/full-fine --reuse reports/full $(EXPERIMENT_ARGS)
 
 # which recipe makes the robots' own policies competent, chosen on the validation family
 imitation: venv

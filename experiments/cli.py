@@ -362,8 +362,9 @@ def _paper_parser(sub) -> None:
         "--reuse",
         default=None,
         metavar="RUN",
-        help="a finished run's folder whose config differs only in the cloud's database: its local, FedAvg "
-        "and oracle policies and their evaluations are copied, not retrained (experiments/reuse.py)",
+        help="a finished run's folder whose config differs only in the cloud's database (and maybe some "
+        "sensors' presets): its local, FedAvg and oracle policies and their evaluations are copied, not "
+        "retrained, for every sensor whose preset is the same (experiments/reuse.py)",
     )
     p.add_argument("--command", default=None, help=argparse.SUPPRESS)
     p.set_defaults(fn=cmd_paper)

@@ -302,7 +302,11 @@ SIZES: dict[str, ExperimentConfig] = {
     # its database three times as large as in the run of 2026-12-16 (2,400 scenes a family over 12 tracks:
     # the guides' study on the validation family, reports/guides), and its guides trained with the scenes
     # that show an obstacle ahead four times an epoch, and rgb's robots (so its guide and transfers) with the
-    # stride-1 `fine` preset (both the same study, 2026-12-17); run it in parts
+    # stride-1 `fine` preset (both the same study, 2026-12-17); run it in parts. The paper's median alone
+    # labels: on the validation family no rule the cloud has labels the avoidance frames better (median
+    # 0.0797, sensor_median 0.0829, error_weighted 0.0949: the guides' study's rules table), and the other
+    # rules' guides, transfers and evaluations took about 3,100 of a seed's 7,100 core-seconds in
+    # full-2026-12-17. Every transfer depth of the median's guide stays (issue 13's item 5).
     "full": ExperimentConfig(
         **{
             **COMPETENT,
@@ -310,6 +314,8 @@ SIZES: dict[str, ExperimentConfig] = {
             "scene_tracks": 12,
             "guide_obstacle_repeat": 4,
             "sensor_presets": (("rgb", "fine"),),
+            "rules": ("median",),
+            "transfers": ("median", "median-block", "median-all"),
         }
     ),
     # the full run of 2026-12-17 (reports/full, 4 seeds): the 3x database, every scene once an epoch

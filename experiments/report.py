@@ -253,11 +253,20 @@ def _reused_lines(reused: dict | None, seeds: list[int]) -> list[str]:
     if not mine:
         return []
     runs = sorted({reused["from"][str(s)]["run"] for s in mine})
+    # a record written before reuse could leave a sensor out names none trained afresh
+    fresh = sorted({x for s in mine for x in reused["from"][str(s)].get("fresh", [])})
+    kept = sorted({x for s in mine for x in reused["from"][str(s)].get("sensors", [])})
+    which = f" of {', '.join(kept)}" if fresh else ""
+    why = (
+        f"in the cloud's database and in the preset of {', '.join(fresh)}, whose policies this run trains itself"
+        if fresh
+        else "in the cloud's database"
+    )
     return [
-        f"Seeds {', '.join(map(str, mine))} reuse the local, FedAvg and oracle policies and every evaluation of "
-        f"them and of the references from `{'`, `'.join(runs)}` ({len(reused['files'])} files, listed with "
-        "their SHA-256 in the work folder's `reused.json`): that run's configuration differs from this one only "
-        "in the cloud's database (`experiments/reuse.py`), and training is deterministic, so these are the "
+        f"Seeds {', '.join(map(str, mine))} reuse the local, FedAvg and oracle policies{which} and every "
+        f"evaluation of them and of the references from `{'`, `'.join(runs)}` ({len(reused['files'])} files, "
+        f"listed with their SHA-256 in the work folder's `reused.json`): that run's configuration differs from "
+        f"this one only {why} (`experiments/reuse.py`), and training is deterministic, so these are the "
         "policies this run would have trained. The wall time counts only this run's own work.",
         "",
     ]

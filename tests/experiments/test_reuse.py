@@ -20,8 +20,9 @@ def _write(path: Path, text: str) -> Path:
     return path
 
 
-def _source_run(tmp_path: Path, cfg, seed: int = 1) -> Path:
-    """A finished run's folder as the pipeline leaves it: stamp, one seed's manifest, files and evaluations."""
+def _source_run(tmp_path: Path, cfg, seed: int = 1, sensors: tuple[str, ...] = ("rgb",)) -> Path:
+    """A finished run's folder as the pipeline leaves it: stamp, one seed's manifest, files and evaluations
+    (one robot of each of ``sensors``)."""
     work = tmp_path / "old" / "work"
     _prepare(cfg, work, fresh=False)
     root = work / f"seed-{seed}"
@@ -41,37 +42,49 @@ def _source_run(tmp_path: Path, cfg, seed: int = 1) -> Path:
             }
         )
 
-    policy(
-        "local",
-        "rgb",
-        "rgb-1",
-        root / "robots/rgb-1/models/general.safetensors",
-        root / "robots/rgb-1/history/general.json",
-    )
-    policy("fedavg", "rgb", None, root / "cloud/fedavg-rgb.safetensors", root / "cloud/fedavg-rgb.json")
-    policy("oracle", "rgb", None, root / "cloud/oracle-rgb.safetensors", root / "cloud/oracle-rgb.json")
-    policy(
-        "guide-median", "rgb", None, root / "cloud/guide-median-rgb.safetensors", root / "cloud/guide-median-rgb.json"
-    )
-    policy(
-        "fil-median",
-        "rgb",
-        "rgb-1",
-        root / "robots/rgb-1/models/transferred-median.safetensors",
-        root / "robots/rgb-1/history/transfer-median.json",
-    )
-    for name in (
-        "local_rgb-1",
-        "fedavg_rgb",
-        "oracle_rgb",
-        "expert_all",
-        "straight_all",
-        "guide-median_rgb",
-        "fil-median_rgb-1",
-    ):
+    names = ["expert_all", "straight_all"]
+    for sensor in sensors:
+        robot = f"{sensor}-1"
+        policy(
+            "local",
+            sensor,
+            robot,
+            root / f"robots/{robot}/models/general.safetensors",
+            root / f"robots/{robot}/history/general.json",
+        )
+        for method in ("fedavg", "oracle"):
+            policy(
+                method,
+                sensor,
+                None,
+                root / f"cloud/{method}-{sensor}.safetensors",
+                root / f"cloud/{method}-{sensor}.json",
+            )
+        policy(
+            "guide-median",
+            sensor,
+            None,
+            root / f"cloud/guide-median-{sensor}.safetensors",
+            root / f"cloud/guide-median-{sensor}.json",
+        )
+        policy(
+            "fil-median",
+            sensor,
+            robot,
+            root / f"robots/{robot}/models/transferred-median.safetensors",
+            root / f"robots/{robot}/history/transfer-median.json",
+        )
+        names += [
+            f"local_{robot}",
+            f"fedavg_{sensor}",
+            f"oracle_{sensor}",
+            f"guide-median_{sensor}",
+            f"fil-median_{robot}",
+        ]
+        _write(root / "evals-own" / f"own-family_{robot}.json", "{}")
+    for name in names:
         for weather in ("normal", "fog"):
             _write(root / "evals" / f"{name}-{weather}.json", json.dumps({"policy": name, "weather": weather}))
-    _write(root / "evals-own" / "own-family_rgb-1.json", "{}")
     _write(root / "manifest.json", json.dumps({"seed": seed, "policies": policies}))
     return tmp_path / "old"
 
@@ -145,8 +158,48 @@ def test_a_field_added_since_the_source_run_counts_at_its_default_there(tmp_path
     for added in ("sensor_presets", "guide_obstacle_repeat"):
         old["config"].pop(added)
     stamp.write_text(json.dumps(old))
-    with pytest.raises(ReuseError, match="sensor_presets"):  # rgb's robots would train another net
-        check_reusable(config_for("smoke", sensor_presets=(("rgb", "fine"),)), source / "work")
+    # rgb's robots would train another net; the other sensors' are the source's
+    _, sensors = check_reusable(config_for("smoke", sensor_presets=(("rgb", "fine"),)), source / "work")
+    assert "rgb" not in sensors and set(sensors) == set(config_for("smoke").sensors) - {"rgb"}
+    with pytest.raises(ReuseError, match="preset"):  # every sensor's net differs: nothing to reuse
+        check_reusable(config_for("smoke", preset="fine"), source / "work")
     # the guides' sampling reaches only the cloud's guides: the robots are the source's
     assert "guide_obstacle_repeat" in CLOUD_ONLY
     check_reusable(config_for("smoke", guide_obstacle_repeat=2), source / "work")
+
+
+def test_a_sensor_with_another_preset_is_trained_afresh_and_the_others_reused(tmp_path: Path) -> None:
+    old_cfg = config_for("smoke")
+    source = _source_run(tmp_path, old_cfg, sensors=("rgb", "depth"))
+    cfg = config_for("smoke", sensor_presets=(("rgb", "fine"),), guide_obstacle_repeat=2)
+    work = tmp_path / "new" / "work"
+    _prepare(cfg, work, fresh=False)
+
+    copied = reuse_independent(cfg, work, source)
+
+    root = work / "seed-1"
+    assert copied == {1: 17}  # depth's 6 files, 6 evaluations and its own-family one, the references' 4
+    for rel in (
+        "robots/depth-1/models/general.safetensors",
+        "cloud/fedavg-depth.safetensors",
+        "cloud/oracle-depth.json",
+        "evals/local_depth-1-fog.json",
+        "evals/oracle_depth-normal.json",
+        "evals/expert_all-normal.json",
+        "evals-own/own-family_depth-1.json",
+    ):
+        assert (root / rel).exists(), rel
+    for rel in (  # rgb's policies take another net here: none of its work is the source's
+        "robots/rgb-1/models/general.safetensors",
+        "cloud/fedavg-rgb.safetensors",
+        "cloud/oracle-rgb.safetensors",
+        "evals/local_rgb-1-normal.json",
+        "evals/fedavg_rgb-fog.json",
+        "evals-own/own-family_rgb-1.json",
+        "cloud/guide-median-depth.safetensors",
+    ):
+        assert not (root / rel).exists(), rel
+    record = json.loads((work / "reused.json").read_text())
+    assert record["from"]["1"]["fresh"] == ["rgb"] and "rgb" not in record["from"]["1"]["sensors"]
+    line = _reused_lines(record, [1])[0]
+    assert "policies of depth" in line and "preset of rgb" in line
