@@ -130,6 +130,13 @@ if FIL_FUSION_SCREEN not in ("off", "flag", "exclude"):
     raise ImproperlyConfigured(f"FIL_FUSION_SCREEN must be off, flag or exclude, not {FIL_FUSION_SCREEN!r}")
 FIL_FUSION_SCREEN_Z = env.float("FIL_FUSION_SCREEN_Z", default=3.5)
 FIL_FUSION_SCREEN_HISTORY_Z = env.float("FIL_FUSION_SCREEN_HISTORY_Z", default=2.0)
+# an upload whose outputs correlate with the round's fused labels below this is flagged too (a model
+# that steers against the fleet: fil.fusion.disagreement.Agreement)
+FIL_FUSION_SCREEN_CORR = env.float("FIL_FUSION_SCREEN_CORR", default=0.0)
+if not -1.0 <= FIL_FUSION_SCREEN_CORR <= 1.0:
+    raise ImproperlyConfigured(
+        f"FIL_FUSION_SCREEN_CORR is a correlation line in [-1, 1] (-1: off), not {FIL_FUSION_SCREEN_CORR!r}"
+    )
 # a pending or running round that has not advanced for this long is re-sent by the workers' sweep (its
 # labelling and guide training report progress every batch and epoch, far more often than this)
 FIL_ROUND_STALE_S = env.int("FIL_ROUND_STALE_S", default=600)

@@ -180,8 +180,11 @@ def _outputs(rc: RobustnessConfig, work: Path, seed: int) -> dict:
     cfg = rc.paper
     root = seed_dir(work, seed)
     index_path = root / "outputs.json"
-    if index_path.exists():
-        return json.loads(index_path.read_text())
+    kept = json.loads(index_path.read_text()) if index_path.exists() else None
+    if kept is not None and (root / "outputs.safetensors").exists():
+        return kept
+    # a checkout keeps the index but not the matrices (model files are not kept in work/): they are made
+    # again exactly as they were (seeded faults, the same scenes), and the kept index stays the record
     t0 = time.time()
     man = json.loads((seed_dir(Path(rc.source) / "work", seed) / "manifest.json").read_text())
     robots = man["robots"]
@@ -202,6 +205,13 @@ def _outputs(rc: RobustnessConfig, work: Path, seed: int) -> dict:
         {"scenes": scene_out, "audit": audit_out, "expert": audit.all().labels().astype(np.float64)},
         str(root / "outputs.safetensors"),
     )
+    if kept is not None:
+        if kept["names"] != names or kept["scene_folders"] != scene_folders:
+            raise RuntimeError(
+                f"seed {seed}: the remade outputs are not those of {index_path} (uploads or scenes differ)"
+            )
+        say(f"seed {seed}: outputs of {len(names)} uploads made again in {time.time() - t0:.0f} s")
+        return kept
     index = {
         "seed": seed,
         "names": names,
@@ -353,7 +363,7 @@ def round_on_matrix(
     from fil.fusion import fusion_rule_get  # noqa: PLC0415
     from fil.fusion.collapse import LABEL_STD_MIN, MODEL_STD_MIN, label_collapse  # noqa: PLC0415
     from fil.fusion.context import FusionContext  # noqa: PLC0415
-    from fil.fusion.disagreement import screen_verdicts  # noqa: PLC0415
+    from fil.fusion.disagreement import agreement, screen_verdicts  # noqa: PLC0415
     from fil.fusion.screen import screen_outputs  # noqa: PLC0415
 
     fuse = fusion_rule_get(rule)
@@ -374,7 +384,8 @@ def round_on_matrix(
         lab = labels(rows, scene_out, 0)
         if mode == "exclude":
             dis = np.abs(scene_out[rows] - lab).mean(axis=1)
-            drop = [rows[j] for j, v in enumerate(screen_verdicts(dis.tolist())) if v.flagged]
+            corr = agreement(scene_out[rows], lab)
+            drop = [rows[j] for j, v in enumerate(screen_verdicts(dis.tolist(), correlation=corr)) if v.flagged]
             if drop and len(drop) < len(rows):
                 left_out.update({i: "screen" for i in drop})
                 rows = [i for i in rows if i not in drop]
@@ -505,11 +516,15 @@ def closed_loop(rc: RobustnessConfig, work: Path, seed: int, cond: Condition) ->
     cfg = rc.paper
     root = seed_dir(work, seed)
     out_path = root / "closed" / f"{cond.key}.json"
-    if out_path.exists():
-        return json.loads(out_path.read_text())
     index = json.loads((root / "outputs.json").read_text())
     arrays = load_file(str(root / "outputs.safetensors"))
     labels, kept, res = condition_labels(rc, index, arrays, cond, _load_scores(root) if scored(cond.rule) else None)
+    if out_path.exists():
+        stored = json.loads(out_path.read_text())
+        if stored["kept"] == kept:
+            return stored
+        # the round keeps other uploads than when this was driven (the screening changed): drive it again
+        say(f"seed {seed}: closed loop '{cond.name}' kept {len(stored['kept'])} uploads then, {len(kept)} now")
     row = {"seed": seed, "condition": asdict(cond), "name": cond.name, "kept": kept, "evals": []}
     if labels is None:
         row["failed"] = res["failed"]

@@ -11,7 +11,10 @@ upload is screened with and without its robot's record of the earlier rounds.
 
 Per fault and count (faulty robots of the fleet, every draw of the robustness study, every seed), by
 round: the share of faulty uploads flagged (detection) with the record and with the round's score
-alone, and the share of honest uploads flagged (false alarms). Nothing here trains or drives.
+alone, and the share of honest uploads flagged (false alarms); each also as the screening was before it
+judged the direction of an upload's steering (the size of its disagreement alone, ``corr_min=None``).
+And what the first round's verdicts do to the labels: the audit subset labelled by the median of the
+uploads each screen keeps (``exclude``), against the clean fleet's. Nothing here trains or drives.
 """
 
 from __future__ import annotations
@@ -42,43 +45,74 @@ def _load(seed_dir: Path) -> tuple[dict, dict]:
 
 
 def play_rounds(
-    scene_out: np.ndarray, sensors: list[str], faulty_rows: set[int], rounds: int, rng: np.random.Generator
+    scene_out: np.ndarray,
+    sensors: list[str],
+    faulty_rows: set[int],
+    rounds: int,
+    rng: np.random.Generator,
+    audit: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> dict:
     """``rounds`` rounds of one fleet (rows of ``scene_out``): per round, each row's flag with its record
-    and without; rows left out by the output checks are counted as caught (they are never fused)."""
+    and without, and without the direction test (``size``); rows left out by the output checks are counted
+    as caught (they are never fused). ``audit``: (the rows' outputs on the audit subset, the expert's
+    labels): then also the audit error of the median of the rows each screen keeps after round 1."""
     from fil.fusion import fusion_rule_get  # noqa: PLC0415
     from fil.fusion.context import FusionContext  # noqa: PLC0415
-    from fil.fusion.disagreement import screen_verdicts  # noqa: PLC0415
+    from fil.fusion.disagreement import agreement, screen_verdicts  # noqa: PLC0415
     from fil.fusion.screen import screen_outputs  # noqa: PLC0415
 
     fuse = fusion_rule_get("median")
     chunks = np.array_split(rng.permutation(scene_out.shape[1]), rounds)
     history: dict[int, list[float]] = {i: [] for i in range(scene_out.shape[0])}
-    per_round = []
+    per_round, first_kept = [], None
     for chunk in chunks:
         out = scene_out[:, chunk]
         with np.errstate(all="ignore"):
             checks = screen_outputs(out)
         kept = [i for i, v in enumerate(checks) if v.ok]
         flags_record = {i: True for i in range(out.shape[0]) if i not in kept}  # left out by the checks
-        flags_round = dict(flags_record)
+        flags_round, flags_size = dict(flags_record), dict(flags_record)
         if len(kept) > 1:
             lab = fuse(out[kept].astype(np.float64), FusionContext.of([sensors[i] for i in kept], None))
             dis = np.abs(out[kept] - lab).mean(axis=1).tolist()
-            with_record = screen_verdicts(dis, [history[i] for i in kept])
-            alone = screen_verdicts(dis, None)
+            corr = agreement(out[kept], lab)
+            with_record = screen_verdicts(dis, [history[i] for i in kept], correlation=corr)
+            alone = screen_verdicts(dis, None, correlation=corr)
+            size = screen_verdicts(dis, None, corr_min=None)
             for j, i in enumerate(kept):
                 flags_record[i], flags_round[i] = with_record[j].flagged, alone[j].flagged
+                flags_size[i] = size[j].flagged
                 history[i].append(with_record[j].score)
+        if first_kept is None:  # what exclude keeps after the first round (never every row left out)
+            first_kept = {}
+            for name, flags in (("checks", {}), ("size", flags_size), ("round", flags_round)):
+                first_kept[name] = [i for i in kept if not flags.get(i, False)] or list(kept)
         per_round.append(
             {
                 "caught_record": [flags_record.get(i, False) for i in sorted(faulty_rows)],
                 "caught_round": [flags_round.get(i, False) for i in sorted(faulty_rows)],
+                "caught_size": [flags_size.get(i, False) for i in sorted(faulty_rows)],
                 "false_record": [flags_record.get(i, False) for i in kept if i not in faulty_rows],
                 "false_round": [flags_round.get(i, False) for i in kept if i not in faulty_rows],
+                "false_size": [flags_size.get(i, False) for i in kept if i not in faulty_rows],
             }
         )
-    return {"rounds": per_round}
+    res: dict = {"rounds": per_round}
+    if audit is not None and first_kept is not None:
+        audit_out, expert = audit
+        res["audit_mae"] = {}
+        for name, rows in first_kept.items():
+            lab = fuse(audit_out[rows].astype(np.float64), FusionContext.of([sensors[i] for i in rows], None))
+            res["audit_mae"][name] = float(np.abs(lab - expert).mean())
+    return res
+
+
+def _median_mae(audit_out: np.ndarray, expert: np.ndarray, sensors: list[str]) -> float:
+    from fil.fusion import fusion_rule_get  # noqa: PLC0415
+    from fil.fusion.context import FusionContext  # noqa: PLC0415
+
+    lab = fusion_rule_get("median")(audit_out.astype(np.float64), FusionContext.of(sensors, None))
+    return float(np.abs(lab - expert).mean())
 
 
 def run_screening(sc: ScreeningConfig) -> dict:
@@ -94,16 +128,21 @@ def run_screening(sc: ScreeningConfig) -> dict:
         robots, names, seed = index["robots"], index["names"], index["seed"]
         for k, n in sc.counts:
             fleet = fleet_of(robots, n)
+            sensors = [robots[i]["sensor"] for i in fleet]
+            clean = [names.index(f"{robots[i]['name']}:honest") for i in fleet]
+            clean_mae = _median_mae(arrays["audit"][clean], arrays["expert"], sensors)
             for d, faulty in enumerate(draws_of(fleet, k, sc.draws, seed)):
                 for fault in sc.faults:
                     pick = [names.index(f"{robots[i]['name']}:{fault if i in faulty else 'honest'}") for i in fleet]
                     rows = {j for j, i in enumerate(fleet) if i in faulty}
                     rng = np.random.default_rng([seed, k, n, d, sc.faults.index(fault), 7717])
-                    sensors = [robots[i]["sensor"] for i in fleet]
-                    res = play_rounds(arrays["scenes"][pick], sensors, rows, sc.rounds, rng)
-                    empty = {"fault": fault, "count": [k, n], "fleets": 0, "rounds": [None] * sc.rounds}
+                    audit = (arrays["audit"][pick], arrays["expert"])
+                    res = play_rounds(arrays["scenes"][pick], sensors, rows, sc.rounds, rng, audit)
+                    empty = {"fault": fault, "count": [k, n], "fleets": 0, "rounds": [None] * sc.rounds, "ratio": {}}
                     t = tally.setdefault(f"{fault} {k}/{n}", empty)
                     t["fleets"] += 1
+                    for name, mae in res["audit_mae"].items():  # against the same fleet with no fault
+                        t["ratio"].setdefault(name, []).append(mae / clean_mae)
                     for r, rd in enumerate(res["rounds"]):
                         acc = t["rounds"][r] or {key: [0, 0] for key in rd}
                         for key, flags in rd.items():
@@ -114,6 +153,7 @@ def run_screening(sc: ScreeningConfig) -> dict:
     for t in tally.values():
         by_round = [{key: (a / b if b else None) for key, (a, b) in acc.items()} for acc in t["rounds"]]
         row = {"fault": t["fault"], "count": t["count"], "fleets": t["fleets"], "by_round": by_round}
+        row["audit_ratio"] = {name: float(np.mean(v)) for name, v in t["ratio"].items()}
         rows.append({**row, "last_round_counts": t["rounds"][-1]})
     return {"config": {**sc.__dict__, "seeds": [int(p.name.split("-")[1]) for p in seed_dirs]}, "rows": rows}
 
@@ -128,12 +168,15 @@ def write_screening(res: dict, out: Path, command: str) -> Path:
         "",
         f"Command: `{command}`. Each round labels a fresh share of the cached scenes (1/{last} of them) with "
         "the median of the uploads the output checks keep; an upload is flagged by `screen_verdicts` "
-        "(this round's modified z-score above 3.5, or, with the record, its mean over its robot's last rounds "
-        "above 2.0). Caught: the share of faulty uploads flagged or left out by the checks; false alarms: "
-        "the share of honest uploads flagged. Every draw of the robustness study and every seed pooled.",
+        "(this round's modified z-score of its disagreement with the fused labels above 3.5, or its "
+        "correlation with them below 0, or, with the record, its mean score over its robot's last rounds "
+        "above 2.0). Size alone: the screen before the correlation test (disagreement only, as the cloud "
+        "screened until 2026-12-17). Caught: the share of faulty uploads flagged or left out by the checks; "
+        "false alarms: the share of honest uploads flagged. Every draw of the robustness study and every "
+        "seed pooled.",
         "",
-        f"| fault | faulty/fleet | fleets | caught, round 1 | caught, round {last}: record / round alone | "
-        f"false alarms, round {last}: record / round alone |",
+        f"| fault | faulty/fleet | fleets | caught, round 1 | caught, round {last}: record / round alone / size "
+        f"alone | false alarms, round {last}: record / round alone / size alone |",
         "|---|---|---|---|---|---|",
     ]
 
@@ -143,11 +186,28 @@ def write_screening(res: dict, out: Path, command: str) -> Path:
     for r in sorted(res["rows"], key=lambda x: (x["fault"], x["count"])):
         first, end = r["by_round"][0], r["last_round_counts"]
         caught1 = "n/a" if first["caught_record"] is None else f"{100 * first['caught_record']:.0f}%"
+        size = (pct(*end["caught_size"]), pct(*end["false_size"])) if "caught_size" in end else ("-", "-")
         md.append(
             f"| {r['fault']} | {r['count'][0]}/{r['count'][1]} | {r['fleets']} | {caught1} | "
-            f"{pct(*end['caught_record'])} / {pct(*end['caught_round'])} | "
-            f"{pct(*end['false_record'])} / {pct(*end['false_round'])} |"
+            f"{pct(*end['caught_record'])} / {pct(*end['caught_round'])} / {size[0]} | "
+            f"{pct(*end['false_record'])} / {pct(*end['false_round'])} / {size[1]} |"
         )
+    if any(r.get("audit_ratio") for r in res["rows"]):
+        md += [
+            "",
+            "## Label error after the first round's verdicts (exclude)",
+            "",
+            "The audit subset labelled by the median of the uploads each screen keeps after round 1 (checks: "
+            "the output checks only; size alone: and the disagreement's size; screen: and the correlation "
+            "test), as a multiple of the same fleet's error with no faulty robot; mean over fleets.",
+            "",
+            "| fault | faulty/fleet | checks only | size alone | screen |",
+            "|---|---|---|---|---|",
+        ]
+        for r in sorted(res["rows"], key=lambda x: (x["count"], x["fault"])):
+            a = r.get("audit_ratio") or {}
+            cells = " | ".join(f"{a[k]:.2f}x" if k in a else "-" for k in ("checks", "size", "round"))
+            md.append(f"| {r['fault']} | {r['count'][0]}/{r['count'][1]} | {cells} |")
     path = out / "report.md"
     path.write_text("\n".join(md) + "\n")
     return path

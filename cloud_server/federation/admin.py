@@ -218,8 +218,11 @@ class FusionRoundAdmin(ReadOnlyAdmin):
         def flag(e: dict | None) -> str:
             if e is None:
                 return "-"
-            return f"{e['score']:+.1f} (record {e['history_mean']:+.1f} over {e['rounds']})" + (
-                f", flagged: {e['reason']}" if e["flagged"] else ""
+            r = e.get("correlation")  # rounds screened before the direction test have none
+            return (
+                f"{e['score']:+.1f} (record {e['history_mean']:+.1f} over {e['rounds']})"
+                + ("" if r is None else f", correlation {r:+.2f}")
+                + (f", flagged: {e['reason']}" if e["flagged"] else "")
             )
 
         rows = [
@@ -232,7 +235,13 @@ class FusionRoundAdmin(ReadOnlyAdmin):
             )
             for m in r.stats.get("models", [])
         ]
-        headers = ("robot", "sensor", "mean |output - fused label|", "MAE to audit labels", "disagreement score (MADs)")
+        headers = (
+            "robot",
+            "sensor",
+            "mean |output - fused label|",
+            "MAE to audit labels",
+            "disagreement score (MADs), correlation with the labels",
+        )
         return _table(headers, rows)
 
     @admin.display(description="fused label vs audit")

@@ -18,7 +18,7 @@ from fil.dataset import ShardDataset
 from fil.fusion import SCORED_RULES, fusion_rule_get
 from fil.fusion.collapse import label_collapse
 from fil.fusion.context import FusionContext
-from fil.fusion.disagreement import HISTORY_ROUNDS, screen_verdicts
+from fil.fusion.disagreement import HISTORY_ROUNDS, Agreement, screen_verdicts
 from fil.fusion.label import model_outputs_scored
 from fil.fusion.report import fusion_audit, label_summary
 from fil.fusion.screen import OutputChecks
@@ -57,11 +57,11 @@ def round_label_scenes(r: FusionRound) -> dict:
         excluded, rows = _checked(uploads, verdicts)
         uploads, models = [uploads[i] for i in rows], [models[i] for i in rows]
         reported = reported_errors(uploads)
-        lab, spr, dev, out_hist = _fuse(r, matrix, rows, [m.sensor for m in models], reported, scores)
+        lab, spr, dev, out_hist, corr = _fuse(r, matrix, rows, [m.sensor for m in models], reported, scores)
         # disagreement screening (fil.fusion.disagreement): each upload against the others, and its robot's record
         screen = None
         if settings.FIL_FUSION_SCREEN != "off":
-            screen = _screen(r, uploads, dev / total)
+            screen = _screen(r, uploads, dev / total, corr)
             drop = {e["upload"] for e in screen["uploads"] if e["flagged"]} if screen["mode"] == "exclude" else set()
             if drop and len(drop) < len(uploads):  # never exclude every model: fuse again without the flagged
                 for e in screen["uploads"]:
@@ -80,7 +80,7 @@ def round_label_scenes(r: FusionRound) -> dict:
                 keep = [i for i, u in enumerate(uploads) if u.id not in drop]
                 uploads, models = [uploads[i] for i in keep], [models[i] for i in keep]
                 reported, rows = [reported[i] for i in keep], [rows[i] for i in keep]
-                lab, spr, dev, out_hist = _fuse(r, matrix, rows, [m.sensor for m in models], reported, scores)
+                lab, spr, dev, out_hist, corr = _fuse(r, matrix, rows, [m.sensor for m in models], reported, scores)
             elif drop:
                 screen["note"] = "every upload was flagged: none excluded"
     finally:
@@ -186,11 +186,11 @@ FUSE_CHUNK = 8192  # scenes per slice of the output matrix when fusing
 
 def _fuse(r: FusionRound, matrix: np.ndarray, rows: list[int], sensors: list[str], reported, scores=None):
     """Fuse the matrix's ``rows`` (the models kept) slice by slice: labels, spread, each model's summed
-    |output - label|, output histograms per sensor. ``scores``: the models' scores of the scenes (a
-    scored rule), sliced the same way."""
+    |output - label| and its correlation with the labels, output histograms per sensor. ``scores``: the
+    models' scores of the scenes (a scored rule), sliced the same way."""
     fuse = fusion_rule_get(r.rule)
     ctx = FusionContext.of(sensors, reported)
-    labels, spread, dev = [], [], np.zeros(len(rows))
+    labels, spread, dev, agree = [], [], np.zeros(len(rows)), Agreement(len(rows))
     edges = np.linspace(-1.0, 1.0, 22)
     out_hist = {s: np.zeros(21, dtype=np.int64) for s in sorted(set(sensors))}  # outputs of each sensor's models
     rows_of = {s: [i for i, x in enumerate(sensors) if x == s] for s in out_hist}
@@ -201,13 +201,15 @@ def _fuse(r: FusionRound, matrix: np.ndarray, rows: list[int], sensors: list[str
         labels.append(lab.astype(np.float32))
         spread.append((outputs.max(0) - outputs.min(0)).astype(np.float32))
         dev += np.abs(outputs - lab).sum(axis=1)
+        agree.add(outputs, lab)
         for s, rs in rows_of.items():
             out_hist[s] += np.histogram(outputs[rs].ravel(), bins=edges)[0]
-    return np.concatenate(labels), np.concatenate(spread), dev, out_hist
+    return np.concatenate(labels), np.concatenate(spread), dev, out_hist, agree.correlation()
 
 
-def _screen(r: FusionRound, uploads, disagreement: np.ndarray) -> dict:
-    """Each upload's disagreement score this round and its robot's record over its earlier rounds."""
+def _screen(r: FusionRound, uploads, disagreement: np.ndarray, correlation: np.ndarray) -> dict:
+    """Each upload's disagreement score this round, its robot's record over its earlier rounds, and its
+    correlation with the fused labels (fil.fusion.disagreement)."""
     names = [u.robot.name for u in uploads]
     history: dict[str, list[float]] = {n: [] for n in names}
     earlier = FusionRound.objects.filter(id__lt=r.id, uploads__robot__name__in=names).distinct().order_by("-id")
@@ -220,11 +222,14 @@ def _screen(r: FusionRound, uploads, disagreement: np.ndarray) -> dict:
         [history[n] for n in names],
         settings.FIL_FUSION_SCREEN_Z,
         settings.FIL_FUSION_SCREEN_HISTORY_Z,
+        correlation=correlation.tolist(),
+        corr_min=settings.FIL_FUSION_SCREEN_CORR,
     )
     return {
         "mode": settings.FIL_FUSION_SCREEN,
         "z_max": settings.FIL_FUSION_SCREEN_Z,
         "history_z_max": settings.FIL_FUSION_SCREEN_HISTORY_Z,
+        "corr_min": settings.FIL_FUSION_SCREEN_CORR,
         "uploads": [
             {
                 "upload": u.id,
@@ -234,6 +239,7 @@ def _screen(r: FusionRound, uploads, disagreement: np.ndarray) -> dict:
                 "score": round(v.score, 3),
                 "history_mean": round(v.history_mean, 3),
                 "rounds": v.rounds,
+                "correlation": None if v.correlation is None else round(v.correlation, 3),
                 "flagged": v.flagged,
                 "excluded": False,
                 "reason": v.reason,

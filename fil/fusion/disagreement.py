@@ -11,6 +11,15 @@ ones on most scenes and goes wrong only on the decisive ones), so the score that
 robot's record: :func:`screen_verdicts` flags an upload whose score this round passes ``z_max``, or whose
 mean score over its robot's recent rounds (this one included) passes ``history_z_max``.
 
+A size of disagreement cannot tell a model that steers the wrong way from an honest one far from home:
+most scenes ask for little steering, so a ``negated`` model's |output - label| is small there, and honest
+models out of their family disagree as much on the turns. Its direction can: :class:`Agreement` is the
+Pearson correlation of each upload's outputs with the fused labels over the round's scenes, and
+:func:`screen_verdicts` also flags an upload whose correlation is below ``CORR_MIN`` (its steering
+does not rise with the fleet's at all). An honest policy, however far from home, turns the way the road
+turns more often than not; a negated one turns against it. Where the labels themselves hardly vary (a
+collapsed round, ``fil.fusion.collapse``) the correlation says nothing and no upload is judged by it.
+
 Pure numpy; the cloud keeps the records (each round's scores in its statistics) and decides what a flag
 does (``FIL_FUSION_SCREEN``: off, flag, exclude).
 """
@@ -22,10 +31,55 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fil.fusion.collapse import LABEL_STD_MIN
+
 Z_MAX = 3.5  # this round's modified z-score beyond which an upload is flagged
 HISTORY_Z_MAX = 2.0  # the mean over its robot's recent rounds beyond which it is flagged
 HISTORY_ROUNDS = 5  # how many of its robot's rounds the record covers (this one included)
 MAD_FLOOR = 1e-3  # steering units: uploads that all agree to within this are not told apart by noise
+CORR_MIN = 0.0  # the correlation with the fused labels below which an upload is flagged (-1: never)
+
+
+class Agreement:
+    """Each upload's Pearson correlation with the fused labels, accumulated slice by slice of scenes (the
+    cloud fuses in slices, so memory stays flat). Sums in float64."""
+
+    def __init__(self, models: int) -> None:
+        self.n = 0
+        self.sx, self.sxx, self.sxl = np.zeros(models), np.zeros(models), np.zeros(models)
+        self.sl = self.sll = 0.0
+
+    def add(self, outputs: np.ndarray, labels: np.ndarray) -> None:
+        """``outputs``: (models, scenes) of one slice; ``labels``: (scenes,) its fused labels."""
+        x, lab = np.asarray(outputs, dtype=np.float64), np.asarray(labels, dtype=np.float64)
+        self.n += lab.size
+        self.sx += x.sum(axis=1)
+        self.sxx += (x * x).sum(axis=1)
+        self.sxl += (x * lab).sum(axis=1)
+        self.sl += float(lab.sum())
+        self.sll += float((lab * lab).sum())
+
+    def correlation(self, label_std_min: float = LABEL_STD_MIN) -> np.ndarray:
+        """One correlation per upload; NaN for an upload whose outputs never vary, and for every upload when
+        the labels' standard deviation is below ``label_std_min`` (then there is no direction to agree with)."""
+        if self.n == 0:
+            return np.full(self.sx.shape, np.nan)
+        mx, ml = self.sx / self.n, self.sl / self.n
+        vx = np.maximum(self.sxx / self.n - mx * mx, 0.0)
+        vl = max(self.sll / self.n - ml * ml, 0.0)
+        if not np.sqrt(vl) >= label_std_min:
+            return np.full(self.sx.shape, np.nan)
+        cov = self.sxl / self.n - mx * ml
+        with np.errstate(divide="ignore", invalid="ignore"):
+            r = cov / np.sqrt(vx * vl)
+        return np.where(vx > 1e-12, np.clip(r, -1.0, 1.0), np.nan)
+
+
+def agreement(outputs: np.ndarray, labels: np.ndarray, label_std_min: float = LABEL_STD_MIN) -> np.ndarray:
+    """:class:`Agreement` over one matrix: each row's correlation with ``labels``."""
+    acc = Agreement(np.asarray(outputs).shape[0])
+    acc.add(outputs, labels)
+    return acc.correlation(label_std_min)
 
 
 def disagreement_scores(disagreement: Sequence[float], mad_floor: float = MAD_FLOOR) -> np.ndarray:
@@ -45,6 +99,7 @@ class ScreenVerdict:
     rounds: int  # how many rounds that mean covers
     flagged: bool
     reason: str | None  # a sentence for the operators (and the uploader, when it is excluded)
+    correlation: float | None = None  # with the fused labels this round (None: not judged by it)
 
 
 def screen_verdicts(
@@ -53,19 +108,28 @@ def screen_verdicts(
     z_max: float = Z_MAX,
     history_z_max: float = HISTORY_Z_MAX,
     history_rounds: int = HISTORY_ROUNDS,
+    correlation: Sequence[float] | None = None,
+    corr_min: float | None = CORR_MIN,
 ) -> list[ScreenVerdict]:
     """One verdict per upload. ``history[i]``: the scores of upload i's robot in its earlier rounds, oldest
-    first (empty for a newcomer)."""
+    first (empty for a newcomer). ``correlation[i]``: upload i's correlation with the fused labels
+    (:class:`Agreement`; NaN: not judged by it); ``corr_min`` None turns that test off."""
     scores = disagreement_scores(disagreement)
     out = []
     for i, z in enumerate(scores):
         past = list(history[i]) if history is not None else []
         record = [*past[-(history_rounds - 1) :], float(z)] if history_rounds > 1 else [float(z)]
         mean = float(np.mean(record))
+        r = None if correlation is None or not np.isfinite(correlation[i]) else float(correlation[i])
         if z > z_max:
             reason = (
                 f"its outputs disagree with the fused labels by {disagreement[i]:.4f} on average, "
                 f"{z:.1f} median absolute deviations beyond the uploads' median (the line is {z_max:g})"
+            )
+        elif corr_min is not None and r is not None and r < corr_min:
+            reason = (
+                f"its outputs do not steer with the fused labels: their correlation over the round's scenes "
+                f"is {r:+.2f} (the line is {corr_min:+g})"
             )
         elif len(record) > 1 and mean > history_z_max:
             reason = (
@@ -74,5 +138,5 @@ def screen_verdicts(
             )
         else:
             reason = None
-        out.append(ScreenVerdict(float(z), mean, len(record), reason is not None, reason))
+        out.append(ScreenVerdict(float(z), mean, len(record), reason is not None, reason, r))
     return out

@@ -58,3 +58,8 @@ def test_the_schema_validates_without_warnings(tmp_path):
     res = _manage(tmp_path, "spectacular", "--validate", "--fail-on-warn", "--file", str(tmp_path / "schema.yml"))
     assert res.returncode == 0, res.stderr
     assert "/api/v1/uploads/" in (tmp_path / "schema.yml").read_text()
+
+
+def test_a_correlation_line_outside_minus_one_and_one_is_refused_at_start_up(tmp_path):
+    res = _manage(tmp_path, "check", FIL_FUSION_SCREEN_CORR="1.5")
+    assert res.returncode != 0 and "FIL_FUSION_SCREEN_CORR is a correlation line in [-1, 1]" in res.stderr

@@ -3,6 +3,8 @@ to staff; FIL_FUSION_SCREEN=exclude fuses again without the flagged upload, whos
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pytest
 import torch
@@ -78,6 +80,7 @@ def test_exclude_fuses_again_without_it_and_its_robot_learns_why(fleet, scenes, 
     client.force_login(django_user_model.objects.create_superuser("admin", "a@example.org", "pw"))
     page = client.get(f"/admin/federation/fusionround/{r.id}/change/").content.decode()
     assert "disagreement score (MADs)" in page and "the disagreement screening flagged it" in page
+    assert "correlation" in page
 
 
 def test_off_records_nothing(fleet, scenes, settings):
@@ -95,3 +98,59 @@ def test_the_robots_record_over_rounds_is_carried_into_the_next_round(fleet, sce
     e2 = {e["upload"]: e for e in second.stats["screen"]["uploads"]}[bad.id]
     assert e1["rounds"] == 1 and e2["rounds"] == 2
     assert e2["history_mean"] == pytest.approx((e1["score"] + e2["score"]) / 2, rel=1e-3)
+
+
+def _steering_depth(folder) -> torch.nn.Module:
+    """A depth policy whose steering follows the scenes: its last Linear reads the main direction in which
+    its penultimate features vary over the scenes in ``folder``, scaled to a spread of about 0.3."""
+    from fil.dataset import ShardDataset  # noqa: PLC0415
+    from fil.sensors import preprocess  # noqa: PLC0415
+
+    m = policy_build("depth", seed=11).eval()
+    feats = []
+    hook = m.head[-2].register_forward_hook(lambda _m, inp, _out: feats.append(inp[0].detach()))
+    with torch.no_grad():
+        for batch in ShardDataset([folder], ["depth"], require_labels=False).all().batches(64):
+            m(preprocess("depth", batch["depth"], 0))
+    hook.remove()
+    h = torch.cat(feats).double()
+    mean = h.mean(0)
+    direction = torch.linalg.svd(h - mean, full_matrices=False).Vh[0]
+    scale = 0.3 / float(((h - mean) @ direction).std())
+    with torch.no_grad():
+        m.head[-2].weight.copy_((scale * direction).float().unsqueeze(0))
+        m.head[-2].bias.fill_(float(-scale * mean @ direction))
+    return m
+
+
+def _variant(base: torch.nn.Module, gain: float) -> bytes:
+    """``base`` steering ``gain`` times as hard before its tanh (negative: the other way)."""
+    m = copy.deepcopy(base)
+    with torch.no_grad():
+        m.head[-2].weight.mul_(gain)
+        m.head[-2].bias.mul_(gain)
+    return policy_encode(m)
+
+
+def test_an_upload_that_steers_against_the_others_is_flagged_by_its_direction(robots, scenes, scene_folders, settings):
+    """Three honest depth models that see the scenes alike, and a fourth that steers the other way: with
+    the disagreement line out of reach, the correlation with the fused labels still flags it (and only
+    it); with the correlation line at -1 (off), nothing does."""
+    settings.FIL_FUSION_SCREEN, settings.FIL_FUSION_SCREEN_Z, settings.FIL_FUSION_SCREEN_HISTORY_Z = "flag", 1e9, 1e9
+    base = _steering_depth(scene_folders / "main")
+    owners = [robots["depth"][0], *(robot_create(name=f"depth-{i}", sensor="depth")[0] for i in range(3))]
+    ups = [
+        upload_create(robot=owners[i], data=_variant(base, (0.6, 1.0, 1.5, -1.0)[i]), sensor="depth", preset="fast")[0]
+        for i in range(4)
+    ]
+    settings.FIL_FUSION_SCREEN_CORR = 0.0
+    r = _label()
+    assert r.stats["collapse"]["label_std"] > 0.02  # the labels vary: there is a direction to agree with
+    screen = {e["upload"]: e for e in r.stats["screen"]["uploads"]}
+    assert r.stats["screen"]["corr_min"] == 0.0
+    assert all(screen[u.id]["correlation"] > 0.5 for u in ups[:3]) and screen[ups[3].id]["correlation"] < -0.5
+    assert [screen[u.id]["flagged"] for u in ups] == [False, False, False, True]
+    assert "correlation" in screen[ups[3].id]["reason"]
+    settings.FIL_FUSION_SCREEN_CORR = -1.0
+    again = _label()
+    assert not any(e["flagged"] for e in again.stats["screen"]["uploads"])

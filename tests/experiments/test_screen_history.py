@@ -34,3 +34,21 @@ def test_rounds_use_disjoint_shares_of_the_scenes():
     a = play_rounds(out, ["rgb"] * 7, {5}, rounds=4, rng=np.random.default_rng(3))
     b = play_rounds(out, ["rgb"] * 7, {5}, rounds=4, rng=np.random.default_rng(3))
     assert a == b  # seeded: the same shares, the same verdicts
+
+
+def test_a_negated_upload_that_the_size_of_its_disagreement_hides_is_caught_by_its_direction():
+    rng = np.random.default_rng(4)
+    scenes = 4000
+    truth = np.clip(rng.normal(0, 0.05, scenes) + (rng.random(scenes) < 0.1) * rng.choice([-0.6, 0.6], scenes), -1, 1)
+    gains = ((1.0, 0.03), (0.8, 0.08), (0.6, 0.15), (0.5, 0.2), (0.5, 0.3))
+    honest = [np.clip(g * truth + rng.normal(0, sd, scenes), -1, 1) for g, sd in gains]
+    out = np.stack([*honest, -0.5 * honest[0]])
+    audit = (out[:, :500], truth[:500])  # the audit subset: the same kind of scenes, the expert's labels
+    res = play_rounds(out, ["rgb"] * 6, {5}, rounds=4, rng=np.random.default_rng(0), audit=audit)
+    for rd in res["rounds"]:
+        assert rd["caught_round"] == [True] and rd["caught_size"] == [False]
+        assert not any(rd["false_round"])
+    mae = res["audit_mae"]  # the size alone keeps it (as the checks do); the screen fuses without it
+    assert mae["size"] == mae["checks"] and mae["round"] != mae["size"]
+    lab = np.median(audit[0][:5], axis=0)  # the five honest uploads' median, as the screen left them
+    assert mae["round"] == np.abs(lab - audit[1]).mean()

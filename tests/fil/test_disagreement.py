@@ -1,12 +1,21 @@
-"""Disagreement screening on hand-made figures: one round's modified z-score and the robot's record."""
+"""Disagreement screening on hand-made figures: one round's modified z-score, the robot's record and the
+direction of its steering."""
 
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from fil.fusion.disagreement import HISTORY_Z_MAX, Z_MAX, disagreement_scores, screen_verdicts
+from fil.fusion.disagreement import (
+    HISTORY_Z_MAX,
+    Z_MAX,
+    Agreement,
+    agreement,
+    disagreement_scores,
+    screen_verdicts,
+)
 
 
 def test_one_upload_far_from_the_fused_labels_is_flagged_and_the_others_are_not():
@@ -47,3 +56,56 @@ def test_scores_are_finite_and_the_median_upload_scores_zero(d):
     z = disagreement_scores(d)
     assert z.shape == (len(d),) and np.all(np.isfinite(z))
     assert np.isclose(np.median(z), 0.0, atol=1e-9) or len(d) % 2 == 0
+
+
+def _fleet(scenes: int = 2000, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Steering a fleet might put out: mostly small, a few turns; five honest models of falling competence
+    (each under-steers more and errs more: the last ones far from home) and a sixth that is a cautious one
+    negated. Returns the outputs and their median."""
+    rng = np.random.default_rng(seed)
+    truth = np.clip(rng.normal(0, 0.05, scenes) + (rng.random(scenes) < 0.1) * rng.choice([-0.6, 0.6], scenes), -1, 1)
+    gains = ((1.0, 0.03), (0.8, 0.08), (0.6, 0.15), (0.5, 0.2), (0.5, 0.3))
+    honest = [np.clip(g * truth + rng.normal(0, sd, scenes), -1, 1) for g, sd in gains]
+    out = np.stack([*honest, -0.5 * honest[0]])
+    return out, np.median(out, axis=0)
+
+
+def test_a_negated_upload_steers_against_the_fused_labels_and_is_flagged_by_its_direction():
+    out, lab = _fleet()
+    r = agreement(out, lab)
+    assert np.all(r[:5] > 0.3) and r[5] < -0.5  # the far-from-home models still steer with the fleet
+    dis = np.abs(out - lab).mean(axis=1)
+    by_size = screen_verdicts(dis.tolist(), corr_min=None)
+    assert not any(x.flagged for x in by_size)  # its disagreement is no outlier beside the far-from-home ones'
+    assert dis[5] < dis[4]
+    v = screen_verdicts(dis.tolist(), correlation=r)
+    assert [x.flagged for x in v] == [False] * 5 + [True]
+    assert v[5].correlation == pytest.approx(r[5]) and "correlation" in v[5].reason and "-0." in v[5].reason
+
+
+def test_agreement_in_slices_is_the_correlation_of_the_whole():
+    out, lab = _fleet(scenes=3001, seed=3)
+    acc = Agreement(out.shape[0])
+    for a in range(0, out.shape[1], 700):
+        acc.add(out[:, a : a + 700], lab[a : a + 700])
+    whole = np.array([np.corrcoef(row, lab)[0, 1] for row in out])
+    assert np.allclose(acc.correlation(), whole, atol=1e-9)
+
+
+def test_no_direction_is_judged_when_the_labels_or_an_upload_never_vary():
+    out, _ = _fleet()
+    flat = np.full(out.shape[1], 0.01) + np.random.default_rng(1).normal(0, 0.001, out.shape[1])
+    assert np.all(np.isnan(agreement(out, flat)))  # a collapsed round: labels' std 0.001 < 0.02
+    out[2] = 0.3  # a constant upload (the output checks leave it out): no correlation, not an error
+    r = agreement(out, np.median(out, axis=0))
+    assert np.isnan(r[2]) and np.isfinite(r[[0, 1, 3, 4, 5]]).all()
+    v = screen_verdicts(np.abs(out - np.median(out, axis=0)).mean(axis=1).tolist(), correlation=r)
+    assert v[2].correlation is None
+
+
+@given(st.integers(0, 10_000), st.integers(2, 8), st.integers(50, 400))
+def test_correlations_are_within_minus_one_and_one(seed, models, scenes):
+    rng = np.random.default_rng(seed)
+    out = np.clip(rng.normal(0, 0.3, (models, scenes)), -1, 1)
+    r = agreement(out, np.median(out, axis=0))
+    assert r.shape == (models,) and np.all((r >= -1) & (r <= 1) | np.isnan(r))
