@@ -158,6 +158,29 @@ def closed_loop_comparisons(closed: list[dict], rc: RobustnessConfig) -> list[di
     return out
 
 
+def closed_loop_table(comps: list[dict], kept: dict[str, str] | None = None) -> list[str]:
+    """The closed-loop comparisons as a markdown table; ``kept``: per condition name, how many uploads its
+    rounds kept (a column of its own when given)."""
+    k_head, k_rule = ("kept | ", "---|") if kept is not None else ("", "")
+    lines = [
+        f"| sensor | condition | {k_head}error % | clean % | difference (pp) | bootstrap 95% | paired t 95% "
+        "| verdict |",
+        f"|---|---|{k_rule}---|---|---|---|---|---|",
+    ]
+    for c in comps:
+        k = "" if kept is None else f"{kept.get(c['arm'], '')} | "
+        if "diff_pp" not in c:
+            lines.append(f"| {c['sensor']} | {c['arm']} | {k}fails: {c['failed']} | | | | | |")
+            continue
+        t = "n/a" if c["t_ci"] is None else f"[{c['t_ci'][0]:+.1f}, {c['t_ci'][1]:+.1f}]"
+        b = c["bootstrap_ci"]
+        lines.append(
+            f"| {c['sensor']} | {c['arm']} | {k}{c['arm_pct']:.1f} | {c['baseline_pct']:.1f} | "
+            f"{c['diff_pp']:+.1f} | [{b[0]:+.1f}, {b[1]:+.1f}] | {t} | {c['verdict']} |"
+        )
+    return lines
+
+
 def targets(s: dict, comps: list[dict], rc: RobustnessConfig) -> list[dict]:
     """The issue's targets, each with what was measured and whether it was met."""
     out = []
@@ -286,20 +309,7 @@ def write_report(res: dict, rc: RobustnessConfig, out: Path, command: str) -> Pa
     lines += ["## Who was left out (median)", "", *left_out_table(s, rc), ""]
     lines += ["## Guides in closed loop (test family, normal weather, 2 of 6 faulty, the first draw)", ""]
     if comps:
-        lines += [
-            "| sensor | condition | error % | clean % | difference (pp) | bootstrap 95% | paired t 95% | verdict |",
-            "|---|---|---|---|---|---|---|---|",
-        ]
-        for c in comps:
-            if "diff_pp" not in c:
-                lines.append(f"| {c['sensor']} | {c['arm']} | fails: {c['failed']} | | | | | |")
-                continue
-            t = "n/a" if c["t_ci"] is None else f"[{c['t_ci'][0]:+.1f}, {c['t_ci'][1]:+.1f}]"
-            b = c["bootstrap_ci"]
-            lines.append(
-                f"| {c['sensor']} | {c['arm']} | {c['arm_pct']:.1f} | {c['baseline_pct']:.1f} | "
-                f"{c['diff_pp']:+.1f} | [{b[0]:+.1f}, {b[1]:+.1f}] | {t} | {c['verdict']} |"
-            )
+        lines += closed_loop_table(comps)
     else:
         lines.append("No closed-loop seeds in this run.")
     lines += ["", "![label error against faulty robots](robustness.png)", ""]

@@ -22,7 +22,7 @@ from pathlib import Path
 
 from experiments.config import config_for
 from experiments.robustness import RobustnessConfig, closed_loop, default_conditions
-from experiments.robustness_report import closed_loop_comparisons
+from experiments.robustness_report import closed_loop_comparisons, closed_loop_table
 
 STUDY = Path("reports/robustness")
 
@@ -60,20 +60,12 @@ def main() -> int:
         "screening; guides driven only where the kept uploads were never driven before (the study's cache). "
         "Test family, normal weather, paired with the clean round (`none, median, checks`).",
         "",
-        "| sensor | condition | kept | error % | clean % | difference (pp) | bootstrap 95% | paired t 95% | verdict |",
-        "|---|---|---|---|---|---|---|---|---|",
     ]
-    kept = {c["name"]: sorted({len(x["kept"]) for x in closed if x["name"] == c["name"]}) for c in closed}
-    for c in comps:
-        if "diff_pp" not in c:
-            lines.append(f"| {c['sensor']} | {c['arm']} | | fails: {c['failed']} | | | | | |")
-            continue
-        t = "n/a" if c["t_ci"] is None else f"[{c['t_ci'][0]:+.1f}, {c['t_ci'][1]:+.1f}]"
-        b = c["bootstrap_ci"]
-        lines.append(
-            f"| {c['sensor']} | {c['arm']} | {'/'.join(map(str, kept[c['arm']]))} | {c['arm_pct']:.1f} | "
-            f"{c['baseline_pct']:.1f} | {c['diff_pp']:+.1f} | [{b[0]:+.1f}, {b[1]:+.1f}] | {t} | {c['verdict']} |"
-        )
+    kept = {
+        c["name"]: "/".join(map(str, sorted({len(x["kept"]) for x in closed if x["name"] == c["name"]})))
+        for c in closed
+    }
+    lines += closed_loop_table(comps, kept)
     Path(args.out).write_text("\n".join(lines) + "\n")
     (work / "closed.json").write_text(json.dumps(closed, indent=1))
     print("\n".join(lines))
