@@ -42,6 +42,12 @@ class Recipe:
     weighting: str = "none"
     preset: str | None = None  # the policy's preset; None: the study's (``fast``)
 
+    def image_size(self, default_preset: str) -> int:
+        """The frames' height and width: the preset's input size (demonstrations are collected at it)."""
+        from fil.presets import preset_get  # noqa: PLC0415
+
+        return preset_get(self.preset or default_preset).image_size
+
     @property
     def label(self) -> str:
         w = "" if self.weighting == "none" else f", {self.weighting}-weighted"
@@ -57,11 +63,14 @@ RECIPES: dict[str, Recipe] = {
     # added 2026-12-17 for rgb's obstacles: the net's width, and the resolution its stem throws away
     "twelve-tracks-wide": Recipe(tracks=12, frames=24000, epochs=6, preset="wide"),
     "twelve-tracks-fine": Recipe(tracks=12, frames=24000, epochs=6, preset="fine"),
+    # added 2026-12-17: the input size (``fine96`` is ``fine`` on 96x96 frames, collected at that size)
+    "twelve-tracks-fine96": Recipe(tracks=12, frames=24000, epochs=6, preset="fine96"),
 }
 SMOKE_RECIPES = {
     "one-track": Recipe(tracks=1, frames=400, epochs=1),  # two episodes: one of them validates
     "two-tracks-steer": Recipe(tracks=2, frames=800, epochs=1, weighting="steer"),
     "two-tracks-fine": Recipe(tracks=2, frames=800, epochs=1, preset="fine"),
+    "two-tracks-fine96": Recipe(tracks=2, frames=800, epochs=1, preset="fine96"),
 }
 
 
@@ -112,9 +121,11 @@ def train_robot(cfg: StudyConfig, root: Path, seed: int, sensor: str, family: st
     """Collect (once per track) and train one robot under every recipe; return the policies' rows."""
     from fil.dataset import ShardDataset  # noqa: PLC0415 (a fresh worker process)
     from fil.policy import policy_build  # noqa: PLC0415
+    from fil.presets import FRAME_SIZE  # noqa: PLC0415
     from fil.runtime import policy_save  # noqa: PLC0415
     from fil.sources import DatasetSource  # noqa: PLC0415
     from fil.train import TrainConfig, mean_baseline_mae, train_bc  # noqa: PLC0415
+    from sim.camera import CameraConfig  # noqa: PLC0415
     from sim.collect import CollectConfig, collect  # noqa: PLC0415
 
     torch.set_num_threads(1)
@@ -124,13 +135,16 @@ def train_robot(cfg: StudyConfig, root: Path, seed: int, sensor: str, family: st
         path = root / name / f"{sensor}.safetensors"
         hist_path = path.with_suffix(".json")
         per_track = r.frames // r.tracks
-        folders = [root / "data" / f"{family}-{t}-{per_track}" for t in robot_tracks(seed, index, r.tracks)]
-        t0 = time.perf_counter()
-        for folder, track in zip(folders, robot_tracks(seed, index, r.tracks), strict=True):
-            if not (folder / "meta.json").exists():
-                collect(CollectConfig(family, track, per_track, sensors=(sensor,)), folder, progress=False)
-        collect_s = time.perf_counter() - t0
-        if not hist_path.exists():
+        size = r.image_size(cfg.preset)
+        px = "" if size == FRAME_SIZE else f"-{size}px"  # 64x64 folders keep their names of earlier runs
+        folders = [root / "data" / f"{family}-{t}-{per_track}{px}" for t in robot_tracks(seed, index, r.tracks)]
+        if not hist_path.exists():  # a trained recipe needs no frames (its evaluations drive the model)
+            t0 = time.perf_counter()
+            for folder, track in zip(folders, robot_tracks(seed, index, r.tracks), strict=True):
+                if not (folder / "meta.json").exists():
+                    camera = CameraConfig(width=size, height=size)
+                    collect(CollectConfig(family, track, per_track, sensors=(sensor,)), folder, camera, progress=False)
+            collect_s = time.perf_counter() - t0
             ds = ShardDataset(folders, [sensor])
             train, val = ds.split(0.2, seed=seed)
             tr, va = DatasetSource(train, sensor), DatasetSource(val, sensor)

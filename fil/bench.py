@@ -1,7 +1,8 @@
 """Benchmarks of the learning core; every figure is printed beside its baseline from the same run.
 
-* training samples/s of each preset and sensor at 64×64, batch 64, 2 threads, through the real input
-  pipeline (a dataset folder on disk, preprocessing per batch); target for ``fast``: >= 2,000/s;
+* training samples/s of each preset and sensor at the preset's input size (64×64 but ``fine96``'s 96×96),
+  batch 64, 2 threads, through the real input pipeline (a dataset folder on disk, preprocessing per batch);
+  target for ``fast``: >= 2,000/s;
 * a layer-transfer epoch on cached features against a full back-propagation epoch on the same data
   (target: >= 5× faster), and the one-time cost of filling the cache;
 * the strict decoder's throughput in MB/s against plain ``safetensors.torch.load`` of the same bytes
@@ -22,7 +23,7 @@ from safetensors.torch import load as safetensors_load
 
 from fil.dataset import DatasetView, ShardDataset, dataset_write
 from fil.policy import parameter_count, policy_build
-from fil.presets import PRESET_NAMES
+from fil.presets import PRESET_NAMES, preset_get
 from fil.sensors import SENSOR_NAMES
 from fil.sources import DatasetSource
 from fil.train import TrainConfig, train_bc
@@ -66,21 +67,32 @@ def run_bench(quick: bool = False, log: Callable[[str], None] = print) -> dict:
     torch.set_num_threads(2)
     results: dict = {"threads": 2, "image": "64x64", "batch": 64}
     frames = 640 if quick else 2560
-    with tempfile.TemporaryDirectory() as tmp:
+    with tempfile.TemporaryDirectory() as root:
+        tmp = f"{root}/64px"
         _synthetic(tmp, frames)
+        sized = {64: tmp}  # a folder of frames at each preset's input size
         train_rows: dict = {}
         for preset in PRESET_NAMES:
+            size = preset_get(preset).image_size
+            if size not in sized:
+                sized[size] = f"{root}/{size}px"
+                _synthetic(sized[size], min(frames, 256 if quick else 640), size)
             for sensor in SENSOR_NAMES:
-                ds = ShardDataset(tmp, [sensor])
+                ds = ShardDataset(sized[size], [sensor])
                 n = frames if preset == "fast" else min(frames, 256 if quick else 640)
                 src = DatasetSource(ds.all() if n == frames else _head(ds, n), sensor)
                 model = policy_build(sensor, preset, ds.num_classes)
                 _epoch_time(model, DatasetSource(_head(ds, 128), sensor))  # warm-up: first reads, allocator
                 sps = n / _best_of(lambda m=model, s=src: _epoch_time(m, s), 1 if quick else 2)
-                train_rows[f"{preset}/{sensor}"] = {"samples_per_s": round(sps), "params": parameter_count(model)}
+                train_rows[f"{preset}/{sensor}"] = {
+                    "samples_per_s": round(sps),
+                    "params": parameter_count(model),
+                    "image": f"{size}x{size}",
+                }
                 target = f"(target >= {FAST_TARGET_SPS:.0f}/s: {'met' if sps >= FAST_TARGET_SPS else 'NOT met'})"
                 log(
-                    f"train {preset:5s} {sensor:12s} {parameter_count(model):>9,} params  {sps:7.0f} samples/s  "
+                    f"train {preset:6s} {sensor:12s} {size:3d} px {parameter_count(model):>9,} params  "
+                    f"{sps:7.0f} samples/s  "
                     f"{target if preset == 'fast' else ''}"
                 )
         results["train"] = train_rows

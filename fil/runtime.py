@@ -51,6 +51,7 @@ class SteeringPolicy:
     def __init__(self, model: PolicyNet, name: str | None = None) -> None:
         self.model = model.eval()
         self.sensor = model.sensor
+        self.image_size = model.preset.image_size  # the camera's size this policy drives with
         self.name = name or f"{model.sensor}-{model.preset.name}"
 
     def __call__(self, observation: np.ndarray) -> float:

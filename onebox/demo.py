@@ -28,7 +28,7 @@ from pathlib import Path
 from fil.clikit import EXIT_INTERRUPTED, UsageError, interruptible, parse, parser
 from fil.faults import FAULTS
 from fil.fusion import FUSION_RULE_NAMES
-from fil.presets import PRESET_NAMES
+from fil.presets import CLOUD_PRESET_NAMES
 from fil.sensors import SENSOR_NAMES
 from fil.weighting import WEIGHTINGS
 from onebox.cloud import BIN, ROOT, LocalCloud
@@ -124,10 +124,10 @@ def _presets(text: str) -> dict[str, str]:
     out: dict[str, str] = {}
     for item in filter(None, (t.strip() for t in text.split(","))):
         sensor, _, preset = item.partition("=")
-        if sensor not in SENSOR_NAMES or preset not in PRESET_NAMES or sensor in out:
+        if sensor not in SENSOR_NAMES or preset not in CLOUD_PRESET_NAMES or sensor in out:
             raise argparse.ArgumentTypeError(
                 f"expected sensor=preset pairs, each sensor once, sensors {', '.join(SENSOR_NAMES)}, presets "
-                f"{', '.join(PRESET_NAMES)}; got {item!r}"
+                f"{', '.join(CLOUD_PRESET_NAMES)}; got {item!r}"
             )
         out[sensor] = preset
     return out

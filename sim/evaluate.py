@@ -237,8 +237,14 @@ def evaluate_policy(
     name: str | None = None,
     progress: bool = False,
 ) -> EvaluationResult:
-    """Drive ``policy`` (a callable with a ``sensor``, or ``"expert"``) on ``family`` tracks of ``seeds``."""
+    """Drive ``policy`` (a callable with a ``sensor``, or ``"expert"``) on ``family`` tracks of ``seeds``.
+
+    Without ``camera`` the camera is square at the policy's ``image_size`` where it has one (a policy net
+    takes frames of its preset's size), else the default 64×64."""
     check_name("weather", weather, WEATHERS)
+    size = getattr(policy, "image_size", None)
+    if camera is None and size is not None:
+        camera = CameraConfig(width=size, height=size)
     if not 0.0 <= severity <= 1.0:
         raise ValueError(f"weather severity must be in [0, 1], got {severity}")
     label = name or (policy if isinstance(policy, str) else getattr(policy, "name", type(policy).__name__))

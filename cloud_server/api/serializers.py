@@ -8,7 +8,7 @@ from cloud_server.federation.models import FusionRound, RoundMode, Upload
 from cloud_server.guides.models import Guide
 from cloud_server.robots.models import SENSOR_CHOICES, Robot
 from fil.fusion import FUSION_RULE_NAMES
-from fil.presets import PRESET_NAMES
+from fil.presets import CLOUD_PRESET_NAMES, FRAME_SIZE
 
 MAX_ID = 2**63 - 1  # the largest 64-bit key; a bigger number is an input error, not a database fault
 
@@ -18,6 +18,18 @@ def _choice(choices, **kw) -> serializers.ChoiceField:
     names = [c[0] if isinstance(c, tuple | list) else c for c in choices]
     return serializers.ChoiceField(
         choices=choices, error_messages={"invalid_choice": f"not one of: {', '.join(map(str, names))}"}, **kw
+    )
+
+
+def _preset_choice(**kw) -> serializers.ChoiceField:
+    """A preset the cloud takes: one whose input size is the scene database's (research presets are not)."""
+    return serializers.ChoiceField(
+        choices=CLOUD_PRESET_NAMES,
+        error_messages={
+            "invalid_choice": f"not one of: {', '.join(CLOUD_PRESET_NAMES)} (the presets of the cloud's "
+            f"{FRAME_SIZE}x{FRAME_SIZE} frames)"
+        },
+        **kw,
     )
 
 
@@ -55,7 +67,7 @@ class TokenSerializer(serializers.Serializer):
 class UploadCreateSerializer(serializers.Serializer):
     file = serializers.FileField(help_text="the model in the fil wire format (safetensors); never data")
     sensor = _choice(SENSOR_CHOICES)
-    preset = _choice(PRESET_NAMES)
+    preset = _preset_choice()
     # JSON text, parsed by the view with fil's strict parse (DRF's own parse has no depth bound)
     metrics = serializers.CharField(
         required=False,
@@ -242,9 +254,9 @@ class RoundCreateSerializer(serializers.Serializer):
     rule = _choice(FUSION_RULE_NAMES, required=False)
     l2 = serializers.FloatField(min_value=0.0, max_value=1.0, required=False)
     epochs = serializers.IntegerField(min_value=1, max_value=500, required=False)
-    preset = _choice(PRESET_NAMES, required=False)
+    preset = _preset_choice(required=False)
     sensor_presets = serializers.DictField(
-        child=_choice(PRESET_NAMES),
+        child=_preset_choice(),
         required=False,
         help_text="sensor -> preset of that sensor's guide, where it differs from preset (default: the server's)",
     )

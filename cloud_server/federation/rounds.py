@@ -34,7 +34,7 @@ from cloud_server.federation.models import FusionRound, RoundMode, RoundState, S
 from cloud_server.federation.selectors import latest_uploads, round_dir
 from fil.errors import UnknownNameError
 from fil.fusion import FUSION_RULE_NAMES
-from fil.presets import PRESET_NAMES
+from fil.presets import CLOUD_PRESET_NAMES
 from fil.sensors import SENSOR_NAMES
 
 log = logging.getLogger(__name__)
@@ -71,12 +71,12 @@ def round_start(
         sensor_presets = {} if preset != settings.FIL_GUIDE_PRESET else dict(settings.FIL_GUIDE_SENSOR_PRESETS)
     sensors = list(dict.fromkeys(sensors or settings.FIL_GUIDE_SENSORS))
     _check_choice("fusion rule", rule, FUSION_RULE_NAMES)
-    _check_choice("preset", preset, PRESET_NAMES)
+    _check_choice("preset", preset, CLOUD_PRESET_NAMES)
     for s in sensors:
         _check_choice("sensor", s, SENSOR_NAMES)
     for s, p in sensor_presets.items():
         _check_choice("sensor", s, SENSOR_NAMES)
-        _check_choice(f"{s}'s preset", p, PRESET_NAMES)
+        _check_choice(f"{s}'s preset", p, CLOUD_PRESET_NAMES)
     if upload_ids:
         uploads = list(Upload.objects.filter(id__in=upload_ids))
         missing = sorted(set(upload_ids) - {u.id for u in uploads})

@@ -137,3 +137,19 @@ def test_uploads_and_round_requests_are_rate_limited_per_robot_with_retry_after(
     for _ in range(5):  # staff are not limited
         assert staff_client.get("/api/v1/rounds/").status_code == 200
     cache.clear()
+
+
+def test_a_model_of_a_research_presets_frame_size_is_refused_and_not_stored(robots, staff_client):
+    """``fine96`` is a valid model file (the imitation study's 96×96 input), but the cloud's scenes are 64×64:
+    its upload, and a round or guide asking for it, are refused with the reason and nothing is stored."""
+    from fil.policy import policy_build  # noqa: PLC0415
+    from fil.wire import policy_encode  # noqa: PLC0415
+
+    data = policy_encode(policy_build("rgb", "fine96"))
+    form = {"file": SimpleUploadedFile("m.safetensors", data), "sensor": "rgb", "preset": "fine96"}
+    body = _error(client_for(robots["rgb"][1]).post("/api/v1/uploads/", form, format="multipart"), 400, "invalid")
+    assert "not one of: fast, paper, wide, fine (the presets of the cloud's 64x64 frames)" in body["message"]
+    for payload in ({"preset": "fine96"}, {"sensor_presets": {"rgb": "fine96"}}):
+        body = _error(staff_client.post("/api/v1/rounds/", payload, format="json"), 400, "invalid")
+        assert "64x64 frames" in str(body["fields"])
+    assert not Upload.objects.exists() and not FusionRound.objects.exists()

@@ -69,6 +69,29 @@ def test_a_recipe_trains_with_its_own_preset(tmp_path):
         StudyConfig(robots=())
 
 
+def test_a_recipe_of_another_input_size_collects_and_drives_at_that_size(tmp_path):
+    """``fine96`` takes 96×96 frames: its robot demonstrates at that size (folders of their own beside the
+    64×64 ones), and its policy is driven with a camera of that size."""
+    from experiments.imitation import SMOKE_RECIPES, train_robot  # noqa: PLC0415
+    from fil.dataset import ShardDataset  # noqa: PLC0415
+    from fil.runtime import SteeringPolicy, policy_load  # noqa: PLC0415
+    from sim.evaluate import evaluate_policy  # noqa: PLC0415
+
+    assert RECIPES["twelve-tracks-fine96"].image_size("fast") == 96
+    assert RECIPES["twelve-tracks-fine"].image_size("fast") == 64
+    cfg = StudyConfig(recipes=("two-tracks-fine96",), robots=(("rgb", "town"),), smoke=True)
+    assert SMOKE_RECIPES["two-tracks-fine96"].tracks == 2
+    (row,) = train_robot(cfg, tmp_path, 1, "rgb", "town", 0)
+    folders = sorted((tmp_path / "data").iterdir())
+    assert [f.name for f in folders] == ["town-10-400-96px", "town-5101-400-96px"]
+    batch = next(ShardDataset(folders, ["rgb"]).all().batches(8))
+    assert batch["rgb"].shape[1:] == (96, 96, 3)
+    policy = SteeringPolicy(policy_load(row["path"]))
+    assert policy.image_size == 96
+    res = evaluate_policy(policy, "suburb", [131], starts=1, track_length=150.0)  # a 64x64 frame would raise
+    assert res.routes == 1
+
+
 @pytest.mark.slow
 def test_smoke_study_writes_a_report_with_paired_comparisons(tmp_path):
     out = tmp_path / "imitation"

@@ -3,14 +3,15 @@ import torch
 
 from fil.errors import UnknownNameError
 from fil.policy import parameter_count, policy_build, policy_describe, policy_spec, policy_spec_hash
-from fil.presets import PRESET_NAMES, PolicyPreset, preset_get
+from fil.presets import CLOUD_PRESET_NAMES, FRAME_SIZE, PRESET_NAMES, PolicyPreset, preset_get
 
 
 @pytest.mark.parametrize("preset", PRESET_NAMES)
 @pytest.mark.parametrize("sensor", ["rgb", "depth", "segmentation"])
 def test_outputs_one_steering_in_range(sensor, preset):
     model = policy_build(sensor, preset, num_classes=9).eval()
-    x = torch.randn(3, model.in_channels, 64, 64) * 10
+    size = model.preset.image_size
+    x = torch.randn(3, model.in_channels, size, size) * 10
     y = model(x)
     assert y.shape == (3,)
     assert bool((y.abs() <= 1).all())
@@ -63,3 +64,19 @@ def test_bad_presets_are_refused():
         PolicyPreset("odd", blocks=((8,),) * 4, head=(8,), image_size=24)
     with pytest.raises(ValueError, match="num_classes"):
         policy_build("segmentation")
+
+
+def test_the_cloud_takes_only_presets_of_the_products_frames():
+    """``fine96`` (the imitation study's input size) is ``fine``'s layers on 96×96 frames: a model file may
+    name it, but the cloud's scenes and the robots' cameras are 64×64, so the cloud does not offer it."""
+    from sim.camera import CameraConfig  # noqa: PLC0415
+
+    assert FRAME_SIZE == CameraConfig().width == CameraConfig().height
+    assert "fine96" in PRESET_NAMES and "fine96" not in CLOUD_PRESET_NAMES
+    assert set(CLOUD_PRESET_NAMES) == {n for n in PRESET_NAMES if preset_get(n).image_size == FRAME_SIZE}
+    fine, fine96 = preset_get("fine"), preset_get("fine96")
+    assert (fine96.blocks, fine96.head, fine96.first_stride) == (fine.blocks, fine.head, fine.first_stride)
+    assert fine96.feature_size == 64 * 6 * 6 and fine.feature_size == 64 * 4 * 4
+    model = policy_build("rgb", "fine96")
+    with pytest.raises(ValueError, match=r"takes \(N, 3, 96, 96\) inputs; got \(1, 3, 64, 64\)"):
+        model(torch.zeros(1, 3, 64, 64))
