@@ -181,6 +181,27 @@ def closed_loop_table(comps: list[dict], kept: dict[str, str] | None = None) -> 
     return lines
 
 
+def closed_loop_target(comps: list[dict]) -> list[dict]:
+    """The closed-loop target (none without an exclude comparison): the worst faulty condition with exclude
+    against the clean round, over sensors and faults."""
+    excl = [c for c in comps if c.get("mode") == "exclude" and "diff_pp" in c and c.get("fault") != CLEAN]
+    if not excl:
+        return []
+    w = max(excl, key=lambda c: c["diff_pp"])
+    return [
+        {
+            "target": "with exclude, the guides' closed-loop error within +3 points of the clean round's (2 of 6)",
+            "measured": f"worst {w['diff_pp']:+.1f} pp ({w['name']})",
+            "met": w["diff_pp"] <= 3.0,
+        }
+    ]
+
+
+def target_table(rows: list[dict]) -> list[str]:
+    lines = ["| target | measured | met |", "|---|---|---|"]
+    return lines + [f"| {t['target']} | {t['measured']} | {'yes' if t['met'] else 'no'} |" for t in rows]
+
+
 def targets(s: dict, comps: list[dict], rc: RobustnessConfig) -> list[dict]:
     """The issue's targets, each with what was measured and whether it was met."""
     out = []
@@ -211,16 +232,7 @@ def targets(s: dict, comps: list[dict], rc: RobustnessConfig) -> list[dict]:
                         "met": c["ratio"]["mean"] >= 2.0,
                     }
                 )
-    excl = [c for c in comps if c.get("mode") == "exclude" and "diff_pp" in c and c.get("fault") != CLEAN]
-    if excl:
-        w = max(excl, key=lambda c: c["diff_pp"])
-        out.append(
-            {
-                "target": "with exclude, the guides' closed-loop error within +3 points of the clean round's (2 of 6)",
-                "measured": f"worst {w['diff_pp']:+.1f} pp ({w['name']})",
-                "met": w["diff_pp"] <= 3.0,
-            }
-        )
+    out += closed_loop_target(comps)
     failed = sum(c["failed"] for k, c in s.items() if k[3] != "alone")
     rounds = sum(c["rounds"] for k, c in s.items() if k[3] != "alone")
     out.append(
@@ -299,9 +311,7 @@ def write_report(res: dict, rc: RobustnessConfig, out: Path, command: str) -> Pa
         "",
         "## Targets",
         "",
-        "| target | measured | met |",
-        "|---|---|---|",
-        *[f"| {t['target']} | {t['measured']} | {'yes' if t['met'] else 'no'} |" for t in tg],
+        *target_table(tg),
         "",
     ]
     for mode in MODES:

@@ -22,7 +22,7 @@ from pathlib import Path
 
 from experiments.config import config_for
 from experiments.robustness import RobustnessConfig, closed_loop, default_conditions
-from experiments.robustness_report import closed_loop_comparisons, closed_loop_table
+from experiments.robustness_report import closed_loop_comparisons, closed_loop_table, closed_loop_target, target_table
 
 STUDY = Path("reports/robustness")
 
@@ -65,6 +65,7 @@ def main() -> int:
         c["name"]: "/".join(map(str, sorted({len(x["kept"]) for x in closed if x["name"] == c["name"]})))
         for c in closed
     }
+    lines += ["## Target", "", *target_table(closed_loop_target(comps)), "", "## Conditions", ""]
     lines += closed_loop_table(comps, kept)
     Path(args.out).write_text("\n".join(lines) + "\n")
     (work / "closed.json").write_text(json.dumps(closed, indent=1))
