@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 
 MAX_DEPTH = 32  # nesting of objects and arrays
 MAX_INT_DIGITS = 20  # beyond 64 bits there is nothing a model header or a metric needs
@@ -21,24 +22,38 @@ class StrictJsonError(ValueError):
     """JSON that the strict parse refuses; the message names the reason."""
 
 
+# a JSON string (to its closing quote, or to the end of an unterminated one)
+_STRING = re.compile(r'"[^"\\]*(?:\\.[^"\\]*)*"?', re.DOTALL)
+_NOT_BRACKET = re.compile(r"[^\[\]{}]+")
+_EMPTY_PAIR = re.compile(r"\[\]|\{\}")
+# a \u escape of a surrogate: the only way a lone surrogate gets into a str parsed from encodable text
+# (over-matches an escaped backslash followed by "ud800", which only costs the full check)
+_SURROGATE_ESCAPE = re.compile(r"\\u[dD][89a-fA-F]")
+
+
 def _depth(text: str, limit: int) -> None:
-    """Refuse nesting deeper than ``limit`` before the recursive parser sees it (strings skipped)."""
-    depth, in_string, escaped = 0, False, False
-    for ch in text:
-        if in_string:
-            if escaped:
-                escaped = False
-            elif ch == "\\":
-                escaped = True
-            elif ch == '"':
-                in_string = False
-        elif ch == '"':
-            in_string = True
-        elif ch in "[{":
+    """Refuse nesting deeper than ``limit`` before the recursive parser sees it (strings skipped).
+
+    In C speed first: the brackets outside strings, then each pass removes every innermost pair, so a
+    sequence gone within ``limit`` passes is nested at most that deep. Anything else (deep, or brackets
+    that do not pair: invalid JSON the parser will name) is counted bracket by bracket."""
+    brackets = every = _NOT_BRACKET.sub("", _STRING.sub("", text))
+    for _ in range(limit):
+        if not brackets:
+            return
+        fewer = _EMPTY_PAIR.sub("", brackets)
+        if fewer == brackets:
+            break
+        brackets = fewer
+    if not brackets:
+        return
+    depth = 0
+    for ch in every:
+        if ch in "[{":
             depth += 1
             if depth > limit:
                 raise StrictJsonError(f"JSON nested more than {limit} levels deep")
-        elif ch in "]}":
+        else:
             depth -= 1
 
 
@@ -104,5 +119,14 @@ def strict_loads(data: str | bytes, *, max_bytes: int | None = None, max_depth: 
         raise StrictJsonError(f"not valid JSON: {e.msg} at line {e.lineno} column {e.colno}") from None
     except (ValueError, RecursionError) as e:  # e.g. int conversion limits
         raise StrictJsonError(f"not valid JSON: {type(e).__name__}") from None
-    _check_strings(value)
+    if _SURROGATE_ESCAPE.search(data) or not _encodable(data):
+        _check_strings(value)  # a lone surrogate could be in the value: look at every string
     return value
+
+
+def _encodable(text: str) -> bool:
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:
+        return False
+    return True

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from fil.strict_json import StrictJsonError, strict_loads
@@ -54,3 +54,49 @@ def test_size_and_encoding_limits_and_strings_inside_brackets():
         strict_loads(b'["\xff"]')
     assert strict_loads('["[[[[", "\\"{{{"]', max_depth=1) == ["[[[[", '"{{{']  # brackets in strings do not nest
     assert strict_loads('"\\ud83d\\ude00"') == "\U0001f600"  # a proper pair is fine
+
+
+def _depth_by_characters(text: str) -> int:
+    """The deepest nesting outside strings, one character at a time (the reference for the fast scan)."""
+    depth = deepest = 0
+    in_string = escaped = False
+    for ch in text:
+        if in_string:
+            if escaped:
+                escaped = False
+            elif ch == "\\":
+                escaped = True
+            elif ch == '"':
+                in_string = False
+        elif ch == '"':
+            in_string = True
+        elif ch in "[{":
+            depth += 1
+            deepest = max(deepest, depth)
+        elif ch in "]}":
+            depth -= 1
+    return deepest
+
+
+@settings(max_examples=1000)
+@given(st.text(st.sampled_from('[]{}"\\ab\n'), max_size=60))
+def test_the_depth_scan_counts_brackets_outside_strings_as_a_character_scan_does(text):
+    """Any text, valid JSON or not (unterminated strings, trailing backslashes): the regex scan refuses
+    exactly the texts nested deeper than the limit outside strings."""
+    from fil.strict_json import _depth  # noqa: PLC0415
+
+    limit = 3
+    if _depth_by_characters(text) > limit:
+        with pytest.raises(StrictJsonError, match="nested more than 3"):
+            _depth(text, limit)
+    else:
+        _depth(text, limit)
+
+
+def test_a_surrogate_from_a_raw_str_or_an_escape_is_refused_and_a_pair_or_escaped_backslash_is_not():
+    with pytest.raises(StrictJsonError, match="lone surrogate"):
+        strict_loads('["\udc00"]')  # a str (not bytes) may hold a raw lone surrogate
+    with pytest.raises(StrictJsonError, match="lone surrogate"):
+        strict_loads('{"a": [{"b": "x\\uDBFF"}]}')  # upper-case hex, nested
+    assert strict_loads('["\\\\ud800"]') == ["\\ud800"]  # an escaped backslash, then plain text
+    assert strict_loads('["\\uD83D\\uDE00"]') == ["\U0001f600"]
