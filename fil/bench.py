@@ -23,7 +23,7 @@ from safetensors.torch import load as safetensors_load
 
 from fil.dataset import DatasetView, ShardDataset, dataset_write
 from fil.policy import parameter_count, policy_build
-from fil.presets import PRESET_NAMES, preset_get
+from fil.presets import FRAME_SIZE, PRESET_NAMES, preset_get
 from fil.sensors import SENSOR_NAMES
 from fil.sources import DatasetSource
 from fil.train import TrainConfig, train_bc
@@ -65,12 +65,12 @@ def _best_of(fn: Callable[[], float], repeats: int) -> float:
 
 def run_bench(quick: bool = False, log: Callable[[str], None] = print) -> dict:
     torch.set_num_threads(2)
-    results: dict = {"threads": 2, "image": "64x64", "batch": 64}
+    results: dict = {"threads": 2, "image": f"{FRAME_SIZE}x{FRAME_SIZE}", "batch": 64}
     frames = 640 if quick else 2560
     with tempfile.TemporaryDirectory() as root:
-        tmp = f"{root}/64px"
-        _synthetic(tmp, frames)
-        sized = {64: tmp}  # a folder of frames at each preset's input size
+        tmp = f"{root}/{FRAME_SIZE}px"
+        _synthetic(tmp, frames, FRAME_SIZE)
+        sized = {FRAME_SIZE: tmp}  # a folder of frames at each preset's input size
         train_rows: dict = {}
         for preset in PRESET_NAMES:
             size = preset_get(preset).image_size

@@ -13,24 +13,17 @@ from fil.presets import CLOUD_PRESET_NAMES, FRAME_SIZE
 MAX_ID = 2**63 - 1  # the largest 64-bit key; a bigger number is an input error, not a database fault
 
 
-def _choice(choices, **kw) -> serializers.ChoiceField:
-    """A choice field whose error lists the valid values and never echoes the input (which may be huge)."""
+def _choice(choices, *, why: str = "", **kw) -> serializers.ChoiceField:
+    """A choice field whose error lists the valid values (and ``why`` those, where given) and never echoes
+    the input (which may be huge)."""
     names = [c[0] if isinstance(c, tuple | list) else c for c in choices]
-    return serializers.ChoiceField(
-        choices=choices, error_messages={"invalid_choice": f"not one of: {', '.join(map(str, names))}"}, **kw
-    )
+    message = f"not one of: {', '.join(map(str, names))}" + (f" ({why})" if why else "")
+    return serializers.ChoiceField(choices=choices, error_messages={"invalid_choice": message}, **kw)
 
 
 def _preset_choice(**kw) -> serializers.ChoiceField:
     """A preset the cloud takes: one whose input size is the scene database's (research presets are not)."""
-    return serializers.ChoiceField(
-        choices=CLOUD_PRESET_NAMES,
-        error_messages={
-            "invalid_choice": f"not one of: {', '.join(CLOUD_PRESET_NAMES)} (the presets of the cloud's "
-            f"{FRAME_SIZE}x{FRAME_SIZE} frames)"
-        },
-        **kw,
-    )
+    return _choice(CLOUD_PRESET_NAMES, why=f"the presets of the cloud's {FRAME_SIZE}x{FRAME_SIZE} frames", **kw)
 
 
 class ErrorSerializer(serializers.Serializer):
