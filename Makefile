@@ -48,12 +48,13 @@ bench: venv system-deps
 
 # the paper's Table 1, Table 2 and Fig. 10 over eight seeds with competent robots, the baselines and paired
 # intervals, in parts: make experiment EXPERIMENT_ARGS=--seeds=1,2 then 3,4 ... (two seeds at a time on two
-# cores). reports/full holds 4 seeds of --size full-2026-12-17, reports/fil 4 of full-2026-12-16, reports/paper
-# 8 of paper-2026-12. The seeds finished in reports/full lend their depth and segmentation robots' local,
-# FedAvg and oracle policies and evaluations, which neither the database nor rgb's preset touch; rgb's are
-# trained afresh with `fine` (--reuse, experiments/reuse.py).
+# cores). reports/full-fine holds 4 seeds of --size full-2026-12-17b (rgb `fine` at 64x64), reports/full 4 of
+# full-2026-12-17, reports/fil 4 of full-2026-12-16, reports/paper 8 of paper-2026-12. The seeds finished in
+# reports/full-fine lend their depth and segmentation robots' local, FedAvg and oracle policies and
+# evaluations, which neither the database nor rgb's preset touch; rgb's are trained afresh with `fine96` on
+# 96x96 frames (--reuse, experiments/reuse.py).
 experiment: venv
-	$(BIN)/fil-experiment paper --out reports/full-fine --reuse reports/full $(EXPERIMENT_ARGS)
+	$(BIN)/fil-experiment paper --out reports/full-96 --reuse reports/full-fine $(EXPERIMENT_ARGS)
 
 # which recipe makes the robots' own policies competent, chosen on the validation family
 imitation: venv

@@ -13,6 +13,7 @@ import environ
 from django.core.exceptions import ImproperlyConfigured
 
 from fil.logs import log_format
+from fil.presets import frame_sizes, presets_of_size
 
 BASE_DIR = Path(__file__).resolve().parent.parent
 env = environ.Env()
@@ -116,6 +117,22 @@ FIL_GUIDE_OBSTACLE_REPEAT = env.int("FIL_GUIDE_OBSTACLE_REPEAT", default=4)
 if FIL_GUIDE_OBSTACLE_REPEAT < 1:
     raise ImproperlyConfigured(f"FIL_GUIDE_OBSTACLE_REPEAT must be at least 1, not {FIL_GUIDE_OBSTACLE_REPEAT}")
 FIL_GUIDE_SENSORS = env.list("FIL_GUIDE_SENSORS", default=["rgb", "depth", "segmentation"])
+# sensor=pixels pairs (e.g. "rgb=96"): a sensor whose square frames are not the cameras' default 64. The
+# scene database captures that sensor at that size (collect_scenes), so the cloud takes for it only uploads
+# and guides of a preset of that input size (fine96 for 96: the imitation study's choice for rgb,
+# reports/imitation-size); each guide's preset must fit its sensor's size, checked here
+try:
+    FIL_FRAME_SIZES = frame_sizes(env.dict("FIL_FRAME_SIZES", default={}))
+except ValueError as e:
+    raise ImproperlyConfigured(f"FIL_FRAME_SIZES: {e}") from None
+for _sensor in FIL_GUIDE_SENSORS:
+    _preset = FIL_GUIDE_SENSOR_PRESETS.get(_sensor, FIL_GUIDE_PRESET)
+    _px, _want = FIL_FRAME_SIZES.get(_sensor), presets_of_size(FIL_FRAME_SIZES.get(_sensor, 0))
+    if _px is not None and _preset not in _want:
+        raise ImproperlyConfigured(
+            f"{_sensor}'s guide preset {_preset!r} does not take {_sensor}'s {_px}x{_px} frames (FIL_FRAME_SIZES): "
+            f"set FIL_GUIDE_SENSOR_PRESETS={_sensor}=one of {', '.join(_want)}"
+        )
 # a round whose fused labels have collapsed (fil.fusion.collapse: label spread across scenes, or most
 # private models near-constant, below these) is marked degraded; its guides are trained and published only
 # with FIL_PUBLISH_DEGRADED, and then every robot is told (the guide says degraded, with the reason)

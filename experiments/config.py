@@ -77,6 +77,14 @@ CHOICES: dict[str, dict[str, str]] = {
         "frames (0.0751 against 0.0797) and more elsewhere; the imitation study had found fine rgb robots "
         "hit 13% of their own family's obstacles against 41%",
     },
+    "rgb's input size in full (`fine96`: fine's layers on 96x96 frames; its robots' data and the cloud's rgb "
+    "scenes captured at 96, depth and segmentation at 64)": {
+        "split": "validation",
+        "note": "the imitation study, recipes twelve-tracks-fine96 vs twelve-tracks-fine, 4 seeds, reports/"
+        "imitation-size (2026-12-17): obstacles hit in the validation family 22.4% vs 57.2% (-34.9 pp, helps), "
+        "all challenges -9.5 (within noise); the studies' rule (helps somewhere, hurts nowhere) adopts it. "
+        "128x128 not tried",
+    },
     "the cloud's scene database size of full (2,400 scenes a family over 12 tracks, was 800 over 4)": {
         "split": "validation",
         "note": "the guides' study, 4 seeds of full-2026-12-16, reports/guides (2026-12-16): three times the "
@@ -220,6 +228,14 @@ class ExperimentConfig:
         """The preset of ``sensor``'s policies: its entry in sensor_presets, else preset."""
         return dict(self.sensor_presets).get(sensor, self.preset)
 
+    def frame_sizes(self) -> tuple[tuple[str, int], ...]:
+        """(sensor, pixels) of every sensor whose preset takes frames other than the cameras' default: the
+        robots' data and the cloud's scenes capture that sensor at its preset's size (sim.collect's sizes)."""
+        from fil.presets import FRAME_SIZE, preset_get  # noqa: PLC0415
+
+        sizes = ((s, preset_get(self.preset_of(s)).image_size) for s in self.sensors)
+        return tuple((s, px) for s, px in sizes if px != FRAME_SIZE)
+
     @property
     def sensors(self) -> tuple[str, ...]:
         return tuple(dict.fromkeys(s for s, _ in self.robots))
@@ -301,13 +317,27 @@ SIZES: dict[str, ExperimentConfig] = {
     # the next full run: the paper's experiment over 8 seeds with competent robots, the cloud's weather and
     # its database three times as large as in the run of 2026-12-16 (2,400 scenes a family over 12 tracks:
     # the guides' study on the validation family, reports/guides), and its guides trained with the scenes
-    # that show an obstacle ahead four times an epoch, and rgb's robots (so its guide and transfers) with the
-    # stride-1 `fine` preset (both the same study, 2026-12-17); run it in parts. The paper's median alone
+    # that show an obstacle ahead four times an epoch (the same study, 2026-12-17), and rgb's robots (so its
+    # guide and transfers) with `fine96`, the stride-1 `fine` on 96x96 frames (the imitation study of input
+    # size, reports/imitation-size): rgb's frames, the robots' and the cloud's, are captured at 96, depth's and
+    # segmentation's at 64 (ExperimentConfig.frame_sizes); run it in parts. The paper's median alone
     # labels: on the validation family no rule the cloud has labels the avoidance frames better (median
     # 0.0797, sensor_median 0.0829, error_weighted 0.0949: the guides' study's rules table), and the other
     # rules' guides, transfers and evaluations took about 3,100 of a seed's 7,100 core-seconds in
     # full-2026-12-17. Every transfer depth of the median's guide stays (issue 13's item 5).
     "full": ExperimentConfig(
+        **{
+            **COMPETENT,
+            "scene_frames": 2400,
+            "scene_tracks": 12,
+            "guide_obstacle_repeat": 4,
+            "sensor_presets": (("rgb", "fine96"),),
+            "rules": ("median",),
+            "transfers": ("median", "median-block", "median-all"),
+        }
+    ),
+    # the run of reports/full-fine (2026-12-17, 4 seeds): full with rgb's `fine` at 64x64
+    "full-2026-12-17b": ExperimentConfig(
         **{
             **COMPETENT,
             "scene_frames": 2400,
@@ -370,6 +400,7 @@ SIZES: dict[str, ExperimentConfig] = {
         weather_model=WEATHER_MODEL,
         weather_check=WEATHER_CHECK_2026_12_16,  # so that the guides' study has weathers a sensor cannot see
         guide_obstacle_repeat=4,
+        sensor_presets=(("rgb", "fine96"),),  # as full: rgb's frames at 96 beside depth's and segmentation's 64
     ),
 }
 

@@ -127,6 +127,7 @@ def robots_collect(
     ``sensors`` if given), their private demonstrations collected where missing (every sensor captured, so
     that the oracle can pool them)."""
     robots = [r for r in robot_specs(cfg, seed) if sensors is None or r["sensor"] in sensors]
+    sizes = cfg.frame_sizes()  # every sensor at its preset's input size (the oracle pools every robot's frames)
     for r in robots:
         rc = RobotConfig(
             home=root / "robots" / r["name"],
@@ -146,7 +147,7 @@ def robots_collect(
         r["robot"] = Robot(rc, log=log)
         for folder, track in zip(r["robot"].data_folders(), r["track_seeds"], strict=True):
             if not (folder / "meta.json").exists():
-                collect(CollectConfig(r["family"], track, rc.frames), folder, progress=False)
+                collect(CollectConfig(r["family"], track, rc.frames, sizes=sizes), folder, progress=False)
         where = ", ".join(map(str, r["track_seeds"]))
         log(f"collected {cfg.frames} frames for {r['name']} ({r['family']} track(s) {where})")
     return robots
@@ -157,13 +158,20 @@ def cloud_scenes(cfg: ExperimentConfig, root: Path, seed: int) -> tuple[list[str
     (scene folders, audit folders, the family of each audit folder)."""
     scene_folders, audit_folders, audit_family = [], [], []
     share = cfg.scene_weather_share
+    sizes = cfg.frame_sizes()  # each sensor's view at its guide's input size
     # family i's first track is 1000 + 10*seed + i (its audit 500 above), as a one-track database always had
     plan = scene_plan(cfg.scene_families, cfg.scene_frames, cfg.scene_tracks, share, first_seed=1000 + 10 * seed)
     for spec in plan:
         folder = root / "scenes" / (f"{spec.family}-{spec.seed}" if spec.weather == "normal" else spec.name)
         if not (folder / "meta.json").exists():
             c = CollectConfig(
-                spec.family, spec.seed, spec.frames, unlabeled=True, weather=spec.weather, severity=spec.severity
+                spec.family,
+                spec.seed,
+                spec.frames,
+                unlabeled=True,
+                weather=spec.weather,
+                severity=spec.severity,
+                sizes=sizes,
             )
             collect(c, folder, progress=False)
         scene_folders.append(str(folder))
@@ -174,7 +182,9 @@ def cloud_scenes(cfg: ExperimentConfig, root: Path, seed: int) -> tuple[list[str
             name = f"audit-{spec.family}-{spec.seed}" if spec.weather == "normal" else f"audit-{spec.name}"
             folder = root / "scenes" / name
             if not (folder / "meta.json").exists():
-                c = CollectConfig(spec.family, spec.seed, spec.frames, weather=spec.weather, severity=spec.severity)
+                c = CollectConfig(
+                    spec.family, spec.seed, spec.frames, weather=spec.weather, severity=spec.severity, sizes=sizes
+                )
                 collect(c, folder, progress=False)
             audit_folders.append(str(folder))
             audit_family.append(spec.family)

@@ -175,6 +175,15 @@ class ShardDataset:
         with safe_open(str(self.shards[0].path), framework="numpy") as f:
             return tuple(f.get_slice(self.keys[0]).get_shape()[1:3]) if self.keys else (0, 0)
 
+    def frame_size_of(self, key: str) -> tuple[int, int]:
+        """(height, width) of ``key``'s frames (sensors may differ: a collection with ``sizes``)."""
+        if key not in self.keys:
+            raise DatasetError(f"the dataset was opened without {key!r} frames (keys {self.keys})")
+        if not self.shards:
+            return (0, 0)
+        with safe_open(str(self.shards[0].path), framework="numpy") as f:
+            return tuple(f.get_slice(key).get_shape()[1:3])
+
     def _load(self, si: int) -> dict[str, np.ndarray]:
         if si in self._cache:
             self._cache.move_to_end(si)

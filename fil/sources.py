@@ -47,6 +47,26 @@ class DatasetSource:
             x = self._sensor.preprocess(b[self.sensor], self.num_classes)
             yield x, torch.from_numpy(np.ascontiguousarray(b["steering"]))
 
+    @property
+    def frame_size(self) -> tuple[int, int]:
+        return self.view.dataset.frame_size_of(self.sensor)
+
+
+def frames_check(model: object, source: object, what: str = "training") -> None:
+    """Refuse, before any work, a source of frames of another size than the policy's preset takes (the
+    net would fail only at its first batch, with a shape). Models without a preset and sources without a
+    frame size (cached features) pass."""
+    preset = getattr(model, "preset", None)
+    have = getattr(source, "frame_size", None)
+    if preset is None or have is None or tuple(have) == (0, 0):
+        return
+    want = (preset.image_size, preset.image_size)
+    if tuple(have) != want:
+        raise ValueError(
+            f"the {what} frames of {getattr(source, 'sensor', 'the sensor')} are {have[0]}x{have[1]}, but preset "
+            f"{preset.name!r} takes {want[0]}x{want[1]}: collect frames at that size or choose a preset of theirs"
+        )
+
 
 class TensorSource:
     """Inputs and targets held as tensors (e.g. cached features)."""

@@ -22,7 +22,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from fil.sources import BatchSource
+from fil.sources import BatchSource, frames_check
 from fil.weighting import WEIGHTINGS, steering_weights
 
 
@@ -122,6 +122,14 @@ def mean_baseline_mae(train: BatchSource, val: BatchSource) -> float:
     return float(np.abs(val.targets() - float(np.mean(train.targets()))).mean())
 
 
+def _sources_check(model: nn.Module, train: BatchSource, val: BatchSource | None) -> None:
+    if len(train) == 0:
+        raise ValueError("the training set is empty")
+    frames_check(model, train)
+    if val is not None:
+        frames_check(model, val, "validation")
+
+
 def train_bc(
     model: nn.Module,
     train: BatchSource,
@@ -140,8 +148,7 @@ def train_bc(
     ``param_groups`` (Adam's groups, e.g. a smaller learning rate for some layers) replaces the one group
     of every trainable parameter at ``cfg.lr``.
     """
-    if len(train) == 0:
-        raise ValueError("the training set is empty")
+    _sources_check(model, train, val)
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
     params = [p for p in model.parameters() if p.requires_grad]

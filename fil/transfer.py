@@ -24,7 +24,7 @@ import torch
 from torch import nn
 
 from fil.policy import PolicyNet, parameter_count
-from fil.sources import BatchSource, TensorSource
+from fil.sources import BatchSource, TensorSource, frames_check
 from fil.train import DEFAULT_TRAIN, TrainConfig, TrainResult, train_bc
 
 
@@ -94,6 +94,7 @@ def transfer(
     sensor = getattr(train, "sensor", guide.sensor)
     if sensor != guide.sensor:
         raise ValueError(f"a {guide.sensor} guide cannot be fine-tuned on {sensor} frames")
+    frames_check(guide, train)
     model = copy.deepcopy(guide)
     if layers == "all":
         return _transfer_all(model, train, val, cfg, feature_lr_scale, progress)

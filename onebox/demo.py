@@ -28,7 +28,7 @@ from pathlib import Path
 from fil.clikit import EXIT_INTERRUPTED, UsageError, interruptible, parse, parser
 from fil.faults import FAULTS
 from fil.fusion import FUSION_RULE_NAMES
-from fil.presets import CLOUD_PRESET_NAMES
+from fil.presets import FRAME_SIZE, PRESET_NAMES, preset_get
 from fil.sensors import SENSOR_NAMES
 from fil.weighting import WEIGHTINGS
 from onebox.cloud import BIN, ROOT, LocalCloud
@@ -41,8 +41,10 @@ DEFAULT_ROBOTS = "rgb:town,depth:rural,segmentation:highway"
 # the robot's family is the lever; steering-weighted loss did not help), scaled to the demo's time budget
 DEMO_TRACKS = 6
 DEMO_WEIGHTING = "none"
-# sensor=preset pairs of the robots and guides whose preset is not `fast`: the experiment's full run's
-# choice (rgb's robots and guide with the stride-1 `fine` preset, the guides' study, 2026-12-17)
+# sensor=preset pairs of the robots and guides whose preset is not `fast`: rgb's robots and guide with the
+# stride-1 `fine` preset (the guides' study, 2026-12-17; the full run of reports/full-fine). The full run's
+# newer choice, `fine96` on 96x96 frames, is an option (--presets rgb=fine96: its cloud captures rgb at 96),
+# not the default: each of its convolutions does 2.25 times fine's work and the demo has a 6-minute budget
 DEMO_PRESETS = "rgb=fine"
 
 
@@ -119,15 +121,29 @@ def _faulty(text: str) -> tuple[str, int]:
     return kind, int(count)
 
 
+def cloud_settings(args: argparse.Namespace) -> dict[str, str]:
+    """The demo cloud's settings from its options; a sensor whose preset takes other frames than 64x64
+    (fine96) has its scenes captured, and its uploads and guide taken, at that size (FIL_FRAME_SIZES)."""
+    sizes = ((s, preset_get(p).image_size) for s, p in args.presets.items())
+    return {
+        "FIL_GUIDE_EPOCHS": str(args.guide_epochs),
+        "FIL_FUSION_RULE": args.rule,
+        "FIL_TORCH_THREADS": "1",
+        "FIL_FUSION_SCREEN": args.screen,
+        "FIL_GUIDE_SENSOR_PRESETS": ",".join(f"{s}={p}" for s, p in args.presets.items()),
+        "FIL_FRAME_SIZES": ",".join(f"{s}={px}" for s, px in sizes if px != FRAME_SIZE),
+    }
+
+
 def _presets(text: str) -> dict[str, str]:
     """``sensor=preset`` pairs, comma-separated (empty: every sensor `fast`)."""
     out: dict[str, str] = {}
     for item in filter(None, (t.strip() for t in text.split(","))):
         sensor, _, preset = item.partition("=")
-        if sensor not in SENSOR_NAMES or preset not in CLOUD_PRESET_NAMES or sensor in out:
+        if sensor not in SENSOR_NAMES or preset not in PRESET_NAMES or sensor in out:
             raise argparse.ArgumentTypeError(
                 f"expected sensor=preset pairs, each sensor once, sensors {', '.join(SENSOR_NAMES)}, presets "
-                f"{', '.join(CLOUD_PRESET_NAMES)}; got {item!r}"
+                f"{', '.join(PRESET_NAMES)}; got {item!r}"
             )
         out[sensor] = preset
     return out
@@ -281,13 +297,7 @@ def run(args: argparse.Namespace) -> int:
     cloud = LocalCloud(
         out / "cloud",
         port=args.port,
-        settings={
-            "FIL_GUIDE_EPOCHS": str(args.guide_epochs),
-            "FIL_FUSION_RULE": args.rule,
-            "FIL_TORCH_THREADS": "1",
-            "FIL_FUSION_SCREEN": args.screen,
-            "FIL_GUIDE_SENSOR_PRESETS": ",".join(f"{s}={p}" for s, p in args.presets.items()),
-        },
+        settings=cloud_settings(args),
     )
     fleet = Fleet()
     finished = False

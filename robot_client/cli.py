@@ -25,7 +25,7 @@ from pathlib import Path
 from fil.clikit import interruptible, parse, parser
 from fil.errors import FilError, UnknownNameError, WireFormatError
 from fil.faults import FAULTS
-from fil.presets import CLOUD_PRESET_NAMES, DEFAULT_PRESET
+from fil.presets import DEFAULT_PRESET, PRESET_NAMES
 from fil.sensors import SENSOR_NAMES
 from fil.transfer import TRANSFER_LAYERS
 from fil.weighting import WEIGHTINGS
@@ -90,7 +90,13 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--family", default=env("FIL_FAMILY"), help="the robot's private environment family")
     ap.add_argument("--seeds", type=_seeds, default=_env(ap, "FIL_SEEDS", "1", _seeds), help="track seeds of its data")
     ap.add_argument("--frames", type=int, default=_env(ap, "FIL_FRAMES", "3000", int), help="demonstrations per seed")
-    ap.add_argument("--preset", default=DEFAULT_PRESET, choices=CLOUD_PRESET_NAMES)
+    ap.add_argument(
+        "--preset",
+        default=_env(ap, "FIL_PRESET", DEFAULT_PRESET, _choice(PRESET_NAMES)),
+        choices=PRESET_NAMES,
+        help="the policy's net; frames are collected at its input size (fine96: 96x96). A cloud takes the "
+        "presets of its frame size for the sensor (its FIL_FRAME_SIZES) and says so when it refuses one",
+    )
     ap.add_argument("--epochs", type=int, default=15)
     ap.add_argument("--transfer-epochs", type=int, default=10)
     ap.add_argument("--threads", type=int, default=2)

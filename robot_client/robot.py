@@ -24,6 +24,7 @@ from fil.dataset import ShardDataset
 from fil.faults import DATA_FAULTS, fault_apply, fault_check, fault_train
 from fil.ood import FeatureStats, feature_stats_compute
 from fil.policy import PolicyNet, policy_build, policy_describe
+from fil.presets import FRAME_SIZE, preset_get
 from fil.runtime import SteeringPolicy, policy_load, policy_save
 from fil.sources import DatasetSource
 from fil.train import TrainConfig, TrainResult, mean_baseline_mae, train_bc
@@ -124,8 +125,16 @@ class Robot:
         return policy_load(path, expected_sensor=self.cfg.sensor)
 
     # ---- private data --------------------------------------------------------------------------------
+    @property
+    def frame_size(self) -> int:
+        """The square size of this robot's frames: its preset's input size."""
+        return preset_get(self.cfg.preset).image_size
+
     def data_folders(self) -> list[Path]:
-        return [self.home / "data" / f"{self.cfg.family}-{s}" for s in self.cfg.seeds]
+        # frames of another size than the cameras' default get folders of their own: a robot that changes
+        # to a preset of another size collects afresh instead of training on frames its net cannot take
+        px = "" if self.frame_size == FRAME_SIZE else f"-{self.frame_size}px"
+        return [self.home / "data" / f"{self.cfg.family}-{s}{px}" for s in self.cfg.seeds]
 
     def collect(self, progress: bool = True) -> list[dict]:
         from sim.collect import CollectConfig, collect  # noqa: PLC0415 (only collecting needs the world)
@@ -135,7 +144,8 @@ class Robot:
             if (folder / "meta.json").exists():
                 self.log(f"collect: {folder} exists, kept")
                 continue
-            cfg = CollectConfig(self.cfg.family, seed, self.cfg.frames, sensors=(self.cfg.sensor,))
+            sizes = ((self.cfg.sensor, self.frame_size),)
+            cfg = CollectConfig(self.cfg.family, seed, self.cfg.frames, sensors=(self.cfg.sensor,), sizes=sizes)
             stats = collect(cfg, folder, progress=progress)
             self.log(f"collect: {stats.frames} {self.cfg.sensor} frames of {self.cfg.family} seed {seed} -> {folder}")
             out.append({"folder": str(folder), "frames": stats.frames, "episodes": stats.episodes})

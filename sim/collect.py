@@ -7,7 +7,8 @@ the car is in. If the perturbed car still ends up failing (contact, off the road
 
 Output folder: ``meta.json`` and shards ``shard_00000.safetensors`` ... with arrays ``rgb`` (N, H, W, 3)
 uint8, ``depth`` (N, H, W) float32 in [0, 1], ``segmentation`` (N, H, W) uint8 class ids (only the
-sensors asked for), ``steering`` (N,) float32 (absent with ``unlabeled``), ``lane_steering`` (N,)
+sensors asked for; each at the camera's size unless ``sizes`` names another for it: one render per
+distinct size, from the same pose), ``steering`` (N,) float32 (absent with ``unlabeled``), ``lane_steering`` (N,)
 float32 (the expert's steering had it kept its lane through obstacles; what a ``targeted`` attacker
 trains on, fil.faults; absent with ``unlabeled``) and ``episode`` (N,) int32 for splitting by episode.
 No pickle anywhere: safetensors and JSON only.
@@ -50,11 +51,25 @@ class CollectConfig:
     drop_window: int = 15
     shard_frames: int = 1000
     track_length: float = 900.0
+    # (sensor, pixels) pairs: a sensor whose square frames differ from the camera's size (e.g. rgb at 96
+    # beside depth and segmentation at 64 for a policy preset of that input size)
+    sizes: tuple[tuple[str, int], ...] = ()
 
     def __post_init__(self) -> None:
         family_get(self.family)
         for s in self.sensors:
             sensor_check(s)
+        for s, px in self.sizes:
+            sensor_check(s)
+            if not isinstance(px, int) or not 8 <= px <= 1024:
+                raise ValueError(f"{s}'s frame size must be a whole number of pixels in [8, 1024]; got {px!r}")
+        if len({s for s, _ in self.sizes}) != len(self.sizes):
+            raise ValueError("sizes names a sensor twice")
+
+    def size_of(self, sensor: str, camera: CameraConfig) -> int | None:
+        """``sensor``'s frame size: its entry in ``sizes``, else None (the camera's own size)."""
+        px = dict(self.sizes).get(sensor)
+        return None if px is None or (px == camera.width == camera.height) else px
         check_name("weather", self.weather, WEATHERS)
         if self.frames < 1:
             raise ValueError("frames must be at least 1")
@@ -90,6 +105,28 @@ class _ShardWriter:
         self.buf = {}
 
 
+class _Renders:
+    """The renders each frame needs: the camera's own where a sensor takes its size, and one per other size.
+    The first keeps the collection's generator (for its weather), so a one-size collection is what it always
+    was; every other size's weather draws from a generator of its own."""
+
+    def __init__(self, cfg: CollectConfig, cam: CameraConfig, rng: np.random.Generator) -> None:
+        self.cfg, self.cam = cfg, cam
+        self.groups: dict[int | None, list[str]] = {}  # None: the camera's size
+        for s in sorted(cfg.sensors, key=lambda s: cfg.size_of(s, cam) is not None):
+            self.groups.setdefault(cfg.size_of(s, cam), []).append(s)
+        self.rngs = {px: np.random.default_rng([int(cfg.seed), 7919, px]) for px in list(self.groups)[1:]}
+        self.rngs[next(iter(self.groups))] = rng
+
+    def observe(self, drive: Drive) -> dict[str, np.ndarray]:
+        row = {}
+        for px, sensors in self.groups.items():
+            frame = drive.world.render(px)
+            frame = apply_weather(frame, self.cfg.weather, self.cfg.severity, self.rngs[px], self.cam.depth_max)
+            row |= {s: observe(frame, s) for s in sensors}
+        return row
+
+
 def collect(
     cfg: CollectConfig, out_dir: str | Path, camera: CameraConfig | None = None, progress: bool = True
 ) -> CollectStats:
@@ -98,6 +135,7 @@ def collect(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng([int(cfg.seed), 7919])
+    renders = _Renders(cfg, cam, rng)
     track = track_generate(cfg.family, cfg.seed, cfg.track_length)
     drive = Drive(track, cam)
     writer = _ShardWriter(out, cfg)
@@ -112,9 +150,8 @@ def collect(
             while len(episode) < cfg.episode_frames and stats.frames + len(episode) < cfg.frames:
                 if drive.s > track.length:
                     break
-                frame = apply_weather(drive.world.render(), cfg.weather, cfg.severity, rng, cam.depth_max)
+                row = renders.observe(drive)
                 label = drive.expert_steer()
-                row = {s: observe(frame, s) for s in cfg.sensors}
                 if not cfg.unlabeled:
                     row["steering"] = np.float32(label)
                     row["lane_steering"] = np.float32(drive.expert_steer(avoid=False))
@@ -150,8 +187,9 @@ def _write_meta(out: Path, cfg: CollectConfig, cam: CameraConfig, stats: Collect
     """``meta.json``, written last: a folder with one is complete."""
     meta = {
         "format_version": FORMAT_VERSION,
-        "config": {**asdict(cfg), "sensors": list(cfg.sensors)},
+        "config": {**asdict(cfg), "sensors": list(cfg.sensors), "sizes": [list(p) for p in cfg.sizes]},
         "camera": asdict(cam),
+        "frame_sizes": {s: cfg.size_of(s, cam) or cam.width for s in cfg.sensors},  # square frames
         "classes": list(CLASS_NAMES),
         "stats": asdict(stats),
         "shards": shards,

@@ -10,7 +10,7 @@ The car has no visual shape, so its own camera never sees it.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pybullet as p
@@ -243,9 +243,12 @@ class World:
         self.x, self.y = pos[0], pos[1]
         return touched
 
-    def render(self) -> Frame:
+    def render(self, size: int | None = None) -> Frame:
+        """The car's view by every sensor; with ``size``, square frames of that many pixels from the same
+        mount, field of view and range (the culling depends only on those, not on the pixel count)."""
         self._culler.update(self.x, self.y, self.yaw)
-        return capture(self.client, self.camera, self.x, self.y, self.yaw, self.class_lut, self.light)
+        cam = self.camera if size is None else replace(self.camera, width=size, height=size)
+        return capture(self.client, cam, self.x, self.y, self.yaw, self.class_lut, self.light)
 
     def close(self) -> None:
         if self.client >= 0:

@@ -4,11 +4,11 @@ from django.urls import reverse
 from drf_spectacular.utils import extend_schema_field
 from rest_framework import serializers
 
+from cloud_server.federation.frames import cloud_preset_names, preset_misfit, sizes_text
 from cloud_server.federation.models import FusionRound, RoundMode, Upload
 from cloud_server.guides.models import Guide
 from cloud_server.robots.models import SENSOR_CHOICES, Robot
 from fil.fusion import FUSION_RULE_NAMES
-from fil.presets import CLOUD_PRESET_NAMES, FRAME_SIZE
 
 MAX_ID = 2**63 - 1  # the largest 64-bit key; a bigger number is an input error, not a database fault
 
@@ -22,8 +22,9 @@ def _choice(choices, *, why: str = "", **kw) -> serializers.ChoiceField:
 
 
 def _preset_choice(**kw) -> serializers.ChoiceField:
-    """A preset the cloud takes: one whose input size is the scene database's (research presets are not)."""
-    return _choice(CLOUD_PRESET_NAMES, why=f"the presets of the cloud's {FRAME_SIZE}x{FRAME_SIZE} frames", **kw)
+    """A preset the cloud takes: one whose input size is one of its frame sizes (FIL_FRAME_SIZES, read when
+    a form is made); whether it fits the sensor named beside it is the form's ``validate``."""
+    return _choice(cloud_preset_names(), why=f"the presets of {sizes_text()}", **kw)
 
 
 class ErrorSerializer(serializers.Serializer):
@@ -60,7 +61,7 @@ class TokenSerializer(serializers.Serializer):
 class UploadCreateSerializer(serializers.Serializer):
     file = serializers.FileField(help_text="the model in the fil wire format (safetensors); never data")
     sensor = _choice(SENSOR_CHOICES)
-    preset = _preset_choice()
+    preset = _preset_choice(help_text="the policy's preset; its input size must be the cloud's for the sensor")
     # JSON text, parsed by the view with fil's strict parse (DRF's own parse has no depth bound)
     metrics = serializers.CharField(
         required=False,
@@ -76,6 +77,16 @@ class UploadCreateSerializer(serializers.Serializer):
         "format, layer, mean, var, threshold, frames); summaries, never frames. Optional: without them the "
         "out-of-distribution rules give the upload the others' median weight",
     )
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.fields["preset"] = _preset_choice(help_text=self.fields["preset"].help_text)  # today's settings
+
+    def validate(self, attrs: dict) -> dict:
+        why = preset_misfit(attrs["sensor"], attrs["preset"])
+        if why:
+            raise serializers.ValidationError({"preset": why})
+        return attrs
 
 
 class UploadSerializer(serializers.ModelSerializer):
@@ -254,6 +265,15 @@ class RoundCreateSerializer(serializers.Serializer):
         help_text="sensor -> preset of that sensor's guide, where it differs from preset (default: the server's)",
     )
     sensors = serializers.ListField(child=_choice(SENSOR_CHOICES), required=False, allow_empty=False)
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        # the choices of today's settings (FIL_FRAME_SIZES); the fit of each sensor's is round_start's check
+        old = self.fields["sensor_presets"]
+        self.fields["preset"] = _preset_choice(required=False)
+        self.fields["sensor_presets"] = serializers.DictField(
+            child=_preset_choice(), required=False, help_text=old.help_text
+        )
 
     def validate_sensor_presets(self, value: dict) -> dict:
         valid = [c for c, _ in SENSOR_CHOICES]

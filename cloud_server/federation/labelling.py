@@ -40,6 +40,9 @@ def round_label_scenes(r: FusionRound) -> dict:
     t_models = time.perf_counter() - t0
     folders = scene_folders()
     scenes = ShardDataset(folders, sorted({m.sensor for m in models}), require_labels=False)
+    # a model whose input size is not its sensor's in the scene database (captured before FIL_FRAME_SIZES
+    # changed, say) cannot label it: it is left out with the sizes named, like a model the checks fail
+    misfits, uploads, models, scenes = _size_misfits(uploads, models, scenes)
     total = len(scenes)
     out = round_dir(r.id)
     out.mkdir(parents=True, exist_ok=True)
@@ -55,6 +58,7 @@ def round_label_scenes(r: FusionRound) -> dict:
         # and the round goes on with the rest
         all_uploads = list(uploads)
         excluded, rows = _checked(uploads, verdicts)
+        excluded = misfits + excluded
         uploads, models = [uploads[i] for i in rows], [models[i] for i in rows]
         reported = reported_errors(uploads)
         lab, spr, dev, out_hist, corr = _fuse(r, matrix, rows, [m.sensor for m in models], reported, scores)
@@ -112,6 +116,31 @@ def round_label_scenes(r: FusionRound) -> dict:
         "model_scenes_per_s": round(len(all_uploads) * total / max(t_infer, 1e-9), 1),
     }
     return stats
+
+
+def _size_misfits(uploads, models, scenes: ShardDataset) -> tuple[list[dict], list, list, ShardDataset]:
+    """(the uploads whose preset does not take their sensor's scene frames, with the reason; the uploads
+    and models kept; the scenes of their sensors). NoUsableModels where none is kept."""
+    have = {s: scenes.frame_size_of(s) for s in scenes.keys}
+    out, kept_u, kept_m = [], [], []
+    for u, m in zip(uploads, models, strict=True):
+        px = m.preset.image_size
+        h, w = have[m.sensor]
+        if (h, w) == (px, px):
+            kept_u.append(u)
+            kept_m.append(m)
+            continue
+        reason = (
+            f"its preset {m.preset.name!r} takes {px}x{px} frames but the scene database's {m.sensor} frames are "
+            f"{h}x{w} (recapture them with collect_scenes after changing FIL_FRAME_SIZES)"
+        )
+        out.append({"upload": u.id, "robot": u.robot.name, "sensor": u.sensor, "reason": reason, "screen": None})
+    if out and not kept_m:
+        reasons = "; ".join(f"upload {e['upload']}: {e['reason']}" for e in out)
+        raise NoUsableModels(f"no model of the round takes the scene database's frames ({reasons})")
+    if out:
+        scenes = ShardDataset(scenes.folders, sorted({m.sensor for m in kept_m}), require_labels=False)
+    return out, kept_u, kept_m, scenes
 
 
 def _checked(uploads, verdicts) -> tuple[list[dict], list[int]]:

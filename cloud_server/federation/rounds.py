@@ -30,11 +30,11 @@ from django.utils import timezone
 from kombu.exceptions import OperationalError as KombuOperationalError
 
 from cloud_server.federation.errors import NoParticipants, NoScenes, RoundConflict
+from cloud_server.federation.frames import cloud_preset_names, preset_check
 from cloud_server.federation.models import FusionRound, RoundMode, RoundState, SceneCollection, Upload
 from cloud_server.federation.selectors import latest_uploads, round_dir
 from fil.errors import UnknownNameError
 from fil.fusion import FUSION_RULE_NAMES
-from fil.presets import CLOUD_PRESET_NAMES
 from fil.sensors import SENSOR_NAMES
 
 log = logging.getLogger(__name__)
@@ -71,12 +71,14 @@ def round_start(
         sensor_presets = {} if preset != settings.FIL_GUIDE_PRESET else dict(settings.FIL_GUIDE_SENSOR_PRESETS)
     sensors = list(dict.fromkeys(sensors or settings.FIL_GUIDE_SENSORS))
     _check_choice("fusion rule", rule, FUSION_RULE_NAMES)
-    _check_choice("preset", preset, CLOUD_PRESET_NAMES)
+    _check_choice("preset", preset, cloud_preset_names())
     for s in sensors:
         _check_choice("sensor", s, SENSOR_NAMES)
     for s, p in sensor_presets.items():
         _check_choice("sensor", s, SENSOR_NAMES)
-        _check_choice(f"{s}'s preset", p, CLOUD_PRESET_NAMES)
+        _check_choice(f"{s}'s preset", p, cloud_preset_names())
+    for s in sensors:  # each guide's preset takes its sensor's frames (FIL_FRAME_SIZES), or nothing is queued
+        preset_check(s, sensor_presets.get(s, preset))
     if upload_ids:
         uploads = list(Upload.objects.filter(id__in=upload_ids))
         missing = sorted(set(upload_ids) - {u.id for u in uploads})

@@ -7,12 +7,15 @@ closer to the paper's VGG-16-like network and is meant for benchmarks and longer
 imitation study measures against ``fast`` on the validation family. ``fine96`` is ``fine`` on 96×96
 frames, the study's question of input size; every other preset takes the product's 64×64 frames.
 
-``PRESET_NAMES`` is every preset a model file may name (the decoder's set). ``CLOUD_PRESET_NAMES`` are those
-whose input size is the product's frame size (``FRAME_SIZE``: the cameras' default, the robots' data, the
-cloud's scene database); the cloud, the robot client and the demo offer only these.
+``PRESET_NAMES`` is every preset a model file may name (the decoder's set). ``FRAME_SIZE`` is the cameras'
+default; a sensor's frames may take another size (``frame_sizes``: e.g. rgb at 96 for ``fine96``), and then
+the robots of that sensor collect, and the cloud's scenes of that sensor are captured, at that size. A
+preset fits a sensor when its input size is that sensor's frame size (``presets_of_size``).
 """
 
 from __future__ import annotations
+
+from collections.abc import Mapping
 
 from fil.errors import check_name
 from fil.presets.base import PolicyPreset
@@ -23,22 +26,49 @@ from fil.presets.paper import PAPER
 from fil.presets.wide import WIDE
 
 __all__ = [
-    "CLOUD_PRESET_NAMES",
     "DEFAULT_PRESET",
     "FRAME_SIZE",
     "PRESETS",
     "PRESET_NAMES",
     "PolicyPreset",
+    "frame_sizes",
     "preset_get",
+    "presets_of_size",
 ]
 
 
 PRESETS: dict[str, PolicyPreset] = {p.name: p for p in (FAST, PAPER, WIDE, FINE, FINE96)}
 PRESET_NAMES: tuple[str, ...] = tuple(PRESETS)
 FRAME_SIZE = 64  # height and width of the product's frames (sim.camera.CameraConfig's default)
-CLOUD_PRESET_NAMES: tuple[str, ...] = tuple(n for n, p in PRESETS.items() if p.image_size == FRAME_SIZE)
 DEFAULT_PRESET = "fast"
 
 
 def preset_get(name: str) -> PolicyPreset:
     return PRESETS[check_name("preset", name, PRESET_NAMES)]
+
+
+def presets_of_size(size: int) -> tuple[str, ...]:
+    """The presets whose input is ``size`` x ``size`` frames."""
+    return tuple(n for n, p in PRESETS.items() if p.image_size == size)
+
+
+def frame_sizes(overrides: Mapping[str, object] | None = None) -> dict[str, int]:
+    """Every sensor's square frame size: ``FRAME_SIZE`` unless ``overrides`` (sensor -> pixels, numbers or
+    their text, as a setting gives them) names another. A ValueError names an unknown sensor, or a size that
+    is not a whole number or that no preset takes."""
+    from fil.sensors import SENSOR_NAMES  # noqa: PLC0415 (fil.sensors is torch's; presets stay light)
+
+    out = dict.fromkeys(SENSOR_NAMES, FRAME_SIZE)
+    for sensor, raw in (overrides or {}).items():
+        check_name("sensor", sensor, SENSOR_NAMES)
+        try:
+            size = int(str(raw).strip())
+        except ValueError:
+            raise ValueError(f"{sensor}'s frame size must be a whole number of pixels; got {raw!r}") from None
+        if not presets_of_size(size):
+            sizes = sorted({p.image_size for p in PRESETS.values()})
+            raise ValueError(
+                f"{sensor}'s frame size {size} is no preset's input size (they take {', '.join(map(str, sizes))})"
+            )
+        out[sensor] = size
+    return out

@@ -3,9 +3,10 @@
 Made to ask whether rgb's trouble with obstacles is the camera's resolution rather than the net's: the
 same layers as ``fine`` (stride-1 stem, 16-32-64-64-64 channels, FC 128-32) on frames of 96×96 pixels, so
 an obstacle 40 m ahead covers 2.25 times the pixels and the head sees a 6×6 map instead of 4×4. Each
-convolution does 2.25 times ``fine``'s work. The product's cameras, robots' data and the cloud's scenes
-are 64×64, so the cloud refuses this preset (``fil.presets.CLOUD_PRESET_NAMES``); the imitation study
-collects its frames at the preset's size and drives it with a camera of that size.
+convolution does 2.25 times ``fine``'s work. It cut rgb's obstacles hit in the validation family from 57%
+to 22% (reports/imitation-size), so the full experiment gives it to rgb. A robot of this preset collects
+96×96 frames and drives with a camera of that size; a cloud takes it for a sensor whose frames it captures
+at 96 (``FIL_FRAME_SIZES=rgb=96``) and refuses it, naming the sizes, elsewhere.
 """
 
 from dataclasses import replace

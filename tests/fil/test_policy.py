@@ -3,7 +3,7 @@ import torch
 
 from fil.errors import UnknownNameError
 from fil.policy import parameter_count, policy_build, policy_describe, policy_spec, policy_spec_hash
-from fil.presets import CLOUD_PRESET_NAMES, FRAME_SIZE, PRESET_NAMES, PolicyPreset, preset_get
+from fil.presets import FRAME_SIZE, PRESET_NAMES, PolicyPreset, frame_sizes, preset_get, presets_of_size
 
 
 @pytest.mark.parametrize("preset", PRESET_NAMES)
@@ -66,17 +66,27 @@ def test_bad_presets_are_refused():
         policy_build("segmentation")
 
 
-def test_the_cloud_takes_only_presets_of_the_products_frames():
-    """``fine96`` (the imitation study's input size) is ``fine``'s layers on 96×96 frames: a model file may
-    name it, but the cloud's scenes and the robots' cameras are 64×64, so the cloud does not offer it."""
+def test_presets_by_input_size_and_the_sensors_frame_sizes():
+    """``fine96`` (the imitation study's input size) is ``fine``'s layers on 96×96 frames, the one preset of
+    that size; every sensor's frames are the cameras' 64×64 unless a setting names another size a preset takes."""
     from sim.camera import CameraConfig  # noqa: PLC0415
 
     assert FRAME_SIZE == CameraConfig().width == CameraConfig().height
-    assert "fine96" in PRESET_NAMES and "fine96" not in CLOUD_PRESET_NAMES
-    assert set(CLOUD_PRESET_NAMES) == {n for n in PRESET_NAMES if preset_get(n).image_size == FRAME_SIZE}
+    assert "fine96" in PRESET_NAMES and "fine96" not in presets_of_size(FRAME_SIZE)
+    assert set(presets_of_size(FRAME_SIZE)) == {n for n in PRESET_NAMES if preset_get(n).image_size == FRAME_SIZE}
+    assert presets_of_size(96) == ("fine96",) and presets_of_size(100) == ()
     fine, fine96 = preset_get("fine"), preset_get("fine96")
     assert (fine96.blocks, fine96.head, fine96.first_stride) == (fine.blocks, fine.head, fine.first_stride)
     assert fine96.feature_size == 64 * 6 * 6 and fine.feature_size == 64 * 4 * 4
     model = policy_build("rgb", "fine96")
     with pytest.raises(ValueError, match=r"takes \(N, 3, 96, 96\) inputs; got \(1, 3, 64, 64\)"):
         model(torch.zeros(1, 3, 64, 64))
+    assert frame_sizes() == {"rgb": 64, "depth": 64, "segmentation": 64}
+    assert frame_sizes({"rgb": "96"}) == {"rgb": 96, "depth": 64, "segmentation": 64}
+    for bad, named in (
+        ({"rgb": "9x"}, "whole number"),
+        ({"rgb": 100}, "no preset's input size"),
+        ({"lidar": 64}, "lidar"),
+    ):
+        with pytest.raises(ValueError, match=named):
+            frame_sizes(bad)

@@ -82,6 +82,21 @@ def test_a_guide_of_another_sensor_is_refused(sources):
         transfer(policy_build("depth"), *sources, progress=False)
 
 
+def test_a_guide_of_another_input_size_is_refused_before_any_work(sources):
+    """A fine96 guide (96x96 frames) on a robot's 64x64 frames: refused with both sizes named, for every
+    depth of transfer and for plain training, not at the first batch with a tensor shape."""
+    from fil.train import train_bc  # noqa: PLC0415
+
+    for layers in ("head", "block", "all"):
+        with pytest.raises(ValueError, match=r"frames of rgb are 64x64, but preset 'fine96' takes 96x96"):
+            transfer(policy_build("rgb", "fine96"), *sources, layers=layers, progress=False)
+    with pytest.raises(ValueError, match=r"validation frames of rgb are 64x64, but preset 'fine96'"):
+        train_bc(
+            policy_build("rgb", "fine96"), features_cache(torch.nn.Identity(), sources[0]), sources[1], progress=False
+        )
+    assert sources[0].frame_size == (64, 64)
+
+
 def test_all_layers_train_with_a_smaller_learning_rate_for_the_features(sources):
     guide = policy_build("rgb", seed=0)
     cfg = TrainConfig(epochs=1, patience=1, lr=1e-3)

@@ -27,11 +27,17 @@ def test_robots_are_sensor_family_pairs():
         _parse_robots("rgb", per_sensor=1)
 
 
-def test_presets_are_sensor_preset_pairs_and_the_default_is_the_full_runs(capsys):
+def test_presets_are_sensor_preset_pairs_and_the_default_is_reports_full_fines(capsys):
     from experiments.config import SIZES  # noqa: PLC0415
     from onebox.demo import _presets  # noqa: PLC0415
 
-    assert build_parser().parse_args([]).presets == dict(SIZES["full"].sensor_presets) == {"rgb": "fine"}
+    assert build_parser().parse_args([]).presets == dict(SIZES["full-2026-12-17b"].sensor_presets) == {"rgb": "fine"}
+    assert _presets("rgb=fine96") == dict(SIZES["full"].sensor_presets)  # the full run's, an option
+    from onebox.demo import cloud_settings  # noqa: PLC0415
+
+    env = cloud_settings(build_parser().parse_args(["--presets", "rgb=fine96"]))
+    assert (env["FIL_GUIDE_SENSOR_PRESETS"], env["FIL_FRAME_SIZES"]) == ("rgb=fine96", "rgb=96")
+    assert cloud_settings(build_parser().parse_args([]))["FIL_FRAME_SIZES"] == ""
     assert build_parser().parse_args(["--presets", ""]).presets == {}
     assert _presets("depth=wide, rgb=fine") == {"depth": "wide", "rgb": "fine"}
     for bad in ("rgb", "lidar=fine", "rgb=huge", "rgb=fine,rgb=fast"):

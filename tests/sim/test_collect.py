@@ -60,3 +60,30 @@ def test_labelled_frames_carry_the_lane_keeping_steering(tmp_path):
     differs = np.abs(lane - steer) > 0.02
     assert 0.0 < differs.mean() < 0.5  # it swerves on some frames, not most
     assert np.allclose(lane[~differs], steer[~differs], atol=0.02)
+
+
+def test_sizes_capture_a_sensor_at_its_own_size_from_the_same_poses(tmp_path):
+    """rgb at 96x96 beside depth and segmentation at 64x64 (one render a size, the same pose): the 64x64
+    views, labels and episodes are those of a one-size collection, even in weather, and meta.json says so."""
+    sized = collect(CollectConfig("town", 4, 40, weather="fog", sizes=(("rgb", 96),)), tmp_path / "a", progress=False)
+    plain = collect(CollectConfig("town", 4, 40, weather="fog"), tmp_path / "b", progress=False)
+    assert sized.frames == plain.frames == 40
+    a, b = (
+        load_file(str(tmp_path / "a" / "shard_00000.safetensors")),
+        load_file(str(tmp_path / "b" / "shard_00000.safetensors")),
+    )
+    assert a["rgb"].shape == (40, 96, 96, 3) and b["rgb"].shape == (40, 64, 64, 3)
+    for k in ("depth", "segmentation", "steering", "episode"):
+        assert np.array_equal(a[k], b[k]), k
+    meta = json.loads((tmp_path / "a" / "meta.json").read_text())
+    assert meta["frame_sizes"] == {"rgb": 96, "depth": 64, "segmentation": 64}
+    assert meta["config"]["sizes"] == [["rgb", 96]]
+    only = collect(CollectConfig("town", 4, 10, sensors=("rgb",), sizes=(("rgb", 96),)), tmp_path / "c", progress=False)
+    assert only.frames == 10 and json.loads((tmp_path / "c" / "meta.json").read_text())["frame_sizes"] == {"rgb": 96}
+    for bad, named in (
+        ((("rgb", 7),), "whole number of pixels"),
+        ((("rgb", 96), ("rgb", 64)), "twice"),
+        ((("lidar", 64),), "lidar"),
+    ):
+        with pytest.raises((ValueError, UnknownNameError), match=named):
+            CollectConfig("town", 1, 10, sizes=bad)

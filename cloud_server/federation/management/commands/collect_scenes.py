@@ -3,7 +3,9 @@
     manage.py collect_scenes --families industrial,coast,town,rural,highway --frames 2000 [--audit-frames 300]
                              [--tracks 4] [--weather-share 0.4 --weathers rain,snow,fog,dust --severities 0.3,0.6,0.9]
 
-Every scene is captured with all three sensors from one render. Each family's scenes are spread over
+Every scene is captured with all three sensors from one render, or one render a frame size where
+FIL_FRAME_SIZES gives a sensor another (e.g. rgb=96: rgb at 96x96, depth and segmentation at 64x64,
+from the same pose). Each family's scenes are spread over
 --tracks tracks; with --weather-share, that share of every track's scenes is captured in a bad weather,
 the weathers and graded severities taking turns (sim.scenes.scene_plan, the plan the experiment uses too).
 Without it, --weathers names one weather per family, cycled (the older form). The held-out and validation
@@ -13,12 +15,14 @@ expert-labelled and only measures label quality; it is never trained on.
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 from django.conf import settings
 from django.core.management.base import BaseCommand, CommandError
 
 from cloud_server.federation.models import SceneCollection
+from fil.presets import FRAME_SIZE
 from sim.collect import CollectConfig, collect
 from sim.families import FAMILY_NAMES, HELDOUT_FAMILIES, VALIDATION_FAMILIES
 from sim.scenes import DEFAULT_SEVERITIES, SceneSpec, plan_summary, scene_plan
@@ -30,6 +34,17 @@ def _floats(text: str) -> tuple[float, ...]:
         return tuple(float(x) for x in text.split(",") if x)
     except ValueError:
         raise CommandError(f"expected comma-separated numbers, got {text!r}") from None
+
+
+def _frame_sizes(folder: Path) -> dict[str, int] | None:
+    """Each sensor's frame size in a collection's folder (``meta.json``; collections from before sizes were
+    recorded are the camera's size), or None where the folder holds no readable collection."""
+    try:
+        meta = json.loads((folder / "meta.json").read_text())
+        sensors = meta["config"]["sensors"]
+        return {s: int(meta.get("frame_sizes", {}).get(s, meta["camera"]["width"])) for s in sensors}
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
 
 
 class Command(BaseCommand):
@@ -100,12 +115,23 @@ class Command(BaseCommand):
         # graded weather scenes carry their severity in the name; the older one-weather form kept its names
         base = spec.name if self.graded else f"{spec.family}-{spec.seed}-{spec.weather}"
         name = f"{'audit-' if audit else ''}{base}"
-        if SceneCollection.objects.filter(name=name).exists() and not replace:
-            self.stdout.write(f"{name}: exists, kept (use --replace to recapture)")
-            return
         folder = root / name
+        if SceneCollection.objects.filter(name=name).exists() and not replace:
+            had = _frame_sizes(folder)
+            if had == settings.FIL_FRAME_SIZES or had is None:
+                self.stdout.write(f"{name}: exists, kept (use --replace to recapture)")
+                return
+            # captured at other sizes than FIL_FRAME_SIZES: no model of today's sizes could label it
+            self.stdout.write(f"{name}: captured at {had}, FIL_FRAME_SIZES is {settings.FIL_FRAME_SIZES}: recaptured")
+        sizes = tuple((s, px) for s, px in settings.FIL_FRAME_SIZES.items() if px != FRAME_SIZE)
         cfg = CollectConfig(
-            spec.family, spec.seed, spec.frames, unlabeled=not audit, weather=spec.weather, severity=spec.severity
+            spec.family,
+            spec.seed,
+            spec.frames,
+            unlabeled=not audit,
+            weather=spec.weather,
+            severity=spec.severity,
+            sizes=sizes,
         )
         stats = collect(cfg, folder)
         SceneCollection.objects.update_or_create(
