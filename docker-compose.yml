@@ -29,6 +29,7 @@ x-fil-env: &fil-env
   FIL_GUIDE_EPOCHS: ${FIL_GUIDE_EPOCHS:-8}
   FIL_GUIDE_OBSTACLE_REPEAT: ${FIL_GUIDE_OBSTACLE_REPEAT:-4}
   FIL_GUIDE_SENSOR_PRESETS: ${FIL_GUIDE_SENSOR_PRESETS:-}
+  FIL_FRAME_SIZES: ${FIL_FRAME_SIZES:-}
   FIL_TORCH_THREADS: ${FIL_TORCH_THREADS:-1}
   FIL_LABEL_THREADS: ${FIL_LABEL_THREADS:-2}
   FIL_LOG_FORMAT: ${FIL_LOG_FORMAT:-text}
@@ -131,20 +132,23 @@ services:
   robot-rgb:
     <<: *robot
     environment: {FIL_SERVER_URL: "http://web:8000", FIL_TOKEN_FILE: /tokens/rgb-1.token, FIL_SENSOR: rgb,
-                  FIL_FAMILY: town, FIL_ROBOT_HOME: /robot, FIL_FRAMES: "${FIL_ROBOT_FRAMES:-3000}", MPLBACKEND: Agg}
+                  FIL_FAMILY: town, FIL_ROBOT_HOME: /robot, FIL_FRAMES: "${FIL_ROBOT_FRAMES:-3000}", MPLBACKEND: Agg,
+                  FIL_PRESET: "${FIL_RGB_PRESET:-fast}"}
     volumes: ["tokens:/tokens:ro", "robot-rgb:/robot"]
 
   robot-depth:
     <<: *robot
     environment: {FIL_SERVER_URL: "http://web:8000", FIL_TOKEN_FILE: /tokens/depth-1.token, FIL_SENSOR: depth,
-                  FIL_FAMILY: rural, FIL_ROBOT_HOME: /robot, FIL_FRAMES: "${FIL_ROBOT_FRAMES:-3000}", MPLBACKEND: Agg}
+                  FIL_FAMILY: rural, FIL_ROBOT_HOME: /robot, FIL_FRAMES: "${FIL_ROBOT_FRAMES:-3000}", MPLBACKEND: Agg,
+                  FIL_PRESET: "${FIL_DEPTH_PRESET:-fast}"}
     volumes: ["tokens:/tokens:ro", "robot-depth:/robot"]
 
   robot-segmentation:
     <<: *robot
     environment: {FIL_SERVER_URL: "http://web:8000", FIL_TOKEN_FILE: /tokens/segmentation-1.token,
                   FIL_SENSOR: segmentation, FIL_FAMILY: highway, FIL_ROBOT_HOME: /robot,
-                  FIL_FRAMES: "${FIL_ROBOT_FRAMES:-3000}", MPLBACKEND: Agg}
+                  FIL_FRAMES: "${FIL_ROBOT_FRAMES:-3000}", MPLBACKEND: Agg,
+                  FIL_PRESET: "${FIL_SEGMENTATION_PRESET:-fast}"}
     volumes: ["tokens:/tokens:ro", "robot-segmentation:/robot"]
 
 volumes:

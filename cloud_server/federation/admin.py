@@ -5,11 +5,13 @@ from __future__ import annotations
 
 import json
 
+from django.conf import settings
 from django.contrib import admin, messages
 from django.utils.html import format_html, format_html_join
 
 from cloud_server.federation import plots
 from cloud_server.federation.errors import FederationError
+from cloud_server.federation.frames import collection_frame_sizes, sizes_text
 from cloud_server.federation.models import FusionRound, RoundState, SceneCollection, Upload
 from cloud_server.federation.rounds import round_is_stale, round_rerun
 from sim.weather import conditions
@@ -27,8 +29,14 @@ def _sampling(s: dict | None) -> str:
 
 
 def scene_composition() -> dict | None:
-    """Training scenes by family and weather, and what each weather's severity means in physical units."""
+    """Training scenes by family and weather, what each weather's severity means in physical units, each
+    sensor's frame size, and the collections captured at other sizes than FIL_FRAME_SIZES."""
     rows = list(SceneCollection.objects.values_list("family", "seed", "weather", "severity", "frames", "audit"))
+    other_sizes = [
+        c.name
+        for c in SceneCollection.objects.order_by("name").only("name", "folder")
+        if collection_frame_sizes(c.folder) not in (None, settings.FIL_FRAME_SIZES)
+    ]
     train = [r for r in rows if not r[5]]
     if not train:
         return None
@@ -49,6 +57,8 @@ def scene_composition() -> dict | None:
         "audit": sum(r[4] for r in rows if r[5]),
         "weathers": weathers,
         "rows": table,
+        "frames": sizes_text(),
+        "other_sizes": other_sizes,
         "conditions": [
             {"weather": key, "physical": conditions(w, sev).describe()}
             for key, w, sev in sorted({(f"{w} {s:g}", w, s) for _, _, w, s, _, _ in train if w != "normal"})

@@ -4,6 +4,9 @@ before anything is stored or queued, with the sizes named."""
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 from django.conf import settings
 
 from cloud_server.federation.errors import FederationError
@@ -52,3 +55,14 @@ def preset_check(sensor: str, preset: str) -> None:
     why = preset_misfit(sensor, preset)
     if why:
         raise PresetMisfit(why, sensor=sensor, preset=preset)
+
+
+def collection_frame_sizes(folder: str | Path) -> dict[str, int] | None:
+    """Each sensor's frame size in a scene collection's folder (its ``meta.json``; a collection from before
+    sizes were recorded is its camera's size), or None where the folder holds no readable collection."""
+    try:
+        meta = json.loads((Path(folder) / "meta.json").read_text())
+        sensors = meta["config"]["sensors"]
+        return {s: int(meta.get("frame_sizes", {}).get(s, meta["camera"]["width"])) for s in sensors}
+    except (OSError, ValueError, KeyError, TypeError):
+        return None

@@ -80,6 +80,21 @@ def test_scene_collection_list_shows_the_databases_composition(admin_client, db)
     assert "<th>fog 0.6</th>" in page
     assert "<tr><td>coast</td><td>30</td><td>10</td><td>40</td></tr>" in page
     assert "<li>fog 0.6: visibility 76 m</li>" in page  # the severity in physical units
+    assert "Frames: the cloud&#x27;s 64x64 frames" in page or "Frames: the cloud's 64x64 frames" in page
+    assert "Captured at other sizes" not in page  # folders without a collection are not counted as other sizes
+
+
+def test_the_composition_names_collections_captured_at_other_sizes(admin_client, db, scene_folders, settings):
+    """Scenes captured at 64x64 while FIL_FRAME_SIZES now gives rgb 96: the page says so and names them."""
+    from cloud_server.federation.models import SceneCollection  # noqa: PLC0415
+
+    SceneCollection.objects.create(
+        name="main", family="industrial", seed=1001, frames=160, folder=str(scene_folders / "main")
+    )
+    settings.FIL_FRAME_SIZES = {"rgb": 96, "depth": 64, "segmentation": 64}
+    page = admin_client.get("/admin/federation/scenecollection/").content.decode().replace("&#x27;", "'")
+    assert "Frames: the cloud's frames (rgb 96x96; depth, segmentation 64x64)" in page
+    assert "no model of today's sizes can label them: main (run collect_scenes to recapture)" in page
 
 
 def test_an_uploads_page_says_which_feature_statistics_it_carried(admin_client, robots):

@@ -61,6 +61,17 @@ def test_volumes_and_configuration_from_the_environment(services):
         assert env["FIL_TOKEN_FILE"].removeprefix("/tokens/").removesuffix(".token") in " ".join(
             services["init"]["command"]
         )  # init issues exactly the token each robot reads
+    # each robot's net, and the cloud's frame sizes beside its guides' presets, from the environment: the full
+    # run's rgb at 96x96 is three variables, and the robot's preset choices take it
+    assert {services[r]["environment"]["FIL_PRESET"] for r in ROBOTS} == {"fast"}
+    env = {"SECRET_KEY": "x" * 50, "FIL_STAFF_PASSWORD": "pw", "FIL_FLOWER_PASSWORD": "fpw"}
+    full = compose(
+        {**env, "FIL_RGB_PRESET": "fine96", "FIL_GUIDE_SENSOR_PRESETS": "rgb=fine96", "FIL_FRAME_SIZES": "rgb=96"}
+    )
+    assert full["services"]["robot-rgb"]["environment"]["FIL_PRESET"] == "fine96"
+    assert full["services"]["robot-depth"]["environment"]["FIL_PRESET"] == "fast"
+    for name in ("web", "worker", "init"):
+        assert full["services"][name]["environment"]["FIL_FRAME_SIZES"] == "rgb=96"
 
 
 def _management_commands() -> set[str]:

@@ -99,6 +99,12 @@ def test_a_bad_environment_value_is_a_usage_error_naming_it(monkeypatch, capsys)
     assert "FIL_SEEDS" in capsys.readouterr().err
     monkeypatch.setenv("FIL_SEEDS", "1,2")
     assert cli.build_parser().parse_args(["train"]).seeds == (1, 2)
+    monkeypatch.setenv("FIL_PRESET", "huge")  # compose gives each robot its net this way
+    with pytest.raises(SystemExit):
+        cli.build_parser()
+    assert "FIL_PRESET" in capsys.readouterr().err
+    monkeypatch.setenv("FIL_PRESET", "fine96")
+    assert cli.build_parser().parse_args(["train"]).preset == "fine96"
 
 
 def test_help_documents_the_exit_codes():

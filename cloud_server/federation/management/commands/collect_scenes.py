@@ -15,12 +15,12 @@ expert-labelled and only measures label quality; it is never trained on.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 from django.conf import settings
 from django.core.management.base import BaseCommand, CommandError
 
+from cloud_server.federation.frames import collection_frame_sizes
 from cloud_server.federation.models import SceneCollection
 from fil.presets import FRAME_SIZE
 from sim.collect import CollectConfig, collect
@@ -34,17 +34,6 @@ def _floats(text: str) -> tuple[float, ...]:
         return tuple(float(x) for x in text.split(",") if x)
     except ValueError:
         raise CommandError(f"expected comma-separated numbers, got {text!r}") from None
-
-
-def _frame_sizes(folder: Path) -> dict[str, int] | None:
-    """Each sensor's frame size in a collection's folder (``meta.json``; collections from before sizes were
-    recorded are the camera's size), or None where the folder holds no readable collection."""
-    try:
-        meta = json.loads((folder / "meta.json").read_text())
-        sensors = meta["config"]["sensors"]
-        return {s: int(meta.get("frame_sizes", {}).get(s, meta["camera"]["width"])) for s in sensors}
-    except (OSError, ValueError, KeyError, TypeError):
-        return None
 
 
 class Command(BaseCommand):
@@ -117,7 +106,7 @@ class Command(BaseCommand):
         name = f"{'audit-' if audit else ''}{base}"
         folder = root / name
         if SceneCollection.objects.filter(name=name).exists() and not replace:
-            had = _frame_sizes(folder)
+            had = collection_frame_sizes(folder)
             if had == settings.FIL_FRAME_SIZES or had is None:
                 self.stdout.write(f"{name}: exists, kept (use --replace to recapture)")
                 return
