@@ -2,7 +2,8 @@
 
     fil train --data DIR [DIR ...] --sensor rgb --out model.safetensors   behavioural cloning
     fil transfer --guide GUIDE --data DIR --out model.safetensors         layer transfer of a guide
-    fil fuse --models A B C --scenes DIR --out labels.safetensors         label scenes (median by default)
+    fil fuse --models A B C --scenes DIR --out labels.safetensors         label scenes (median by default;
+             [--rule ood_weighted --stats A.json,none,C.json]              a scoring rule reads feature statistics)
     fil guide --scenes DIR --labels labels.safetensors --sensor depth --out guide.safetensors
     fil inspect FILE                                                       check a model file, describe it
     fil bench [--quick]                                                    training, transfer, decoder figures
@@ -23,9 +24,10 @@ from safetensors.numpy import load_file, save_file
 from fil.clikit import EXIT_FAILED, EXIT_USAGE, comma_list, flatten, interruptible, parse, parser
 from fil.dataset import ShardDataset
 from fil.errors import DatasetError, FilError, UnknownNameError, WireFormatError
-from fil.fusion import FUSION_RULE_NAMES
+from fil.fusion import FUSION_RULE_NAMES, SCORED_RULES
 from fil.fusion.label import fusion_label
 from fil.guide import guide_train
+from fil.ood import FeatureStats, FeatureStatsError
 from fil.policy import policy_build, policy_describe
 from fil.presets import DEFAULT_PRESET, PRESET_NAMES
 from fil.runtime import policy_load, policy_read, policy_save
@@ -90,10 +92,35 @@ def cmd_transfer(args: argparse.Namespace) -> int:
     return 0
 
 
+def _feature_stats(args: argparse.Namespace, models: list) -> list[FeatureStats | None]:
+    """Each model's feature statistics (fil.ood), for the rules that score every scene: the files --stats
+    names in the models' order (``none`` for none), else a robot's ``NAME.features.json`` beside ``NAME.safetensors``
+    where there is one. Each is checked against its model."""
+    given = flatten(args.stats) if args.stats else None
+    if given is not None and len(given) != len(models):
+        raise ValueError(f"--stats names {len(given)} files for {len(models)} models ('none' for a model without)")
+    out: list[FeatureStats | None] = []
+    for i, (path, model) in enumerate(zip(args.models, models, strict=True)):
+        beside = Path(path).with_suffix(".features.json")
+        f = Path(given[i]) if given is not None and given[i] != "none" else None
+        f = f if given is not None else (beside if beside.exists() else None)
+        if f is None:
+            out.append(None)
+            continue
+        try:
+            out.append(FeatureStats.from_json(json.loads(f.read_text()), model))
+        except (json.JSONDecodeError, FeatureStatsError) as e:
+            raise ValueError(f"{f}: not the feature statistics of {path} ({e})") from None
+    return out
+
+
 def cmd_fuse(args: argparse.Namespace) -> int:
     models = [policy_load(m) for m in args.models]
     scenes = ShardDataset(args.scenes, sorted({m.sensor for m in models}), require_labels=False)
-    res = fusion_label(models, scenes.all().batches(args.batch_size), args.rule)
+    stats = _feature_stats(args, models) if args.rule in SCORED_RULES else None
+    if stats is not None:
+        print(f"feature statistics for {sum(s is not None for s in stats)} of {len(models)} models", file=sys.stderr)
+    res = fusion_label(models, scenes.all().batches(args.batch_size), args.rule, stats=stats)
     save_file({"labels": res.labels, "spread": res.spread, "std": res.std}, args.out, metadata={"rule": args.rule})
     sensors = ", ".join(res.sensors)
     print(f"labelled {res.scenes} scenes by {args.rule} of {len(models)} models ({sensors}) -> {args.out}")
@@ -169,6 +196,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--models", nargs="+", type=comma_list(kind="model file"), required=True, help="comma-separated")
     p.add_argument("--scenes", nargs="+", type=comma_list(kind="scene folder"), required=True, help="comma-separated")
     p.add_argument("--rule", default="median", choices=FUSION_RULE_NAMES)
+    p.add_argument(
+        "--stats",
+        nargs="+",
+        type=comma_list(kind="feature statistics file"),
+        help=f"the scoring rules ({', '.join(SCORED_RULES)}): each model's feature statistics (fil.ood JSON), in the "
+        "models' order, 'none' for none (default: NAME.features.json beside each NAME.safetensors, as robots keep it)",
+    )
     p.add_argument("--batch-size", type=int, default=256)
     p.add_argument("--out", required=True)
     p.set_defaults(fn=cmd_fuse)

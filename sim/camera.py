@@ -4,6 +4,8 @@ Depth comes from PyBullet's non-linear z-buffer, linearised to metres along the 
 (``far*near/(far-(far-near)*z)``) and normalised by ``depth_max`` to [0, 1]; segmentation maps the
 body-id mask through the world's body-to-class table.
 
+PyBullet is imported by ``capture`` alone: what reads frames (the weather, the cloud's admin) needs no engine.
+
 TinyRenderer samples pixel (row v, column u) at its lower-left corner: normalised device coordinates
 ``x = 2u/W - 1``, ``y = 2(H-1-v)/H - 1`` (not the pixel centre); ray tests that check depth use that.
 """
@@ -14,7 +16,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import pybullet as p
 
 
 @dataclass(frozen=True)
@@ -77,6 +78,8 @@ def capture(
     client: int, cfg: CameraConfig, x: float, y: float, yaw: float, class_lut: np.ndarray, light: Light
 ) -> Frame:
     """Render the view of a car at (x, y, yaw) with every sensor at once."""
+    import pybullet as p  # noqa: PLC0415 (here, so that Frame and the weather load without the engine: the cloud's web)
+
     eye, target = camera_pose(cfg, x, y, yaw)
     view = p.computeViewMatrix(eye, target, [0, 0, 1], physicsClientId=client)
     proj = p.computeProjectionMatrixFOV(cfg.fov, cfg.width / cfg.height, cfg.near, cfg.far, physicsClientId=client)

@@ -21,6 +21,27 @@ def test_manage_check_passes(tmp_path):
     assert "no issues" in res.stdout
 
 
+def test_the_cloud_starts_without_the_physics_engine(tmp_path):
+    """The web process (settings, every app, the admin) never loads PyBullet: only capturing scenes does."""
+    code = (
+        "import sys, django; django.setup(); print(sorted(m for m in ('pybullet', 'cv2', 'torch') if m in sys.modules))"
+    )
+    env = {"FIL_DATA_DIR": str(tmp_path), "PATH": "/usr/bin:/bin", "DJANGO_SETTINGS_MODULE": "cloud_server.settings"}
+    res = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True, check=False)
+    assert res.returncode == 0, res.stderr
+    assert "pybullet" not in res.stdout, res.stdout
+
+
+def test_a_guide_preset_that_does_not_take_its_sensors_frames_is_a_configuration_error(tmp_path):
+    res = _manage(tmp_path, "check", FIL_FRAME_SIZES="rgb=96")
+    assert res.returncode != 0
+    assert "rgb's guide preset 'fast' does not take rgb's 96x96 frames (FIL_FRAME_SIZES)" in res.stderr
+    assert "FIL_GUIDE_SENSOR_PRESETS=rgb=one of fine96" in res.stderr
+    res = _manage(tmp_path, "check", FIL_FRAME_SIZES="rgb=100")
+    assert res.returncode != 0 and "FIL_FRAME_SIZES: rgb's frame size 100 is no preset's input size" in res.stderr
+    assert _manage(tmp_path, "check", FIL_FRAME_SIZES="rgb=96", FIL_GUIDE_SENSOR_PRESETS="rgb=fine96").returncode == 0
+
+
 def test_production_refuses_to_start_without_a_secret(tmp_path):
     res = _manage(tmp_path, "check", DEBUG="0")
     assert res.returncode != 0 and "SECRET_KEY must be set" in res.stderr

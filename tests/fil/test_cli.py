@@ -10,7 +10,7 @@ import torch
 from safetensors.numpy import load_file
 
 from fil.cli import main
-from fil.dataset import dataset_write
+from fil.dataset import ShardDataset, dataset_write
 from fil.policy import policy_build
 from fil.runtime import SteeringPolicy, policy_load, policy_save
 
@@ -146,3 +146,32 @@ def test_the_world_refuses_a_bad_policy_file(tmp_path):
         check=False,
     )
     assert res.returncode != 0 and "not a usable policy file" in res.stderr
+
+
+def test_fuse_scores_scenes_with_the_models_feature_statistics(tmp_path, capsys):
+    """A scoring rule reads each model's statistics: a robot's NAME.features.json beside NAME.safetensors,
+    or the files --stats names in the models' order ('none' for none); a file of another model is refused."""
+    from fil.ood import feature_stats_compute  # noqa: PLC0415
+
+    data = _dataset(tmp_path / "d")
+    paths = []
+    for i, sensor in enumerate(("rgb", "rgb", "depth")):
+        model = policy_build(sensor, seed=i)
+        policy_save(model, tmp_path / f"m{i}.safetensors")
+        stats = feature_stats_compute(model, ShardDataset(data, [sensor]))
+        (tmp_path / f"s{i}.json").write_text(json.dumps(stats.to_json()))
+        paths.append(str(tmp_path / f"m{i}.safetensors"))
+    (tmp_path / "m0.features.json").write_text((tmp_path / "s0.json").read_text())  # as a robot keeps it
+    out = tmp_path / "labels.safetensors"
+    base = ["fuse", "--models", *paths, "--scenes", str(data), "--rule", "ood_weighted", "--out", str(out)]
+    assert main(base) == 0
+    assert "feature statistics for 1 of 3 models" in capsys.readouterr().err
+    first = load_file(out)["labels"]
+    assert main([*base, "--stats", f"{tmp_path / 's0.json'},{tmp_path / 's1.json'},{tmp_path / 's2.json'}"]) == 0
+    assert "feature statistics for 3 of 3 models" in capsys.readouterr().err
+    assert load_file(out)["labels"].shape == first.shape == (96,)
+    assert main([*base, "--stats", "none,none"]) == 2
+    assert "--stats names 2 files for 3 models" in capsys.readouterr().err
+    (tmp_path / "bad.json").write_text(json.dumps({"format": "x", "mean": [0.0]}))
+    assert main([*base, "--stats", f"none,none,{tmp_path / 'bad.json'}"]) == 2
+    assert "bad.json: not the feature statistics of" in capsys.readouterr().err
