@@ -59,7 +59,15 @@ def cmd_collect(args: argparse.Namespace) -> int:
     sensors = tuple(s.strip() for s in args.sensors.split(",") if s.strip())
     for s in sensors:
         check_name("sensor", s, SENSORS)
-    cfg = CollectConfig(args.family, args.seed, args.frames, sensors, args.unlabeled, args.weather, args.severity)
+    sizes = []
+    for item in filter(None, (t.strip() for t in args.sizes.split(","))):
+        sensor, _, px = item.partition("=")
+        if not px.isdigit():
+            raise ValueError(f"--sizes takes sensor=pixels pairs, e.g. rgb=96; got {item!r}")
+        sizes.append((check_name("sensor", sensor, SENSORS), int(px)))
+    cfg = CollectConfig(
+        args.family, args.seed, args.frames, sensors, args.unlabeled, args.weather, args.severity, sizes=tuple(sizes)
+    )
     stats = collect(cfg, args.out, _camera(args))
     print(
         f"wrote {stats.frames} frames in {stats.shards} shards to {args.out} "
@@ -143,6 +151,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frames", type=int, required=True)
     p.add_argument("--sensors", default=",".join(SENSORS))
     p.add_argument("--unlabeled", action="store_true", help="scenes without steering labels")
+    p.add_argument(
+        "--sizes", default="", help="sensor=pixels pairs of sensors not at --size (e.g. rgb=96), one render a size"
+    )
     p.add_argument("--out", required=True)
     p.set_defaults(func=cmd_collect)
 

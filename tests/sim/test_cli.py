@@ -41,3 +41,7 @@ def test_evaluate_json_is_clean_on_stdout():
 def test_collect_cli(tmp_path):
     assert main(["collect", "--family", "rural", "--frames", "30", "--sensors", "depth", "--out", str(tmp_path)]) == 0
     assert json.loads((tmp_path / "meta.json").read_text())["stats"]["frames"] == 30
+    sized = tmp_path / "sized"
+    assert main(["collect", "--frames", "10", "--sensors", "rgb,depth", "--sizes", "rgb=96", "--out", str(sized)]) == 0
+    assert json.loads((sized / "meta.json").read_text())["frame_sizes"] == {"rgb": 96, "depth": 64}
+    assert main(["collect", "--frames", "10", "--sizes", "rgb:96", "--out", str(tmp_path / "x")]) == 2
