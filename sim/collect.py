@@ -65,14 +65,14 @@ class CollectConfig:
                 raise ValueError(f"{s}'s frame size must be a whole number of pixels in [8, 1024]; got {px!r}")
         if len({s for s, _ in self.sizes}) != len(self.sizes):
             raise ValueError("sizes names a sensor twice")
+        check_name("weather", self.weather, WEATHERS)
+        if self.frames < 1:
+            raise ValueError("frames must be at least 1")
 
     def size_of(self, sensor: str, camera: CameraConfig) -> int | None:
         """``sensor``'s frame size: its entry in ``sizes``, else None (the camera's own size)."""
         px = dict(self.sizes).get(sensor)
         return None if px is None or (px == camera.width == camera.height) else px
-        check_name("weather", self.weather, WEATHERS)
-        if self.frames < 1:
-            raise ValueError("frames must be at least 1")
 
 
 @dataclass

@@ -48,6 +48,10 @@ def test_bad_names_in_config():
         CollectConfig("town", 1, 10, sensors=("lidar",))
     with pytest.raises(UnknownNameError, match="town"):
         CollectConfig("moon", 1, 10)
+    with pytest.raises(UnknownNameError, match="fog"):
+        CollectConfig("town", 1, 10, weather="hail")
+    with pytest.raises(ValueError, match="frames must be at least 1"):
+        CollectConfig("town", 1, 0)
 
 
 def test_labelled_frames_carry_the_lane_keeping_steering(tmp_path):
