@@ -313,6 +313,18 @@ COMPETENT = {
     "weather_check": WEATHER_CHECK_2026_12_16,
 }
 
+# the full run of reports/full-fine (2026-12-17b): the 3x database, the guides' obstacle sampling, rgb's `fine`
+# at 64x64, the median alone with every transfer depth; `full` is it with rgb's `fine96` on 96x96 frames
+FULL_2026_12_17B = {
+    **COMPETENT,
+    "scene_frames": 2400,
+    "scene_tracks": 12,
+    "guide_obstacle_repeat": 4,
+    "sensor_presets": (("rgb", "fine"),),
+    "rules": ("median",),
+    "transfers": ("median", "median-block", "median-all"),
+}
+
 SIZES: dict[str, ExperimentConfig] = {
     # the next full run: the paper's experiment over 8 seeds with competent robots, the cloud's weather and
     # its database three times as large as in the run of 2026-12-16 (2,400 scenes a family over 12 tracks:
@@ -325,29 +337,9 @@ SIZES: dict[str, ExperimentConfig] = {
     # 0.0797, sensor_median 0.0829, error_weighted 0.0949: the guides' study's rules table), and the other
     # rules' guides, transfers and evaluations took about 3,100 of a seed's 7,100 core-seconds in
     # full-2026-12-17. Every transfer depth of the median's guide stays (issue 13's item 5).
-    "full": ExperimentConfig(
-        **{
-            **COMPETENT,
-            "scene_frames": 2400,
-            "scene_tracks": 12,
-            "guide_obstacle_repeat": 4,
-            "sensor_presets": (("rgb", "fine96"),),
-            "rules": ("median",),
-            "transfers": ("median", "median-block", "median-all"),
-        }
-    ),
+    "full": ExperimentConfig(**{**FULL_2026_12_17B, "sensor_presets": (("rgb", "fine96"),)}),
     # the run of reports/full-fine (2026-12-17, 4 seeds): full with rgb's `fine` at 64x64
-    "full-2026-12-17b": ExperimentConfig(
-        **{
-            **COMPETENT,
-            "scene_frames": 2400,
-            "scene_tracks": 12,
-            "guide_obstacle_repeat": 4,
-            "sensor_presets": (("rgb", "fine"),),
-            "rules": ("median",),
-            "transfers": ("median", "median-block", "median-all"),
-        }
-    ),
+    "full-2026-12-17b": ExperimentConfig(**FULL_2026_12_17B),
     # the full run of 2026-12-17 (reports/full, 4 seeds): the 3x database, every scene once an epoch
     "full-2026-12-17": ExperimentConfig(**{**COMPETENT, "scene_frames": 2400, "scene_tracks": 12}),
     # the full run of 2026-12-16 (reports/fil, 4 seeds): the cloud's database 800 scenes a family over 4 tracks
