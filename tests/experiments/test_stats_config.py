@@ -124,6 +124,14 @@ def test_the_run_in_reports_full_keeps_its_size_and_the_next_full_samples_the_ob
     old, new = SIZES["full-2026-12-17"].to_dict(), SIZES["full"].to_dict()
     assert {k for k in old if old[k] != new[k]} == {"guide_obstacle_repeat", "sensor_presets", "rules", "transfers"}
     assert (old["guide_obstacle_repeat"], new["guide_obstacle_repeat"]) == (1, 4)
-    assert SIZES["full"].preset_of("rgb") == "fine" and SIZES["full"].preset_of("depth") == "fast"
+    assert SIZES["full"].preset_of("rgb") == "fine96" and SIZES["full"].preset_of("depth") == "fast"
     # the paper's median alone labels, with every transfer depth of its guide
     assert tuple(new["rules"]) == ("median",) and tuple(new["transfers"]) == ("median", "median-block", "median-all")
+
+
+def test_the_run_in_reports_full_fine_keeps_its_size_and_the_next_full_gives_rgb_96x96_frames():
+    recorded = json.loads((ROOT / "reports" / "full-fine" / "work" / "config.json").read_text())["digest"]
+    assert SIZES["full-2026-12-17b"].digest() == recorded
+    old, new = SIZES["full-2026-12-17b"].to_dict(), SIZES["full"].to_dict()
+    assert {k for k in old if old[k] != new[k]} == {"sensor_presets"}
+    assert SIZES["full-2026-12-17b"].frame_sizes() == () and SIZES["full"].frame_sizes() == (("rgb", 96),)
