@@ -392,7 +392,6 @@ SIZES: dict[str, ExperimentConfig] = {
         weather_model=WEATHER_MODEL,
         weather_check=WEATHER_CHECK_2026_12_16,  # so that the guides' study has weathers a sensor cannot see
         guide_obstacle_repeat=4,
-        sensor_presets=(("rgb", "fine96"),),  # as full: rgb's frames at 96 beside depth's and segmentation's 64
     ),
 }
 

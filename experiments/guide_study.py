@@ -145,6 +145,11 @@ class GuideStudyConfig:
             raise ValueError("the arms must include 'paper', the baseline every other arm is paired with")
         if self.split not in EVAL_DIRS:
             raise ValueError(f"split must be one of {', '.join(EVAL_DIRS)}")
+        if self.paper.frame_sizes():  # its arms relabel 64x64 scenes with uploads of other presets
+            sizes = ", ".join(f"{sensor} {px}x{px}" for sensor, px in self.paper.frame_sizes())
+            raise ValueError(
+                f"the guides' study runs on 64x64 frames; the run's configuration gives {sizes} (not supported yet)"
+            )
 
     def informative(self, sensor: str, weather: str) -> bool:
         """Whether ``sensor`` can see through ``weather``, by the weather check the run declared."""

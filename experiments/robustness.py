@@ -239,7 +239,8 @@ def _robot_frames(cfg: ExperimentConfig, root: Path, r: dict) -> list[Path]:
         folder = root / "robots" / r["name"] / "data" / f"{r['family']}-{track}"
         if not (folder / "meta.json").exists():
             per_track = cfg.frames // cfg.robot_tracks
-            collect(CollectConfig(r["family"], track, per_track, sensors=(r["sensor"],)), folder, progress=False)
+            c = CollectConfig(r["family"], track, per_track, sensors=(r["sensor"],), sizes=cfg.frame_sizes())
+            collect(c, folder, progress=False)
         folders.append(folder)
     return folders
 

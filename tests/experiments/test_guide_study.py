@@ -7,7 +7,9 @@ from experiments.guide_study import ARMS, GuideStudyConfig, _all_weather_arm, _g
 
 
 def _gc(**kw) -> GuideStudyConfig:
-    return GuideStudyConfig(paper=SIZES["full"], size="full", source="reports/fil", seeds=(1,), **kw)
+    return GuideStudyConfig(
+        paper=SIZES["full-2026-12-17b"], size="full-2026-12-17b", source="reports/fil", seeds=(1,), **kw
+    )
 
 
 def test_a_sensor_keeps_the_weathers_the_weather_check_says_it_sees_through():
@@ -20,6 +22,11 @@ def test_a_sensor_keeps_the_weathers_the_weather_check_says_it_sees_through():
     # without a weather check every weather counts
     plain = GuideStudyConfig(paper=SIZES["paper-2026-12"], size="paper-2026-12", source="x", seeds=(1,))
     assert plain.informative("depth", "rain")
+
+
+def test_a_run_with_frames_of_other_sizes_is_refused_by_name():
+    with pytest.raises(ValueError, match=r"runs on 64x64 frames; the run's configuration gives rgb 96x96"):
+        GuideStudyConfig(paper=SIZES["full"], size="full", source="reports/full-96", seeds=(1,))
 
 
 def test_arms_are_checked_and_paired_with_the_papers():
