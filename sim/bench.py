@@ -2,7 +2,8 @@
 
 Targets (issue "Foundation and the simulated driving world"): collection at 64×64 with all three sensors
 at least 350 labelled frames/s in one process and at least 1.7× that in two; the expert completes at
-least 99% of the challenges on every family in normal weather.
+least 99% of the challenges on every family in normal weather. Beside the 64×64 collection, the full run's
+(rgb at 96×96, depth and segmentation at 64×64: two renders a frame) has no target; it is the cost of 96.
 """
 
 from __future__ import annotations
@@ -42,10 +43,12 @@ def render_fps(seed: int, frames: int = 600, size: int = 64) -> float:
         drive.close()
 
 
-def collect_fps(seed: int, frames: int = 1500, size: int = 64) -> float:
+def collect_fps(seed: int, frames: int = 1500, size: int = 64, sizes: tuple[tuple[str, int], ...] = ()) -> float:
+    """Labelled frames/s of every sensor; ``sizes``: sensors at another size (one more render a size)."""
     with tempfile.TemporaryDirectory() as tmp:
         t = time.perf_counter()
-        stats = collect(CollectConfig("town", seed, frames), tmp, CameraConfig(width=size, height=size), progress=False)
+        cfg = CollectConfig("town", seed, frames, sizes=sizes)
+        stats = collect(cfg, tmp, CameraConfig(width=size, height=size), progress=False)
         return stats.frames / (time.perf_counter() - t)
 
 
@@ -85,7 +88,9 @@ def _in_processes(fn: Callable[[int], float], n: int) -> float:
 
 def run_bench(quick: bool = False, log: Callable[[str], None] = print) -> dict:
     results: dict = {"size": "64x64", "sensors": "rgb+depth+segmentation"}
-    for key in ("render_fps", "collect_labelled_fps", "env_steps_per_s"):
+    # collect_rgb96_fps: the full run's robots and scenes, rgb at 96x96 beside depth and segmentation at
+    # 64x64 (two renders a frame), against collect_labelled_fps, every sensor from one 64x64 render
+    for key in ("render_fps", "collect_labelled_fps", "collect_rgb96_fps", "env_steps_per_s"):
         one = _in_processes(_Named(key, quick), 1)
         two = _in_processes(_Named(key, quick), 2)
         results[key] = {"1_process": round(one, 1), "2_processes": round(two, 1), "scaling": round(two / one, 2)}
@@ -128,4 +133,6 @@ class _Named:
             return render_fps(seed, n // 2 if self.quick else 600)
         if self.key == "collect_labelled_fps":
             return collect_fps(seed, n)
+        if self.key == "collect_rgb96_fps":
+            return collect_fps(seed, n, sizes=(("rgb", 96),))
         return env_steps_per_s(seed, n)

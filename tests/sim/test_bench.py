@@ -9,7 +9,8 @@ from sim.bench import _in_processes, collect_fps, env_steps_per_s, render_fps
 
 
 def test_bench_pieces_return_finite_rates():
-    for rate in (render_fps(1, frames=20), collect_fps(1, frames=30), env_steps_per_s(1, steps=20)):
+    two_sizes = collect_fps(1, frames=30, sizes=(("rgb", 96),))
+    for rate in (render_fps(1, frames=20), collect_fps(1, frames=30), two_sizes, env_steps_per_s(1, steps=20)):
         assert math.isfinite(rate) and rate > 0
 
 
