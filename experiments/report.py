@@ -280,7 +280,11 @@ def _obstacle_words(cfg) -> str:
 
 def _sensor_presets(cfg) -> str:
     """The sensors whose policies take another preset, as the setup sentence names them."""
-    return "".join(f" (`{p}` for {s})" for s, p in cfg.sensor_presets)
+    sizes = dict(cfg.frame_sizes())
+    return "".join(
+        f" (`{p}` for {s}" + (f", its frames {sizes[s]}x{sizes[s]}" if s in sizes else "") + ")"
+        for s, p in cfg.sensor_presets
+    )
 
 
 def write_report(
