@@ -30,6 +30,7 @@ from experiments.config import DEFAULT_ROBOTS, SIZES
 from experiments.evaluation import EvalJob, own_track_seeds, run_eval
 from experiments.paired import compare
 from experiments.pipeline import robot_tracks
+from experiments.run import parts_wall, record_part
 
 KINDS = ("obstacle", "turn", "straight")
 
@@ -246,6 +247,7 @@ def run_study(cfg: StudyConfig, out: Path, workers: int = 2) -> dict:
     (work / "config.json").write_text(json.dumps(asdict(cfg), indent=1))
     ctx = multiprocessing.get_context("spawn")
     t0 = time.time()
+    part = {"started": time.strftime("%Y-%m-%dT%H:%M:%S"), "seeds": list(cfg.seeds), "recipes": list(cfg.recipes)}
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
         trains = {
             (seed, sensor): pool.submit(train_robot, cfg, work / f"seed-{seed}", seed, sensor, family, 0)
@@ -265,7 +267,8 @@ def run_study(cfg: StudyConfig, out: Path, workers: int = 2) -> dict:
             rows.append({**row, "where": where})
             if i % 10 == 0 or i == len(evals):
                 print(f"[imitation] evaluation {i}/{len(evals)}, {time.time() - t0:.0f} s", file=sys.stderr)
-    return analyse(cfg, work, rows, time.time() - t0)
+    record_part(work, {**part, "wall_s": time.time() - t0})
+    return analyse(cfg, work, rows, *parts_wall(work))
 
 
 def _rows(rows: list[dict], where: str) -> list[dict]:
@@ -341,7 +344,9 @@ def _histories(cfg: StudyConfig, work: Path) -> dict:
     return histories
 
 
-def analyse(cfg: StudyConfig, work: Path, rows: list[dict], wall_s: float) -> dict:
+def analyse(cfg: StudyConfig, work: Path, rows: list[dict], wall_s: float, parts: list[dict] | None = None) -> dict:
+    """The study's cells and comparisons; ``wall_s``: this machine's time over every part run into ``work``
+    (``parts.json``, one entry a part: a recipe's earlier part counts too)."""
     base = cfg.recipes[0]
     wheres = ["validation", *(f"own-{s}" for s, _ in cfg.robots)]
     cells = _cells(cfg, rows, wheres)
@@ -355,4 +360,5 @@ def analyse(cfg: StudyConfig, work: Path, rows: list[dict], wall_s: float) -> di
         "comparisons": comparisons,
         "histories": histories,
         "wall_s": wall_s,
+        "parts": parts or [],
     }

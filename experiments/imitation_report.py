@@ -10,6 +10,15 @@ import numpy as np
 from experiments.imitation import KINDS
 
 
+def _time_here(res: dict) -> str:
+    """This machine's time over every part run into the folder (a study from before parts were recorded
+    has only its last invocation's)."""
+    parts = res.get("parts") or []
+    if len(parts) > 1:
+        return f"{res['wall_s'] / 60:.1f} min here over {len(parts)} parts."
+    return f"{res['wall_s'] / 60:.1f} min here."
+
+
 def _pct(v: float | None) -> str:
     return "n/a" if v is None else f"{v:.1f}"
 
@@ -110,7 +119,7 @@ def write_study_report(res: dict, out: Path, command: str) -> Path:
         f"Command: `{command}`. Seeds {', '.join(map(str, cfg['seeds']))}; one robot per sensor and seed; "
         f"{cfg['eval_tracks']} unseen tracks of {cfg['eval_track_length']:.0f} m, {cfg['eval_starts']} starts "
         f"each, normal weather. Driven in the validation family `{cfg['family']}` and in each robot's own "
-        f"family (unseen tracks); never in the test family. {res['wall_s'] / 60:.1f} min here.",
+        f"family (unseen tracks); never in the test family. {_time_here(res)}",
         "",
         "Recipes (the first is the baseline of every comparison):",
         "",

@@ -67,7 +67,7 @@ def collect_finished(cfg: ExperimentConfig, work: Path, split: str) -> tuple[lis
     return manifests, rows
 
 
-def _record_part(work: Path, part: dict) -> None:
+def record_part(work: Path, part: dict) -> None:
     """Add or update this part's entry in ``parts.json`` (updated as seeds finish, so a stopped part counts)."""
     path = work / "parts.json"
     parts = json.loads(path.read_text()) if path.exists() else []
@@ -156,10 +156,10 @@ def run_experiment(
                             f"{seed_done[job.seed]:.0f} s into this part"
                         )
                         part.update(wall_s=time.time() - t0, seed_done_s={str(k): v for k, v in seed_done.items()})
-                        _record_part(work, part)
+                        record_part(work, part)
     wall = time.time() - t0
     part["wall_s"] = wall
-    _record_part(work, part)
+    record_part(work, part)
     manifests, rows = collect_finished(cfg, work, split)
     return manifests, rows, wall
 

@@ -133,4 +133,10 @@ def test_smoke_study_writes_a_report_with_paired_comparisons(tmp_path):
         check=False,
     )
     assert again.returncode == 0 and "val MAE" not in again.stderr
-    assert json.loads((out / "results.json").read_text())["cells"] == res["cells"]
+    second = json.loads((out / "results.json").read_text())
+    assert second["cells"] == res["cells"]
+    # the time here counts both parts, each recorded in parts.json
+    parts = json.loads((out / "work" / "parts.json").read_text())
+    assert len(parts) == 2 and len(res["parts"]) == 1 and len(second["parts"]) == 2
+    assert second["wall_s"] == sum(p["wall_s"] for p in parts) > res["wall_s"]
+    assert " min here over 2 parts." in (out / "report.md").read_text()
