@@ -13,8 +13,9 @@ import numpy as np
 from experiments.config import INFORMATIVE_MARGIN_PP, PRIMARY_ENDPOINTS, WEATHER_CHECK_MAX_PCT, ExperimentConfig
 from experiments.paired import compare, paired_units
 from experiments.tables import METHODS
+from sim.track import CHALLENGE_KINDS
 
-KINDS = ("obstacle", "turn", "straight")
+KINDS = CHALLENGE_KINDS
 
 
 def _pooled_pct(rows: list[dict], methods: tuple[str, ...], sensor: str, weather: str) -> float:
@@ -143,10 +144,13 @@ def relative_reduction(cfg: ExperimentConfig, rows: list[dict]) -> dict:
 
 
 def seed_timings(manifests: list[dict], parts: list[dict]) -> dict:
-    """Per seed: training seconds (one process) and when its last evaluation finished in its part."""
-    done = {}
+    """Per seed: training seconds (one process) and when its last evaluation finished in its part: the first
+    part that finished it (a later part given the same seed finds it done within seconds, which is not when
+    it finished)."""
+    done: dict[str, float] = {}
     for p in parts:
-        done.update(p.get("seed_done_s", {}))
+        for seed, s in p.get("seed_done_s", {}).items():
+            done.setdefault(seed, s)
     return {
         str(m["seed"]): {
             "train_s": m["timings"].get("train_total_s", sum(m["timings"].values())),

@@ -39,6 +39,19 @@ def _ints(text: str) -> tuple[int, ...]:
         raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
 
 
+def _kinds(text: str) -> tuple[str | None, ...]:
+    """``all,obstacle`` -> (None, "obstacle"): the challenges a comparison counts, ``all`` for every kind."""
+    from sim.track import CHALLENGE_KINDS  # noqa: PLC0415
+
+    kinds = [k for k in text.split(",") if k]
+    bad = [k for k in kinds if k != "all" and k not in CHALLENGE_KINDS]
+    if bad or not kinds or len(set(kinds)) != len(kinds):
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated kinds, each once, of all, {', '.join(CHALLENGE_KINDS)}; got {text!r}"
+        )
+    return tuple(None if k == "all" else k for k in kinds)
+
+
 def _command_line() -> str:
     """This invocation as a shell line, for a report's ``Command:``."""
     return "fil-experiment " + " ".join(shlex.quote(a) for a in sys.argv[1:])
@@ -265,7 +278,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
             raise UsageError(str(e)) from None
     methods = tuple(m for m in args.methods.split(",") if m)
     try:
-        res = compare_runs(runs[0], runs[1], methods, args.split, args.seeds)
+        res = compare_runs(runs[0], runs[1], methods, args.split, args.seeds, args.kinds)
     except ValueError as e:
         raise UsageError(str(e)) from None
     path = write_compare(res, Path(args.out), _command_line())
@@ -416,7 +429,13 @@ def _study_parsers(sub) -> None:
     c = sub.add_parser("compare", help="two finished paper runs, method by method, paired on their common seeds")
     c.add_argument("--run", required=True, help="the run whose change is measured (its folder)")
     c.add_argument("--baseline-run", required=True, help="the run it is measured against")
-    c.add_argument("--methods", default="guide-median,fil-median,local", help="comma-separated methods")
+    c.add_argument("--methods", default="guide-median,fil-median,local,own-family", help="comma-separated methods")
+    c.add_argument(
+        "--kinds",
+        type=_kinds,
+        default=_kinds("all,obstacle"),
+        help="comma-separated challenges each comparison counts: all, obstacle, turn, straight (a row each)",
+    )
     c.add_argument("--seeds", type=_ints, default=None, help="seeds to pair (default: all finished in both)")
     c.add_argument("--split", default="test", choices=SPLITS)
     c.add_argument("--out", required=True, help="where compare.md and compare.json go")

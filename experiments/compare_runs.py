@@ -30,15 +30,23 @@ def _rows(cfg: ExperimentConfig, work: Path, split: str, seeds: set[int], suffix
     return [{**r, "method": r["method"] + suffix} for r in rows if r["seed"] in seeds]
 
 
+def _weathers_driven(rows: list[dict], method: str) -> set[str]:
+    return {r["weather"] for r in rows if r["method"] in (method, method + RUN_B)}
+
+
 def compare_runs(
     a: tuple[ExperimentConfig, Path],
     b: tuple[ExperimentConfig, Path],
     methods: tuple[str, ...],
     split: str = "test",
     seeds: tuple[int, ...] | None = None,
+    kinds: tuple[str | None, ...] = (None,),
 ) -> dict:
     """Each of ``methods`` in run ``a`` against the same method in run ``b``, per sensor, in normal weather
-    and over the weathers both runs drove, on the seeds both finished (or ``seeds``)."""
+    and over the weathers both runs drove (a method driven in normal weather alone, such as a guide or the
+    own-family row, has the normal row only), on the seeds both finished (or ``seeds``). ``kinds``: the
+    challenges each comparison counts, ``None`` for all of them, or one kind (``obstacle``, ``turn``,
+    ``straight``) for a row of that kind alone."""
     (cfg_a, work_a), (cfg_b, work_b) = a, b
     done_a = {m["seed"] for m in collect_finished(cfg_a, work_a, split)[0]}
     done_b = {m["seed"] for m in collect_finished(cfg_b, work_b, split)[0]}
@@ -51,13 +59,15 @@ def compare_runs(
     sets = [("normal",)] + ([weathers] if weathers != ("normal",) else [])
     out = []
     for method in methods:
+        driven = _weathers_driven(rows, method)
         for sensor in cfg_a.sensors:
-            for ws in sets:
-                if ws != ("normal",) and method.startswith("guide-"):
-                    continue  # guides drive in normal weather only (Table 1)
+            for ws, kind in ((ws, k) for ws in sets for k in kinds):
+                if ws != ("normal",) and driven <= {"normal"}:
+                    continue  # guides and the own-family row drive in normal weather only
                 label = f"{sensor}: {method}, {'normal' if ws == ('normal',) else 'all weathers'}"
+                label += f", {kind} challenges" if kind else ""
                 try:
-                    out.append(compare(rows, method, method + RUN_B, sensor, ws, label))
+                    out.append(compare(rows, method, method + RUN_B, sensor, ws, label, kind))
                 except ChallengeMismatchError:
                     raise  # the runs did not drive the same challenges: nothing of them pairs
                 except ValueError as e:  # a method one of the runs does not have

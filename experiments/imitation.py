@@ -31,8 +31,9 @@ from experiments.evaluation import EvalJob, own_track_seeds, run_eval
 from experiments.paired import compare
 from experiments.pipeline import robot_tracks
 from experiments.run import parts_wall, record_part
+from sim.track import CHALLENGE_KINDS
 
-KINDS = ("obstacle", "turn", "straight")
+KINDS = CHALLENGE_KINDS
 
 
 @dataclass(frozen=True)

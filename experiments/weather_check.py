@@ -30,9 +30,10 @@ import torch
 from experiments.config import SIZES
 from experiments.evaluation import EvalJob, run_eval
 from sim.sensors import SENSORS
+from sim.track import CHALLENGE_KINDS
 from sim.weather import WEATHERS, conditions
 
-KINDS = ("obstacle", "turn", "straight")
+KINDS = CHALLENGE_KINDS
 
 
 @dataclass(frozen=True)

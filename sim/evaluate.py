@@ -22,7 +22,7 @@ from sim.errors import check_name
 from sim.generate import track_generate
 from sim.policies import Policy
 from sim.sensors import observe
-from sim.track import CAR_HALF_LENGTH, Challenge
+from sim.track import CAR_HALF_LENGTH, CHALLENGE_KINDS, Challenge
 from sim.weather import WEATHERS, apply_weather
 
 EXPERT = "expert"
@@ -63,7 +63,7 @@ class EvaluationResult:
     seeds: list[int]
     weather: str
     severity: float
-    counts: dict[str, Count] = field(default_factory=lambda: {k: Count() for k in ("obstacle", "turn", "straight")})
+    counts: dict[str, Count] = field(default_factory=lambda: {k: Count() for k in CHALLENGE_KINDS})
     km: float = 0.0
     collisions: int = 0
     departures: int = 0

@@ -62,11 +62,14 @@ class Prop:
     colour: tuple[int, int, int]
 
 
+CHALLENGE_KINDS: tuple[str, ...] = ("obstacle", "turn", "straight")  # what a challenge can be
+
+
 @dataclass(frozen=True)
 class Challenge:
     """Something along the route that the driver can do or fail: a straight, a turn or an obstacle."""
 
-    kind: str  # "straight" | "turn" | "obstacle"
+    kind: str  # one of CHALLENGE_KINDS
     direction: str  # "left" | "right" | "" (straights)
     s_start: float
     s_end: float

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from experiments.analysis import informative_weathers, relative_reduction
+from experiments.analysis import informative_weathers, relative_reduction, seed_timings
 from experiments.config import config_for
 from experiments.outcomes import ChallengeMismatchError, compact, expand
 from experiments.paired import (
@@ -222,3 +222,14 @@ def test_power_matches_simulation_even_with_two_seeds():
         simulated = float((np.abs(t) > stats.t.ppf(0.975, n - 1)).mean())
         assert _power(delta, sd, n) == pytest.approx(simulated, abs=0.01)
     assert _power(mdd(2.6, 2), 2.6, 2) == pytest.approx(0.8, abs=1e-6)
+
+
+def test_a_seed_finished_in_an_earlier_part_keeps_that_parts_time():
+    manifests = [{"seed": 1, "timings": {"train_total_s": 100.0}}, {"seed": 2, "timings": {"a_s": 5.0, "b_s": 6.0}}]
+    parts = [
+        {"seed_done_s": {"1": 9038.0}},  # stopped before seed 2 finished
+        {"seed_done_s": {"1": 1.0, "2": 517.0}},  # seed 1 was found done, seed 2 finished here
+    ]
+    t = seed_timings(manifests, parts)
+    assert t["1"] == {"train_s": 100.0, "finished_in_part_s": 9038.0}
+    assert t["2"] == {"train_s": 11.0, "finished_in_part_s": 517.0}
