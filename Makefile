@@ -33,7 +33,7 @@ test: lint system-deps
 # docker compose up for real: the whole docker-compose.yml in containers, built from Debian's packages on a
 # Docker daemon of its own (scripts/docker-local.sh, as root), checked from the host, then down
 compose-test: venv
-	scripts/docker-local.sh compose-test
+	scripts/docker-local.sh compose-test $(COMPOSE_ARGS)
 
 # the whole offline FIL pipeline: cloud (web + worker) and three robots, as processes talking HTTP
 demo: venv

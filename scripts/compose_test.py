@@ -45,6 +45,21 @@ SMALL = {
 }
 
 
+def setting(text: str) -> tuple[str, str]:
+    """``KEY=VALUE`` for the compose file's environment, e.g. ``FIL_RGB_PRESET=fine96``."""
+    key, sep, value = text.partition("=")
+    if not sep or not key or not key.replace("_", "").isalnum() or not key.isupper():
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE with an upper-case KEY, got {text!r}")
+    return key, value
+
+
+def guide_presets(settings: dict[str, str]) -> dict[str, str]:
+    """The guide preset a sensor's published guide must carry, for the sensors the settings name
+    (``FIL_GUIDE_SENSOR_PRESETS``, ``sensor=preset`` pairs)."""
+    pairs = (p.partition("=") for p in settings.get("FIL_GUIDE_SENSOR_PRESETS", "").split(",") if p)
+    return {sensor: preset for sensor, _, preset in pairs}
+
+
 def log(msg: str) -> None:
     print(f"[compose-test {time.strftime('%H:%M:%S')}] {msg}", flush=True)
 
@@ -153,7 +168,14 @@ def wait_for_fleet(c: Compose, url: str, auth: tuple[str, str], timeout: float, 
         time.sleep(5)
 
 
-def check_fleet(c: Compose, url: str, flower: str, auth: tuple[str, str], flower_auth: tuple[str, str]) -> None:
+def check_fleet(
+    c: Compose,
+    url: str,
+    flower: str,
+    auth: tuple[str, str],
+    flower_auth: tuple[str, str],
+    presets: dict[str, str] | None = None,
+) -> None:
     health = requests.get(f"{url}/api/v1/health/", timeout=10)
     check(
         health.status_code == 200 and health.json()["ok"] is True,
@@ -163,6 +185,9 @@ def check_fleet(c: Compose, url: str, flower: str, auth: tuple[str, str], flower
     published = [r for r in rounds if r["state"] == "published"]
     check(bool(published) and all(r["mode"] == "online" for r in rounds), f"{len(published)} online round(s) published")
     check({g["sensor"] for g in published[0]["guides"]} == SENSORS, "a published round has a guide for every sensor")
+    for sensor, preset in sorted((presets or {}).items()):
+        got = {g["preset"] for g in published[0]["guides"] if g["sensor"] == sensor}
+        check(got == {preset}, f"the {sensor} guide has the preset the settings name, {preset} (got {sorted(got)})")
     degraded = [r["id"] for r in rounds if r["degraded"]]
     check(not published[0]["degraded"], f"its labels did not collapse (degraded rounds: {degraded or 'none'})")
     for sensor in sorted(SENSORS):
@@ -197,6 +222,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--timeout", type=float, default=1800, help="seconds for the fleet to finish")
     ap.add_argument("--build-seconds", type=float, default=None, help="how long the images took (printed)")
     ap.add_argument("--keep", action="store_true", help="leave the services up (for a look); down -v by hand")
+    ap.add_argument(
+        "--setting",
+        type=setting,
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a setting on top of the small ones, e.g. the full run's rgb: FIL_RGB_PRESET=fine96 "
+        "FIL_GUIDE_SENSOR_PRESETS=rgb=fine96 FIL_FRAME_SIZES=rgb=96 (one --setting each)",
+    )
     args = ap.parse_args(argv)
 
     web_port, flower_port = free_port(), free_port()
@@ -212,7 +246,10 @@ def main(argv: list[str] | None = None) -> int:
         "FIL_WEB_PORT": str(web_port),
         "FIL_FLOWER_PORT": str(flower_port),
         **SMALL,
+        **dict(args.setting),
     }
+    if args.setting:
+        log("settings: " + ", ".join(f"{k}={v}" for k, v in args.setting))
     tmp = Path(tempfile.mkdtemp(prefix="fil-compose-test."))
     env_file = tmp / "compose.env"
     env_file.write_text("".join(f"{k}={v}\n" for k, v in settings.items()))
@@ -228,7 +265,7 @@ def main(argv: list[str] | None = None) -> int:
         log(f"up returned after {time.time() - t_up:.0f} s (init done: scenes collected, robots registered)")
         first_guide = wait_for_fleet(c, url, staff, args.timeout, t_up)
         log(f"every robot finished {time.time() - t_up:.0f} s after up")
-        check_fleet(c, url, flower, staff, flower_auth)
+        check_fleet(c, url, flower, staff, flower_auth, guide_presets(settings))
         ok = True
         if args.build_seconds is not None:
             log(f"build {args.build_seconds:.0f} s")

@@ -10,8 +10,10 @@
 #                                          the project's Dockerfile on that base
 #   scripts/docker-local.sh compose ARGS   docker-compose with docker-compose.local.yml on top of the real file
 #   scripts/docker-local.sh stop DIR       stop exactly the daemon started in DIR (by its pid) and remove DIR
-#   scripts/docker-local.sh compose-test   all of it in a temporary folder: start, build, scripts/compose_test.py
-#                                          (the whole compose file up, checked from the host, down), stop
+#   scripts/docker-local.sh compose-test [ARGS]
+#                                          all of it in a temporary folder: start, build, scripts/compose_test.py
+#                                          ARGS (the whole compose file up, checked from the host, down), stop;
+#                                          e.g. --setting FIL_RGB_PRESET=fine96 (make compose-test COMPOSE_ARGS=...)
 #
 # Nothing of this machine is committed or kept in an image layer: the apt source is read from the apt
 # configuration at run time, and the CA bundle and the CPU torch wheel that pip's configuration names are
@@ -170,7 +172,7 @@ compose_test() {
     python=$ROOT/.venv/bin/python
     [ -x "$python" ] || python=python3
     "$python" "$ROOT/scripts/compose_test.py" --override "$ROOT/docker-compose.local.yml" \
-        --build-seconds "$build_s" || status=$?
+        --build-seconds "$build_s" "$@" || status=$?
     return $status
 }
 
@@ -179,7 +181,7 @@ start) start_daemon "${2:?usage: $0 start DIR}" ;;
 stop) stop_daemon "${2:?usage: $0 stop DIR}" ;;
 build) build_images >/dev/null ;;
 compose) shift; compose "$@" ;;
-compose-test) compose_test ;;
+compose-test) shift; compose_test "$@" ;;
 *)
     sed -n '2,16p' "$0" | sed 's/^# \{0,1\}//'
     exit 2

@@ -71,3 +71,38 @@ def test_the_first_published_round_is_timed(monkeypatch):
     t_up = ct.time.time() - 42
     first = ct.wait_for_fleet(FakeCompose(_all("exited 0")), "http://x", ("u", "p"), timeout=600, t_up=t_up)
     assert 42 <= first < 60
+
+
+def test_a_setting_is_key_equals_value_and_anything_else_is_refused():
+    assert ct.setting("FIL_GUIDE_SENSOR_PRESETS=rgb=fine96") == ("FIL_GUIDE_SENSOR_PRESETS", "rgb=fine96")
+    assert ct.setting("FIL_FRAME_SIZES=") == ("FIL_FRAME_SIZES", "")
+    for bad in ("FIL_RGB_PRESET", "=fine96", "fil_rgb_preset=fine96", "FIL RGB=x"):
+        with pytest.raises(ct.argparse.ArgumentTypeError, match="expected KEY=VALUE"):
+            ct.setting(bad)
+
+
+def test_the_guides_presets_to_check_come_from_the_settings():
+    assert ct.guide_presets({"FIL_GUIDE_SENSOR_PRESETS": "rgb=fine96,depth=wide"}) == {"rgb": "fine96", "depth": "wide"}
+    assert ct.guide_presets({}) == {}
+
+
+def test_a_guide_of_another_preset_fails_the_check(monkeypatch):
+    class Resp:
+        status_code = 200
+        text = "{}"
+        content = b"x" * 2000
+
+        def __init__(self, body):
+            self.body = body
+
+        def json(self):
+            return self.body
+
+    guides = [{"sensor": s, "preset": "fast"} for s in sorted(ct.SENSORS)]
+    answers = {
+        "/api/v1/health/": {"ok": True},
+        "/api/v1/rounds/": {"results": [{"state": "published", "mode": "online", "degraded": False, "guides": guides}]},
+    }
+    monkeypatch.setattr(ct.requests, "get", lambda url, **k: Resp(answers[url.removeprefix("http://x")]))
+    with pytest.raises(ct.Failed, match=r"the rgb guide has the preset the settings name, fine96 \(got \['fast'\]\)"):
+        ct.check_fleet(FakeCompose({}), "http://x", "http://f", ("u", "p"), ("u", "p"), {"rgb": "fine96"})
