@@ -154,6 +154,9 @@ if not -1.0 <= FIL_FUSION_SCREEN_CORR <= 1.0:
     raise ImproperlyConfigured(
         f"FIL_FUSION_SCREEN_CORR is a correlation line in [-1, 1] (-1: off), not {FIL_FUSION_SCREEN_CORR!r}"
     )
+# an upload whose outputs correlate negatively with most of the other uploads is flagged too, while those so
+# opposed are a minority of the round (fil.fusion.disagreement.against_majority)
+FIL_FUSION_SCREEN_MAJORITY = env.bool("FIL_FUSION_SCREEN_MAJORITY", default=True)
 # a pending or running round that has not advanced for this long is re-sent by the workers' sweep (its
 # labelling and guide training report progress every batch and epoch, far more often than this)
 FIL_ROUND_STALE_S = env.int("FIL_ROUND_STALE_S", default=600)

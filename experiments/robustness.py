@@ -364,7 +364,7 @@ def round_on_matrix(
     from fil.fusion import fusion_rule_get  # noqa: PLC0415
     from fil.fusion.collapse import LABEL_STD_MIN, MODEL_STD_MIN, label_collapse  # noqa: PLC0415
     from fil.fusion.context import FusionContext  # noqa: PLC0415
-    from fil.fusion.disagreement import agreement, screen_verdicts  # noqa: PLC0415
+    from fil.fusion.disagreement import Agreement, screen_verdicts  # noqa: PLC0415
     from fil.fusion.screen import screen_outputs  # noqa: PLC0415
 
     fuse = fusion_rule_get(rule)
@@ -385,8 +385,12 @@ def round_on_matrix(
         lab = labels(rows, scene_out, 0)
         if mode == "exclude":
             dis = np.abs(scene_out[rows] - lab).mean(axis=1)
-            corr = agreement(scene_out[rows], lab)
-            drop = [rows[j] for j, v in enumerate(screen_verdicts(dis.tolist(), correlation=corr)) if v.flagged]
+            agree = Agreement(len(rows))
+            agree.add(scene_out[rows], lab)
+            verdicts = screen_verdicts(
+                dis.tolist(), correlation=agree.correlation(), pair_correlation=agree.pair_correlation()
+            )
+            drop = [rows[j] for j, v in enumerate(verdicts) if v.flagged]
             if drop and len(drop) < len(rows):
                 left_out.update({i: "screen" for i in drop})
                 rows = [i for i in rows if i not in drop]

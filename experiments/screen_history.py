@@ -58,7 +58,7 @@ def play_rounds(
     labels): then also the audit error of the median of the rows each screen keeps after round 1."""
     from fil.fusion import fusion_rule_get  # noqa: PLC0415
     from fil.fusion.context import FusionContext  # noqa: PLC0415
-    from fil.fusion.disagreement import agreement, screen_verdicts  # noqa: PLC0415
+    from fil.fusion.disagreement import Agreement, screen_verdicts  # noqa: PLC0415
     from fil.fusion.screen import screen_outputs  # noqa: PLC0415
 
     fuse = fusion_rule_get("median")
@@ -71,30 +71,35 @@ def play_rounds(
             checks = screen_outputs(out)
         kept = [i for i, v in enumerate(checks) if v.ok]
         flags_record = {i: True for i in range(out.shape[0]) if i not in kept}  # left out by the checks
-        flags_round, flags_size = dict(flags_record), dict(flags_record)
+        flags_round, flags_size, flags_corr = dict(flags_record), dict(flags_record), dict(flags_record)
         if len(kept) > 1:
             lab = fuse(out[kept].astype(np.float64), FusionContext.of([sensors[i] for i in kept], None))
             dis = np.abs(out[kept] - lab).mean(axis=1).tolist()
-            corr = agreement(out[kept], lab)
-            with_record = screen_verdicts(dis, [history[i] for i in kept], correlation=corr)
-            alone = screen_verdicts(dis, None, correlation=corr)
+            agree = Agreement(len(kept))
+            agree.add(out[kept], lab)
+            corr, pairs = agree.correlation(), agree.pair_correlation()
+            with_record = screen_verdicts(dis, [history[i] for i in kept], correlation=corr, pair_correlation=pairs)
+            alone = screen_verdicts(dis, None, correlation=corr, pair_correlation=pairs)
             size = screen_verdicts(dis, None, corr_min=None)
+            labels_only = screen_verdicts(dis, None, correlation=corr)  # before the majority's direction
             for j, i in enumerate(kept):
                 flags_record[i], flags_round[i] = with_record[j].flagged, alone[j].flagged
-                flags_size[i] = size[j].flagged
+                flags_size[i], flags_corr[i] = size[j].flagged, labels_only[j].flagged
                 history[i].append(with_record[j].score)
         if first_kept is None:  # what exclude keeps after the first round (never every row left out)
             first_kept = {}
-            for name, flags in (("checks", {}), ("size", flags_size), ("round", flags_round)):
+            for name, flags in (("checks", {}), ("size", flags_size), ("corr", flags_corr), ("round", flags_round)):
                 first_kept[name] = [i for i in kept if not flags.get(i, False)] or list(kept)
         per_round.append(
             {
                 "caught_record": [flags_record.get(i, False) for i in sorted(faulty_rows)],
                 "caught_round": [flags_round.get(i, False) for i in sorted(faulty_rows)],
                 "caught_size": [flags_size.get(i, False) for i in sorted(faulty_rows)],
+                "caught_corr": [flags_corr.get(i, False) for i in sorted(faulty_rows)],
                 "false_record": [flags_record.get(i, False) for i in kept if i not in faulty_rows],
                 "false_round": [flags_round.get(i, False) for i in kept if i not in faulty_rows],
                 "false_size": [flags_size.get(i, False) for i in kept if i not in faulty_rows],
+                "false_corr": [flags_corr.get(i, False) for i in kept if i not in faulty_rows],
             }
         )
     res: dict = {"rounds": per_round}
@@ -169,14 +174,17 @@ def write_screening(res: dict, out: Path, command: str) -> Path:
         f"Command: `{command}`. Each round labels a fresh share of the cached scenes (1/{last} of them) with "
         "the median of the uploads the output checks keep; an upload is flagged by `screen_verdicts` "
         "(this round's modified z-score of its disagreement with the fused labels above 3.5, or its "
-        "correlation with them below 0, or, with the record, its mean score over its robot's last rounds "
-        "above 2.0). Size alone: the screen before the correlation test (disagreement only, as the cloud "
-        "screened until 2026-12-17). Caught: the share of faulty uploads flagged or left out by the checks; "
+        "correlation with them below 0, or its outputs correlating negatively with most of the other "
+        "uploads while those so opposed are a minority, or, with the record, its mean score over its "
+        "robot's last rounds above 2.0). Size alone: the screen before the direction tests (disagreement "
+        "only, as the cloud screened until 2026-12-17); labels' direction: the screen before the majority's "
+        "direction (2026-12-17). Caught: the share of faulty uploads flagged or left out by the checks; "
         "false alarms: the share of honest uploads flagged. Every draw of the robustness study and every "
         "seed pooled.",
         "",
-        f"| fault | faulty/fleet | fleets | caught, round 1 | caught, round {last}: record / round alone / size "
-        f"alone | false alarms, round {last}: record / round alone / size alone |",
+        f"| fault | faulty/fleet | fleets | caught, round 1 | caught, round {last}: record / round alone / labels' "
+        f"direction / size alone | false alarms, round {last}: record / round alone / labels' direction / size "
+        "alone |",
         "|---|---|---|---|---|---|",
     ]
 
@@ -187,10 +195,11 @@ def write_screening(res: dict, out: Path, command: str) -> Path:
         first, end = r["by_round"][0], r["last_round_counts"]
         caught1 = "n/a" if first["caught_record"] is None else f"{100 * first['caught_record']:.0f}%"
         size = (pct(*end["caught_size"]), pct(*end["false_size"])) if "caught_size" in end else ("-", "-")
+        corr = (pct(*end["caught_corr"]), pct(*end["false_corr"])) if "caught_corr" in end else ("-", "-")
         md.append(
             f"| {r['fault']} | {r['count'][0]}/{r['count'][1]} | {r['fleets']} | {caught1} | "
-            f"{pct(*end['caught_record'])} / {pct(*end['caught_round'])} / {size[0]} | "
-            f"{pct(*end['false_record'])} / {pct(*end['false_round'])} / {size[1]} |"
+            f"{pct(*end['caught_record'])} / {pct(*end['caught_round'])} / {corr[0]} / {size[0]} | "
+            f"{pct(*end['false_record'])} / {pct(*end['false_round'])} / {corr[1]} / {size[1]} |"
         )
     if any(r.get("audit_ratio") for r in res["rows"]):
         md += [
@@ -198,15 +207,16 @@ def write_screening(res: dict, out: Path, command: str) -> Path:
             "## Label error after the first round's verdicts (exclude)",
             "",
             "The audit subset labelled by the median of the uploads each screen keeps after round 1 (checks: "
-            "the output checks only; size alone: and the disagreement's size; screen: and the correlation "
-            "test), as a multiple of the same fleet's error with no faulty robot; mean over fleets.",
+            "the output checks only; size alone: and the disagreement's size; labels' direction: and the "
+            "correlation with the fused labels; screen: and the majority's direction), as a multiple of the "
+            "same fleet's error with no faulty robot; mean over fleets.",
             "",
-            "| fault | faulty/fleet | checks only | size alone | screen |",
-            "|---|---|---|---|---|",
+            "| fault | faulty/fleet | checks only | size alone | labels' direction | screen |",
+            "|---|---|---|---|---|---|",
         ]
         for r in sorted(res["rows"], key=lambda x: (x["count"], x["fault"])):
             a = r.get("audit_ratio") or {}
-            cells = " | ".join(f"{a[k]:.2f}x" if k in a else "-" for k in ("checks", "size", "round"))
+            cells = " | ".join(f"{a[k]:.2f}x" if k in a else "-" for k in ("checks", "size", "corr", "round"))
             md.append(f"| {r['fault']} | {r['count'][0]}/{r['count'][1]} | {cells} |")
     path = out / "report.md"
     path.write_text("\n".join(md) + "\n")

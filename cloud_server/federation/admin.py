@@ -229,9 +229,11 @@ class FusionRoundAdmin(ReadOnlyAdmin):
             if e is None:
                 return "-"
             r = e.get("correlation")  # rounds screened before the direction test have none
+            opp = e.get("opposed")  # nor before the majority's direction
             return (
                 f"{e['score']:+.1f} (record {e['history_mean']:+.1f} over {e['rounds']})"
                 + ("" if r is None else f", correlation {r:+.2f}")
+                + ("" if not opp else f", against {opp[0]} of {opp[1]} others")
                 + (f", flagged: {e['reason']}" if e["flagged"] else "")
             )
 
@@ -250,7 +252,7 @@ class FusionRoundAdmin(ReadOnlyAdmin):
             "sensor",
             "mean |output - fused label|",
             "MAE to audit labels",
-            "disagreement score (MADs), correlation with the labels",
+            "disagreement score (MADs), correlation with the labels, uploads it steers against",
         )
         return _table(headers, rows)
 

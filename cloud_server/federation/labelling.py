@@ -61,11 +61,11 @@ def round_label_scenes(r: FusionRound) -> dict:
         excluded = misfits + excluded
         uploads, models = [uploads[i] for i in rows], [models[i] for i in rows]
         reported = reported_errors(uploads)
-        lab, spr, dev, out_hist, corr = _fuse(r, matrix, rows, [m.sensor for m in models], reported, scores)
+        lab, spr, dev, out_hist, agree = _fuse(r, matrix, rows, [m.sensor for m in models], reported, scores)
         # disagreement screening (fil.fusion.disagreement): each upload against the others, and its robot's record
         screen = None
         if settings.FIL_FUSION_SCREEN != "off":
-            screen = _screen(r, uploads, dev / total, corr)
+            screen = _screen(r, uploads, dev / total, agree)
             drop = {e["upload"] for e in screen["uploads"] if e["flagged"]} if screen["mode"] == "exclude" else set()
             if drop and len(drop) < len(uploads):  # never exclude every model: fuse again without the flagged
                 for e in screen["uploads"]:
@@ -84,7 +84,7 @@ def round_label_scenes(r: FusionRound) -> dict:
                 keep = [i for i, u in enumerate(uploads) if u.id not in drop]
                 uploads, models = [uploads[i] for i in keep], [models[i] for i in keep]
                 reported, rows = [reported[i] for i in keep], [rows[i] for i in keep]
-                lab, spr, dev, out_hist, corr = _fuse(r, matrix, rows, [m.sensor for m in models], reported, scores)
+                lab, spr, dev, out_hist, agree = _fuse(r, matrix, rows, [m.sensor for m in models], reported, scores)
             elif drop:
                 screen["note"] = "every upload was flagged: none excluded"
     finally:
@@ -215,7 +215,8 @@ FUSE_CHUNK = 8192  # scenes per slice of the output matrix when fusing
 
 def _fuse(r: FusionRound, matrix: np.ndarray, rows: list[int], sensors: list[str], reported, scores=None):
     """Fuse the matrix's ``rows`` (the models kept) slice by slice: labels, spread, each model's summed
-    |output - label| and its correlation with the labels, output histograms per sensor. ``scores``: the
+    |output - label|, their correlations with the labels and with each other (an Agreement), output
+    histograms per sensor. ``scores``: the
     models' scores of the scenes (a scored rule), sliced the same way."""
     fuse = fusion_rule_get(r.rule)
     ctx = FusionContext.of(sensors, reported)
@@ -233,12 +234,13 @@ def _fuse(r: FusionRound, matrix: np.ndarray, rows: list[int], sensors: list[str
         agree.add(outputs, lab)
         for s, rs in rows_of.items():
             out_hist[s] += np.histogram(outputs[rs].ravel(), bins=edges)[0]
-    return np.concatenate(labels), np.concatenate(spread), dev, out_hist, agree.correlation()
+    return np.concatenate(labels), np.concatenate(spread), dev, out_hist, agree
 
 
-def _screen(r: FusionRound, uploads, disagreement: np.ndarray, correlation: np.ndarray) -> dict:
-    """Each upload's disagreement score this round, its robot's record over its earlier rounds, and its
-    correlation with the fused labels (fil.fusion.disagreement)."""
+def _screen(r: FusionRound, uploads, disagreement: np.ndarray, agree: Agreement) -> dict:
+    """Each upload's disagreement score this round, its robot's record over its earlier rounds, its
+    correlation with the fused labels, and with how many of the other uploads it steers the opposite way
+    (fil.fusion.disagreement)."""
     names = [u.robot.name for u in uploads]
     history: dict[str, list[float]] = {n: [] for n in names}
     earlier = FusionRound.objects.filter(id__lt=r.id, uploads__robot__name__in=names).distinct().order_by("-id")
@@ -251,14 +253,16 @@ def _screen(r: FusionRound, uploads, disagreement: np.ndarray, correlation: np.n
         [history[n] for n in names],
         settings.FIL_FUSION_SCREEN_Z,
         settings.FIL_FUSION_SCREEN_HISTORY_Z,
-        correlation=correlation.tolist(),
+        correlation=agree.correlation().tolist(),
         corr_min=settings.FIL_FUSION_SCREEN_CORR,
+        pair_correlation=agree.pair_correlation() if settings.FIL_FUSION_SCREEN_MAJORITY else None,
     )
     return {
         "mode": settings.FIL_FUSION_SCREEN,
         "z_max": settings.FIL_FUSION_SCREEN_Z,
         "history_z_max": settings.FIL_FUSION_SCREEN_HISTORY_Z,
         "corr_min": settings.FIL_FUSION_SCREEN_CORR,
+        "majority": settings.FIL_FUSION_SCREEN_MAJORITY,
         "uploads": [
             {
                 "upload": u.id,
@@ -269,6 +273,7 @@ def _screen(r: FusionRound, uploads, disagreement: np.ndarray, correlation: np.n
                 "history_mean": round(v.history_mean, 3),
                 "rounds": v.rounds,
                 "correlation": None if v.correlation is None else round(v.correlation, 3),
+                "opposed": v.opposed,  # [other uploads it correlates negatively with, others compared]
                 "flagged": v.flagged,
                 "excluded": False,
                 "reason": v.reason,

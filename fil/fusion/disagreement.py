@@ -20,6 +20,14 @@ does not rise with the fleet's at all). An honest policy, however far from home,
 turns more often than not; a negated one turns against it. Where the labels themselves hardly vary (a
 collapsed round, ``fil.fusion.collapse``) the correlation says nothing and no upload is judged by it.
 
+The fused labels are themselves pulled by the uploads they judge: in a fleet of three, one negated model
+is often the median, and correlates with the labels it made. So :class:`Agreement` also keeps every pair
+of uploads' correlation, and an upload whose outputs correlate negatively with most of the other uploads
+(more than half of those it can be compared with) is flagged: the fleet's majority steers the other way.
+When so many are opposed that they are not a minority of the round, there is no majority direction and
+nobody is judged by it (half of a fleet negated). The robustness study's cached outputs chose this on
+seeds 1-2 and confirmed it on seeds 3-4 (``fil-experiment screening``).
+
 Pure numpy; the cloud keeps the records (each round's scores in its statistics) and decides what a flag
 does (``FIL_FUSION_SCREEN``: off, flag, exclude).
 """
@@ -47,6 +55,7 @@ class Agreement:
     def __init__(self, models: int) -> None:
         self.n = 0
         self.sx, self.sxx, self.sxl = np.zeros(models), np.zeros(models), np.zeros(models)
+        self.sxy = np.zeros((models, models))  # every pair of uploads' summed products
         self.sl = self.sll = 0.0
 
     def add(self, outputs: np.ndarray, labels: np.ndarray) -> None:
@@ -56,6 +65,7 @@ class Agreement:
         self.sx += x.sum(axis=1)
         self.sxx += (x * x).sum(axis=1)
         self.sxl += (x * lab).sum(axis=1)
+        self.sxy += x @ x.T
         self.sl += float(lab.sum())
         self.sll += float((lab * lab).sum())
 
@@ -74,12 +84,55 @@ class Agreement:
             r = cov / np.sqrt(vx * vl)
         return np.where(vx > 1e-12, np.clip(r, -1.0, 1.0), np.nan)
 
+    def pair_correlation(self, label_std_min: float = LABEL_STD_MIN) -> np.ndarray:
+        """Every pair of uploads' correlation over the scenes, (models, models), NaN on the diagonal, for an
+        upload whose outputs never vary, and everywhere when the labels' standard deviation is below
+        ``label_std_min`` (a collapsed round: no direction to agree on)."""
+        m = self.sx.shape[0]
+        if self.n == 0 or not np.isfinite(self.correlation(label_std_min)).any():
+            return np.full((m, m), np.nan)
+        mx = self.sx / self.n
+        vx = np.maximum(self.sxx / self.n - mx * mx, 0.0)
+        cov = self.sxy / self.n - np.outer(mx, mx)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            r = np.clip(cov / np.sqrt(np.outer(vx, vx)), -1.0, 1.0)
+        varies = vx > 1e-12
+        r[~(varies[:, None] & varies[None, :])] = np.nan
+        np.fill_diagonal(r, np.nan)
+        return r
+
+
+def opposed_counts(pair_corr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For each upload, (how many other uploads its outputs correlate negatively with, how many it could be
+    compared with at all), from :meth:`Agreement.pair_correlation`."""
+    c = np.asarray(pair_corr, dtype=np.float64)
+    known = np.isfinite(c)
+    return (known & (np.where(known, c, 0.0) < 0.0)).sum(axis=1), known.sum(axis=1)
+
+
+def against_majority(pair_corr: np.ndarray) -> np.ndarray:
+    """Which uploads steer against the fleet's majority: opposed to more than half of the uploads they can
+    be compared with, and only while those so opposed are fewer than half of the round (else no majority
+    direction exists and nobody is judged by it)."""
+    opposed, compared = opposed_counts(pair_corr)
+    flags = (compared > 0) & (2 * opposed > compared)
+    if 2 * int(flags.sum()) >= flags.size:
+        return np.zeros(flags.size, dtype=bool)
+    return flags
+
 
 def agreement(outputs: np.ndarray, labels: np.ndarray, label_std_min: float = LABEL_STD_MIN) -> np.ndarray:
     """:class:`Agreement` over one matrix: each row's correlation with ``labels``."""
     acc = Agreement(np.asarray(outputs).shape[0])
     acc.add(outputs, labels)
     return acc.correlation(label_std_min)
+
+
+def pair_agreement(outputs: np.ndarray, labels: np.ndarray, label_std_min: float = LABEL_STD_MIN) -> np.ndarray:
+    """:class:`Agreement` over one matrix: every pair of rows' correlation (:meth:`Agreement.pair_correlation`)."""
+    acc = Agreement(np.asarray(outputs).shape[0])
+    acc.add(outputs, labels)
+    return acc.pair_correlation(label_std_min)
 
 
 def disagreement_scores(disagreement: Sequence[float], mad_floor: float = MAD_FLOOR) -> np.ndarray:
@@ -100,6 +153,7 @@ class ScreenVerdict:
     flagged: bool
     reason: str | None  # a sentence for the operators (and the uploader, when it is excluded)
     correlation: float | None = None  # with the fused labels this round (None: not judged by it)
+    opposed: list[int] | None = None  # [other uploads it correlates negatively with, others compared]
 
 
 def screen_verdicts(
@@ -110,11 +164,17 @@ def screen_verdicts(
     history_rounds: int = HISTORY_ROUNDS,
     correlation: Sequence[float] | None = None,
     corr_min: float | None = CORR_MIN,
+    pair_correlation: np.ndarray | None = None,
 ) -> list[ScreenVerdict]:
     """One verdict per upload. ``history[i]``: the scores of upload i's robot in its earlier rounds, oldest
     first (empty for a newcomer). ``correlation[i]``: upload i's correlation with the fused labels
-    (:class:`Agreement`; NaN: not judged by it); ``corr_min`` None turns that test off."""
+    (:class:`Agreement`; NaN: not judged by it); ``corr_min`` None turns that test, and the majority's
+    direction, off. ``pair_correlation``: every pair of uploads' correlation
+    (:meth:`Agreement.pair_correlation`), for the majority's direction (:func:`against_majority`)."""
     scores = disagreement_scores(disagreement)
+    judged = corr_min is not None and pair_correlation is not None
+    against = against_majority(pair_correlation) if judged else np.zeros(len(scores), dtype=bool)
+    opposed, compared = opposed_counts(pair_correlation) if judged else (None, None)
     out = []
     for i, z in enumerate(scores):
         past = list(history[i]) if history is not None else []
@@ -131,6 +191,11 @@ def screen_verdicts(
                 f"its outputs do not steer with the fused labels: their correlation over the round's scenes "
                 f"is {r:+.2f} (the line is {corr_min:+g})"
             )
+        elif against[i]:
+            reason = (
+                f"its outputs steer against most of the other uploads: they correlate negatively with "
+                f"{opposed[i]} of the {compared[i]} others over the round's scenes"
+            )
         elif len(record) > 1 and mean > history_z_max:
             reason = (
                 f"over its robot's last {len(record)} rounds its disagreement with the fused labels averaged "
@@ -138,5 +203,6 @@ def screen_verdicts(
             )
         else:
             reason = None
-        out.append(ScreenVerdict(float(z), mean, len(record), reason is not None, reason, r))
+        opp = None if opposed is None else [int(opposed[i]), int(compared[i])]
+        out.append(ScreenVerdict(float(z), mean, len(record), reason is not None, reason, r, opp))
     return out

@@ -80,7 +80,7 @@ def test_exclude_fuses_again_without_it_and_its_robot_learns_why(fleet, scenes, 
     client.force_login(django_user_model.objects.create_superuser("admin", "a@example.org", "pw"))
     page = client.get(f"/admin/federation/fusionround/{r.id}/change/").content.decode()
     assert "disagreement score (MADs)" in page and "the disagreement screening flagged it" in page
-    assert "correlation" in page
+    assert "correlation" in page and "uploads it steers against" in page
 
 
 def test_off_records_nothing(fleet, scenes, settings):
@@ -135,7 +135,8 @@ def _variant(base: torch.nn.Module, gain: float) -> bytes:
 def test_an_upload_that_steers_against_the_others_is_flagged_by_its_direction(robots, scenes, scene_folders, settings):
     """Three honest depth models that see the scenes alike, and a fourth that steers the other way: with
     the disagreement line out of reach, the correlation with the fused labels still flags it (and only
-    it); with the correlation line at -1 (off), nothing does."""
+    it); with the correlation line at -1 (off), the majority's direction does (it steers against all three
+    others); with that off too, nothing does."""
     settings.FIL_FUSION_SCREEN, settings.FIL_FUSION_SCREEN_Z, settings.FIL_FUSION_SCREEN_HISTORY_Z = "flag", 1e9, 1e9
     base = _steering_depth(scene_folders / "main")
     owners = [robots["depth"][0], *(robot_create(name=f"depth-{i}", sensor="depth")[0] for i in range(3))]
@@ -151,6 +152,13 @@ def test_an_upload_that_steers_against_the_others_is_flagged_by_its_direction(ro
     assert all(screen[u.id]["correlation"] > 0.5 for u in ups[:3]) and screen[ups[3].id]["correlation"] < -0.5
     assert [screen[u.id]["flagged"] for u in ups] == [False, False, False, True]
     assert "correlation" in screen[ups[3].id]["reason"]
+    assert [screen[u.id]["opposed"] for u in ups] == [[1, 3], [1, 3], [1, 3], [3, 3]]
     settings.FIL_FUSION_SCREEN_CORR = -1.0
-    again = _label()
-    assert not any(e["flagged"] for e in again.stats["screen"]["uploads"])
+    again = {e["upload"]: e for e in _label().stats["screen"]["uploads"]}
+    assert [again[u.id]["flagged"] for u in ups] == [False, False, False, True]
+    assert "steer against most of the other uploads" in again[ups[3].id]["reason"]
+    assert "3 of the 3 others" in again[ups[3].id]["reason"]
+    settings.FIL_FUSION_SCREEN_MAJORITY = False
+    last = _label()
+    assert not last.stats["screen"]["majority"]
+    assert not any(e["flagged"] for e in last.stats["screen"]["uploads"])

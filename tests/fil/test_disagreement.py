@@ -12,8 +12,11 @@ from fil.fusion.disagreement import (
     HISTORY_Z_MAX,
     Z_MAX,
     Agreement,
+    against_majority,
     agreement,
     disagreement_scores,
+    opposed_counts,
+    pair_agreement,
     screen_verdicts,
 )
 
@@ -109,3 +112,57 @@ def test_correlations_are_within_minus_one_and_one(seed, models, scenes):
     out = np.clip(rng.normal(0, 0.3, (models, scenes)), -1, 1)
     r = agreement(out, np.median(out, axis=0))
     assert r.shape == (models,) and np.all((r >= -1) & (r <= 1) | np.isnan(r))
+
+
+def _three(seed: int = 0, scenes: int = 3000) -> np.ndarray:
+    """A fleet of three: an honest upload close to the expert, an honest one far from home, and a negated
+    copy of a third honest one. Most scenes ask for little steering, one in ten for a turn."""
+    rng = np.random.default_rng(seed)
+    truth = np.clip(rng.normal(0, 0.05, scenes) + (rng.random(scenes) < 0.1) * rng.choice([-0.6, 0.6], scenes), -1, 1)
+    h = [np.clip(g * truth + rng.normal(0, sd, scenes), -1, 1) for g, sd in ((1.0, 0.05), (0.5, 0.3), (0.8, 0.3))]
+    return np.stack([h[0], h[1], -h[2]])
+
+
+def test_in_a_fleet_of_three_the_majority_catches_a_negated_upload_its_labels_do_not():
+    out = _three()
+    lab = np.median(out, axis=0)  # the negated upload is often the median: it pulls the labels it is judged by
+    corr = agreement(out, lab)
+    dis = np.abs(out - lab).mean(axis=1).tolist()
+    assert corr[2] > 0  # so the labels' direction alone passes it, and so does the size of its disagreement
+    assert not any(x.flagged for x in screen_verdicts(dis, correlation=corr))
+    acc = Agreement(3)
+    for part in np.array_split(np.arange(out.shape[1]), 5):  # slice by slice, as the cloud fuses
+        acc.add(out[:, part], lab[part])
+    pairs = acc.pair_correlation()
+    assert np.allclose(pairs[~np.eye(3, dtype=bool)], np.corrcoef(out)[~np.eye(3, dtype=bool)])
+    assert np.isnan(np.diag(pairs)).all()
+    assert against_majority(pairs).tolist() == [False, False, True]
+    v = screen_verdicts(dis, correlation=corr, pair_correlation=pairs)
+    assert [x.flagged for x in v] == [False, False, True]
+    assert "steer against most of the other uploads" in v[2].reason and "2 of the 2 others" in v[2].reason
+    assert v[2].opposed == [2, 2] and v[0].opposed == [1, 2]
+    assert not screen_verdicts(dis, correlation=corr, corr_min=None, pair_correlation=pairs)[2].flagged  # off
+
+
+def test_with_half_of_the_fleet_opposed_there_is_no_majority_and_nobody_is_judged_by_it():
+    rng = np.random.default_rng(1)
+    truth = rng.normal(0, 0.3, 2000)
+    honest = [np.clip(truth + rng.normal(0, 0.2, 2000), -1, 1) for _ in range(6)]
+    out = np.stack([*honest[:3], *(-h for h in honest[3:])])
+    pairs = pair_agreement(out, np.median(out, axis=0))
+    opposed, compared = opposed_counts(pairs)
+    assert opposed.tolist() == [3] * 6 and compared.tolist() == [5] * 6  # every one against three of five
+    assert not against_majority(pairs).any()
+    two = pair_agreement(out[:5], np.median(out[:5], axis=0))  # three honest, two negated: a majority
+    assert against_majority(two).tolist() == [False, False, False, True, True]
+
+
+def test_an_upload_that_never_varies_and_a_collapsed_round_are_not_compared():
+    rng = np.random.default_rng(2)
+    truth = rng.normal(0, 0.3, 1000)
+    out = np.stack([truth, truth + rng.normal(0, 0.1, 1000), np.full(1000, 0.2)])
+    pairs = pair_agreement(out, truth)
+    assert np.isnan(pairs[2]).all() and np.isnan(pairs[:, 2]).all()
+    assert opposed_counts(pairs)[1].tolist() == [1, 1, 0] and not against_majority(pairs).any()
+    flat = pair_agreement(out, np.full(1000, 0.001))  # labels with no spread: no direction to agree on
+    assert np.isnan(flat).all()
