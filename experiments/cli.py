@@ -207,6 +207,7 @@ def cmd_robustness(args: argparse.Namespace) -> int:
         args.size, paper, manifests, seeds = finished_run(work, args.size, args.seeds)
         closed = args.closed_loop_seeds if args.closed_loop_seeds is not None else seeds[:2]
         faults = tuple(args.faults.split(",")) if args.faults else RobustnessConfig.faults
+        rules = tuple(r for r in args.rules.split(",") if r) if args.rules else RobustnessConfig.rules
         conds = default_conditions(faults)
         if args.smoke:  # the smallest real form: the clean round and two faults in closed loop
             conds = (Condition("none"), Condition("constant", mode="exclude"), Condition("negated"))
@@ -217,6 +218,7 @@ def cmd_robustness(args: argparse.Namespace) -> int:
             seeds=tuple(seeds),
             closed_loop_seeds=tuple(closed),
             faults=faults,
+            rules=rules,
             draws=args.draws,
             conditions=conds,
             workers=args.workers or 2,
@@ -412,6 +414,12 @@ def _study_parsers(sub) -> None:
     r.add_argument("--seeds", type=_ints, default=None, help="seeds of that run (default: all finished)")
     r.add_argument("--closed-loop-seeds", type=_ints, default=None, help="seeds whose guides drive (default: 2)")
     r.add_argument("--faults", default=None, help="comma-separated faults (default: all of fil.faults.FAULTS)")
+    r.add_argument(
+        "--rules",
+        default=None,
+        help="comma-separated fusion rules (default: every rule of experiments.robustness.RULES; the "
+        "ood rules need each upload's feature statistics, made from its robot's recollected frames)",
+    )
     r.add_argument("--draws", type=int, default=3, help="draws of which robots are faulty, per count")
     r.add_argument("--smoke", action="store_true", help="two closed-loop conditions besides the clean round, for CI")
     r.add_argument("--workers", type=int, default=None, help="processes (default 2)")

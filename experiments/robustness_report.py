@@ -206,21 +206,22 @@ def targets(s: dict, comps: list[dict], rc: RobustnessConfig) -> list[dict]:
     """The issue's targets, each with what was measured and whether it was met."""
     out = []
     small = [c for c in rc.counts if tuple(c) in ((1, 3), (2, 6))]
-    worst = []
-    for count in small:
-        for fault in rc.faults:
-            c = s.get((tuple(count), fault, "median", "checks"))
-            if c and c["ratio"] and c["ratio"]["mean"] is not None:
-                worst.append((c["ratio"]["mean"], f"{fault} {count[0]} of {count[1]}"))
-    if worst:
-        w = max(worst)
-        out.append(
-            {
-                "target": "median's label error ≤ 1.25× the clean's (1 of 3, 2 of 6, every fault, cloud's round)",
-                "measured": f"worst {w[0]:.2f}× ({w[1]})",
-                "met": w[0] <= 1.25,
-            }
-        )
+    for mode, words in (("checks", "cloud's round"), ("exclude", "cloud's round with exclude")):
+        worst = []
+        for count in small:
+            for fault in rc.faults:
+                c = s.get((tuple(count), fault, "median", mode))
+                if c and c["ratio"] and c["ratio"]["mean"] is not None:
+                    worst.append((c["ratio"]["mean"], f"{fault} {count[0]} of {count[1]}"))
+        if worst:
+            w = max(worst)
+            out.append(
+                {
+                    "target": f"median's label error ≤ 1.25× the clean's (1 of 3, 2 of 6, every fault, {words})",
+                    "measured": f"worst {w[0]:.2f}× ({w[1]})",
+                    "met": w[0] <= 1.25,
+                }
+            )
     for fault in ("constant", "negated"):
         for count in small:
             c = s.get((tuple(count), fault, "mean", "alone"))
@@ -303,10 +304,15 @@ def write_report(res: dict, rc: RobustnessConfig, out: Path, command: str) -> Pa
         "Label error is the mean |fused label - expert| over the audit subset (expert-labelled scenes the "
         "guides never train on). In brackets: its ratio to the clean round of the same fleet, rule and mode, "
         "averaged per seed, with a 95% interval over seeds. A faulty upload reports the validation error of "
-        "the honest policy it replaces. `ood_error_weighted` reads each upload's feature statistics, "
-        "computed on its robot's own frames for what it sends; in `ood_error_weighted:home` every faulty "
-        "upload claims statistics under which every scene looks like home (full weight everywhere: the most "
-        "a claim can buy). One round has no history, so the screening's per-robot record, which "
+        "the honest policy it replaces. "
+        + (
+            "`ood_error_weighted` reads each upload's feature statistics, computed on its robot's own frames "
+            "for what it sends; in `ood_error_weighted:home` every faulty upload claims statistics under "
+            "which every scene looks like home (full weight everywhere: the most a claim can buy). "
+            if any(r.startswith("ood_") for r in rc.rules)
+            else ""
+        )
+        + "One round has no history, so the screening's per-robot record, which "
         "is how the cloud catches `targeted` over rounds, plays no part here.",
         "",
         "## Targets",
