@@ -69,16 +69,17 @@ class Agreement:
         self.sl += float(lab.sum())
         self.sll += float((lab * lab).sum())
 
+    def _label_var(self) -> float:
+        ml = self.sl / self.n
+        return max(self.sll / self.n - ml * ml, 0.0)
+
     def correlation(self, label_std_min: float = LABEL_STD_MIN) -> np.ndarray:
         """One correlation per upload; NaN for an upload whose outputs never vary, and for every upload when
         the labels' standard deviation is below ``label_std_min`` (then there is no direction to agree with)."""
-        if self.n == 0:
+        if self.n == 0 or not np.sqrt(self._label_var()) >= label_std_min:
             return np.full(self.sx.shape, np.nan)
-        mx, ml = self.sx / self.n, self.sl / self.n
+        mx, ml, vl = self.sx / self.n, self.sl / self.n, self._label_var()
         vx = np.maximum(self.sxx / self.n - mx * mx, 0.0)
-        vl = max(self.sll / self.n - ml * ml, 0.0)
-        if not np.sqrt(vl) >= label_std_min:
-            return np.full(self.sx.shape, np.nan)
         cov = self.sxl / self.n - mx * ml
         with np.errstate(divide="ignore", invalid="ignore"):
             r = cov / np.sqrt(vx * vl)
@@ -89,7 +90,7 @@ class Agreement:
         upload whose outputs never vary, and everywhere when the labels' standard deviation is below
         ``label_std_min`` (a collapsed round: no direction to agree on)."""
         m = self.sx.shape[0]
-        if self.n == 0 or not np.isfinite(self.correlation(label_std_min)).any():
+        if self.n == 0 or not np.sqrt(self._label_var()) >= label_std_min:
             return np.full((m, m), np.nan)
         mx = self.sx / self.n
         vx = np.maximum(self.sxx / self.n - mx * mx, 0.0)
