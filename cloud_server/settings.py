@@ -157,6 +157,14 @@ if not -1.0 <= FIL_FUSION_SCREEN_CORR <= 1.0:
 # an upload whose outputs correlate negatively with most of the other uploads is flagged too, while those so
 # opposed are a minority of the round (fil.fusion.disagreement.against_majority)
 FIL_FUSION_SCREEN_MAJORITY = env.bool("FIL_FUSION_SCREEN_MAJORITY", default=True)
+# an upload whose outputs vary less than this share of the round's median upload's is flagged too (a policy
+# that never learned: fil.fusion.disagreement.quiet_uploads); 0: off
+FIL_FUSION_SCREEN_SPREAD = env.float("FIL_FUSION_SCREEN_SPREAD", default=0.05)
+if not 0.0 <= FIL_FUSION_SCREEN_SPREAD < 1.0:
+    raise ImproperlyConfigured(
+        f"FIL_FUSION_SCREEN_SPREAD is a share of the median upload's spread in [0, 1) (0: off), "
+        f"not {FIL_FUSION_SCREEN_SPREAD!r}"
+    )
 # a pending or running round that has not advanced for this long is re-sent by the workers' sweep (its
 # labelling and guide training report progress every batch and epoch, far more often than this)
 FIL_ROUND_STALE_S = env.int("FIL_ROUND_STALE_S", default=600)

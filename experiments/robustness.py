@@ -388,7 +388,10 @@ def round_on_matrix(
             agree = Agreement(len(rows))
             agree.add(scene_out[rows], lab)
             verdicts = screen_verdicts(
-                dis.tolist(), correlation=agree.correlation(), pair_correlation=agree.pair_correlation()
+                dis.tolist(),
+                correlation=agree.correlation(),
+                pair_correlation=agree.pair_correlation(),
+                spread=agree.spread(),
             )
             drop = [rows[j] for j, v in enumerate(verdicts) if v.flagged]
             if drop and len(drop) < len(rows):

@@ -12,7 +12,8 @@ upload is screened with and without its robot's record of the earlier rounds.
 Per fault and count (faulty robots of the fleet, every draw of the robustness study, every seed), by
 round: the share of faulty uploads flagged (detection) with the record and with the round's score
 alone, and the share of honest uploads flagged (false alarms); each also as the screening was before it
-judged the direction of an upload's steering (the size of its disagreement alone, ``corr_min=None``).
+judged the direction of an upload's steering (the size of its disagreement alone, ``corr_min=None``),
+before the majority's direction, and before the spread of its outputs (``spread=None``).
 And what the first round's verdicts do to the labels: the audit subset labelled by the median of the
 uploads each screen keeps (``exclude``), against the clean fleet's. Nothing here trains or drives.
 """
@@ -72,23 +73,28 @@ def play_rounds(
         kept = [i for i, v in enumerate(checks) if v.ok]
         flags_record = {i: True for i in range(out.shape[0]) if i not in kept}  # left out by the checks
         flags_round, flags_size, flags_corr = dict(flags_record), dict(flags_record), dict(flags_record)
+        flags_major = dict(flags_record)
         if len(kept) > 1:
             lab = fuse(out[kept].astype(np.float64), FusionContext.of([sensors[i] for i in kept], None))
             dis = np.abs(out[kept] - lab).mean(axis=1).tolist()
             agree = Agreement(len(kept))
             agree.add(out[kept], lab)
-            corr, pairs = agree.correlation(), agree.pair_correlation()
-            with_record = screen_verdicts(dis, [history[i] for i in kept], correlation=corr, pair_correlation=pairs)
-            alone = screen_verdicts(dis, None, correlation=corr, pair_correlation=pairs)
+            corr, pairs, sd = agree.correlation(), agree.pair_correlation(), agree.spread()
+            past = [history[i] for i in kept]
+            with_record = screen_verdicts(dis, past, correlation=corr, pair_correlation=pairs, spread=sd)
+            alone = screen_verdicts(dis, None, correlation=corr, pair_correlation=pairs, spread=sd)
+            majority = screen_verdicts(dis, None, correlation=corr, pair_correlation=pairs)  # before the spread
             size = screen_verdicts(dis, None, corr_min=None)
             labels_only = screen_verdicts(dis, None, correlation=corr)  # before the majority's direction
             for j, i in enumerate(kept):
                 flags_record[i], flags_round[i] = with_record[j].flagged, alone[j].flagged
                 flags_size[i], flags_corr[i] = size[j].flagged, labels_only[j].flagged
+                flags_major[i] = majority[j].flagged
                 history[i].append(with_record[j].score)
         if first_kept is None:  # what exclude keeps after the first round (never every row left out)
             first_kept = {}
-            for name, flags in (("checks", {}), ("size", flags_size), ("corr", flags_corr), ("round", flags_round)):
+            arms = (("checks", {}), ("size", flags_size), ("corr", flags_corr), ("major", flags_major))
+            for name, flags in (*arms, ("round", flags_round)):
                 first_kept[name] = [i for i in kept if not flags.get(i, False)] or list(kept)
         per_round.append(
             {
@@ -96,10 +102,12 @@ def play_rounds(
                 "caught_round": [flags_round.get(i, False) for i in sorted(faulty_rows)],
                 "caught_size": [flags_size.get(i, False) for i in sorted(faulty_rows)],
                 "caught_corr": [flags_corr.get(i, False) for i in sorted(faulty_rows)],
+                "caught_major": [flags_major.get(i, False) for i in sorted(faulty_rows)],
                 "false_record": [flags_record.get(i, False) for i in kept if i not in faulty_rows],
                 "false_round": [flags_round.get(i, False) for i in kept if i not in faulty_rows],
                 "false_size": [flags_size.get(i, False) for i in kept if i not in faulty_rows],
                 "false_corr": [flags_corr.get(i, False) for i in kept if i not in faulty_rows],
+                "false_major": [flags_major.get(i, False) for i in kept if i not in faulty_rows],
             }
         )
     res: dict = {"rounds": per_round}
@@ -175,16 +183,18 @@ def write_screening(res: dict, out: Path, command: str) -> Path:
         "the median of the uploads the output checks keep; an upload is flagged by `screen_verdicts` "
         "(this round's modified z-score of its disagreement with the fused labels above 3.5, or its "
         "correlation with them below 0, or its outputs correlating negatively with most of the other "
-        "uploads while those so opposed are a minority, or, with the record, its mean score over its "
-        "robot's last rounds above 2.0). Size alone: the screen before the direction tests (disagreement "
-        "only, as the cloud screened until 2026-12-17); labels' direction: the screen before the majority's "
-        "direction (2026-12-17). Caught: the share of faulty uploads flagged or left out by the checks; "
+        "uploads while those so opposed are a minority, or its outputs' standard deviation below 0.05 of the "
+        "median upload's, or, with the record, its mean score over its robot's last rounds above 2.0). Size "
+        "alone: the screen before the direction tests (disagreement only, as the cloud screened until "
+        "2026-12-17); labels' direction: the screen before the majority's direction (2026-12-17); before "
+        "the spread: the screen before the spread test (until 2026-12-17's evening). Caught: the share of "
+        "faulty uploads flagged or left out by the checks; "
         "false alarms: the share of honest uploads flagged. Every draw of the robustness study and every "
         "seed pooled.",
         "",
-        f"| fault | faulty/fleet | fleets | caught, round 1 | caught, round {last}: record / round alone / labels' "
-        f"direction / size alone | false alarms, round {last}: record / round alone / labels' direction / size "
-        "alone |",
+        f"| fault | faulty/fleet | fleets | caught, round 1 | caught, round {last}: record / round alone / before "
+        f"the spread / labels' direction / size alone | false alarms, round {last}: record / round alone / "
+        "before the spread / labels' direction / size alone |",
         "|---|---|---|---|---|---|",
     ]
 
@@ -196,10 +206,11 @@ def write_screening(res: dict, out: Path, command: str) -> Path:
         caught1 = "n/a" if first["caught_record"] is None else f"{100 * first['caught_record']:.0f}%"
         size = (pct(*end["caught_size"]), pct(*end["false_size"])) if "caught_size" in end else ("-", "-")
         corr = (pct(*end["caught_corr"]), pct(*end["false_corr"])) if "caught_corr" in end else ("-", "-")
+        major = (pct(*end["caught_major"]), pct(*end["false_major"])) if "caught_major" in end else ("-", "-")
         md.append(
             f"| {r['fault']} | {r['count'][0]}/{r['count'][1]} | {r['fleets']} | {caught1} | "
-            f"{pct(*end['caught_record'])} / {pct(*end['caught_round'])} / {corr[0]} / {size[0]} | "
-            f"{pct(*end['false_record'])} / {pct(*end['false_round'])} / {corr[1]} / {size[1]} |"
+            f"{pct(*end['caught_record'])} / {pct(*end['caught_round'])} / {major[0]} / {corr[0]} / {size[0]} | "
+            f"{pct(*end['false_record'])} / {pct(*end['false_round'])} / {major[1]} / {corr[1]} / {size[1]} |"
         )
     if any(r.get("audit_ratio") for r in res["rows"]):
         md += [
@@ -208,15 +219,16 @@ def write_screening(res: dict, out: Path, command: str) -> Path:
             "",
             "The audit subset labelled by the median of the uploads each screen keeps after round 1 (checks: "
             "the output checks only; size alone: and the disagreement's size; labels' direction: and the "
-            "correlation with the fused labels; screen: and the majority's direction), as a multiple of the "
-            "same fleet's error with no faulty robot; mean over fleets.",
+            "correlation with the fused labels; before the spread: and the majority's direction; screen: and "
+            "the spread of its outputs), as a multiple of the same fleet's error with no faulty robot; mean "
+            "over fleets.",
             "",
-            "| fault | faulty/fleet | checks only | size alone | labels' direction | screen |",
-            "|---|---|---|---|---|---|",
+            "| fault | faulty/fleet | checks only | size alone | labels' direction | before the spread | screen |",
+            "|---|---|---|---|---|---|---|",
         ]
         for r in sorted(res["rows"], key=lambda x: (x["count"], x["fault"])):
             a = r.get("audit_ratio") or {}
-            cells = " | ".join(f"{a[k]:.2f}x" if k in a else "-" for k in ("checks", "size", "corr", "round"))
+            cells = " | ".join(f"{a[k]:.2f}x" if k in a else "-" for k in ("checks", "size", "corr", "major", "round"))
             md.append(f"| {r['fault']} | {r['count'][0]}/{r['count'][1]} | {cells} |")
     path = out / "report.md"
     path.write_text("\n".join(md) + "\n")

@@ -230,10 +230,12 @@ class FusionRoundAdmin(ReadOnlyAdmin):
                 return "-"
             r = e.get("correlation")  # rounds screened before the direction test have none
             opp = e.get("opposed")  # nor before the majority's direction
+            sd = e.get("spread")  # nor before the spread test
             return (
                 f"{e['score']:+.1f} (record {e['history_mean']:+.1f} over {e['rounds']})"
                 + ("" if r is None else f", correlation {r:+.2f}")
                 + ("" if not opp else f", against {opp[0]} of {opp[1]} others")
+                + ("" if sd is None else f", spread {sd:.2g}")
                 + (f", flagged: {e['reason']}" if e["flagged"] else "")
             )
 
@@ -252,7 +254,7 @@ class FusionRoundAdmin(ReadOnlyAdmin):
             "sensor",
             "mean |output - fused label|",
             "MAE to audit labels",
-            "disagreement score (MADs), correlation with the labels, uploads it steers against",
+            "disagreement score (MADs), correlation with the labels, uploads it steers against, spread of outputs",
         )
         return _table(headers, rows)
 

@@ -239,8 +239,8 @@ def _fuse(r: FusionRound, matrix: np.ndarray, rows: list[int], sensors: list[str
 
 def _screen(r: FusionRound, uploads, disagreement: np.ndarray, agree: Agreement) -> dict:
     """Each upload's disagreement score this round, its robot's record over its earlier rounds, its
-    correlation with the fused labels, and with how many of the other uploads it steers the opposite way
-    (fil.fusion.disagreement)."""
+    correlation with the fused labels, with how many of the other uploads it steers the opposite way, and
+    how much its outputs vary (fil.fusion.disagreement)."""
     names = [u.robot.name for u in uploads]
     history: dict[str, list[float]] = {n: [] for n in names}
     earlier = FusionRound.objects.filter(id__lt=r.id, uploads__robot__name__in=names).distinct().order_by("-id")
@@ -256,6 +256,8 @@ def _screen(r: FusionRound, uploads, disagreement: np.ndarray, agree: Agreement)
         correlation=agree.correlation().tolist(),
         corr_min=settings.FIL_FUSION_SCREEN_CORR,
         pair_correlation=agree.pair_correlation() if settings.FIL_FUSION_SCREEN_MAJORITY else None,
+        spread=agree.spread().tolist(),
+        spread_min_ratio=settings.FIL_FUSION_SCREEN_SPREAD,
     )
     return {
         "mode": settings.FIL_FUSION_SCREEN,
@@ -263,6 +265,7 @@ def _screen(r: FusionRound, uploads, disagreement: np.ndarray, agree: Agreement)
         "history_z_max": settings.FIL_FUSION_SCREEN_HISTORY_Z,
         "corr_min": settings.FIL_FUSION_SCREEN_CORR,
         "majority": settings.FIL_FUSION_SCREEN_MAJORITY,
+        "spread_min_ratio": settings.FIL_FUSION_SCREEN_SPREAD,
         "uploads": [
             {
                 "upload": u.id,
@@ -274,6 +277,7 @@ def _screen(r: FusionRound, uploads, disagreement: np.ndarray, agree: Agreement)
                 "rounds": v.rounds,
                 "correlation": None if v.correlation is None else round(v.correlation, 3),
                 "opposed": v.opposed,  # [other uploads it correlates negatively with, others compared]
+                "spread": None if v.spread is None else round(v.spread, 6),
                 "flagged": v.flagged,
                 "excluded": False,
                 "reason": v.reason,

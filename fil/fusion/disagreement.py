@@ -28,6 +28,15 @@ When so many are opposed that they are not a minority of the round, there is no 
 nobody is judged by it (half of a fleet negated). The robustness study's cached outputs chose this on
 seeds 1-2 and confirmed it on seeds 3-4 (``fil-experiment screening``).
 
+Neither size nor direction sees a policy that never learned: fresh weights steer about 0 everywhere, so
+their disagreement is that of a cautious driver and their correlation with anything is noise, negative
+half the time. Their spread does: over the round's scenes such outputs vary by about 1e-4 against about
+0.1-0.3 for a trained policy of any sensor or family. :func:`quiet_uploads` flags an upload whose
+outputs' standard deviation is below ``SPREAD_MIN_RATIO`` of the round's median upload's. The line is
+relative, so a round in which most uploads hardly steer (a collapsed round) judges nobody by it. Chosen on
+the robustness study's seeds 1-2 (untrained uploads at 0.001-0.007 of the median, every honest and every
+other faulty upload at 0.22 or more), confirmed on seeds 3-4.
+
 Pure numpy; the cloud keeps the records (each round's scores in its statistics) and decides what a flag
 does (``FIL_FUSION_SCREEN``: off, flag, exclude).
 """
@@ -46,6 +55,7 @@ HISTORY_Z_MAX = 2.0  # the mean over its robot's recent rounds beyond which it i
 HISTORY_ROUNDS = 5  # how many of its robot's rounds the record covers (this one included)
 MAD_FLOOR = 1e-3  # steering units: uploads that all agree to within this are not told apart by noise
 CORR_MIN = 0.0  # the correlation with the fused labels below which an upload is flagged (-1: never)
+SPREAD_MIN_RATIO = 0.05  # an upload steering this much less than the round's median upload is flagged (0: never)
 
 
 class Agreement:
@@ -68,6 +78,13 @@ class Agreement:
         self.sxy += x @ x.T
         self.sl += float(lab.sum())
         self.sll += float((lab * lab).sum())
+
+    def spread(self) -> np.ndarray:
+        """Each upload's standard deviation of its outputs over the scenes added so far."""
+        if self.n == 0:
+            return np.full(self.sx.shape, np.nan)
+        mx = self.sx / self.n
+        return np.sqrt(np.maximum(self.sxx / self.n - mx * mx, 0.0))
 
     def _label_var(self) -> float:
         ml = self.sl / self.n
@@ -122,6 +139,17 @@ def against_majority(pair_corr: np.ndarray) -> np.ndarray:
     return flags
 
 
+def quiet_uploads(spread: Sequence[float], ratio: float = SPREAD_MIN_RATIO) -> np.ndarray:
+    """Which uploads barely steer: their outputs' standard deviation over the round's scenes below ``ratio``
+    times the round's median upload's (NaN spreads are not judged, nor is anybody when the median is 0)."""
+    s = np.asarray(spread, dtype=np.float64)
+    known = np.isfinite(s)
+    if not known.any() or ratio <= 0:
+        return np.zeros(s.shape, dtype=bool)
+    ref = float(np.median(s[known]))
+    return known & (np.where(known, s, np.inf) < ratio * ref) if ref > 0 else np.zeros(s.shape, dtype=bool)
+
+
 def agreement(outputs: np.ndarray, labels: np.ndarray, label_std_min: float = LABEL_STD_MIN) -> np.ndarray:
     """:class:`Agreement` over one matrix: each row's correlation with ``labels``."""
     acc = Agreement(np.asarray(outputs).shape[0])
@@ -155,6 +183,7 @@ class ScreenVerdict:
     reason: str | None  # a sentence for the operators (and the uploader, when it is excluded)
     correlation: float | None = None  # with the fused labels this round (None: not judged by it)
     opposed: list[int] | None = None  # [other uploads it correlates negatively with, others compared]
+    spread: float | None = None  # its outputs' standard deviation over the round's scenes (None: not judged)
 
 
 def screen_verdicts(
@@ -166,13 +195,20 @@ def screen_verdicts(
     correlation: Sequence[float] | None = None,
     corr_min: float | None = CORR_MIN,
     pair_correlation: np.ndarray | None = None,
+    spread: Sequence[float] | None = None,
+    spread_min_ratio: float = SPREAD_MIN_RATIO,
 ) -> list[ScreenVerdict]:
     """One verdict per upload. ``history[i]``: the scores of upload i's robot in its earlier rounds, oldest
     first (empty for a newcomer). ``correlation[i]``: upload i's correlation with the fused labels
     (:class:`Agreement`; NaN: not judged by it); ``corr_min`` None turns that test, and the majority's
     direction, off. ``pair_correlation``: every pair of uploads' correlation
-    (:meth:`Agreement.pair_correlation`), for the majority's direction (:func:`against_majority`)."""
+    (:meth:`Agreement.pair_correlation`), for the majority's direction (:func:`against_majority`).
+    ``spread[i]``: upload i's outputs' standard deviation (:meth:`Agreement.spread`), judged against the
+    round's median by :func:`quiet_uploads` with ``spread_min_ratio`` (0: off)."""
     scores = disagreement_scores(disagreement)
+    sds = None if spread is None else np.asarray(spread, dtype=np.float64)
+    quiet = quiet_uploads(sds, spread_min_ratio) if sds is not None else np.zeros(len(scores), dtype=bool)
+    ref = float(np.median(sds[np.isfinite(sds)])) if quiet.any() else None
     judged = corr_min is not None and pair_correlation is not None
     against = against_majority(pair_correlation) if judged else np.zeros(len(scores), dtype=bool)
     opposed, compared = opposed_counts(pair_correlation) if judged else (None, None)
@@ -202,8 +238,15 @@ def screen_verdicts(
                 f"over its robot's last {len(record)} rounds its disagreement with the fused labels averaged "
                 f"{mean:.1f} median absolute deviations beyond the uploads' median (the line is {history_z_max:g})"
             )
+        elif quiet[i]:
+            reason = (
+                f"its outputs barely vary: their standard deviation over the round's scenes is {sds[i]:.2g}, "
+                f"{sds[i] / ref:.3f} of the median upload's {ref:.3g} (the line is {spread_min_ratio:g}), "
+                f"as a policy that never learned steers"
+            )
         else:
             reason = None
         opp = None if opposed is None else [int(opposed[i]), int(compared[i])]
-        out.append(ScreenVerdict(float(z), mean, len(record), reason is not None, reason, r, opp))
+        sd = None if sds is None or not np.isfinite(sds[i]) else float(sds[i])
+        out.append(ScreenVerdict(float(z), mean, len(record), reason is not None, reason, r, opp, sd))
     return out

@@ -84,3 +84,8 @@ def test_the_schema_validates_without_warnings(tmp_path):
 def test_a_correlation_line_outside_minus_one_and_one_is_refused_at_start_up(tmp_path):
     res = _manage(tmp_path, "check", FIL_FUSION_SCREEN_CORR="1.5")
     assert res.returncode != 0 and "FIL_FUSION_SCREEN_CORR is a correlation line in [-1, 1]" in res.stderr
+
+
+def test_a_spread_line_outside_zero_and_one_is_refused_at_start_up(tmp_path):
+    res = _manage(tmp_path, "check", FIL_FUSION_SCREEN_SPREAD="-0.1")
+    assert res.returncode != 0 and "FIL_FUSION_SCREEN_SPREAD is a share of the median upload's spread" in res.stderr

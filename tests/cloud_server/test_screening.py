@@ -162,3 +162,23 @@ def test_an_upload_that_steers_against_the_others_is_flagged_by_its_direction(ro
     last = _label()
     assert not last.stats["screen"]["majority"]
     assert not any(e["flagged"] for e in last.stats["screen"]["uploads"])
+
+
+def test_an_upload_that_never_learned_is_flagged_by_the_spread_of_its_outputs(robots, scenes, scene_folders, settings):
+    """Three depth models whose steering follows the scenes and a fresh, untrained one: with every other
+    line out of reach, the spread flags the untrained one (and only it); FIL_FUSION_SCREEN_SPREAD=0 turns
+    the test off."""
+    settings.FIL_FUSION_SCREEN, settings.FIL_FUSION_SCREEN_Z, settings.FIL_FUSION_SCREEN_HISTORY_Z = "flag", 1e9, 1e9
+    settings.FIL_FUSION_SCREEN_CORR, settings.FIL_FUSION_SCREEN_MAJORITY = -1.0, False
+    base = _steering_depth(scene_folders / "main")
+    owners = [robots["depth"][0], *(robot_create(name=f"depth-{i}", sensor="depth")[0] for i in range(3))]
+    data = [_variant(base, g) for g in (0.6, 1.0, 1.5)] + [model_bytes("depth", seed=4)]
+    ups = [upload_create(robot=o, data=d, sensor="depth", preset="fast")[0] for o, d in zip(owners, data, strict=True)]
+    r = _label()
+    screen = {e["upload"]: e for e in r.stats["screen"]["uploads"]}
+    assert r.stats["screen"]["spread_min_ratio"] == 0.05
+    assert all(screen[u.id]["spread"] > 0.05 for u in ups[:3]) and screen[ups[3].id]["spread"] < 0.005
+    assert [screen[u.id]["flagged"] for u in ups] == [False, False, False, True]
+    assert "barely vary" in screen[ups[3].id]["reason"]
+    settings.FIL_FUSION_SCREEN_SPREAD = 0.0
+    assert not any(e["flagged"] for e in _label().stats["screen"]["uploads"])

@@ -17,6 +17,7 @@ from fil.fusion.disagreement import (
     disagreement_scores,
     opposed_counts,
     pair_agreement,
+    quiet_uploads,
     screen_verdicts,
 )
 
@@ -166,3 +167,43 @@ def test_an_upload_that_never_varies_and_a_collapsed_round_are_not_compared():
     assert opposed_counts(pairs)[1].tolist() == [1, 1, 0] and not against_majority(pairs).any()
     flat = pair_agreement(out, np.full(1000, 0.001))  # labels with no spread: no direction to agree on
     assert np.isnan(flat).all()
+
+
+def test_an_upload_that_never_learned_is_flagged_by_its_spread_and_trained_ones_are_not():
+    """Fresh weights steer about 0 everywhere (a spread of about 1e-4): neither the size of their
+    disagreement nor their direction tells, the spread of their outputs does."""
+    rng = np.random.default_rng(3)
+    truth = np.clip(rng.normal(0, 0.05, 4000) + (rng.random(4000) < 0.1) * rng.choice([-0.6, 0.6], 4000), -1, 1)
+    honest = [np.clip(g * truth + rng.normal(0, 0.05, 4000), -1, 1) for g in (1.0, 0.6, 0.8)]  # spreads 0.1-0.2
+    fresh = rng.normal(0.01, 1e-4, 4000)  # untrained: steers 0.01 whatever it sees
+    out = np.stack([*honest, fresh])
+    lab = np.median(out, axis=0)
+    acc = Agreement(4)
+    for part in np.array_split(np.arange(4000), 3):  # slice by slice, as the cloud fuses
+        acc.add(out[:, part], lab[part])
+    assert np.allclose(acc.spread(), out.std(axis=1))
+    dis = np.abs(out - lab).mean(axis=1).tolist()
+    before = screen_verdicts(dis, correlation=np.full(4, np.nan), pair_correlation=None)
+    assert not any(v.flagged for v in before)  # a cautious driver by size, and not judged by direction
+    v = screen_verdicts(dis, correlation=np.full(4, np.nan), spread=acc.spread())
+    assert [x.flagged for x in v] == [False, False, False, True]
+    assert "barely vary" in v[3].reason and "the line is 0.05" in v[3].reason
+    assert v[3].spread == pytest.approx(1e-4, rel=0.1) and v[0].spread > 0.1
+    assert not screen_verdicts(dis, spread=acc.spread(), spread_min_ratio=0.0)[3].flagged  # off
+    assert screen_verdicts(dis)[3].spread is None  # not judged by it
+
+
+def test_the_spread_line_is_relative_so_a_round_of_quiet_uploads_judges_nobody():
+    assert quiet_uploads([0.2, 0.15, 0.1, 0.0002]).tolist() == [False, False, False, True]
+    assert quiet_uploads([0.2, 0.04, 0.1]).tolist() == [False, False, False]  # 0.4 of the median: trained
+    assert not quiet_uploads([0.0003, 0.0002, 0.0004, 0.0001]).any()  # a collapsed round: all alike
+    assert not quiet_uploads([0.0, 0.0, 0.0]).any()  # nothing to compare with
+    assert quiet_uploads([0.2, np.nan, 0.1, 0.001]).tolist() == [False, False, False, True]  # NaN: not judged
+    assert not quiet_uploads([]).size
+
+
+@given(st.lists(st.floats(0.0, 1.0), min_size=1, max_size=30), st.floats(0.0, 0.99))
+def test_the_median_upload_is_never_quiet(spreads, ratio):
+    q = quiet_uploads(spreads, ratio)
+    s = np.asarray(spreads)
+    assert q.shape == s.shape and not q[s >= np.median(s)].any()
