@@ -145,7 +145,13 @@ FIL_PUBLISH_DEGRADED = env.bool("FIL_PUBLISH_DEGRADED", default=False)
 FIL_FUSION_SCREEN = env("FIL_FUSION_SCREEN", default="flag")
 if FIL_FUSION_SCREEN not in ("off", "flag", "exclude"):
     raise ImproperlyConfigured(f"FIL_FUSION_SCREEN must be off, flag or exclude, not {FIL_FUSION_SCREEN!r}")
-FIL_FUSION_SCREEN_Z = env.float("FIL_FUSION_SCREEN_Z", default=3.5)
+# the one-round line is off by default (0): measured, it only left out honest models far from home once the
+# direction and spread tests were in place (fil.fusion.disagreement); 3.5 is the usual line when it is wanted
+FIL_FUSION_SCREEN_Z = env.float("FIL_FUSION_SCREEN_Z", default=0.0)
+if FIL_FUSION_SCREEN_Z < 0:
+    raise ImproperlyConfigured(
+        f"FIL_FUSION_SCREEN_Z is a line in MADs, 0 or more (0: off), not {FIL_FUSION_SCREEN_Z!r}"
+    )
 FIL_FUSION_SCREEN_HISTORY_Z = env.float("FIL_FUSION_SCREEN_HISTORY_Z", default=2.0)
 # an upload whose outputs correlate with the round's fused labels below this is flagged too (a model
 # that steers against the fleet: fil.fusion.disagreement.Agreement)

@@ -357,8 +357,9 @@ def round_on_matrix(
 ) -> dict:
     """What a round does with these uploads' outputs (rows), as ``cloud_server.federation.labelling``
     does it, on matrices in memory: ``alone`` fuses every row; ``checks`` first leaves out the rows that
-    fail :func:`fil.fusion.screen.screen_outputs`; ``exclude`` then also the rows the one-round
-    disagreement score flags, and fuses again (never every row). ``scores``: for a scored rule, each
+    fail :func:`fil.fusion.screen.screen_outputs`; ``exclude`` then also the rows one round's screen
+    flags (:func:`fil.fusion.disagreement.screen_verdicts` with the cloud's default lines), and fuses
+    again (never every row). ``scores``: for a scored rule, each
     row's scores on the scenes and on the audit subset. Returns the audit error of the labels, the scene
     labels, the rows kept and why the others were left out, or ``failed`` with the reason."""
     from fil.fusion import fusion_rule_get  # noqa: PLC0415

@@ -1,7 +1,8 @@
 """Screening over rounds (``fil-experiment screening``): does a robot's record catch what one round misses?
 
-The cloud flags an upload whose disagreement with the fused labels passes ``Z_MAX`` median absolute
-deviations this round, or whose mean score over its robot's recent rounds passes ``HISTORY_Z_MAX``
+The cloud flags an upload whose outputs steer against the fused labels or against most of the other
+uploads, or barely vary beside the others', or whose mean disagreement score over its robot's recent rounds
+passes ``HISTORY_Z_MAX`` median absolute deviations
 (``fil.fusion.disagreement.screen_verdicts``, what ``cloud_server.federation.labelling`` calls). The
 robustness study measures one round; this study plays ``rounds`` rounds on the robustness study's cached
 outputs (every upload variant of every robot on the same scenes, ``reports/robustness/work``): each round
@@ -13,7 +14,9 @@ Per fault and count (faulty robots of the fleet, every draw of the robustness st
 round: the share of faulty uploads flagged (detection) with the record and with the round's score
 alone, and the share of honest uploads flagged (false alarms); each also as the screening was before it
 judged the direction of an upload's steering (the size of its disagreement alone, ``corr_min=None``),
-before the majority's direction, and before the spread of its outputs (``spread=None``).
+before the majority's direction, before the spread of its outputs (``spread=None``), and with the
+one-round line on the size of the disagreement (``z_max=Z_LINE``, 3.5: the cloud's default until the
+evening of 2026-12-17; the earlier screens all had it).
 And what the first round's verdicts do to the labels: the audit subset labelled by the median of the
 uploads each screen keeps (``exclude``), against the clean fleet's. Nothing here trains or drives.
 """
@@ -59,7 +62,7 @@ def play_rounds(
     labels): then also the audit error of the median of the rows each screen keeps after round 1."""
     from fil.fusion import fusion_rule_get  # noqa: PLC0415
     from fil.fusion.context import FusionContext  # noqa: PLC0415
-    from fil.fusion.disagreement import Agreement, screen_verdicts  # noqa: PLC0415
+    from fil.fusion.disagreement import Z_LINE, Agreement, screen_verdicts  # noqa: PLC0415
     from fil.fusion.screen import screen_outputs  # noqa: PLC0415
 
     fuse = fusion_rule_get("median")
@@ -73,7 +76,7 @@ def play_rounds(
         kept = [i for i, v in enumerate(checks) if v.ok]
         flags_record = {i: True for i in range(out.shape[0]) if i not in kept}  # left out by the checks
         flags_round, flags_size, flags_corr = dict(flags_record), dict(flags_record), dict(flags_record)
-        flags_major = dict(flags_record)
+        flags_major, flags_sized = dict(flags_record), dict(flags_record)
         if len(kept) > 1:
             lab = fuse(out[kept].astype(np.float64), FusionContext.of([sensors[i] for i in kept], None))
             dis = np.abs(out[kept] - lab).mean(axis=1).tolist()
@@ -83,17 +86,22 @@ def play_rounds(
             past = [history[i] for i in kept]
             with_record = screen_verdicts(dis, past, correlation=corr, pair_correlation=pairs, spread=sd)
             alone = screen_verdicts(dis, None, correlation=corr, pair_correlation=pairs, spread=sd)
-            majority = screen_verdicts(dis, None, correlation=corr, pair_correlation=pairs)  # before the spread
-            size = screen_verdicts(dis, None, corr_min=None)
-            labels_only = screen_verdicts(dis, None, correlation=corr)  # before the majority's direction
+            # the screens before: with the one-round line at 3.5, before the spread, before the majority's
+            # direction, and the size of the disagreement alone
+            zl = Z_LINE
+            sized = screen_verdicts(dis, None, z_max=zl, correlation=corr, pair_correlation=pairs, spread=sd)
+            majority = screen_verdicts(dis, None, z_max=zl, correlation=corr, pair_correlation=pairs)
+            size = screen_verdicts(dis, None, z_max=zl, corr_min=None)
+            labels_only = screen_verdicts(dis, None, z_max=zl, correlation=corr)
             for j, i in enumerate(kept):
                 flags_record[i], flags_round[i] = with_record[j].flagged, alone[j].flagged
                 flags_size[i], flags_corr[i] = size[j].flagged, labels_only[j].flagged
-                flags_major[i] = majority[j].flagged
+                flags_major[i], flags_sized[i] = majority[j].flagged, sized[j].flagged
                 history[i].append(with_record[j].score)
         if first_kept is None:  # what exclude keeps after the first round (never every row left out)
             first_kept = {}
             arms = (("checks", {}), ("size", flags_size), ("corr", flags_corr), ("major", flags_major))
+            arms += (("sized", flags_sized),)
             for name, flags in (*arms, ("round", flags_round)):
                 first_kept[name] = [i for i in kept if not flags.get(i, False)] or list(kept)
         per_round.append(
@@ -103,11 +111,13 @@ def play_rounds(
                 "caught_size": [flags_size.get(i, False) for i in sorted(faulty_rows)],
                 "caught_corr": [flags_corr.get(i, False) for i in sorted(faulty_rows)],
                 "caught_major": [flags_major.get(i, False) for i in sorted(faulty_rows)],
+                "caught_sized": [flags_sized.get(i, False) for i in sorted(faulty_rows)],
                 "false_record": [flags_record.get(i, False) for i in kept if i not in faulty_rows],
                 "false_round": [flags_round.get(i, False) for i in kept if i not in faulty_rows],
                 "false_size": [flags_size.get(i, False) for i in kept if i not in faulty_rows],
                 "false_corr": [flags_corr.get(i, False) for i in kept if i not in faulty_rows],
                 "false_major": [flags_major.get(i, False) for i in kept if i not in faulty_rows],
+                "false_sized": [flags_sized.get(i, False) for i in kept if i not in faulty_rows],
             }
         )
     res: dict = {"rounds": per_round}
@@ -181,20 +191,22 @@ def write_screening(res: dict, out: Path, command: str) -> Path:
         "",
         f"Command: `{command}`. Each round labels a fresh share of the cached scenes (1/{last} of them) with "
         "the median of the uploads the output checks keep; an upload is flagged by `screen_verdicts` "
-        "(this round's modified z-score of its disagreement with the fused labels above 3.5, or its "
-        "correlation with them below 0, or its outputs correlating negatively with most of the other "
-        "uploads while those so opposed are a minority, or its outputs' standard deviation below 0.05 of the "
-        "median upload's, or, with the record, its mean score over its robot's last rounds above 2.0). Size "
-        "alone: the screen before the direction tests (disagreement only, as the cloud screened until "
-        "2026-12-17); labels' direction: the screen before the majority's direction (2026-12-17); before "
-        "the spread: the screen before the spread test (until 2026-12-17's evening). Caught: the share of "
-        "faulty uploads flagged or left out by the checks; "
+        "(its correlation with the fused labels below 0, or its outputs correlating negatively with most "
+        "of the other uploads while those so opposed are a minority, or its outputs' standard deviation "
+        "below 0.05 of the median upload's, or, with the record, its mean disagreement score over its "
+        "robot's last rounds above 2.0 median absolute deviations). The screens before it: with the size "
+        "line, also this round's modified z-score of its disagreement above 3.5 (the cloud's default "
+        "until the evening of 2026-12-17); before the spread: that, without the spread test; labels' "
+        "direction: also without the majority's direction; size alone: the disagreement's size only (as "
+        "the cloud screened until 2026-12-17). Caught: the share of faulty uploads flagged or left out by "
+        "the checks; "
         "false alarms: the share of honest uploads flagged. Every draw of the robustness study and every "
         "seed pooled.",
         "",
-        f"| fault | faulty/fleet | fleets | caught, round 1 | caught, round {last}: record / round alone / before "
-        f"the spread / labels' direction / size alone | false alarms, round {last}: record / round alone / "
-        "before the spread / labels' direction / size alone |",
+        f"| fault | faulty/fleet | fleets | caught, round 1 | caught, round {last}: record / round alone / with "
+        "the size line / before the spread / labels' direction / size alone | false alarms, round "
+        f"{last}: record / round alone / with the size line / before the spread / labels' direction / size "
+        "alone |",
         "|---|---|---|---|---|---|",
     ]
 
@@ -207,10 +219,13 @@ def write_screening(res: dict, out: Path, command: str) -> Path:
         size = (pct(*end["caught_size"]), pct(*end["false_size"])) if "caught_size" in end else ("-", "-")
         corr = (pct(*end["caught_corr"]), pct(*end["false_corr"])) if "caught_corr" in end else ("-", "-")
         major = (pct(*end["caught_major"]), pct(*end["false_major"])) if "caught_major" in end else ("-", "-")
+        sized = (pct(*end["caught_sized"]), pct(*end["false_sized"])) if "caught_sized" in end else ("-", "-")
+        caught = (end["caught_record"], end["caught_round"])
+        false = (end["false_record"], end["false_round"])
         md.append(
             f"| {r['fault']} | {r['count'][0]}/{r['count'][1]} | {r['fleets']} | {caught1} | "
-            f"{pct(*end['caught_record'])} / {pct(*end['caught_round'])} / {major[0]} / {corr[0]} / {size[0]} | "
-            f"{pct(*end['false_record'])} / {pct(*end['false_round'])} / {major[1]} / {corr[1]} / {size[1]} |"
+            f"{pct(*caught[0])} / {pct(*caught[1])} / {sized[0]} / {major[0]} / {corr[0]} / {size[0]} | "
+            f"{pct(*false[0])} / {pct(*false[1])} / {sized[1]} / {major[1]} / {corr[1]} / {size[1]} |"
         )
     if any(r.get("audit_ratio") for r in res["rows"]):
         md += [
@@ -219,16 +234,18 @@ def write_screening(res: dict, out: Path, command: str) -> Path:
             "",
             "The audit subset labelled by the median of the uploads each screen keeps after round 1 (checks: "
             "the output checks only; size alone: and the disagreement's size; labels' direction: and the "
-            "correlation with the fused labels; before the spread: and the majority's direction; screen: and "
-            "the spread of its outputs), as a multiple of the same fleet's error with no faulty robot; mean "
-            "over fleets.",
+            "correlation with the fused labels; before the spread: and the majority's direction; with the "
+            "size line: and the spread of its outputs; screen: that without the one-round size line, the "
+            "cloud's screen), as a multiple of the same fleet's error with no faulty robot; mean over fleets.",
             "",
-            "| fault | faulty/fleet | checks only | size alone | labels' direction | before the spread | screen |",
-            "|---|---|---|---|---|---|---|",
+            "| fault | faulty/fleet | checks only | size alone | labels' direction | before the spread | with the "
+            "size line | screen |",
+            "|---|---|---|---|---|---|---|---|",
         ]
         for r in sorted(res["rows"], key=lambda x: (x["count"], x["fault"])):
             a = r.get("audit_ratio") or {}
-            cells = " | ".join(f"{a[k]:.2f}x" if k in a else "-" for k in ("checks", "size", "corr", "major", "round"))
+            keys = ("checks", "size", "corr", "major", "sized", "round")
+            cells = " | ".join(f"{a[k]:.2f}x" if k in a else "-" for k in keys)
             md.append(f"| {r['fault']} | {r['count'][0]}/{r['count'][1]} | {cells} |")
     path = out / "report.md"
     path.write_text("\n".join(md) + "\n")

@@ -251,7 +251,7 @@ def _screen(r: FusionRound, uploads, disagreement: np.ndarray, agree: Agreement)
     verdicts = screen_verdicts(
         disagreement.tolist(),
         [history[n] for n in names],
-        settings.FIL_FUSION_SCREEN_Z,
+        settings.FIL_FUSION_SCREEN_Z or None,  # 0: off
         settings.FIL_FUSION_SCREEN_HISTORY_Z,
         correlation=agree.correlation().tolist(),
         corr_min=settings.FIL_FUSION_SCREEN_CORR,
@@ -261,7 +261,7 @@ def _screen(r: FusionRound, uploads, disagreement: np.ndarray, agree: Agreement)
     )
     return {
         "mode": settings.FIL_FUSION_SCREEN,
-        "z_max": settings.FIL_FUSION_SCREEN_Z,
+        "z_max": settings.FIL_FUSION_SCREEN_Z or None,
         "history_z_max": settings.FIL_FUSION_SCREEN_HISTORY_Z,
         "corr_min": settings.FIL_FUSION_SCREEN_CORR,
         "majority": settings.FIL_FUSION_SCREEN_MAJORITY,

@@ -8,8 +8,13 @@ for the rest.
 
 One round's score misses attacks built for distillation (a ``targeted`` model stays close to the honest
 ones on most scenes and goes wrong only on the decisive ones), so the score that counts is also the
-robot's record: :func:`screen_verdicts` flags an upload whose score this round passes ``z_max``, or whose
-mean score over its robot's recent rounds (this one included) passes ``history_z_max``.
+robot's record: :func:`screen_verdicts` flags an upload whose mean score over its robot's recent rounds
+(this one included) passes ``history_z_max``, and, where ``z_max`` is set (``Z_LINE``, 3.5, the usual
+line), whose score this round passes it. That one-round line is off by default: with the direction and
+spread tests below in place, the robustness study's cached outputs showed it leaving out only honest
+models far from home, never a fault the other tests miss and that costs more than the honest model does
+(exclude's label error with faulty 1 of 3 or 2 of 6, worst over faults: 1.50x with it, 1.21x without on
+seeds 1-2, where it was chosen; 1.21x and 1.15x on seeds 3-4, which confirmed it).
 
 A size of disagreement cannot tell a model that steers the wrong way from an honest one far from home:
 most scenes ask for little steering, so a ``negated`` model's |output - label| is small there, and honest
@@ -50,7 +55,8 @@ import numpy as np
 
 from fil.fusion.collapse import LABEL_STD_MIN
 
-Z_MAX = 3.5  # this round's modified z-score beyond which an upload is flagged
+Z_LINE = 3.5  # the usual outlier line of the modified z-score (Iglewicz and Hoaglin)
+Z_MAX: float | None = None  # this round's score beyond which an upload is flagged (None: off; see above)
 HISTORY_Z_MAX = 2.0  # the mean over its robot's recent rounds beyond which it is flagged
 HISTORY_ROUNDS = 5  # how many of its robot's rounds the record covers (this one included)
 MAD_FLOOR = 1e-3  # steering units: uploads that all agree to within this are not told apart by noise
@@ -189,7 +195,7 @@ class ScreenVerdict:
 def screen_verdicts(
     disagreement: Sequence[float],
     history: Sequence[Sequence[float]] | None = None,
-    z_max: float = Z_MAX,
+    z_max: float | None = Z_MAX,
     history_z_max: float = HISTORY_Z_MAX,
     history_rounds: int = HISTORY_ROUNDS,
     correlation: Sequence[float] | None = None,
@@ -199,9 +205,9 @@ def screen_verdicts(
     spread_min_ratio: float = SPREAD_MIN_RATIO,
 ) -> list[ScreenVerdict]:
     """One verdict per upload. ``history[i]``: the scores of upload i's robot in its earlier rounds, oldest
-    first (empty for a newcomer). ``correlation[i]``: upload i's correlation with the fused labels
-    (:class:`Agreement`; NaN: not judged by it); ``corr_min`` None turns that test, and the majority's
-    direction, off. ``pair_correlation``: every pair of uploads' correlation
+    first (empty for a newcomer); ``z_max``: this round's line (None: off). ``correlation[i]``: upload i's
+    correlation with the fused labels (:class:`Agreement`; NaN: not judged by it); ``corr_min`` None turns
+    that test, and the majority's direction, off. ``pair_correlation``: every pair of uploads' correlation
     (:meth:`Agreement.pair_correlation`), for the majority's direction (:func:`against_majority`).
     ``spread[i]``: upload i's outputs' standard deviation (:meth:`Agreement.spread`), judged against the
     round's median by :func:`quiet_uploads` with ``spread_min_ratio`` (0: off)."""
@@ -218,7 +224,7 @@ def screen_verdicts(
         record = [*past[-(history_rounds - 1) :], float(z)] if history_rounds > 1 else [float(z)]
         mean = float(np.mean(record))
         r = None if correlation is None or not np.isfinite(correlation[i]) else float(correlation[i])
-        if z > z_max:
+        if z_max is not None and z > z_max:
             reason = (
                 f"its outputs disagree with the fused labels by {disagreement[i]:.4f} on average, "
                 f"{z:.1f} median absolute deviations beyond the uploads' median (the line is {z_max:g})"

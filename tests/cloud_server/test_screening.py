@@ -30,7 +30,8 @@ def _steers_left(sensor: str) -> bytes:
 
 
 @pytest.fixture
-def fleet(robots):
+def fleet(robots, settings):
+    settings.FIL_FUSION_SCREEN_Z = 3.5  # the one-round line on the disagreement's size (off by default)
     honest = [
         upload_create(robot=robots[s][0], data=model_bytes(s, seed=i), sensor=s, preset="fast")[0]
         for i, s in enumerate(("rgb", "depth", "segmentation"))
@@ -168,6 +169,7 @@ def test_an_upload_that_never_learned_is_flagged_by_the_spread_of_its_outputs(ro
     """Three depth models whose steering follows the scenes and a fresh, untrained one: with every other
     line out of reach, the spread flags the untrained one (and only it); FIL_FUSION_SCREEN_SPREAD=0 turns
     the test off."""
+    assert settings.FIL_FUSION_SCREEN_Z == 0.0  # the one-round line on the disagreement's size is off by default
     settings.FIL_FUSION_SCREEN, settings.FIL_FUSION_SCREEN_Z, settings.FIL_FUSION_SCREEN_HISTORY_Z = "flag", 1e9, 1e9
     settings.FIL_FUSION_SCREEN_CORR, settings.FIL_FUSION_SCREEN_MAJORITY = -1.0, False
     base = _steering_depth(scene_folders / "main")

@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 
 from fil.fusion.disagreement import (
     HISTORY_Z_MAX,
+    Z_LINE,
     Z_MAX,
     Agreement,
     against_majority,
@@ -24,9 +25,10 @@ from fil.fusion.disagreement import (
 
 def test_one_upload_far_from_the_fused_labels_is_flagged_and_the_others_are_not():
     d = [0.05, 0.06, 0.055, 0.07, 0.5]  # four honest uploads and a negated one
-    v = screen_verdicts(d)
+    v = screen_verdicts(d, z_max=Z_LINE)
     assert [x.flagged for x in v] == [False, False, False, False, True]
-    assert v[4].score > Z_MAX and "0.5000" in v[4].reason and "median absolute deviations" in v[4].reason
+    assert v[4].score > Z_LINE and "0.5000" in v[4].reason and "median absolute deviations" in v[4].reason
+    assert Z_MAX is None and not any(x.flagged for x in screen_verdicts(d))  # the one-round line is off by default
 
 
 def test_the_scale_is_the_median_absolute_deviation_not_the_worst_upload():
@@ -45,7 +47,7 @@ def test_a_small_but_persistent_disagreement_is_caught_by_the_record():
     past = [[2.4, 2.6, 2.5], [0.1, -0.2, 0.0], [0.0, 0.3, -0.1]]
     d = [0.05 + 0.0037 * 2.5 / 0.6745, 0.05, 0.05 + 0.0037 * 0.5 / 0.6745, 0.05 - 0.0037 * 0.5 / 0.6745]
     v = screen_verdicts(d, [*past, []])
-    assert not v[0].score > Z_MAX and v[0].history_mean > HISTORY_Z_MAX and v[0].flagged and v[0].rounds == 4
+    assert not v[0].score > Z_LINE and v[0].history_mean > HISTORY_Z_MAX and v[0].flagged and v[0].rounds == 4
     assert "last 4 rounds" in v[0].reason
     assert not any(x.flagged for x in v[1:])
 
@@ -79,7 +81,7 @@ def test_a_negated_upload_steers_against_the_fused_labels_and_is_flagged_by_its_
     r = agreement(out, lab)
     assert np.all(r[:5] > 0.3) and r[5] < -0.5  # the far-from-home models still steer with the fleet
     dis = np.abs(out - lab).mean(axis=1)
-    by_size = screen_verdicts(dis.tolist(), corr_min=None)
+    by_size = screen_verdicts(dis.tolist(), z_max=Z_LINE, corr_min=None)
     assert not any(x.flagged for x in by_size)  # its disagreement is no outlier beside the far-from-home ones'
     assert dis[5] < dis[4]
     v = screen_verdicts(dis.tolist(), correlation=r)
