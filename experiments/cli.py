@@ -89,7 +89,7 @@ def finished_run(work: Path, size: str | None, seeds: tuple[int, ...] | None):
 
 
 def cmd_paper(args: argparse.Namespace) -> int:
-    from experiments.models import models_keep, models_restore  # noqa: PLC0415
+    from experiments.models import models_keep, models_restore, partial_drop  # noqa: PLC0415
     from experiments.report import write_report  # noqa: PLC0415 (matplotlib only when reporting)
     from experiments.reuse import ReuseError  # noqa: PLC0415
     from experiments.run import (  # noqa: PLC0415
@@ -126,7 +126,9 @@ def cmd_paper(args: argparse.Namespace) -> int:
         )
         try:
             reuse = Path(args.reuse) if args.reuse else None
-            manifests, rows, wall = run_experiment(cfg, work, fresh=args.fresh, split=args.split, reuse=reuse)
+            manifests, rows, wall = run_experiment(
+                cfg, work, fresh=args.fresh, split=args.split, reuse=reuse, keep=out / "models"
+            )
         except (ConfigMismatchError, ReuseError) as e:
             raise SystemExit(f"error: {e}") from None
         say(f"this part took {wall / 60:.1f} min for {len(cfg.seeds)} seed(s)")
@@ -134,6 +136,8 @@ def cmd_paper(args: argparse.Namespace) -> int:
     command = _command_line() if args.command is None else args.command
     if args.split == "test":
         models_keep(manifests, out / "models")
+        for man in manifests:  # kept whole now: an unfinished seed's mirror is no longer needed
+            partial_drop(out / "models", man["seed"])
     reused_path = work / "reused.json"
     reused = json.loads(reused_path.read_text()) if reused_path.exists() else None
     res = write_report(

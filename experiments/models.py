@@ -5,6 +5,12 @@ Layout: ``models/seed-<s>/<robot>/<role>.safetensors`` for a robot's own policie
 ``models/seed-<s>/cloud/<role>-<sensor>.safetensors`` for the cloud's (guides, FedAvg, oracle);
 ``models/index.json`` lists ``{"path", "sensor", "family", "seed", "robot", "role"}`` per file, the path
 relative to the index. A file already kept is never rewritten (the repository keeps each file once).
+
+An unfinished seed's trained files are mirrored as they are made, under ``models/partial/seed-<s>/`` by
+their path in the seed's work folder (:func:`partial_keep`), since the work folder keeps its JSON but not
+its model files: a part stopped mid-seed, committed, goes on in another checkout from its last finished
+step (:func:`partial_restore`), and the mirror goes once the seed's models are kept (:func:`partial_drop`).
+Frames and scenes are never mirrored; they are recollected, seeded, as before.
 """
 
 from __future__ import annotations
@@ -61,6 +67,71 @@ def models_restore(manifests: list[dict], root: Path) -> int:
                 shutil.copyfile(src, dst)
                 n += 1
     return n
+
+
+PARTIAL = "partial"
+_NOT_MODELS = ("data", "outbox")  # folders of a seed whose .safetensors are frames or queued uploads
+
+
+def partial_dir(root: Path, seed: int) -> Path:
+    return Path(root) / PARTIAL / f"seed-{seed}"
+
+
+def _seed_models(seed_root: Path) -> list[Path]:
+    """The model files of a seed's work folder (not its frames' or scenes' shards)."""
+    out = []
+    for f in sorted(Path(seed_root).rglob("*.safetensors")):
+        rel = f.relative_to(seed_root)
+        if rel.parts[0].startswith("scenes") or any(part in _NOT_MODELS for part in rel.parts[:-1]):
+            continue
+        out.append(rel)
+    return out
+
+
+def _copy(src: Path, dst: Path) -> None:
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    tmp = dst.with_name(dst.name + ".part")
+    shutil.copyfile(src, tmp)
+    tmp.replace(dst)  # never a half-copied model where a finished one is looked for
+
+
+def partial_keep(seed_root: Path, root: Path, seed: int) -> int:
+    """Mirror the model files of an unfinished seed's work folder ``seed_root`` under ``root``'s
+    ``partial/seed-<seed>/`` (new or changed ones only); returns how many were copied."""
+    seed_root, n = Path(seed_root), 0
+    dst_root = partial_dir(root, seed)
+    for rel in _seed_models(seed_root):
+        src, dst = seed_root / rel, dst_root / rel
+        if dst.exists() and dst.stat().st_size == src.stat().st_size and _sha256(dst) == _sha256(src):
+            continue
+        _copy(src, dst)
+        n += 1
+    return n
+
+
+def partial_restore(seed_root: Path, root: Path, seed: int) -> int:
+    """Put an unfinished seed's mirrored model files back where its work folder lacks them; returns how many."""
+    src_root, n = partial_dir(root, seed), 0
+    if not src_root.is_dir():
+        return 0
+    for src in sorted(src_root.rglob("*.safetensors")):
+        dst = Path(seed_root) / src.relative_to(src_root)
+        if not dst.exists():
+            _copy(src, dst)
+            n += 1
+    return n
+
+
+def partial_drop(root: Path, seed: int) -> bool:
+    """Remove a seed's mirror (its models are kept, or its work starts afresh); whether there was one."""
+    d = partial_dir(root, seed)
+    if not d.is_dir():
+        return False
+    shutil.rmtree(d)
+    parent = d.parent
+    if parent.is_dir() and not any(parent.iterdir()):
+        parent.rmdir()
+    return True
 
 
 def models_keep(manifests: list[dict], root: Path) -> Path:

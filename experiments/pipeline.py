@@ -21,6 +21,7 @@ import torch
 
 from experiments.config import TRANSFER_NAMES, ExperimentConfig
 from experiments.fedavg import fedavg_train
+from experiments.models import partial_dir, partial_keep
 from fil.dataset import ShardDataset
 from fil.fusion import SCORED_RULES
 from fil.fusion.label import fusion_label_batches
@@ -191,22 +192,24 @@ def cloud_scenes(cfg: ExperimentConfig, root: Path, seed: int) -> tuple[list[str
     return scene_folders, audit_folders, audit_family
 
 
-def run_seed(cfg: ExperimentConfig, work: Path, seed: int) -> dict:
-    """Train everything of one seed; return (and write) its manifest."""
+def run_seed(cfg: ExperimentConfig, work: Path, seed: int, keep: Path | None = None) -> dict:
+    """Train everything of one seed; return (and write) its manifest. ``keep``: the run's kept-models
+    folder, under whose ``partial/`` each step's model files are mirrored as they are made
+    (experiments.models.partial_keep), so that a part stopped mid-seed can go on elsewhere."""
     torch.set_num_threads(1)
     root = seed_dir(work, seed)
     manifest_path = root / "manifest.json"
     if manifest_path.exists():
         return json.loads(manifest_path.read_text())
-    return _Seed(cfg, root, seed).run(manifest_path)
+    return _Seed(cfg, root, seed, keep).run(manifest_path)
 
 
 class _Seed:
     """One seed's steps in order, each resumable (a model whose history exists is reused); every trained
     policy is added to ``policies`` and every step's wall time to ``timings``."""
 
-    def __init__(self, cfg: ExperimentConfig, root: Path, seed: int) -> None:
-        self.cfg, self.root, self.seed = cfg, root, seed
+    def __init__(self, cfg: ExperimentConfig, root: Path, seed: int, keep: Path | None = None) -> None:
+        self.cfg, self.root, self.seed, self.keep = cfg, root, seed, keep
         self.log = _Log(seed)
         self.cloud = root / "cloud"
         self.cloud.mkdir(parents=True, exist_ok=True)
@@ -225,6 +228,13 @@ class _Seed:
                 **extra,
             }
         )
+
+    def mirror(self) -> None:
+        """After each step: its model files mirrored under the kept-models folder's ``partial/``."""
+        if self.keep is not None:
+            n = partial_keep(self.root, self.keep, self.seed)
+            if n:
+                self.log(f"{n} model file(s) mirrored into {partial_dir(self.keep, self.seed)}")
 
     def run(self, manifest_path: Path) -> dict:
         cfg = self.cfg
@@ -279,6 +289,7 @@ class _Seed:
                 policy_save(model, path)
                 done = {**res.to_dict(), "mean_baseline_mae": mean_baseline_mae(train, val) if val else None}
                 _history(hist_path, done)
+                self.mirror()
             best = done.get("best_val_mae")
             r["val_mae"] = best if best is not None and np.isfinite(best) else None  # reported with its upload
             self.add("local", r["sensor"], path, r["name"], history=str(hist_path))
@@ -378,6 +389,7 @@ class _Seed:
         if audit is not None:
             extra["audit_mae"] = evaluate_errors(model, DatasetSource(audit.all(), sensor))[0]
         hist = _history(hist_path, {**res.to_dict(), **extra})
+        self.mirror()
         self.add(f"guide-{rule}", sensor, path, history=hist)
         self.timings[f"guide_{rule}_{sensor}_s"] = time.perf_counter() - t
 
@@ -404,6 +416,7 @@ class _Seed:
             )
             policy_save(model, path)
             self.add("fedavg", sensor, path, history=_history(hist_path, res.to_dict()))
+            self.mirror()
             self.timings[f"fedavg_{sensor}_s"] = time.perf_counter() - t
 
     def oracle(self) -> None:
@@ -430,6 +443,7 @@ class _Seed:
             )
             policy_save(model, path)
             self.add("oracle", sensor, path, history=_history(hist_path, res.to_dict()))
+            self.mirror()
             self.timings[f"oracle_{sensor}_s"] = time.perf_counter() - t
 
     def transfers(self) -> None:
@@ -455,5 +469,6 @@ class _Seed:
                     )
                     policy_save(model, path)
                     _history(hist_path, res.to_dict())
+                    self.mirror()
                 self.add(f"fil-{name}", r["sensor"], path, r["name"], history=str(hist_path))
             self.log(f"{r['name']}: transferred from the guides ({', '.join(self.cfg.transfers)})")

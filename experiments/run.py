@@ -19,6 +19,7 @@ from pathlib import Path
 
 from experiments.config import WEATHER_MODEL, ExperimentConfig
 from experiments.evaluation import EvalJob, eval_jobs, run_eval
+from experiments.models import partial_dir, partial_drop, partial_restore
 from experiments.pipeline import run_seed, seed_dir
 from experiments.reuse import reuse_independent
 
@@ -90,14 +91,33 @@ def _start(cfg: ExperimentConfig, work: Path, fresh: bool, reuse: Path | None) -
             say(f"seed {seed}: reused {n} files of database-independent work from {reuse}")
 
 
+def _partial_restore(cfg: ExperimentConfig, work: Path, keep: Path, fresh: bool) -> None:
+    """Before a part: each seed's mirrored model files back into its work folder (dropped when fresh)."""
+    for s in cfg.seeds:
+        if fresh:
+            partial_drop(keep, s)
+        elif n := partial_restore(seed_dir(work, s), keep, s):
+            say(f"seed {s}: {n} model file(s) of its unfinished work put back from {partial_dir(keep, s)}")
+
+
 def run_experiment(
-    cfg: ExperimentConfig, work: Path, fresh: bool = False, split: str = "test", reuse: Path | None = None
+    cfg: ExperimentConfig,
+    work: Path,
+    fresh: bool = False,
+    split: str = "test",
+    reuse: Path | None = None,
+    keep: Path | None = None,
 ) -> tuple[list[dict], list[dict], float]:
     """Train the config's seeds and evaluate them on ``split``; return (manifests, evaluation rows, wall
     seconds) of every finished seed in ``work``, this part's and earlier parts'. ``reuse``: a finished run
-    whose database-independent work the seeds take over (experiments.reuse)."""
+    whose database-independent work the seeds take over (experiments.reuse). ``keep``: the run's
+    kept-models folder: an unfinished seed's model files are mirrored under its ``partial/`` as they are
+    made and put back from there first (experiments.models), so a part stopped mid-seed goes on in
+    another checkout."""
     work = Path(work)
     _start(cfg, work, fresh, reuse)
+    if keep is not None:
+        _partial_restore(cfg, work, Path(keep), fresh)
     t0 = time.time()
     ctx = multiprocessing.get_context("spawn")  # no forked torch thread pools
     left: dict[int, int] = {}  # seed -> evaluations still running
@@ -116,7 +136,7 @@ def run_experiment(
         def train_next() -> None:
             if to_train:
                 s = to_train.pop(0)
-                pending[pool.submit(run_seed, cfg, work, s)] = ("seed", s)
+                pending[pool.submit(run_seed, cfg, work, s, keep)] = ("seed", s)
 
         for _ in range(min(cfg.workers, len(to_train))):
             train_next()

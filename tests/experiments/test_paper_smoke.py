@@ -134,6 +134,7 @@ def test_smoke_run_in_two_parts_writes_a_complete_report_with_kept_models(tmp_pa
 
     # kept models: the index matches the files, and a kept model re-driven gives the reported outcomes
     index = json.loads((out / "models" / "index.json").read_text())["models"]
+    assert not (out / "models" / "partial").exists()  # the seeds' mirrors went once their models were kept
     files = {p.relative_to(out / "models").as_posix() for p in (out / "models").rglob("*.safetensors")}
     assert {m["path"] for m in index} == files
     assert len(index) == sum(len(m["policies"]) for m in _manifests(out / "work", cfg.seeds))
