@@ -57,7 +57,7 @@ def test_checks_leave_out_what_cannot_be_fused_and_alone_fails_on_nan():
 def test_exclude_drops_the_outlier_and_never_every_upload():
     rng = np.random.default_rng(2)
     truth, out = _honest(rng, noise=0.02)
-    out[5] = np.clip(out[5] + 0.6 * rng.choice([-1, 1], out.shape[1]), -1, 1)  # valid, far off
+    out[5] = -out[5]  # valid, steering the other way (the screen's direction tests catch it)
     args = (out, out, truth, SENSORS, [0.03] * 6)
     assert round_on_matrix(*args, "mean", "checks")["left_out"] == {}  # the checks pass a valid model
     res = round_on_matrix(*args, "mean", "exclude")
