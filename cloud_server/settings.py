@@ -139,10 +139,13 @@ for _sensor in FIL_GUIDE_SENSORS:
 FIL_DEGRADED_LABEL_STD = env.float("FIL_DEGRADED_LABEL_STD", default=0.02)
 FIL_DEGRADED_MODEL_STD = env.float("FIL_DEGRADED_MODEL_STD", default=0.02)
 FIL_PUBLISH_DEGRADED = env.bool("FIL_PUBLISH_DEGRADED", default=False)
-# disagreement screening (fil.fusion.disagreement): each upload's disagreement with the fused labels in
-# median absolute deviations, this round (FIL_FUSION_SCREEN_Z) and over its robot's recent rounds
-# (FIL_FUSION_SCREEN_HISTORY_Z); off, flag (recorded for staff), or exclude (fuse again without the flagged)
-FIL_FUSION_SCREEN = env("FIL_FUSION_SCREEN", default="flag")
+# disagreement screening (fil.fusion.disagreement): each upload's outputs against the fused labels and
+# the other uploads (their direction and spread; and, when their lines are set, the size of its
+# disagreement in median absolute deviations this round, FIL_FUSION_SCREEN_Z, and over its robot's recent
+# rounds, FIL_FUSION_SCREEN_HISTORY_Z); off, flag (recorded for staff), or exclude (fuse again without the
+# flagged, the default: measured, the labels it keeps are as good in clean fleets and better with faulty
+# robots than flag's, fil-experiment screening)
+FIL_FUSION_SCREEN = env("FIL_FUSION_SCREEN", default="exclude")
 if FIL_FUSION_SCREEN not in ("off", "flag", "exclude"):
     raise ImproperlyConfigured(f"FIL_FUSION_SCREEN must be off, flag or exclude, not {FIL_FUSION_SCREEN!r}")
 # the one-round line is off by default (0): measured, it only left out honest models far from home once the
@@ -152,7 +155,13 @@ if FIL_FUSION_SCREEN_Z < 0:
     raise ImproperlyConfigured(
         f"FIL_FUSION_SCREEN_Z is a line in MADs, 0 or more (0: off), not {FIL_FUSION_SCREEN_Z!r}"
     )
-FIL_FUSION_SCREEN_HISTORY_Z = env.float("FIL_FUSION_SCREEN_HISTORY_Z", default=2.0)
+# the record's line is off by default (0) too: measured over eight rounds, what it alone caught labels no
+# worse kept, and it left out honest robots far from home; 2.0 is its line when it is wanted
+FIL_FUSION_SCREEN_HISTORY_Z = env.float("FIL_FUSION_SCREEN_HISTORY_Z", default=0.0)
+if FIL_FUSION_SCREEN_HISTORY_Z < 0:
+    raise ImproperlyConfigured(
+        f"FIL_FUSION_SCREEN_HISTORY_Z is a line in MADs, 0 or more (0: off), not {FIL_FUSION_SCREEN_HISTORY_Z!r}"
+    )
 # an upload whose outputs correlate with the round's fused labels below this is flagged too (a model
 # that steers against the fleet: fil.fusion.disagreement.Agreement)
 FIL_FUSION_SCREEN_CORR = env.float("FIL_FUSION_SCREEN_CORR", default=0.0)

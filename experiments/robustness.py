@@ -9,10 +9,10 @@ It reads a finished paper run (its manifests and kept models, e.g. ``reports/fil
 3. runs every upload, honest and faulty, once over the scenes and the audit subset (an output matrix);
 4. for each count of faulty robots (1 of 3, 2 of 6, 3 of 6), several seeded draws of which robots are
    faulty, each fault and each rule, measures the fused labels against the audit subset's expert in
-   three modes: ``alone`` (the rule over every upload, what the rule itself does), ``checks`` (as the
-   cloud runs a round by default: the output checks of :mod:`fil.fusion.screen` leave out what cannot be
-   fused, then the rule; the disagreement screening only flags) and ``exclude`` (``FIL_FUSION_SCREEN=
-   exclude``: flagged uploads are left out and the labels fused again);
+   three modes: ``alone`` (the rule over every upload, what the rule itself does), ``checks``
+   (``FIL_FUSION_SCREEN=flag``: the output checks of :mod:`fil.fusion.screen` leave out what cannot be
+   fused, then the rule; the disagreement screening only flags) and ``exclude`` (as the cloud runs a round
+   by default: flagged uploads are also left out and the labels fused again);
 5. on the closed-loop seeds, trains the guides of chosen conditions (2 of 6, the first draw) on their
    scene labels with the paper run's recipe and drives them in the test family in normal weather, on the
    challenges the clean round's guides drive, so that every comparison is paired.
@@ -24,8 +24,9 @@ well: as ``ood_error_weighted`` every upload carries the statistics of what it s
 robot's own frames (as ``fil-robot --fault`` sends them); as ``ood_error_weighted:home`` every faulty
 upload claims statistics under which every scene looks like home (score 0: full weight on every scene,
 the most a claim can buy, since a scene's weight never exceeds the one a model has at home). One round has no
-history, so the screening's per-robot record over rounds (which is what catches ``targeted`` in the
-cloud) plays no part here: the ``exclude`` rows are its one-round score alone.
+history, so the screening's per-robot record over rounds (off by default; with its line set, what catches
+some ``targeted`` uploads in the cloud: ``fil-experiment screening``) plays no part here: the ``exclude``
+rows are one round's verdicts alone.
 
 Everything is written under ``OUT/work/seed-<s>/`` and reused by a rerun: a stopped run resumes.
 """
@@ -90,7 +91,7 @@ class Condition:
 
 def default_conditions(faults: tuple[str, ...]) -> tuple[Condition, ...]:
     """In the order they run (a stopped run has the first): the clean round, every fault under the
-    screening's exclude, then the cloud's default (checks, flag only) and the mean for the faults whose
+    screening's exclude (the cloud's default), then flag (checks only) and the mean for the faults whose
     outputs stay in the round."""
     out = [Condition(CLEAN), Condition(CLEAN, mode="exclude")]
     out += [Condition(f, mode="exclude") for f in faults]

@@ -20,8 +20,10 @@ from experiments.stats import finite_json, mean_ci
 
 MODE_WORDS = {
     "alone": "the rule alone over every upload",
-    "checks": "as the cloud runs a round by default (output checks, then the rule; the screening only flags)",
-    "exclude": "with FIL_FUSION_SCREEN=exclude (output checks, the rule, flagged uploads left out, fused again)",
+    "checks": "with FIL_FUSION_SCREEN=flag (output checks, then the rule; the screening only flags: the cloud's "
+    "default until 2026-12-18)",
+    "exclude": "as the cloud runs a round by default (FIL_FUSION_SCREEN=exclude: output checks, the rule, flagged "
+    "uploads left out, fused again)",
 }
 
 
@@ -206,7 +208,7 @@ def targets(s: dict, comps: list[dict], rc: RobustnessConfig) -> list[dict]:
     """The issue's targets, each with what was measured and whether it was met."""
     out = []
     small = [c for c in rc.counts if tuple(c) in ((1, 3), (2, 6))]
-    for mode, words in (("checks", "cloud's round"), ("exclude", "cloud's round with exclude")):
+    for mode, words in (("exclude", "cloud's round: exclude, the default"), ("checks", "flag")):
         worst = []
         for count in small:
             for fault in rc.faults:
@@ -312,8 +314,8 @@ def write_report(res: dict, rc: RobustnessConfig, out: Path, command: str) -> Pa
             if any(r.startswith("ood_") for r in rc.rules)
             else ""
         )
-        + "One round has no history, so the screening's per-robot record, which "
-        "is how the cloud catches `targeted` over rounds, plays no part here.",
+        + "One round has no history, so the screening's per-robot record (off by default; what its "
+        "line catches over rounds and what it costs: `fil-experiment screening`) plays no part here.",
         "",
         "## Targets",
         "",

@@ -384,7 +384,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ap.add_argument(
         "--screen",
-        default="flag",
+        default="exclude",
         choices=["off", "flag", "exclude"],
         help="the cloud's disagreement screening (FIL_FUSION_SCREEN)",
     )

@@ -18,7 +18,7 @@ from fil.dataset import ShardDataset
 from fil.fusion import SCORED_RULES, fusion_rule_get
 from fil.fusion.collapse import label_collapse
 from fil.fusion.context import FusionContext
-from fil.fusion.disagreement import HISTORY_ROUNDS, Agreement, screen_verdicts
+from fil.fusion.disagreement import HISTORY_ROUNDS, MIN_SCORED, Agreement, screen_verdicts
 from fil.fusion.label import model_outputs_scored
 from fil.fusion.report import fusion_audit, label_summary
 from fil.fusion.screen import OutputChecks
@@ -252,7 +252,7 @@ def _screen(r: FusionRound, uploads, disagreement: np.ndarray, agree: Agreement)
         disagreement.tolist(),
         [history[n] for n in names],
         settings.FIL_FUSION_SCREEN_Z or None,  # 0: off
-        settings.FIL_FUSION_SCREEN_HISTORY_Z,
+        settings.FIL_FUSION_SCREEN_HISTORY_Z or None,  # 0: off
         correlation=agree.correlation().tolist(),
         corr_min=settings.FIL_FUSION_SCREEN_CORR,
         pair_correlation=agree.pair_correlation() if settings.FIL_FUSION_SCREEN_MAJORITY else None,
@@ -262,7 +262,8 @@ def _screen(r: FusionRound, uploads, disagreement: np.ndarray, agree: Agreement)
     return {
         "mode": settings.FIL_FUSION_SCREEN,
         "z_max": settings.FIL_FUSION_SCREEN_Z or None,
-        "history_z_max": settings.FIL_FUSION_SCREEN_HISTORY_Z,
+        "history_z_max": settings.FIL_FUSION_SCREEN_HISTORY_Z or None,
+        "min_scored": MIN_SCORED,
         "corr_min": settings.FIL_FUSION_SCREEN_CORR,
         "majority": settings.FIL_FUSION_SCREEN_MAJORITY,
         "spread_min_ratio": settings.FIL_FUSION_SCREEN_SPREAD,

@@ -7,14 +7,27 @@ units of the median absolute deviation (the modified z-score of Iglewicz and Hoa
 for the rest.
 
 One round's score misses attacks built for distillation (a ``targeted`` model stays close to the honest
-ones on most scenes and goes wrong only on the decisive ones), so the score that counts is also the
-robot's record: :func:`screen_verdicts` flags an upload whose mean score over its robot's recent rounds
-(this one included) passes ``history_z_max``, and, where ``z_max`` is set (``Z_LINE``, 3.5, the usual
-line), whose score this round passes it. That one-round line is off by default: with the direction and
-spread tests below in place, the robustness study's cached outputs showed it leaving out only honest
-models far from home, never a fault the other tests miss and that costs more than the honest model does
-(exclude's label error with faulty 1 of 3 or 2 of 6, worst over faults: 1.50x with it, 1.21x without on
-seeds 1-2, where it was chosen; 1.21x and 1.15x on seeds 3-4, which confirmed it).
+ones on most scenes and goes wrong only on the decisive ones); the literature's answer is the robot's
+record: :func:`screen_verdicts` can flag an upload whose mean score over its robot's recent rounds (this
+one included) passes ``history_z_max`` (``HISTORY_Z_LINE``, 2.0, when wanted), and one whose score this
+round passes ``z_max`` (``Z_LINE``, 3.5, the usual line). Both lines are off by default, because measured
+they cost the labels more than they save. The one-round line, with the direction and spread tests below
+in place, only left out honest models far from home (exclude's label error with faulty 1 of 3 or 2 of 6,
+worst over faults: 1.50x with it, 1.21x without on seeds 1-2, where it was chosen; 1.21x and 1.15x on
+seeds 3-4, which confirmed it). The record, over eight rounds of the screening study
+(``fil-experiment screening``): every upload it caught that the other tests miss was ``scaled``,
+``targeted`` or ``stale``, whose labels are no worse kept, while it also left out honest robots far from
+home. Exclude's mean label error over the rounds, worst over faults at 1 of 3 and 2 of 6, as a multiple
+of the clean fleet's: on seeds 1-2 (where chosen) 1.46x with the record as it was, 1.25x with it scored
+only in fleets of ``MIN_SCORED`` or more (below), 1.21x without it; on seeds 3-4 (which confirmed it)
+1.34x, 1.16x and 1.16x; with no screen (flag) 1.45x and 1.40x. As it was, it also left out an honest
+robot in one of the two clean fleets of three of seeds 1-2 (1.18x over the rounds).
+
+A score needs a fleet to be judged against: with fewer than ``MIN_SCORED`` (5) uploads every score is 0.
+Of three uploads, the farther of the two that are not the median is always at least 0.67 median absolute
+deviations out and, when the third lies close to the median, any number of them: the score then ranks
+honest robots, it does not find outliers (the record's false alarms in fleets of three, above, came
+from there).
 
 A size of disagreement cannot tell a model that steers the wrong way from an honest one far from home:
 most scenes ask for little steering, so a ``negated`` model's |output - label| is small there, and honest
@@ -57,9 +70,11 @@ from fil.fusion.collapse import LABEL_STD_MIN
 
 Z_LINE = 3.5  # the usual outlier line of the modified z-score (Iglewicz and Hoaglin)
 Z_MAX: float | None = None  # this round's score beyond which an upload is flagged (None: off; see above)
-HISTORY_Z_MAX = 2.0  # the mean over its robot's recent rounds beyond which it is flagged
+HISTORY_Z_LINE = 2.0  # the record's line when it is wanted: the mean over its robot's recent rounds
+HISTORY_Z_MAX: float | None = None  # the record's line beyond which an upload is flagged (None: off; see above)
 HISTORY_ROUNDS = 5  # how many of its robot's rounds the record covers (this one included)
 MAD_FLOOR = 1e-3  # steering units: uploads that all agree to within this are not told apart by noise
+MIN_SCORED = 5  # fewer uploads than this are not scored at all (every score 0; see above)
 CORR_MIN = 0.0  # the correlation with the fused labels below which an upload is flagged (-1: never)
 SPREAD_MIN_RATIO = 0.05  # an upload steering this much less than the round's median upload is flagged (0: never)
 
@@ -170,11 +185,14 @@ def pair_agreement(outputs: np.ndarray, labels: np.ndarray, label_std_min: float
     return acc.pair_correlation(label_std_min)
 
 
-def disagreement_scores(disagreement: Sequence[float], mad_floor: float = MAD_FLOOR) -> np.ndarray:
-    """Modified z-scores of each upload's disagreement with the fused labels (positive: disagrees more)."""
+def disagreement_scores(
+    disagreement: Sequence[float], mad_floor: float = MAD_FLOOR, min_scored: int = MIN_SCORED
+) -> np.ndarray:
+    """Modified z-scores of each upload's disagreement with the fused labels (positive: disagrees more);
+    all 0 when there are fewer than ``min_scored`` uploads (too few to tell an outlier from the rest)."""
     d = np.asarray(disagreement, dtype=np.float64)
-    if d.size == 0:
-        return d
+    if d.size < max(min_scored, 1):
+        return np.zeros(d.size)
     med = np.median(d)
     mad = max(float(np.median(np.abs(d - med))), mad_floor)
     return 0.6745 * (d - med) / mad
@@ -196,13 +214,14 @@ def screen_verdicts(
     disagreement: Sequence[float],
     history: Sequence[Sequence[float]] | None = None,
     z_max: float | None = Z_MAX,
-    history_z_max: float = HISTORY_Z_MAX,
+    history_z_max: float | None = HISTORY_Z_MAX,
     history_rounds: int = HISTORY_ROUNDS,
     correlation: Sequence[float] | None = None,
     corr_min: float | None = CORR_MIN,
     pair_correlation: np.ndarray | None = None,
     spread: Sequence[float] | None = None,
     spread_min_ratio: float = SPREAD_MIN_RATIO,
+    min_scored: int = MIN_SCORED,
 ) -> list[ScreenVerdict]:
     """One verdict per upload. ``history[i]``: the scores of upload i's robot in its earlier rounds, oldest
     first (empty for a newcomer); ``z_max``: this round's line (None: off). ``correlation[i]``: upload i's
@@ -211,7 +230,7 @@ def screen_verdicts(
     (:meth:`Agreement.pair_correlation`), for the majority's direction (:func:`against_majority`).
     ``spread[i]``: upload i's outputs' standard deviation (:meth:`Agreement.spread`), judged against the
     round's median by :func:`quiet_uploads` with ``spread_min_ratio`` (0: off)."""
-    scores = disagreement_scores(disagreement)
+    scores = disagreement_scores(disagreement, min_scored=min_scored)
     sds = None if spread is None else np.asarray(spread, dtype=np.float64)
     quiet = quiet_uploads(sds, spread_min_ratio) if sds is not None else np.zeros(len(scores), dtype=bool)
     ref = float(np.median(sds[np.isfinite(sds)])) if quiet.any() else None
@@ -239,7 +258,7 @@ def screen_verdicts(
                 f"its outputs steer against most of the other uploads: they correlate negatively with "
                 f"{opposed[i]} of the {compared[i]} others over the round's scenes"
             )
-        elif len(record) > 1 and mean > history_z_max:
+        elif history_z_max is not None and len(record) > 1 and mean > history_z_max:
             reason = (
                 f"over its robot's last {len(record)} rounds its disagreement with the fused labels averaged "
                 f"{mean:.1f} median absolute deviations beyond the uploads' median (the line is {history_z_max:g})"

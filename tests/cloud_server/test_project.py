@@ -86,6 +86,11 @@ def test_a_correlation_line_outside_minus_one_and_one_is_refused_at_start_up(tmp
     assert res.returncode != 0 and "FIL_FUSION_SCREEN_CORR is a correlation line in [-1, 1]" in res.stderr
 
 
+def test_a_negative_record_line_is_refused_at_start_up(tmp_path):
+    res = _manage(tmp_path, "check", FIL_FUSION_SCREEN_HISTORY_Z="-1")
+    assert res.returncode != 0 and "FIL_FUSION_SCREEN_HISTORY_Z is a line in MADs, 0 or more" in res.stderr
+
+
 def test_a_spread_line_outside_zero_and_one_is_refused_at_start_up(tmp_path):
     res = _manage(tmp_path, "check", FIL_FUSION_SCREEN_SPREAD="-0.1")
     assert res.returncode != 0 and "FIL_FUSION_SCREEN_SPREAD is a share of the median upload's spread" in res.stderr

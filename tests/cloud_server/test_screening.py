@@ -31,10 +31,13 @@ def _steers_left(sensor: str) -> bytes:
 
 @pytest.fixture
 def fleet(robots, settings):
+    """Four honest uploads (fewer than five are not scored: fil.fusion.disagreement.MIN_SCORED) and one
+    that steers hard left."""
     settings.FIL_FUSION_SCREEN_Z = 3.5  # the one-round line on the disagreement's size (off by default)
+    owners = [robots[s][0] for s in ("rgb", "depth", "segmentation")] + [robot_create(name="rgb-2", sensor="rgb")[0]]
     honest = [
-        upload_create(robot=robots[s][0], data=model_bytes(s, seed=i), sensor=s, preset="fast")[0]
-        for i, s in enumerate(("rgb", "depth", "segmentation"))
+        upload_create(robot=o, data=model_bytes(o.sensor, seed=i), sensor=o.sensor, preset="fast")[0]
+        for i, o in enumerate(owners)
     ]
     bad_robot, token = robot_create(name="left-depth", sensor="depth")
     bad, _ = upload_create(robot=bad_robot, data=_steers_left("depth"), sensor="depth", preset="fast")
@@ -53,7 +56,7 @@ def test_flag_records_every_score_and_flags_the_outlier(fleet, scenes, settings,
     honest, bad, _ = fleet
     r = _label()
     screen = {e["upload"]: e for e in r.stats["screen"]["uploads"]}
-    assert set(screen) == {u.id for u in [*honest, bad]} and r.stats["participants"] == 4
+    assert set(screen) == {u.id for u in [*honest, bad]} and r.stats["participants"] == 5
     assert screen[bad.id]["flagged"] and screen[bad.id]["score"] > 3.5 and not screen[bad.id]["excluded"]
     assert not any(screen[u.id]["flagged"] for u in honest)
     seen = staff_client.get(f"/api/v1/rounds/{r.id}/").json()
@@ -65,7 +68,7 @@ def test_exclude_fuses_again_without_it_and_its_robot_learns_why(fleet, scenes, 
     settings.FIL_FUSION_SCREEN = "exclude"
     _, bad, token = fleet
     r = _label()
-    assert r.stats["participants"] == 3 and bad.id not in {m["upload"] for m in r.stats["models"]}
+    assert r.stats["participants"] == 4 and bad.id not in {m["upload"] for m in r.stats["models"]}
     (entry,) = [e for e in r.stats["excluded"] if e["upload"] == bad.id]
     assert entry["reason"].startswith("the disagreement screening flagged it")
     assert {e["upload"]: e["excluded"] for e in r.stats["screen"]["uploads"]}[bad.id] is True
@@ -87,7 +90,7 @@ def test_exclude_fuses_again_without_it_and_its_robot_learns_why(fleet, scenes, 
 def test_off_records_nothing(fleet, scenes, settings):
     settings.FIL_FUSION_SCREEN = "off"
     r = _label()
-    assert r.stats["screen"] is None and r.stats["participants"] == 4
+    assert r.stats["screen"] is None and r.stats["participants"] == 5
 
 
 def test_the_robots_record_over_rounds_is_carried_into_the_next_round(fleet, scenes, settings):
@@ -99,6 +102,27 @@ def test_the_robots_record_over_rounds_is_carried_into_the_next_round(fleet, sce
     e2 = {e["upload"]: e for e in second.stats["screen"]["uploads"]}[bad.id]
     assert e1["rounds"] == 1 and e2["rounds"] == 2
     assert e2["history_mean"] == pytest.approx((e1["score"] + e2["score"]) / 2, rel=1e-3)
+    assert second.stats["screen"]["history_z_max"] is None and second.stats["screen"]["min_scored"] == 5
+
+
+def test_the_default_screen_excludes_and_the_records_line_is_off(fleet, scenes, settings):
+    """By default the screen leaves flagged uploads out (exclude) and the record is kept for staff without
+    a line; with FIL_FUSION_SCREEN_HISTORY_Z set, a robot whose record passes it is flagged in a round
+    where its own score does not."""
+    assert settings.FIL_FUSION_SCREEN == "exclude" and settings.FIL_FUSION_SCREEN_HISTORY_Z == 0.0
+    settings.FIL_FUSION_SCREEN = "flag"
+    _, bad, _ = fleet
+    first = {e["upload"]: e for e in _label().stats["screen"]["uploads"]}[bad.id]
+    assert first["score"] > 3.5
+    settings.FIL_FUSION_SCREEN_Z = 1e9  # this round's line out of reach: only the record can flag
+    settings.FIL_FUSION_SCREEN_SPREAD, settings.FIL_FUSION_SCREEN_CORR = 0.0, -1.0
+    settings.FIL_FUSION_SCREEN_MAJORITY = False
+    off = {e["upload"]: e for e in _label().stats["screen"]["uploads"]}[bad.id]
+    assert off["rounds"] == 2 and off["history_mean"] > 2.0 and not off["flagged"]
+    settings.FIL_FUSION_SCREEN_HISTORY_Z = 2.0
+    on = _label().stats["screen"]
+    entry = {e["upload"]: e for e in on["uploads"]}[bad.id]
+    assert on["history_z_max"] == 2.0 and entry["flagged"] and "over its robot's last 3 rounds" in entry["reason"]
 
 
 def _steering_depth(folder) -> torch.nn.Module:

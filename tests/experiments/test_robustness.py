@@ -171,9 +171,10 @@ def test_summary_ratios_and_targets_come_from_the_rows():
     assert tg["median's label error"]["met"] and "1.10×" in tg["median's label error"]["measured"]
     mean_t = next(t for t in targets(s, [], rc) if t["target"].startswith("mean's error") and "negated" in t["target"])
     assert mean_t["met"] and mean_t["measured"] == "3.00×"
-    assert not any("with exclude" in t["target"] for t in targets(s, [], rc))  # no exclude rows, no such target
+    assert "flag)" in tg["median's label error"]["target"]  # these rows are flag's (checks only)
+    assert not any("exclude, the default" in t["target"] for t in targets(s, [], rc))  # no exclude rows, no target
     excl = [_row(k, f, "median", "exclude", m) for k in (1, 2) for f, m in ((CLEAN, 0.10), ("negated", 0.13))]
-    (t_excl,) = [t for t in targets(summarise([*rows, *excl]), [], rc) if "with exclude" in t["target"]]
+    (t_excl,) = [t for t in targets(summarise([*rows, *excl]), [], rc) if "exclude, the default" in t["target"]]
     assert not t_excl["met"] and t_excl["measured"] == "worst 1.30× (negated 2 of 6)"
     failing = summarise([*rows, _row(1, "negated", "median", "exclude", None, failed="boom")])
     assert not next(t for t in targets(failing, [], rc) if t["target"].startswith("no fault"))["met"]

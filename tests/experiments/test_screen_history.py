@@ -52,3 +52,25 @@ def test_a_negated_upload_that_the_size_of_its_disagreement_hides_is_caught_by_i
     assert mae["size"] == mae["checks"] and mae["round"] != mae["size"]
     lab = np.median(audit[0][:5], axis=0)  # the five honest uploads' median, as the screen left them
     assert mae["round"] == np.abs(lab - audit[1]).mean()
+
+
+def test_exclude_over_the_rounds_keeps_what_each_screen_keeps_and_a_fleet_of_three_builds_no_record():
+    """A fleet of three honest uploads, one far from home: the record scored in every round flags it (the
+    farther of three is always some MADs out), the cloud's screen and the record scored from five uploads
+    never do, and exclude's labels over the rounds are then the clean fleet's."""
+    rng = np.random.default_rng(5)
+    scenes = 4000
+    truth = np.clip(rng.normal(0, 0.05, scenes) + (rng.random(scenes) < 0.1) * rng.choice([-0.6, 0.6], scenes), -1, 1)
+    out = np.stack(
+        [np.clip(g * truth + rng.normal(0, sd, scenes), -1, 1) for g, sd in ((1.0, 0.03), (0.9, 0.04), (0.5, 0.2))]
+    )
+    audit = (out[:, :600], truth[:600])
+    res = play_rounds(out, ["rgb", "depth", "segmentation"], set(), rounds=8, rng=np.random.default_rng(2), audit=audit)
+    assert set(res["rounds_mae"]) == {"checks", "round", "record", "anyfleet"}
+    assert all(len(v) == 8 for v in res["rounds_mae"].values())
+    clean = float(np.abs(np.median(audit[0], axis=0) - audit[1]).mean())
+    assert res["rounds_mae"]["checks"] == [clean] * 8  # flag keeps every upload the checks keep
+    assert res["rounds_mae"]["round"] == [clean] * 8 and res["rounds_mae"]["record"] == [clean] * 8
+    assert not any(any(rd["false_record"]) or any(rd["false_round"]) for rd in res["rounds"])
+    assert res["rounds"][-1]["false_anyfleet"] == [False, False, True]  # the far-from-home robot's record
+    assert res["rounds_mae"]["anyfleet"][-1] != clean

@@ -9,7 +9,9 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from fil.fusion.disagreement import (
+    HISTORY_Z_LINE,
     HISTORY_Z_MAX,
+    MIN_SCORED,
     Z_LINE,
     Z_MAX,
     Agreement,
@@ -32,28 +34,50 @@ def test_one_upload_far_from_the_fused_labels_is_flagged_and_the_others_are_not(
 
 
 def test_the_scale_is_the_median_absolute_deviation_not_the_worst_upload():
-    z = disagreement_scores([0.1, 0.2, 0.3, 5.0])  # median 0.25, MAD 0.1 (the outlier does not set it)
-    assert np.allclose(z, 0.6745 * (np.array([0.1, 0.2, 0.3, 5.0]) - 0.25) / 0.1)
-    assert z[3] > 30  # one huge outlier does not inflate the scale that judges it
+    d = np.array([0.1, 0.2, 0.25, 0.3, 5.0])  # median 0.25, MAD 0.05 (the outlier does not set it)
+    z = disagreement_scores(d)
+    assert np.allclose(z, 0.6745 * (d - 0.25) / 0.05)
+    assert z[4] > 60  # one huge outlier does not inflate the scale that judges it
 
 
 def test_uploads_that_all_agree_are_not_told_apart_by_noise():
-    z = disagreement_scores([0.0500, 0.0501, 0.0499])
-    assert np.all(np.abs(z) < 0.1)  # the MAD floor (1e-3) keeps a 1e-4 difference from counting
+    z = disagreement_scores([0.0500, 0.0501, 0.0499, 0.0502, 0.0498])
+    assert np.all(np.abs(z) < 0.2)  # the MAD floor (1e-3) keeps a 1e-4 difference from counting
 
 
-def test_a_small_but_persistent_disagreement_is_caught_by_the_record():
+def test_too_few_uploads_are_not_scored_for_their_scores_would_rank_honest_robots():
+    # three honest robots: the median, one close to it and one a little farther (far from home)
+    d = [0.050, 0.0505, 0.060]
+    raw = disagreement_scores(d, min_scored=1)
+    assert raw[2] > 6  # of three, the farther is many MADs out whenever the third lies close to the median
+    assert MIN_SCORED == 5 and np.all(disagreement_scores(d) == 0) and np.all(disagreement_scores(d[:2] * 2) == 0)
+    # four earlier rounds of the same fleet of three, unscored as this one: nobody flagged by either line
+    v = screen_verdicts(d, [[0.0] * 4] * 3, z_max=Z_LINE, history_z_max=HISTORY_Z_LINE)
+    assert not any(x.flagged for x in v) and all(x.score == 0 for x in v)
+    # as it was before the minimum, the honest robot farthest from home was flagged by both
+    before = screen_verdicts(d, [[raw[0]] * 4, [raw[1]] * 4, [raw[2]] * 4], z_max=None, history_z_max=2.0, min_scored=1)
+    assert [x.flagged for x in before] == [False, False, True] and "last 5 rounds" in before[2].reason
+    assert screen_verdicts(d, z_max=Z_LINE, min_scored=1)[2].flagged
+    assert disagreement_scores([]).shape == (0,)
+
+
+def test_a_small_but_persistent_disagreement_is_caught_by_the_record_when_its_line_is_set():
     # a targeted model: 2.5 MADs out each round (under this round's line), again and again
-    past = [[2.4, 2.6, 2.5], [0.1, -0.2, 0.0], [0.0, 0.3, -0.1]]
-    d = [0.05 + 0.0037 * 2.5 / 0.6745, 0.05, 0.05 + 0.0037 * 0.5 / 0.6745, 0.05 - 0.0037 * 0.5 / 0.6745]
-    v = screen_verdicts(d, [*past, []])
-    assert not v[0].score > Z_LINE and v[0].history_mean > HISTORY_Z_MAX and v[0].flagged and v[0].rounds == 4
+    past = [[2.4, 2.6, 2.5], [0.1, -0.2, 0.0], [0.0, 0.3, -0.1], [-0.3, 0.0, 0.2], []]
+    mad = 0.0037 / 0.6745
+    d = [0.05 + 2.5 * mad, 0.05, 0.05 + 0.5 * mad, 0.05 - 0.5 * mad, 0.05 + 1.0 * mad]
+    v = screen_verdicts(d, past, history_z_max=HISTORY_Z_LINE)
+    assert not v[0].score > Z_LINE and v[0].history_mean > HISTORY_Z_LINE and v[0].flagged and v[0].rounds == 4
     assert "last 4 rounds" in v[0].reason
     assert not any(x.flagged for x in v[1:])
+    # the record's line is off by default: the same figures flag nobody, and the record is still kept
+    assert HISTORY_Z_MAX is None
+    off = screen_verdicts(d, past)
+    assert not any(x.flagged for x in off) and off[0].history_mean == pytest.approx(v[0].history_mean)
 
 
 def test_a_newcomer_is_judged_on_this_round_alone():
-    v = screen_verdicts([0.05, 0.05, 0.0514, 0.049], [[], [], [], []])
+    v = screen_verdicts([0.05, 0.05, 0.0514, 0.049, 0.0505], [[], [], [], [], []], history_z_max=HISTORY_Z_LINE)
     assert v[2].rounds == 1 and not v[2].flagged  # about 0.9 MADs, and no record to hold against it
 
 

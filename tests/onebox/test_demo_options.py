@@ -12,7 +12,7 @@ def test_faulty_robots_are_given_as_fault_and_count(capsys):
     assert _faulty("constant:1") == ("constant", 1)
     args = build_parser().parse_args(["--faulty", "targeted:2", "--screen", "exclude"])
     assert args.faulty == ("targeted", 2) and args.screen == "exclude"
-    assert build_parser().parse_args([]).faulty == (None, 0) and build_parser().parse_args([]).screen == "flag"
+    assert build_parser().parse_args([]).faulty == (None, 0) and build_parser().parse_args([]).screen == "exclude"
     for bad in ("constant", "sneaky:1", "constant:0", "constant:x"):
         with pytest.raises(SystemExit):
             build_parser().parse_args(["--faulty", bad])
