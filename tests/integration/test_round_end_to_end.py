@@ -125,6 +125,7 @@ def test_a_constant_and_a_huge_model_are_left_out_and_the_round_publishes_the_cl
     assert set(left_out) == {ids["constant"], ids["huge"]}
     assert "whatever it sees" in left_out[ids["constant"]] and "NaN or infinite" in left_out[ids["huge"]]
     assert mixed["participant_count"] == 3 and {g["sensor"] for g in mixed["guides"]} == set(PRIVATE)
+    assert mixed["stats"]["screen"]["mode"] == "exclude"  # the server's default screen, left out nothing honest
     # the fused labels are the clean round's: the broken models moved nothing
     a, b = clean["stats"], mixed["stats"]
     assert b["label"]["mean"] == pytest.approx(a["label"]["mean"], abs=1e-6)
