@@ -114,7 +114,7 @@ class FusionRoundAdmin(ReadOnlyAdmin):
     fieldsets = (
         ("Round", {"fields": ("mode", "rule", "l2", "epochs", "preset", "sensor_presets", "sensors", "requested_by")}),
         ("State", {"fields": STATE_FIELDS}),
-        ("Participants", {"fields": ("participants_table",)}),
+        ("Participants", {"fields": ("screen_text", "participants_table")}),
         ("Label statistics", {"fields": LABEL_FIELDS}),
         ("Guides", {"fields": ("guides_table", "guides_plot")}),
     )
@@ -138,6 +138,7 @@ class FusionRoundAdmin(ReadOnlyAdmin):
         "finished_at",
         "duration",
         "timings",
+        "screen_text",
         "participants_table",
         "label_summary",
         "labels_plot",
@@ -180,6 +181,31 @@ class FusionRoundAdmin(ReadOnlyAdmin):
         for g in r.guides.all():
             t[f"guide {g.sensor}"] = g.metrics.get("train_s")
         return ", ".join(f"{k}: {v}" for k, v in t.items()) or "-"
+
+    @admin.display(description="screening")
+    def screen_text(self, r: FusionRound) -> str:
+        """How the round was screened: the mode and each test's line, as its statistics recorded them."""
+        sc = (r.stats or {}).get("screen")
+        if not sc:
+            return "off" if r.labelled_at else "-"
+
+        def line(v, words: str) -> str:
+            return f"{words} off" if v is None else f"{words} {v:g}"
+
+        parts = [
+            sc["mode"],
+            line(None if sc.get("corr_min") in (None, -1.0) else sc["corr_min"], "correlation line"),
+            "majority's direction " + ("on" if sc.get("majority") else "off"),
+            line(sc.get("spread_min_ratio") or None, "spread line"),
+            line(sc.get("z_max"), "this round's score line"),
+            line(sc.get("history_z_max"), "record line"),
+        ]
+        if sc.get("min_scored"):
+            parts.append(f"scores from {sc['min_scored']} uploads")
+        flagged = sum(1 for e in sc.get("uploads", []) if e.get("flagged"))
+        excluded = sum(1 for e in sc.get("uploads", []) if e.get("excluded"))
+        text = f"{'; '.join(parts)}. Flagged {flagged}, excluded {excluded} of {len(sc.get('uploads', []))}"
+        return text + (f" ({sc['note']})" if sc.get("note") else "")
 
     @admin.display(description="participating uploads")
     def participants_table(self, r: FusionRound):

@@ -85,6 +85,9 @@ def test_exclude_fuses_again_without_it_and_its_robot_learns_why(fleet, scenes, 
     page = client.get(f"/admin/federation/fusionround/{r.id}/change/").content.decode()
     assert "disagreement score (MADs)" in page and "the disagreement screening flagged it" in page
     assert "correlation" in page and "uploads it steers against" in page
+    assert "exclude; correlation line 0; majority&#x27;s direction on; spread line 0.05" in page
+    assert "this round&#x27;s score line 3.5; record line off; scores from 5 uploads" in page
+    assert "Flagged 1, excluded 1 of 5" in page
 
 
 def test_off_records_nothing(fleet, scenes, settings):
