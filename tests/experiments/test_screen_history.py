@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
-import numpy as np
+import json
 
-from experiments.screen_history import play_rounds
+import numpy as np
+from safetensors.numpy import save_file
+
+from experiments.screen_history import ScreeningConfig, play_rounds, run_screening, worst_over_rounds, write_screening
 
 
 def _fleet(scenes: int = 4000, seed: int = 0) -> np.ndarray:
@@ -74,3 +77,39 @@ def test_exclude_over_the_rounds_keeps_what_each_screen_keeps_and_a_fleet_of_thr
     assert not any(any(rd["false_record"]) or any(rd["false_round"]) for rd in res["rounds"])
     assert res["rounds"][-1]["false_anyfleet"] == [False, False, True]  # the far-from-home robot's record
     assert res["rounds_mae"]["anyfleet"][-1] != clean
+
+
+def test_the_study_plays_clean_fleets_and_reports_exclude_over_the_rounds(tmp_path):
+    """run_screening and write_screening on a made-up robustness folder: six robots, every fault a variant
+    of its honest outputs; the report has the clean fleets, the labels over the rounds and the worst rows."""
+    rng = np.random.default_rng(8)
+    scenes, audit_n = 1600, 400
+    truth = np.clip(rng.normal(0, 0.05, scenes + audit_n) + (rng.random(scenes + audit_n) < 0.1) * 0.6, -1, 1)
+    robots = [
+        {"name": f"{s}-{i + 1}", "sensor": s, "index": i} for s in ("rgb", "depth", "segmentation") for i in range(2)
+    ]
+    faults = ("negated", "constant")
+    names, rows = [], []
+    for r in robots:
+        honest = np.clip(truth + rng.normal(0, 0.05, truth.size), -1, 1)
+        for variant, out in (("honest", honest), ("negated", -honest), ("constant", np.full(truth.size, 1.0))):
+            names.append(f"{r['name']}:{variant}")
+            rows.append(out)
+    m = np.stack(rows).astype(np.float32)
+    seed_dir = tmp_path / "rob" / "work" / "seed-1"
+    seed_dir.mkdir(parents=True)
+    (seed_dir / "outputs.json").write_text(json.dumps({"seed": 1, "names": names, "robots": robots}))
+    arrays = {"scenes": m[:, :scenes], "audit": m[:, scenes:], "expert": truth[scenes:].astype(np.float32)}
+    arrays = {k: np.ascontiguousarray(v) for k, v in arrays.items()}  # safetensors writes a view's buffer
+    save_file(arrays, str(seed_dir / "outputs.safetensors"))
+    res = run_screening(ScreeningConfig(source=str(tmp_path / "rob"), rounds=4, faults=faults, draws=2))
+    by = {(r["fault"], tuple(r["count"])): r for r in res["rows"]}
+    assert {("none", (0, 3)), ("none", (0, 6))} <= set(by) and by[("none", (0, 3))]["fleets"] == 1
+    assert by[("none", (0, 6))]["rounds_ratio"]["round"] == 1.0
+    assert by[("negated", (1, 3))]["rounds_ratio"]["checks"] > by[("negated", (1, 3))]["rounds_ratio"]["round"]
+    worst, fault, count = worst_over_rounds(res, "checks")
+    small = [by[("negated", c)]["rounds_ratio"]["checks"] for c in ((1, 3), (2, 6))]
+    assert fault == "negated" and worst == max(small) and count in ((1, 3), (2, 6))
+    md = write_screening(res, tmp_path / "out", "cmd").read_text()
+    assert "| none | 0/3 | 1 |" in md and "## Label error over the 4 rounds (exclude)" in md
+    assert f"- checks only (flag): {worst:.2f}x (negated, {count[0]} of {count[1]})" in md
