@@ -45,11 +45,12 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from safetensors.numpy import load_file, save_file
+from safetensors.numpy import load_file
 
 from experiments.config import ExperimentConfig
 from experiments.evaluation import EvalJob, run_eval
 from experiments.pipeline import LABEL_BATCH, cloud_scenes, robot_specs, seed_dir
+from fil.npfile import save_arrays
 
 COUNTS: tuple[tuple[int, int], ...] = ((1, 3), (2, 6), (3, 6))  # (faulty, fleet)
 RULES: tuple[str, ...] = (
@@ -202,9 +203,9 @@ def _outputs(rc: RobustnessConfig, work: Path, seed: int) -> dict:
         scene_out = np.concatenate(list(model_outputs(models, scenes.all().batches(LABEL_BATCH))), axis=1)
         audit_out = np.concatenate(list(model_outputs(models, audit.all().batches(LABEL_BATCH))), axis=1)
     fam = np.array(audit_family)[audit.folder_of_row[audit.all().rows]]
-    save_file(
+    save_arrays(
         {"scenes": scene_out, "audit": audit_out, "expert": audit.all().labels().astype(np.float64)},
-        str(root / "outputs.safetensors"),
+        root / "outputs.safetensors",
     )
     if kept is not None:
         if kept["names"] != names or kept["scene_folders"] != scene_folders:
@@ -290,7 +291,7 @@ def _scores(rc: RobustnessConfig, root: Path, index: dict) -> None:
         for key, ds in (("scenes", scenes), ("audit", audit)):
             parts = list(model_outputs_scored([m for _, m in models], ds.all().batches(LABEL_BATCH), stats))
             arrays[key] = np.concatenate([sc for _, sc in parts], axis=1)
-    save_file(arrays, str(path))
+    save_arrays(arrays, path)
     (root / "scores.json").write_text(json.dumps({"without_statistics": missing, "wall_s": time.time() - t0}))
     say(f"seed {seed}: {len(models)} uploads' feature statistics and scores in {time.time() - t0:.0f} s")
 

@@ -19,7 +19,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from safetensors.numpy import load_file, save_file
+from safetensors.numpy import load_file
 
 from fil.clikit import EXIT_FAILED, EXIT_USAGE, comma_list, flatten, interruptible, parse, parser
 from fil.dataset import ShardDataset
@@ -27,6 +27,7 @@ from fil.errors import DatasetError, FilError, UnknownNameError, WireFormatError
 from fil.fusion import FUSION_RULE_NAMES, SCORED_RULES
 from fil.fusion.label import fusion_label
 from fil.guide import guide_train
+from fil.npfile import save_arrays
 from fil.ood import FeatureStats, FeatureStatsError
 from fil.policy import policy_build, policy_describe
 from fil.presets import DEFAULT_PRESET, PRESET_NAMES
@@ -121,7 +122,7 @@ def cmd_fuse(args: argparse.Namespace) -> int:
     if stats is not None:
         print(f"feature statistics for {sum(s is not None for s in stats)} of {len(models)} models", file=sys.stderr)
     res = fusion_label(models, scenes.all().batches(args.batch_size), args.rule, stats=stats)
-    save_file({"labels": res.labels, "spread": res.spread, "std": res.std}, args.out, metadata={"rule": args.rule})
+    save_arrays({"labels": res.labels, "spread": res.spread, "std": res.std}, args.out, metadata={"rule": args.rule})
     sensors = ", ".join(res.sensors)
     print(f"labelled {res.scenes} scenes by {args.rule} of {len(models)} models ({sensors}) -> {args.out}")
     print(json.dumps({"stats": res.stats, "model_mae_to_label": res.model_mae_to_label}, indent=2))

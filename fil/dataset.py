@@ -29,9 +29,9 @@ from pathlib import Path
 
 import numpy as np
 from safetensors import safe_open
-from safetensors.numpy import save_file
 
 from fil.errors import DatasetError
+from fil.npfile import save_arrays
 from fil.sensors import SENSOR_NAMES
 
 FORMAT_VERSION = 1
@@ -313,8 +313,7 @@ def dataset_write(
     names = []
     for i, start in enumerate(range(0, n, shard_frames)):
         name = f"shard_{i:05d}.safetensors"
-        chunk = {k: np.ascontiguousarray(v[start : start + shard_frames]) for k, v in arrays.items()}
-        save_file(chunk, str(folder / name))
+        save_arrays({k: v[start : start + shard_frames] for k, v in arrays.items()}, folder / name)
         names.append(name)
     meta = {
         "format_version": FORMAT_VERSION,

@@ -21,9 +21,9 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
-from safetensors.numpy import save_file
 from tqdm import tqdm
 
+from fil.npfile import save_arrays
 from sim.camera import CameraConfig
 from sim.classes import CLASS_NAMES
 from sim.driving import Drive
@@ -100,7 +100,7 @@ class _ShardWriter:
         if not self.buf.get("episode"):
             return
         name = f"shard_{len(self.names):05d}.safetensors"
-        save_file({k: np.ascontiguousarray(np.stack(v)) for k, v in self.buf.items()}, str(self.out / name))
+        save_arrays({k: np.stack(v) for k, v in self.buf.items()}, self.out / name)
         self.names.append(name)
         self.buf = {}
 

@@ -43,14 +43,20 @@ def test_experiments_run_without_the_cloud_server():
 
 
 def test_sim_does_not_need_the_learning_core():
-    # every module of fil is blocked but fil.clikit, the CLI convention's standard-library-only module
-    core = [m for m in _modules("fil") if m not in ("fil", "fil.clikit")]
+    # every module of fil is blocked but fil.clikit, the CLI convention's standard-library-only module, and
+    # fil.npfile, the packed numpy writer (numpy and safetensors, which the world's shards need anyway)
+    core = [m for m in _modules("fil") if m not in ("fil", "fil.clikit", "fil.npfile")]
     res = _import_with_blocked(_modules("sim"), ["django", "torch", "cloud_server", "requests", *core])
     assert res.returncode == 0, res.stderr
 
 
 def test_the_cli_convention_needs_only_the_standard_library():
     res = _import_with_blocked(["fil.clikit"], ["torch", "numpy", "safetensors", "django", "sim"])
+    assert res.returncode == 0, res.stderr
+
+
+def test_the_numpy_writer_needs_no_torch():
+    res = _import_with_blocked(["fil.npfile"], ["torch", "django", "sim", "pybullet"])
     assert res.returncode == 0, res.stderr
 
 

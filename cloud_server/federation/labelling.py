@@ -9,7 +9,6 @@ from collections import defaultdict
 import numpy as np
 import torch
 from django.conf import settings
-from safetensors.numpy import save_file
 
 from cloud_server.federation.models import FusionRound
 from cloud_server.federation.rounds import round_progress
@@ -22,6 +21,7 @@ from fil.fusion.disagreement import HISTORY_ROUNDS, MIN_SCORED, Agreement, scree
 from fil.fusion.label import model_outputs_scored
 from fil.fusion.report import fusion_audit, label_summary
 from fil.fusion.screen import OutputChecks
+from fil.npfile import save_arrays
 from fil.ood import FeatureStats, FeatureStatsError
 from fil.runtime import policy_load
 
@@ -92,7 +92,7 @@ def round_label_scenes(r: FusionRound) -> dict:
         matrix_path.unlink(missing_ok=True)
         scores_path.unlink(missing_ok=True)
     t_fusion = time.perf_counter() - t0 - t_models - t_infer
-    save_file({"labels": lab, "spread": spr}, str(out / "labels.safetensors"), metadata={"rule": r.rule})
+    save_arrays({"labels": lab, "spread": spr}, out / "labels.safetensors", metadata={"rule": r.rule})
 
     stats = {
         "scenes": total,
