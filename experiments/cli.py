@@ -7,6 +7,8 @@ fil-experiment robustness [--from reports/fil] [--size SIZE] --out reports/robus
                           [--closed-loop-seeds 1,2] [--faults random,constant,...] [--smoke]
 fil-experiment guides [--from reports/fil] [--size SIZE] --out reports/guides [--seeds 1,2,3,4]
                       [--split validation|test] [--arms paper,informative,more,more-informative,expert] [--smoke]
+fil-experiment testbed [--size testbed|testbed-smoke] --out reports/testbed [--seeds 1,2] [--split validation]
+                       [--split test --sealed] [--report-only]
 fil-experiment compare --run reports/full --baseline-run reports/fil --out reports/full/compare-fil
 fil-experiment bench ...   (moved to fil-bench; kept one release)
 
@@ -336,6 +338,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap = parser("fil-experiment", __doc__.split("\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
     _paper_parser(sub)
+    _testbed_parser(sub)
     _study_parsers(sub)
     _screening_parser(sub)
     _ood_parser(sub)
@@ -387,6 +390,81 @@ def _paper_parser(sub) -> None:
     )
     p.add_argument("--command", default=None, help=argparse.SUPPRESS)
     p.set_defaults(fn=cmd_paper)
+
+
+def _testbed_parser(sub) -> None:
+    t = sub.add_parser("testbed", help="FIL on fresh drawn worlds against the label oracle and the pooled oracle")
+    t.add_argument("--size", default="testbed", choices=[k for k in SIZES if k.startswith("testbed")])
+    t.add_argument("--out", default="reports/testbed")
+    t.add_argument("--seeds", type=_ints, default=None, help="experiment seeds, e.g. 1,2 (default the size's)")
+    t.add_argument("--workers", type=int, default=None, help="processes (default 2)")
+    t.add_argument("--fresh", action="store_true", help="discard what an earlier run in OUT/work left")
+    t.add_argument("--split", default="validation", choices=SPLITS, help="which draws to drive (test: --sealed)")
+    t.add_argument(
+        "--sealed",
+        action="store_true",
+        help="drive the test draws: the sealed exam, once every design choice is fixed (its commit is recorded)",
+    )
+    t.add_argument("--report-only", action="store_true", help="report the finished seeds in the folder, run nothing")
+    t.set_defaults(fn=cmd_testbed)
+
+
+def _git_commit() -> str:
+    import subprocess  # noqa: PLC0415
+
+    try:
+        head = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True, text=True, check=True
+        )
+        return head + (" (with uncommitted changes)" if dirty.stdout.strip() else "")
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown (not a git checkout)"
+
+
+def cmd_testbed(args: argparse.Namespace) -> int:
+    from experiments.run import collect_finished, parts_wall, run_experiment, say  # noqa: PLC0415
+    from experiments.testbed import write_report  # noqa: PLC0415
+
+    if args.split == "test" and not args.sealed:
+        raise UsageError("the test draws are the sealed exam: give --sealed once every design choice is fixed")
+    if args.sealed and args.split != "test":
+        raise UsageError("--sealed drives the test draws: give --split test")
+    try:
+        cfg = config_for(args.size, seeds=args.seeds, workers=args.workers)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    out = Path(args.out)
+    work = out / "work"
+    report_dir = out / args.split
+    ranges_path = out / "ranges.json"
+    ranges = json.loads(ranges_path.read_text()) if ranges_path.exists() else {"driven": []}
+    if not args.report_only:
+        say(f"{args.size}: seeds {','.join(map(str, cfg.seeds))} on {args.split} draws, results in {report_dir}")
+        manifests, rows, wall = run_experiment(cfg, work, fresh=args.fresh, split=args.split)
+        say(f"this part took {wall / 60:.1f} min for {len(cfg.seeds)} seed(s)")
+        entry = {"split": args.split, "seeds": list(cfg.seeds), "commit": _git_commit()}
+        ranges["driven"] = [*ranges["driven"], entry]
+        out.mkdir(parents=True, exist_ok=True)
+        ranges_path.write_text(json.dumps(ranges, indent=1))
+    else:
+        manifests, rows = collect_finished(cfg, work, args.split)
+    if not manifests:
+        raise SystemExit(f"error: {work} holds no seed whose {args.split} evaluations are all done")
+    total_wall, parts = parts_wall(work)
+    seeds_run = sum(len(p["seeds"]) for p in parts) or 1
+    meta = {
+        "size": args.size,
+        "split": args.split,
+        "command": _command_line(),
+        "commit": _git_commit(),
+        "wall_min": total_wall / 60,
+        "per_seed_min": 2 * total_wall / 60 / seeds_run,  # two seeds share the two cores
+        "ranges_driven": ranges["driven"],
+    }
+    write_report(cfg, manifests, rows, report_dir, meta)
+    print((report_dir / "report.md").read_text())
+    return 0
 
 
 def _study_parsers(sub) -> None:

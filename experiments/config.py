@@ -12,6 +12,9 @@ DEFAULT_ROBOTS = (("rgb", "town"), ("depth", "rural"), ("segmentation", "highway
 SCENE_FAMILIES = ("industrial", "coast", "town", "rural", "highway")
 WEATHER_MODEL = "physical-2026-12-16"  # sim.weather.WEATHER_MODEL, without importing the world (a test pins it)
 SPLITS = ("test", "validation")  # which unseen family the policies are driven in
+WORLDS = ("named", "draws")  # the named families of sim.families, or worlds drawn from sim.prior per seed
+MAX_DRAWS = 100  # draws of one range a seed may take: seed s takes [lo + 100 s, lo + 100 s + n)
+MAX_DRAW_SEED = 100  # seeds 0..99 keep every range's draws inside it
 
 # Declared before any number is looked at; the report prints these first, and every other comparison is
 # secondary. Differences are arm minus baseline, in points of challenges failed (negative: the arm fails less).
@@ -163,6 +166,18 @@ class ExperimentConfig:
     # added 2026-12-17: times a cloud scene with an obstacle ahead (its segmentation capture) enters each
     # epoch of a guide's training (fil.guide.obstacle_repeats; the cloud's FIL_GUIDE_OBSTACLE_REPEAT)
     guide_obstacle_repeat: int = 1
+    # added 2026-12-22 (issue 35, the test bed): "draws" gives every seed a fleet of its own on worlds drawn
+    # from the prior (sim.prior): each sensor's robots at home in one narrow draw (the slices rotating over
+    # sensors and seeds), the cloud's scenes on ``cloud_draws`` draws, each split driven on ``eval_draws``
+    # fresh draws of its range (one track each); ``robots``, ``scene_families``, ``heldout`` and
+    # ``validation`` are then unused. "named" is every run before it.
+    worlds: str = "named"
+    cloud_draws: int = 40
+    eval_draws: int = 6
+    # the label oracle: a guide trained exactly as FIL's, on the same cloud scenes, with the expert's labels
+    # (what FIL would give with perfect fusion); the cloud's scenes are then captured labelled, and the
+    # labels are read only for this reference and for the labels' error by scene kind
+    label_oracle: bool = False
     workers: int = 2  # processes
     keep_data: bool = False
     extra: dict = field(default_factory=dict, compare=False, hash=False)
@@ -172,6 +187,13 @@ class ExperimentConfig:
             raise ValueError("seeds must be distinct and at least one")
         if self.robots_per_sensor < 1 or not 1 <= self.eval_robots <= self.robots_per_sensor:
             raise ValueError("need robots_per_sensor >= 1 and 1 <= eval_robots <= robots_per_sensor")
+        if self.worlds not in WORLDS:
+            raise ValueError(f"unknown worlds {self.worlds!r}; valid: {', '.join(WORLDS)}")
+        if self.worlds == "draws":
+            if not 1 <= self.cloud_draws <= MAX_DRAWS or not 1 <= self.eval_draws <= MAX_DRAWS:
+                raise ValueError(f"cloud_draws and eval_draws must lie in [1, {MAX_DRAWS}]")
+            if max(self.seeds) >= MAX_DRAW_SEED or min(self.seeds) < 0:
+                raise ValueError(f"with drawn worlds the seeds must lie in [0, {MAX_DRAW_SEED})")
         for unseen in (self.heldout, self.validation):
             if unseen in self.scene_families or unseen in {f for _, f in self.robots}:
                 raise ValueError(
@@ -224,6 +246,42 @@ class ExperimentConfig:
         if len({s for s, _ in self.sensor_presets}) != len(self.sensor_presets):
             raise ValueError("sensor_presets names a sensor twice")
 
+    def robots_of(self, seed: int) -> tuple[tuple[str, str], ...]:
+        """(sensor, home family) of ``seed``'s robots: ``robots``, or with drawn worlds each sensor's home
+        draw of the ``home-narrow`` range, sensor i of seed s in slice (i + s) mod 3, so that every seed's
+        fleet covers the three slices and every sensor meets each over the seeds."""
+        if self.worlds == "named":
+            return self.robots
+        from sim.prior import RANGES, SLICES, draw_name  # noqa: PLC0415
+
+        out = []
+        for i, sensor in enumerate(self.sensors):
+            base = RANGES["home-narrow"][0] + 30 * seed + 3 * i
+            want = (i + seed) % len(SLICES)
+            out.append((sensor, draw_name(base + (want - base) % len(SLICES))))
+        return tuple(out)
+
+    def scene_families_of(self, seed: int) -> tuple[str, ...]:
+        """The families of ``seed``'s cloud scene database: ``scene_families``, or ``cloud_draws`` draws of
+        the cloud range, fresh for every seed."""
+        if self.worlds == "named":
+            return self.scene_families
+        from sim.prior import draw_name, draw_seeds  # noqa: PLC0415
+
+        return tuple(draw_name(s) for s in draw_seeds("cloud", self.cloud_draws, MAX_DRAWS * seed))
+
+    def eval_worlds(self, split: str, seed: int) -> tuple[tuple[str, int], ...]:
+        """(family, track seed) of every world ``seed``'s policies drive on ``split``: with drawn worlds
+        ``eval_draws`` fresh draws of the split's range, each on its own track (the track seed is the draw's
+        seed, so a world names its challenges); with named ones () (``eval_family`` and the tracks)."""
+        if split not in SPLITS:
+            raise ValueError(f"unknown split {split!r}; valid: {', '.join(SPLITS)}")
+        if self.worlds == "named":
+            return ()
+        from sim.prior import draw_name, draw_seeds  # noqa: PLC0415
+
+        return tuple((draw_name(s), s) for s in draw_seeds(split, self.eval_draws, MAX_DRAWS * seed))
+
     def preset_of(self, sensor: str) -> str:
         """The preset of ``sensor``'s policies: its entry in sensor_presets, else preset."""
         return dict(self.sensor_presets).get(sensor, self.preset)
@@ -243,6 +301,8 @@ class ExperimentConfig:
     def eval_family(self, split: str) -> str:
         if split not in SPLITS:
             raise ValueError(f"unknown split {split!r}; valid: {', '.join(SPLITS)}")
+        if self.worlds == "draws":
+            return f"draws of the {split} range"
         return self.heldout if split == "test" else self.validation
 
     def to_dict(self) -> dict:
@@ -274,6 +334,10 @@ ADDED_DEFAULTS = {
     "weather_check": [],
     "sensor_presets": [],
     "guide_obstacle_repeat": 1,
+    "worlds": "named",
+    "cloud_draws": 40,
+    "eval_draws": 6,
+    "label_oracle": False,
 }
 
 # The weather check of 2026-12-16 (reports/weather: `fil-experiment weather`, 2 seeds, validation family,
@@ -394,6 +458,62 @@ SIZES: dict[str, ExperimentConfig] = {
         guide_obstacle_repeat=4,
     ),
 }
+
+
+# the test bed (issue 35): every seed a fleet of its own on drawn worlds, each sensor's two robots at home
+# in one narrow draw (12,000 frames over six tracks of it), the cloud's 40 draws x 500 scenes (a quarter in
+# graded bad weather, captured labelled for the label oracle only), the median's guides and their head-only
+# and every-layer transfers, FedAvg, the pooled-data oracle and the label oracle, driven on six fresh draws
+# of the split's range. rgb takes `fine` at 64x64 (fine96 took ~25 of a seed's 75 minutes in the first try);
+# its gate is checked on validation draws in normal weather (reports/testbed-gate).
+TESTBED = {
+    "worlds": "draws",
+    "cloud_draws": 40,
+    "eval_draws": 6,
+    "label_oracle": True,
+    "frames": 12000,
+    "robot_tracks": 6,
+    "epochs": 6,
+    "oracle_epochs": 2,
+    "guide_epochs": 8,
+    "transfer_epochs": 6,
+    "scene_frames": 500,
+    "scene_tracks": 1,
+    "scene_weather_share": 0.25,
+    "audit_frames": 0,
+    "guide_obstacle_repeat": 4,
+    "sensor_presets": (("rgb", "fine"),),
+    "rules": ("median",),
+    "transfers": ("median", "median-all"),
+    "weathers": ("normal",),
+    "eval_track_length": 400.0,
+    "eval_starts": 2,
+    "eval_robots": 2,
+    "own_family": True,
+    "weather_model": WEATHER_MODEL,
+}
+SIZES["testbed"] = ExperimentConfig(**{**TESTBED, "seeds": (1, 2, 3, 4, 5, 6)})
+# the test bed's smallest real form, for CI: every step and the gate report, not the claims
+SIZES["testbed-smoke"] = ExperimentConfig(
+    **{
+        **TESTBED,
+        "seeds": (1,),
+        "cloud_draws": 3,
+        "eval_draws": 2,
+        "frames": 400,
+        "robot_tracks": 2,
+        "epochs": 2,
+        "oracle_epochs": 1,
+        "guide_epochs": 1,
+        "transfer_epochs": 1,
+        "fedavg_local_epochs": 1,
+        "scene_frames": 60,
+        "sensor_presets": (),
+        "eval_track_length": 250.0,
+        "eval_starts": 1,
+        "eval_robots": 1,
+    }
+)
 
 
 def config_for(size: str, **overrides: object) -> ExperimentConfig:

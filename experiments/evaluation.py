@@ -40,6 +40,7 @@ class EvalJob:
     track_length: float
     starts: int
     out: str
+    worlds: tuple[tuple[str, int], ...] = ()  # (family, track seed) of drawn worlds; then family only names them
 
     @property
     def key(self) -> str:
@@ -48,6 +49,8 @@ class EvalJob:
 
 def eval_jobs(cfg: ExperimentConfig, manifest: dict, root: Path, split: str = "test") -> list[EvalJob]:
     family = cfg.eval_family(split)
+    worlds = cfg.eval_worlds(split, manifest["seed"])
+    tracks = tuple(s for _, s in worlds) if worlds else tuple(manifest["eval_tracks"])
     keep = {r["name"] for r in manifest["robots"] if r["index"] < cfg.eval_robots}
     rows = [p for p in manifest["policies"] if p["robot"] is None or p["robot"] in keep]
     # the references drive first: they are cheap and fix the challenge list every other policy must match
@@ -72,10 +75,11 @@ def eval_jobs(cfg: ExperimentConfig, manifest: dict, root: Path, split: str = "t
                     weather,
                     0.0 if weather == "normal" else cfg.severity,
                     family,
-                    tuple(manifest["eval_tracks"]),
+                    tracks,
                     cfg.eval_track_length,
                     cfg.eval_starts,
                     str(out),
+                    worlds,
                 )
             )
     if cfg.own_family:  # each local policy at home: unseen tracks of its own family, normal weather
@@ -113,7 +117,7 @@ def own_track_seeds(tracks: int, seed: int) -> tuple[int, ...]:
 
 def run_eval(job: EvalJob) -> dict:
     from fil.runtime import SteeringPolicy, policy_load  # noqa: PLC0415 (a fresh worker process)
-    from sim.evaluate import EXPERT, evaluate_policy  # noqa: PLC0415
+    from sim.evaluate import EXPERT, evaluate_worlds  # noqa: PLC0415
     from sim.policies import builtin_policy  # noqa: PLC0415
 
     out = Path(job.out)
@@ -127,15 +131,16 @@ def run_eval(job: EvalJob) -> dict:
         policy = builtin_policy("straight")
     else:
         policy = SteeringPolicy(policy_load(job.path), name=job.policy_id)
-    res = evaluate_policy(
+    worlds = list(job.worlds) or [(job.family, t) for t in job.tracks]
+    res = evaluate_worlds(
         policy,
-        job.family,
-        list(job.tracks),
+        worlds,
         job.weather,
         job.severity,
         job.starts,
         track_length=job.track_length,
         name=job.policy_id,
+        family=job.family,
     ).to_dict()
     row = {
         "seed": job.seed,

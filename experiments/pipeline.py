@@ -35,9 +35,30 @@ from fil.train import TrainConfig, evaluate_errors, mean_baseline_mae, train_bc
 from fil.transfer import transfer
 from robot_client.robot import Robot, RobotConfig
 from sim.collect import CollectConfig, collect
+from sim.families import family_slug
 from sim.scenes import scene_plan
 
 LABEL_BATCH = 256  # the cloud's labelling batch (cloud_server.federation.labelling.BATCH)
+LABEL_ORACLE = "label-oracle"  # the method of a guide trained on the expert's labels of the cloud's scenes
+TURN_STEER = 0.1  # a scene without an obstacle ahead whose lane-keeping steer exceeds this is a turn
+
+
+def label_error_by_kind(scene_folders: list[str], labels: np.ndarray) -> dict[str, dict]:
+    """The fused labels' error against the expert's by scene kind: ``obstacle`` (the scene's segmentation
+    shows an obstacle ahead, fil.guide.obstacle_repeats), else ``turn`` (the expert's lane-keeping steer
+    beyond TURN_STEER), else ``straight``. Reads the expert's labels: a measurement, never a training input."""
+    ds = ShardDataset(scene_folders, ["segmentation"])
+    expert = ds.all().labels().astype(np.float64)
+    lane = ds.row_values("lane_steering").astype(np.float64)
+    obstacle = obstacle_repeats(scene_folders, 2) > 1
+    turn = ~obstacle & (np.abs(lane) > TURN_STEER)
+    err = np.abs(np.asarray(labels, dtype=np.float64) - expert)
+    out = {}
+    for kind, mask in (("all", np.ones_like(obstacle)), ("obstacle", obstacle), ("turn", turn)):
+        out[kind] = {"scenes": int(mask.sum()), "mae": float(err[mask].mean()) if mask.any() else None}
+    straight = ~obstacle & ~turn
+    out["straight"] = {"scenes": int(straight.sum()), "mae": float(err[straight].mean()) if straight.any() else None}
+    return out
 
 
 def robot_tracks(seed: int, index: int, tracks: int) -> list[int]:
@@ -57,7 +78,7 @@ def robot_specs(cfg: ExperimentConfig, seed: int) -> list[dict]:
     """Robot j of a sensor demonstrates on ``cfg.robot_tracks`` private tracks of its family (the first
     ``10*seed + j``); tracks differ per seed and per robot."""
     out = []
-    for sensor, family in cfg.robots:
+    for sensor, family in cfg.robots_of(seed):
         for j in range(cfg.robots_per_sensor):
             tracks = robot_tracks(seed, j, cfg.robot_tracks)
             out.append(
@@ -160,16 +181,19 @@ def cloud_scenes(cfg: ExperimentConfig, root: Path, seed: int) -> tuple[list[str
     scene_folders, audit_folders, audit_family = [], [], []
     share = cfg.scene_weather_share
     sizes = cfg.frame_sizes()  # each sensor's view at its guide's input size
+    families = cfg.scene_families_of(seed)
     # family i's first track is 1000 + 10*seed + i (its audit 500 above), as a one-track database always had
-    plan = scene_plan(cfg.scene_families, cfg.scene_frames, cfg.scene_tracks, share, first_seed=1000 + 10 * seed)
+    plan = scene_plan(families, cfg.scene_frames, cfg.scene_tracks, share, first_seed=1000 + 10 * seed)
     for spec in plan:
-        folder = root / "scenes" / (f"{spec.family}-{spec.seed}" if spec.weather == "normal" else spec.name)
+        slug = family_slug(spec.family)
+        folder = root / "scenes" / (f"{slug}-{spec.seed}" if spec.weather == "normal" else spec.name)
         if not (folder / "meta.json").exists():
             c = CollectConfig(
                 spec.family,
                 spec.seed,
                 spec.frames,
-                unlabeled=True,
+                # captured labelled only for the label oracle: FIL's fusion and guides never read the labels
+                unlabeled=not cfg.label_oracle,
                 weather=spec.weather,
                 severity=spec.severity,
                 sizes=sizes,
@@ -177,10 +201,9 @@ def cloud_scenes(cfg: ExperimentConfig, root: Path, seed: int) -> tuple[list[str
             collect(c, folder, progress=False)
         scene_folders.append(str(folder))
     if cfg.audit_frames:
-        for spec in scene_plan(
-            cfg.scene_families, cfg.audit_frames, cfg.scene_tracks, share, first_seed=1500 + 10 * seed
-        ):
-            name = f"audit-{spec.family}-{spec.seed}" if spec.weather == "normal" else f"audit-{spec.name}"
+        for spec in scene_plan(families, cfg.audit_frames, cfg.scene_tracks, share, first_seed=1500 + 10 * seed):
+            slug = family_slug(spec.family)
+            name = f"audit-{slug}-{spec.seed}" if spec.weather == "normal" else f"audit-{spec.name}"
             folder = root / "scenes" / name
             if not (folder / "meta.json").exists():
                 c = CollectConfig(
@@ -251,7 +274,8 @@ class _Seed:
         t = time.perf_counter()
         scene_folders, audit_folders, audit_family = cloud_scenes(cfg, self.root, self.seed)
         self.log(
-            f"cloud scenes: {cfg.scene_frames} x {len(cfg.scene_families)} families over {cfg.scene_tracks} "
+            f"cloud scenes: {cfg.scene_frames} x {len(cfg.scene_families_of(self.seed))} families over "
+            f"{cfg.scene_tracks} "
             f"track(s) each, {cfg.scene_weather_share:.0%} in bad weather; audit {cfg.audit_frames} each"
         )
         self.timings["collect_scenes_s"] = time.perf_counter() - t
@@ -269,6 +293,7 @@ class _Seed:
             "seed": self.seed,
             "robots": [{k: v for k, v in r.items() if k != "robot"} for r in self.robots],
             "eval_tracks": eval_track_seeds(cfg, self.seed),
+            "scene_families": list(cfg.scene_families_of(self.seed)),
             "policies": self.policies,
             "fusion": fusion,
             "timings": self.timings,
@@ -326,9 +351,18 @@ class _Seed:
                 f"fusion {rule}: {len(labels)} scenes labelled, spread mean {stats['spread_mean']:.3f}"
                 + (f", fused labels vs expert (audit) MAE {stats['audit_fused_mae']:.4f}" if audit else "")
             )
+            if cfg.label_oracle:
+                stats["by_scene_kind"] = label_error_by_kind(scene_folders, labels)
+                stats_path.write_text(json.dumps(stats, indent=1))
+                self.log(f"fusion {rule}: labels' error by scene kind {stats['by_scene_kind']}")
             for sensor in cfg.sensors:
                 self.guide(rule, sensor, scene_folders, labels, audit)
             self.log(f"guides ({rule}) trained for {', '.join(cfg.sensors)}")
+        if cfg.label_oracle:  # the same scenes, the same training, the expert's labels: perfect fusion
+            expert = ShardDataset(scene_folders, ["segmentation"]).all().labels().astype(np.float32)
+            for sensor in cfg.sensors:
+                self.guide(LABEL_ORACLE, sensor, scene_folders, expert, audit)
+            self.log(f"label oracles trained for {', '.join(cfg.sensors)}")
         return fusion
 
     @staticmethod
@@ -372,11 +406,13 @@ class _Seed:
         return labels, stats
 
     def guide(self, rule: str, sensor: str, scene_folders: list[str], labels: np.ndarray, audit) -> None:
-        """5. one guide per sensor type, with the function the cloud's guide task calls."""
+        """5. one guide per sensor type, with the function the cloud's guide task calls (``rule`` names the
+        labels: a fusion rule's, or LABEL_ORACLE's, the expert's own)."""
         t = time.perf_counter()
         path, hist_path = self.cloud / f"guide-{rule}-{sensor}.safetensors", self.cloud / f"guide-{rule}-{sensor}.json"
+        method = LABEL_ORACLE if rule == LABEL_ORACLE else f"guide-{rule}"
         if _done(path, hist_path) is not None:
-            self.add(f"guide-{rule}", sensor, path, history=str(hist_path))
+            self.add(method, sensor, path, history=str(hist_path))
             return
         e = self.cfg.guide_epochs
         gcfg = TrainConfig(epochs=e, lr=self.cfg.lr, l2=self.cfg.l2, seed=self.seed, threads=1, patience=e + 1)
@@ -390,7 +426,7 @@ class _Seed:
             extra["audit_mae"] = evaluate_errors(model, DatasetSource(audit.all(), sensor))[0]
         hist = _history(hist_path, {**res.to_dict(), **extra})
         self.mirror()
-        self.add(f"guide-{rule}", sensor, path, history=hist)
+        self.add(method, sensor, path, history=hist)
         self.timings[f"guide_{rule}_{sensor}_s"] = time.perf_counter() - t
 
     def fedavg(self) -> None:

@@ -33,6 +33,7 @@ from fil.wire import policy_encode
 from robot_client.errors import GuideRefused, MissingStep, NeedsCloud, Pending, RoundEnded
 from robot_client.http import CloudClient
 from robot_client.outbox import Outbox
+from sim.families import family_slug  # names only: no world is built by importing it
 
 MODELS = ("general", "guide", "transferred", "online")
 
@@ -134,7 +135,7 @@ class Robot:
         # frames of another size than the cameras' default get folders of their own: a robot that changes
         # to a preset of another size collects afresh instead of training on frames its net cannot take
         px = "" if self.frame_size == FRAME_SIZE else f"-{self.frame_size}px"
-        return [self.home / "data" / f"{self.cfg.family}-{s}{px}" for s in self.cfg.seeds]
+        return [self.home / "data" / f"{family_slug(self.cfg.family)}-{s}{px}" for s in self.cfg.seeds]
 
     def collect(self, progress: bool = True) -> list[dict]:
         from sim.collect import CollectConfig, collect  # noqa: PLC0415 (only collecting needs the world)
@@ -390,7 +391,7 @@ class Robot:
         policy = SteeringPolicy(self.load(name), name=name)
         res = evaluate_policy(policy, family or self.cfg.family, list(seeds), weather, severity, starts, name=name)
         d = res.to_dict()
-        (self.home / "history" / f"eval-{name}-{family or self.cfg.family}-{weather}.json").write_text(
+        (self.home / "history" / f"eval-{name}-{family_slug(family or self.cfg.family)}-{weather}.json").write_text(
             json.dumps(d, indent=2)
         )
         return d

@@ -241,17 +241,39 @@ def evaluate_policy(
 
     Without ``camera`` the camera is square at the policy's ``image_size`` where it has one (a policy net
     takes frames of its preset's size), else the default 64×64."""
+    worlds = [(family, int(s)) for s in seeds]
+    return evaluate_worlds(policy, worlds, weather, severity, starts, camera, track_length, name, progress, family)
+
+
+def evaluate_worlds(
+    policy: Policy | str,
+    worlds: list[tuple[str, int]],
+    weather: str = "normal",
+    severity: float = 0.6,
+    starts: int = 3,
+    camera: CameraConfig | None = None,
+    track_length: float = 900.0,
+    name: str | None = None,
+    progress: bool = False,
+    family: str | None = None,
+) -> EvaluationResult:
+    """Drive ``policy`` on every (family, track seed) of ``worlds``, e.g. one track on each of many drawn
+    worlds (``draw:<seed>``), into one result. Every challenge's outcome carries its track seed, so the
+    worlds' track seeds must differ (the track seed of a drawn world is its draw's seed)."""
     check_name("weather", weather, WEATHERS)
+    if len({s for _, s in worlds}) != len(worlds):
+        raise ValueError("the worlds' track seeds must differ: each challenge's outcome is keyed by its track seed")
     size = getattr(policy, "image_size", None)
     if camera is None and size is not None:
         camera = CameraConfig(width=size, height=size)
     if not 0.0 <= severity <= 1.0:
         raise ValueError(f"weather severity must be in [0, 1], got {severity}")
     label = name or (policy if isinstance(policy, str) else getattr(policy, "name", type(policy).__name__))
-    result = EvaluationResult(str(label), family, list(seeds), weather, severity)
-    bar = tqdm(total=len(seeds) * starts, desc=f"evaluate {label} on {family}/{weather}", disable=not progress)
-    for seed in seeds:
-        track = track_generate(family, seed, track_length)
+    where = family or ",".join(dict.fromkeys(f for f, _ in worlds))
+    result = EvaluationResult(str(label), where, [s for _, s in worlds], weather, severity)
+    bar = tqdm(total=len(worlds) * starts, desc=f"evaluate {label} on {where}/{weather}", disable=not progress)
+    for fam, seed in worlds:
+        track = track_generate(fam, seed, track_length)
         drive = Drive(track, camera)
         try:
             challenges = track.challenges()

@@ -311,5 +311,26 @@ OBSTACLE_KINDS: tuple[str, ...] = ("box", "parked_car", "pedestrian", "cone")
 
 
 def family_get(name: str) -> Family:
-    """The family called ``name``; an unknown name raises an error listing the valid ones."""
-    return FAMILIES[check_name("family", name, FAMILY_NAMES)]
+    """The family called ``name``: a named one, or ``draw:<seed>``, a world drawn from the prior
+    (sim.prior); an unknown name raises an error listing the valid ones."""
+    if isinstance(name, str) and name.startswith("draw:"):
+        from sim.prior import family_draw  # noqa: PLC0415 (the prior imports this module)
+
+        return family_draw(name)
+    return FAMILIES[check_name("family", name, (*FAMILY_NAMES, "draw:<seed>"))]
+
+
+def family_slug(name: str) -> str:
+    """``name`` as a file-name part: ``draw:123`` -> ``draw-123``; named families are their own slug."""
+    return name.replace(":", "-")
+
+
+def family_unseen(name: str) -> str | None:
+    """Why no robot may live in ``name`` and the cloud's scenes may never hold it (its role: held-out,
+    validation, a draw of the validation, test or reserve range), or None where they may."""
+    fam = family_get(name)
+    if name.startswith("draw:"):
+        return f"a draw of the {fam.role} range" if fam.role in ("validation", "test", "reserve") else None
+    if fam.role in ("heldout", "validation"):
+        return f"the {'held-out' if fam.role == 'heldout' else 'validation'} family"
+    return None

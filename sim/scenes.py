@@ -14,6 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from sim.errors import check_name
+from sim.families import family_slug
 from sim.weather import WEATHERS
 
 BAD_WEATHERS = tuple(w for w in WEATHERS if w != "normal")
@@ -31,9 +32,10 @@ class SceneSpec:
 
     @property
     def name(self) -> str:
+        slug = family_slug(self.family)
         if self.weather == "normal":
-            return f"{self.family}-{self.seed}-normal"
-        return f"{self.family}-{self.seed}-{self.weather}-{self.severity:g}"
+            return f"{slug}-{self.seed}-normal"
+        return f"{slug}-{self.seed}-{self.weather}-{self.severity:g}"
 
 
 def scene_plan(

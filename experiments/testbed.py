@@ -1,0 +1,304 @@
+"""The test bed's analysis and report (issue 35): FIL on fresh drawn worlds against two references.
+
+The *label oracle* is a guide trained exactly as FIL's, on the same cloud scenes, with the expert's labels
+(what FIL would give with perfect fusion); the *pooled-data oracle* is the robots' own demonstrations pooled
+(federated learning's centralised baseline). Every figure is paired on the same challenges and nests as
+the run does: seeds (independent fleets), robots within a seed, worlds within a robot (one track on each
+fresh draw), challenges within a world (experiments.paired).
+
+- The gate: for every sensor the label oracle fails at most ``GATE_MAX_PCT`` of challenges in normal weather,
+  and the sensor's local policy fails at least ``GATE_HEADROOM_PP`` points more. Where it fails, a sensor's
+  gap closure is not reported, only differences.
+- Gap closure: (local - X) / (local - reference), X the served guide or a transferred policy, against the
+  label oracle and against the pooled-data oracle; its interval is the hierarchical bootstrap with both
+  differences drawn on the same resamples (a ratio has no paired t).
+- Label error by scene kind: the fused labels against the expert's on the cloud's own scenes (obstacle
+  ahead, turn, straight), from each seed's fusion statistics.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from experiments.config import ExperimentConfig
+from experiments.paired import _boot_stat, _draw, compare, paired_units
+from experiments.pipeline import LABEL_ORACLE
+from experiments.stats import finite_json
+
+GATE_MAX_PCT = 15.0
+GATE_HEADROOM_PP = 10.0
+ARMS = ("guide-median", "fil-median", "fil-median-all")  # what FIL gives a robot: the guide, its transfers
+METHODS = ("local", *ARMS, "fedavg", "oracle", LABEL_ORACLE)
+NAMES = {
+    "local": "local (one home draw)",
+    "guide-median": "FIL guide (median labels)",
+    "fil-median": "FIL transferred (head only, the paper's)",
+    "fil-median-all": "FIL transferred (every layer)",
+    "fedavg": "FedAvg (same-sensor robots)",
+    "oracle": "pooled-data oracle",
+    LABEL_ORACLE: "label oracle (expert labels, same scenes)",
+    "straight": "never steering (floor)",
+    "expert": "expert (ceiling)",
+}
+SAMPLES = 10_000
+
+
+def _level_ci(u, which: str, samples: int = SAMPLES, seed: int = 0) -> tuple[float, float]:
+    """95% hierarchical bootstrap interval of one side's failure rate (``fa`` or ``fb``)."""
+    idx = _draw(u.fa.shape, samples, np.random.default_rng(seed))
+    v = _boot_stat(getattr(u, which), u.n, idx)
+    lo, hi = np.percentile(v, [2.5, 97.5])
+    return float(lo), float(hi)
+
+
+def closure(rows: list[dict], arm: str, reference: str, sensor: str, samples: int = SAMPLES, seed: int = 0) -> dict:
+    """(local - arm) / (local - reference) with its bootstrap interval, both differences on the same draws."""
+    ua = paired_units(rows, arm, "local", sensor, ("normal",))
+    ur = paired_units(rows, reference, "local", sensor, ("normal",))
+    if ua.fa.shape != ur.fa.shape or not np.array_equal(ua.n, ur.n):
+        raise ValueError(f"{arm} and {reference} were not driven on the same challenges for {sensor}")
+    gap = ua.baseline_pct - ur.arm_pct
+    point = (ua.baseline_pct - ua.arm_pct) / gap if gap > 0 else float("nan")
+    idx = _draw(ua.fa.shape, samples, np.random.default_rng(seed))
+    local = _boot_stat(ua.fb, ua.n, idx)
+    num, den = local - _boot_stat(ua.fa, ua.n, idx), local - _boot_stat(ur.fa, ua.n, idx)
+    ok = den > 0
+    ratio = num[ok] / den[ok]
+    lo, hi = np.percentile(ratio, [2.5, 97.5]) if ok.any() else (float("nan"), float("nan"))
+    return {
+        "arm": arm,
+        "reference": reference,
+        "sensor": sensor,
+        "gap_pp": gap,
+        "closure": point,
+        "bootstrap_ci": [float(lo), float(hi)],
+        "resamples_without_gap": float(1.0 - ok.mean()),
+    }
+
+
+def analyse(cfg: ExperimentConfig, manifests: list[dict], rows: list[dict]) -> dict:  # noqa: PLR0912
+    """Every number of the test bed's report (JSON-ready)."""
+    out: dict = {"seeds": [m["seed"] for m in manifests], "sensors": {}, "label_error": {}, "homes": {}}
+    for m in manifests:
+        out["homes"][str(m["seed"])] = {r["name"]: r["family"] for r in m["robots"]}
+    for sensor in cfg.sensors:
+        levels, diffs = {}, {}
+        for method in (*METHODS, "straight", "expert"):
+            try:
+                u = paired_units(rows, method, "local", sensor, ("normal",))
+            except ValueError:
+                continue
+            side = "fb" if method == "local" else "fa"
+            levels[method] = {
+                "pct": u.baseline_pct if method == "local" else u.arm_pct,
+                "ci": list(_level_ci(u, side)),
+                "challenges_per_seed": float(u.n.sum() / len(u.seeds)),
+            }
+            if method != "local":
+                diffs[method] = compare(rows, method, "local", sensor, ("normal",), f"{sensor}: {method} vs local")
+        kinds = {}
+        for kind in ("obstacle", "turn", "straight"):
+            kinds[kind] = {}
+            for method in (*METHODS, "straight"):
+                try:
+                    u = paired_units(rows, method, "local", sensor, ("normal",), kind)
+                except ValueError:
+                    continue
+                kinds[kind][method] = u.baseline_pct if method == "local" else u.arm_pct
+        lo, lo_diff = levels.get(LABEL_ORACLE), diffs.get(LABEL_ORACLE)
+        gate = None
+        if lo is not None and lo_diff is not None:
+            headroom = -lo_diff["diff_pp"]
+            gate = {
+                "label_oracle_pct": lo["pct"],
+                "label_oracle_ci": lo["ci"],
+                "headroom_pp": headroom,
+                "headroom_bootstrap_ci": [-lo_diff["bootstrap_ci"][1], -lo_diff["bootstrap_ci"][0]],
+                "oracle_ok": lo["pct"] <= GATE_MAX_PCT,
+                "headroom_ok": headroom >= GATE_HEADROOM_PP,
+            }
+            gate["met"] = gate["oracle_ok"] and gate["headroom_ok"]
+        closures = []
+        for ref in (LABEL_ORACLE, "oracle"):
+            for arm in ARMS:
+                if arm in levels and ref in levels:
+                    closures.append(closure(rows, arm, ref, sensor))
+        own = [r for r in rows if r["method"] == "own-family" and r["sensor"] == sensor]
+        at_home = None
+        if own:
+            failed = sum(r["challenges"]["failed"] for r in own)
+            total = sum(r["challenges"]["total"] for r in own)
+            at_home = {"pct": 100.0 * failed / total if total else float("nan"), "challenges": total}
+        out["sensors"][sensor] = {
+            "levels": levels,
+            "vs_local": diffs,
+            "by_kind": kinds,
+            "gate": gate,
+            "closure": closures,
+            "local_at_home": at_home,
+        }
+    for m in manifests:
+        for rule, stats in m.get("fusion", {}).items():
+            if "by_scene_kind" in stats:
+                out["label_error"].setdefault(rule, []).append(stats["by_scene_kind"])
+    return finite_json(out)
+
+
+def _fmt_ci(ci: list[float] | None, digits: int = 1, signed: bool = False) -> str:
+    if ci is None or any(v is None for v in ci):
+        return "n/a"
+    f = f"{{:+.{digits}f}}" if signed else f"{{:.{digits}f}}"
+    return f"[{f.format(ci[0])}, {f.format(ci[1])}]"
+
+
+def _mean_kind(entries: list[dict], kind: str) -> str:
+    vals = [e[kind]["mae"] for e in entries if e.get(kind, {}).get("mae") is not None]
+    scenes = sum(e[kind]["scenes"] for e in entries if kind in e)
+    return f"{np.mean(vals):.3f} ({scenes} scenes)" if vals else "n/a"
+
+
+def report_markdown(cfg: ExperimentConfig, res: dict, meta: dict) -> str:
+    """The report: the gate first, then the references and every arm, closure, kinds, labels, homes."""
+    seeds = res["seeds"]
+    lines = [
+        f"# The test bed on drawn worlds: {meta['split']} draws, {len(seeds)} seed(s)",
+        "",
+        f"Command: `{meta['command']}`  ",
+        f"Size `{meta['size']}` (config digest `{cfg.digest()}`), seeds {', '.join(map(str, seeds))}; "
+        f"{cfg.eval_draws} fresh {meta['split']} draws a seed, one {cfg.eval_track_length:.0f} m track each, "
+        f"{cfg.eval_starts} starts, normal weather. Each seed's fleet: each sensor's {cfg.robots_per_sensor} robots "
+        f"at home in one narrow draw ({cfg.frames} frames over {cfg.robot_tracks} tracks of it); the cloud's "
+        f"{cfg.cloud_draws} draws x {cfg.scene_frames} scenes, {cfg.scene_weather_share:.0%} in bad weather.  ",
+        f"Wall time of this machine over every part: {meta['wall_min']:.1f} min "
+        f"({meta['per_seed_min']:.1f} min a seed, two seeds at a time on two cores).  ",
+        f"Commit: `{meta['commit']}`.",
+        "",
+        "Intervals: 95% hierarchical bootstrap (seeds, robots, worlds); differences also paired t over seeds. "
+        "Percent of challenges failed; differences are arm minus local in points (negative: fewer failures).",
+        "",
+        "## The gate",
+        "",
+        f"Label oracle at most {GATE_MAX_PCT:.0f}% and local at least {GATE_HEADROOM_PP:.0f} points above it, "
+        "for every sensor.",
+        "",
+        "| sensor | label oracle % | local % | headroom (pp) | gate |",
+        "|---|---|---|---|---|",
+    ]
+    for sensor, s in res["sensors"].items():
+        g, loc = s["gate"], s["levels"].get("local")
+        if g is None or loc is None:
+            lines.append(f"| {sensor} | n/a | n/a | n/a | not measured |")
+            continue
+        why = [] if g["oracle_ok"] else [f"label oracle above {GATE_MAX_PCT:.0f}%"]
+        why += [] if g["headroom_ok"] else [f"headroom below {GATE_HEADROOM_PP:.0f} pp"]
+        lines.append(
+            f"| {sensor} | {g['label_oracle_pct']:.1f} {_fmt_ci(g['label_oracle_ci'])} | {loc['pct']:.1f} "
+            f"{_fmt_ci(loc['ci'])} | {g['headroom_pp']:+.1f} {_fmt_ci(g['headroom_bootstrap_ci'], signed=True)} | "
+            f"{'**met**' if g['met'] else 'missed: ' + ', '.join(why)} |"
+        )
+    lines += ["", "## Every policy against the sensor's local one", ""]
+    for sensor, s in res["sensors"].items():
+        lines += [
+            f"### {sensor}",
+            "",
+            "| policy | % failed | interval | vs local (pp) | bootstrap | paired t | verdict |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for method, lv in s["levels"].items():
+            d = s["vs_local"].get(method)
+            cells = (
+                ["-", "-", "-", "-"]
+                if d is None
+                else [
+                    f"{d['diff_pp']:+.1f}",
+                    _fmt_ci(d["bootstrap_ci"], signed=True),
+                    _fmt_ci(d["t_ci"], signed=True),
+                    d["verdict"],
+                ]
+            )
+            lines.append(
+                f"| {NAMES.get(method, method)} | {lv['pct']:.1f} | {_fmt_ci(lv['ci'])} | " + " | ".join(cells) + " |"
+            )
+        lines += [""]
+        if s["local_at_home"]:
+            h = s["local_at_home"]
+            lines += [
+                f"Local policies at home (unseen tracks of their own draw): {h['pct']:.1f}% of "
+                f"{h['challenges']} challenges.",
+                "",
+            ]
+        lines += ["By challenge kind (% failed):", "", "| kind | " + " | ".join(s["by_kind"]["obstacle"]) + " |"]
+        lines.append("|---" * (1 + len(s["by_kind"]["obstacle"])) + "|")
+        for kind, vals in s["by_kind"].items():
+            lines.append(f"| {kind} | " + " | ".join(f"{v:.1f}" for v in vals.values()) + " |")
+        lines.append("")
+    lines += [
+        "## Gap closure: (local - X) / (local - reference)",
+        "",
+        "Reported where the sensor's gate is met; elsewhere the differences above are all there is.",
+        "",
+        "| sensor | X | reference | gap (pp) | closure | bootstrap |",
+        "|---|---|---|---|---|---|",
+    ]
+    for sensor, s in res["sensors"].items():
+        met = bool(s["gate"] and s["gate"]["met"])
+        for c in s["closure"]:
+            value = f"{100 * c['closure']:.0f}%" if met and c["closure"] is not None else "(gate missed)"
+            ci = _fmt_ci([100 * v for v in c["bootstrap_ci"]], 0) if met and None not in c["bootstrap_ci"] else "-"
+            lines.append(
+                f"| {sensor} | {NAMES[c['arm']]} | {NAMES[c['reference']]} | {c['gap_pp']:.1f} | {value} | {ci} |"
+            )
+    lines += ["", "## The fused labels' error by scene kind (MAE against the expert, mean over seeds)", ""]
+    lines += ["| rule | all | obstacle ahead | turn | straight |", "|---|---|---|---|---|"]
+    for rule, entries in res["label_error"].items():
+        lines.append(
+            f"| {rule} | " + " | ".join(_mean_kind(entries, k) for k in ("all", "obstacle", "turn", "straight")) + " |"
+        )
+    lines += ["", "## Homes", "", "| seed | robots' homes |", "|---|---|"]
+    for seed, homes in res["homes"].items():
+        lines.append(f"| {seed} | " + ", ".join(f"{k}: {v}" for k, v in homes.items()) + " |")
+    lines += ["", "![levels](levels.png)", ""]
+    return "\n".join(lines)
+
+
+def plot_levels(res: dict, path: Path) -> None:
+    """Per sensor, every policy's failure rate with its interval (the gate's references drawn as lines)."""
+    import matplotlib  # noqa: PLC0415
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    sensors = list(res["sensors"])
+    fig, axes = plt.subplots(1, len(sensors), figsize=(4.2 * len(sensors), 3.6), sharey=True, squeeze=False)
+    for ax, sensor in zip(axes[0], sensors, strict=True):
+        lv = res["sensors"][sensor]["levels"]
+        names = [m for m in (*METHODS, "straight") if m in lv]
+        y = [lv[m]["pct"] for m in names]
+        err = np.array([[y[i] - lv[m]["ci"][0], lv[m]["ci"][1] - y[i]] for i, m in enumerate(names)]).T
+        colours = ["#888888" if m in ("local", "straight") else "#2b6cb0" if m in ARMS else "#c05621" for m in names]
+        ax.bar(range(len(names)), y, yerr=err, color=colours, capsize=3)
+        ax.axhline(GATE_MAX_PCT, color="k", lw=0.8, ls=":")
+        ax.set_xticks(
+            range(len(names)),
+            [m.replace("fil-", "").replace("guide-", "guide ") for m in names],
+            rotation=60,
+            fontsize=7,
+        )
+        ax.set_title(sensor)
+        ax.set_ylabel("% of challenges failed")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def write_report(cfg: ExperimentConfig, manifests: list[dict], rows: list[dict], out: Path, meta: dict) -> dict:
+    """report.md, results.json and levels.png under ``out``; returns the analysis."""
+    out.mkdir(parents=True, exist_ok=True)
+    res = analyse(cfg, manifests, rows)
+    (out / "results.json").write_text(json.dumps({"meta": meta, "config": cfg.to_dict(), **res}, indent=1))
+    plot_levels(res, out / "levels.png")
+    (out / "report.md").write_text(report_markdown(cfg, res, meta))
+    return res
