@@ -201,6 +201,12 @@ class ExperimentConfig:
                 )
         if self.heldout == self.validation:
             raise ValueError("the validation family must differ from the held-out test family")
+        from sim.families import family_get, family_unseen  # noqa: PLC0415 (names only, no world)
+
+        for fam in (*self.scene_families, *(f for _, f in self.robots)):
+            family_get(fam)  # an unknown name or a malformed draw raises, naming the rule
+            if fam.startswith("draw:") and (why := family_unseen(fam)):
+                raise ValueError(f"{fam!r} is {why}: no robot may live there and the cloud may never hold it")
         if "median" not in self.rules:
             raise ValueError("the rules must include the paper's median")
         from fil.fusion import FUSION_RULE_NAMES  # noqa: PLC0415 (torch only when a config is checked)

@@ -99,17 +99,17 @@ class Fleet:
 
 
 def _parse_robots(text: str, per_sensor: int, first_seed: int = 1, tracks: int = 1) -> list[dict]:
-    """``sensor:family`` pairs; robot i of a pair demonstrates on ``tracks`` tracks of its family, seeds
-    ``first_seed + 10 i + t``."""
+    """``sensor:family`` pairs (the family may be a drawn world, ``rgb:draw:50001``); robot i of a pair
+    demonstrates on ``tracks`` tracks of its family, seeds ``first_seed + 10 i + t``."""
     out = []
     for item in text.split(","):
-        try:
-            sensor, family = item.split(":")
-        except ValueError:
-            raise UsageError(f"--fleet takes sensor:family pairs, got {item!r}") from None
+        sensor, sep, family = item.partition(":")
+        if not sep or not sensor or not family:
+            raise UsageError(f"--fleet takes sensor:family pairs, got {item!r}")
         for i in range(per_sensor):
             seeds = ",".join(str(first_seed + 10 * i + t) for t in range(tracks))
-            out.append({"name": f"{sensor}-{family}-{i + 1}", "sensor": sensor, "family": family, "seed": seeds})
+            name = f"{sensor}-{family.replace(':', '-')}-{i + 1}"
+            out.append({"name": name, "sensor": sensor, "family": family, "seed": seeds})
     return out
 
 

@@ -41,6 +41,7 @@ from robot_client.http import CloudError, NoGuideYet
 from robot_client.plot import plot_curves
 from robot_client.robot import MODELS, Robot, RobotConfig
 from robot_client.run import run_offline, run_online
+from sim.families import family_get  # names only: no world is built by importing it
 
 
 def _seeds(text: str) -> tuple[int, ...]:
@@ -87,7 +88,11 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--token", default=env("FIL_TOKEN"), help="the robot's API token")
     ap.add_argument("--token-file", default=env("FIL_TOKEN_FILE"), help="read the token from this file instead")
     ap.add_argument("--sensor", default=_env(ap, "FIL_SENSOR", None, _choice(SENSOR_NAMES)), choices=SENSOR_NAMES)
-    ap.add_argument("--family", default=env("FIL_FAMILY"), help="the robot's private environment family")
+    ap.add_argument(
+        "--family",
+        default=env("FIL_FAMILY"),
+        help="the robot's private environment family: a named one or draw:<seed> (a world drawn from the prior)",
+    )
     ap.add_argument("--seeds", type=_seeds, default=_env(ap, "FIL_SEEDS", "1", _seeds), help="track seeds of its data")
     ap.add_argument("--frames", type=int, default=_env(ap, "FIL_FRAMES", "3000", int), help="demonstrations per seed")
     ap.add_argument(
@@ -162,6 +167,12 @@ def _robot(args: argparse.Namespace) -> Robot:
         args.token = path.read_text().strip() if path.exists() else None
     if not args.sensor or not args.family:
         raise RobotUsageError("give --sensor and --family (or FIL_SENSOR, FIL_FAMILY)")
+    for fam in (args.family, getattr(args, "eval_family", None)):
+        if fam is not None:
+            try:
+                family_get(fam)
+            except ValueError as e:  # an unknown name, or a malformed draw:<seed>
+                raise RobotUsageError(str(e)) from None
     cfg = RobotConfig(
         home=Path(args.home),
         sensor=args.sensor,

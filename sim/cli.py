@@ -17,7 +17,11 @@ from sim.weather import WEATHERS
 
 
 def _camera(args: argparse.Namespace) -> CameraConfig:
-    return CameraConfig(width=args.size, height=args.size)
+    size = DEFAULT_SIZE if args.size is None else args.size
+    return CameraConfig(width=size, height=size)
+
+
+DEFAULT_SIZE = 64
 
 
 def _seeds(text: str) -> list[int]:
@@ -95,6 +99,11 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from sim.evaluate import evaluate_policy, format_result  # noqa: PLC0415
 
     policy = _load_policy(args.policy)
+    own = getattr(policy, "image_size", None)  # a learned policy takes frames of its preset's size
+    if own is not None and args.size is not None and args.size != own:
+        raise ValueError(
+            f"{args.policy} takes {own}x{own} frames; --size {args.size} cannot feed it (leave --size out)"
+        )
     res = evaluate_policy(
         policy,
         args.family,
@@ -102,7 +111,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         args.weather,
         args.severity,
         args.starts,
-        _camera(args),
+        None if own is not None else _camera(args),
         track_length=args.track_length,
         name=args.policy,
         progress=not args.json,
@@ -132,8 +141,13 @@ def build_parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", required=True)
 
     def common(p: argparse.ArgumentParser, weather: bool = True) -> None:
-        p.add_argument("--family", default="town", help=f"one of {', '.join(FAMILY_NAMES)}")
-        p.add_argument("--size", type=int, default=64, help="camera width and height in pixels")
+        p.add_argument("--family", default="town", help=f"one of {', '.join(FAMILY_NAMES)}, or draw:<seed> (sim.prior)")
+        p.add_argument(
+            "--size",
+            type=int,
+            default=None,
+            help=f"camera width and height in pixels (default {DEFAULT_SIZE}; evaluate: a policy file's own size)",
+        )
         if weather:
             p.add_argument("--weather", default="normal", help=f"one of {', '.join(WEATHERS)}")
             p.add_argument("--severity", type=float, default=0.6, help="weather severity in [0, 1]")

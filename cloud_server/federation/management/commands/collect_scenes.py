@@ -8,6 +8,8 @@ FIL_FRAME_SIZES gives a sensor another (e.g. rgb=96: rgb at 96x96, depth and seg
 from the same pose). Each family's scenes are spread over
 --tracks tracks; with --weather-share, that share of every track's scenes is captured in a bad weather,
 the weathers and graded severities taking turns (sim.scenes.scene_plan, the plan the experiment uses too).
+A family may be a world drawn from the prior (draw:<seed>, sim.prior); draws of the validation, test and
+reserve ranges are refused like the held-out family.
 Without it, --weathers names one weather per family, cycled (the older form). The held-out and validation
 families are refused: the cloud must never see them. An optional audit subset, planned the same way, is
 expert-labelled and only measures label quality; it is never trained on.
@@ -24,7 +26,8 @@ from cloud_server.federation.frames import collection_frame_sizes
 from cloud_server.federation.models import SceneCollection
 from fil.presets import FRAME_SIZE
 from sim.collect import CollectConfig, collect
-from sim.families import FAMILY_NAMES, HELDOUT_FAMILIES, VALIDATION_FAMILIES
+from sim.errors import UnknownNameError
+from sim.families import family_get, family_slug, family_unseen
 from sim.scenes import DEFAULT_SEVERITIES, SceneSpec, plan_summary, scene_plan
 from sim.weather import WEATHERS
 
@@ -59,12 +62,12 @@ class Command(BaseCommand):
         families = [f for f in o["families"].split(",") if f]
         weathers = [w for w in o["weathers"].split(",") if w]
         for f in families:
-            if f not in FAMILY_NAMES:
-                raise CommandError(f"unknown family {f!r}; valid: {', '.join(FAMILY_NAMES)}")
-            if f in HELDOUT_FAMILIES:
-                raise CommandError(f"{f!r} is the held-out family: the cloud's scene database must never hold it")
-            if f in VALIDATION_FAMILIES:
-                raise CommandError(f"{f!r} is the validation family: the cloud's scene database must never hold it")
+            try:
+                family_get(f)
+            except (UnknownNameError, ValueError) as e:
+                raise CommandError(str(e)) from None
+            if why := family_unseen(f):
+                raise CommandError(f"{f!r} is {why}: the cloud's scene database must never hold it")
         for w in weathers:
             if w not in WEATHERS:
                 raise CommandError(f"unknown weather {w!r}; valid: {', '.join(WEATHERS)}")
@@ -102,7 +105,7 @@ class Command(BaseCommand):
 
     def _collect(self, root: Path, spec: SceneSpec, audit: bool, replace: bool) -> None:
         # graded weather scenes carry their severity in the name; the older one-weather form kept its names
-        base = spec.name if self.graded else f"{spec.family}-{spec.seed}-{spec.weather}"
+        base = spec.name if self.graded else f"{family_slug(spec.family)}-{spec.seed}-{spec.weather}"
         name = f"{'audit-' if audit else ''}{base}"
         folder = root / name
         if SceneCollection.objects.filter(name=name).exists() and not replace:

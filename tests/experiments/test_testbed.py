@@ -1,0 +1,149 @@
+"""The test bed: its per-seed fleets on drawn worlds, its statistics on made-up outcomes, and its smoke run."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+
+from experiments.cli import main as experiment_main
+from experiments.config import SIZES, ExperimentConfig
+from experiments.testbed import analyse, closure
+from sim.prior import RANGES, draw_role, draw_seed, draw_slice
+
+
+def test_every_seed_has_a_fleet_of_its_own_on_disjoint_ranges():
+    cfg = SIZES["testbed"]
+    seen_homes, seen_cloud, seen_val, seen_test = set(), set(), set(), set()
+    for seed in range(0, 100, 7):
+        homes = dict(cfg.robots_of(seed))
+        assert list(homes) == ["rgb", "depth", "segmentation"]
+        assert all(draw_role(draw_seed(h)) == "home-narrow" for h in homes.values())
+        # the fleet covers the three slices; sensor i of seed s sits in slice (i + s) mod 3
+        assert sorted(draw_slice(draw_seed(h)) for h in homes.values()) == ["middle", "open", "tight"]
+        cloud = set(cfg.scene_families_of(seed))
+        val = {f for f, _ in cfg.eval_worlds("validation", seed)}
+        test = {f for f, _ in cfg.eval_worlds("test", seed)}
+        assert len(cloud) == cfg.cloud_draws and len(val) == len(test) == cfg.eval_draws
+        assert {draw_role(draw_seed(f)) for f in cloud} == {"cloud"}
+        assert {draw_role(draw_seed(f)) for f in val} == {"validation"}
+        assert {draw_role(draw_seed(f)) for f in test} == {"test"}
+        assert all(t == draw_seed(f) for f, t in cfg.eval_worlds("test", seed))  # a world's track names it
+        for new, seen in ((set(homes.values()), seen_homes), (cloud, seen_cloud), (val, seen_val), (test, seen_test)):
+            assert not new & seen  # fresh for every seed
+            seen |= new
+    slices = {draw_slice(draw_seed(dict(cfg.robots_of(s))["depth"])) for s in (1, 2, 3)}
+    assert slices == {"tight", "open", "middle"}  # every sensor meets every slice over three seeds
+    assert max(draw_seed(h) for s in (99,) for _, h in cfg.robots_of(s)) < RANGES["home-narrow"][1]
+
+
+def test_a_config_refuses_seeds_outside_the_ranges_and_homes_in_unseen_draws():
+    with pytest.raises(ValueError, match="seeds must lie in"):
+        replace(SIZES["testbed"], seeds=(1, 100))
+    with pytest.raises(ValueError, match="validation range"):
+        ExperimentConfig(robots=(("rgb", "draw:30005"),))
+    with pytest.raises(ValueError, match="test range"):
+        ExperimentConfig(scene_families=("town", "draw:40005"))
+    with pytest.raises(ValueError, match="draw:<seed>"):
+        ExperimentConfig(scene_families=("town", "draw:nope"))
+    # the fields added for the test bed leave every earlier size's digest as it was
+    assert SIZES["full"].digest() == replace(SIZES["full"], worlds="named", label_oracle=False).digest()
+
+
+def _rows(fail: dict[str, list[list[bool]]], seeds=(1, 2), robots=("rgb-1", "rgb-2")) -> list[dict]:
+    """Evaluation rows: ``fail[method][world]`` is each challenge's failure, the same for every seed and robot."""
+    rows = []
+    for seed in seeds:
+        for method, worlds in fail.items():
+            who = robots if method in ("local", "fil-median") else (None,)
+            for robot in who:
+                outcomes = [
+                    {"track_seed": 30000 + w, "route": 0, "index": i, "kind": "obstacle", "detail": "box", "s": 0.0}
+                    | {"passed": not f}
+                    for w, world in enumerate(worlds)
+                    for i, f in enumerate(world)
+                ]
+                n_fail = sum(not o["passed"] for o in outcomes)
+                rows.append(
+                    {
+                        "seed": seed,
+                        "method": method,
+                        "sensor": "all" if method in ("expert", "straight") else "rgb",
+                        "robot": robot,
+                        "weather": "normal",
+                        "outcomes": outcomes,
+                        "challenges": {"total": len(outcomes), "failed": n_fail},
+                    }
+                )
+    return rows
+
+
+def test_gap_closure_and_the_gate_on_made_up_outcomes():
+    """local fails 5 of 10 challenges, the label oracle 1, the guide 3, the transfer 5: the guide closes
+    (50 - 30) / (50 - 10) = 50% of the gap, the transfer none; the gate is met (10% <= 15, 40 pp >= 10)."""
+    ten = lambda k: [i < k for i in range(5)]  # noqa: E731
+    fail = {
+        "local": [ten(3), ten(2)],
+        "label-oracle": [ten(1), ten(0)],
+        "guide-median": [ten(2), ten(1)],
+        "fil-median": [ten(3), ten(2)],
+        "oracle": [ten(0), ten(0)],
+        "straight": [ten(5), ten(5)],
+        "expert": [ten(0), ten(0)],
+    }
+    rows = _rows(fail)
+    c = closure(rows, "guide-median", "label-oracle", "rgb", samples=2000)
+    assert c["gap_pp"] == pytest.approx(40.0) and c["closure"] == pytest.approx(0.5)
+    lo, hi = c["bootstrap_ci"]
+    assert lo <= 0.5 <= hi
+    assert closure(rows, "fil-median", "label-oracle", "rgb", samples=500)["closure"] == pytest.approx(0.0)
+    assert closure(rows, "guide-median", "oracle", "rgb", samples=500)["closure"] == pytest.approx(0.4)
+    cfg = replace(SIZES["testbed-smoke"], robots=(("rgb", "town"),))
+    res = analyse(cfg, [{"seed": 1, "robots": []}, {"seed": 2, "robots": []}], rows)
+    gate = res["sensors"]["rgb"]["gate"]
+    assert gate["label_oracle_pct"] == pytest.approx(10.0) and gate["headroom_pp"] == pytest.approx(40.0)
+    assert gate["met"]
+    levels = res["sensors"]["rgb"]["levels"]
+    assert levels["straight"]["pct"] == pytest.approx(100.0) and levels["local"]["pct"] == pytest.approx(50.0)
+    # a label oracle that fails 30% misses the gate on its level (its 20 points of headroom are enough)
+    fail["label-oracle"] = [ten(2), ten(1)]
+    gate = analyse(cfg, [{"seed": 1, "robots": []}], _rows(fail, seeds=(1,)))["sensors"]["rgb"]["gate"]
+    assert (gate["oracle_ok"], gate["headroom_ok"], gate["met"]) == (False, True, False)
+    # and a local policy no better than a 10% label oracle has no headroom
+    fail["label-oracle"], fail["local"] = [ten(1), ten(0)], [ten(1), ten(0)]
+    gate = analyse(cfg, [{"seed": 1, "robots": []}], _rows(fail, seeds=(1,)))["sensors"]["rgb"]["gate"]
+    assert (gate["oracle_ok"], gate["headroom_ok"], gate["met"]) == (True, False, False)
+
+
+def test_the_test_draws_need_the_seal(capsys):
+    assert experiment_main(["testbed", "--size", "testbed-smoke", "--split", "test", "--out", "/nonexistent"]) == 2
+    assert "sealed exam" in capsys.readouterr().err
+    assert not Path("/nonexistent").exists()
+
+
+@pytest.mark.slow
+def test_the_smoke_test_bed_runs_end_to_end(tmp_path: Path, capsys):
+    """Every step on drawn worlds (homes, the cloud's draws, labelled scenes for the label oracle, the
+    median's guides and transfers, FedAvg, both oracles, validation draws) and the gate's report."""
+    out = tmp_path / "tb"
+    assert experiment_main(["testbed", "--size", "testbed-smoke", "--out", str(out)]) == 0
+    res = json.loads((out / "validation" / "results.json").read_text())
+    rgb = res["sensors"]["rgb"]
+    assert {"local", "guide-median", "fil-median", "fil-median-all", "fedavg", "oracle", "label-oracle"} <= set(
+        rgb["levels"]
+    )
+    assert rgb["gate"] is not None and {c["reference"] for c in rgb["closure"]} == {"label-oracle", "oracle"}
+    kinds = res["label_error"]["median"][0]
+    assert sum(kinds[k]["scenes"] for k in ("obstacle", "turn", "straight")) == kinds["all"]["scenes"] > 0
+    assert (out / "validation" / "levels.png").stat().st_size > 5000
+    assert "## The gate" in (out / "validation" / "report.md").read_text()
+    ranges = json.loads((out / "ranges.json").read_text())["driven"]
+    assert [r["split"] for r in ranges] == ["validation"]
+    man = json.loads(next((out / "work").glob("seed-1/manifest.json")).read_text())
+    assert all(f.startswith("draw:2") for f in man["scene_families"])
+    # a rerun reuses every finished step and evaluation, and the report only reads the folder
+    capsys.readouterr()
+    assert experiment_main(["testbed", "--size", "testbed-smoke", "--out", str(out), "--report-only"]) == 0
+    assert "## The gate" in capsys.readouterr().out
