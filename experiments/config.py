@@ -182,7 +182,7 @@ class ExperimentConfig:
     keep_data: bool = False
     extra: dict = field(default_factory=dict, compare=False, hash=False)
 
-    def __post_init__(self) -> None:  # noqa: PLR0912 (one check per field, read top to bottom as the fields)
+    def __post_init__(self) -> None:  # noqa: PLR0912, PLR0915 (one check per field, read top to bottom as the fields)
         if len(self.seeds) < 1 or len(set(self.seeds)) != len(self.seeds):
             raise ValueError("seeds must be distinct and at least one")
         if self.robots_per_sensor < 1 or not 1 <= self.eval_robots <= self.robots_per_sensor:

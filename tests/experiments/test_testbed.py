@@ -33,7 +33,7 @@ def test_every_seed_has_a_fleet_of_its_own_on_disjoint_ranges():
         assert all(t == draw_seed(f) for f, t in cfg.eval_worlds("test", seed))  # a world's track names it
         for new, seen in ((set(homes.values()), seen_homes), (cloud, seen_cloud), (val, seen_val), (test, seen_test)):
             assert not new & seen  # fresh for every seed
-            seen |= new
+            seen.update(new)
     slices = {draw_slice(draw_seed(dict(cfg.robots_of(s))["depth"])) for s in (1, 2, 3)}
     assert slices == {"tight", "open", "middle"}  # every sensor meets every slice over three seeds
     assert max(draw_seed(h) for s in (99,) for _, h in cfg.robots_of(s)) < RANGES["home-narrow"][1]

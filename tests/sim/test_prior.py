@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import itertools
 import json
 import subprocess
 import sys
@@ -70,7 +71,7 @@ def test_a_draw_is_fixed_by_its_seed_alone_in_every_process():
 
 def test_ranges_are_disjoint_and_name_a_draws_role():
     spans = sorted(RANGES.values())
-    assert all(a[1] <= b[0] for a, b in zip(spans, spans[1:], strict=False))
+    assert all(a[1] <= b[0] for a, b in itertools.pairwise(spans))
     assert spans[-1][1] <= RESERVE_FROM
     assert [draw_role(s) for s in (10000, 19999, 20000, 30000, 40000, 50000, 60000, RESERVE_FROM, 7)] == [
         "home",
