@@ -43,22 +43,42 @@ LABEL_ORACLE = "label-oracle"  # the method of a guide trained on the expert's l
 TURN_STEER = 0.1  # a scene without an obstacle ahead whose lane-keeping steer exceeds this is a turn
 
 
-def label_error_by_kind(scene_folders: list[str], labels: np.ndarray) -> dict[str, dict]:
-    """The fused labels' error against the expert's by scene kind: ``obstacle`` (the scene's segmentation
-    shows an obstacle ahead, fil.guide.obstacle_repeats), else ``turn`` (the expert's lane-keeping steer
-    beyond TURN_STEER), else ``straight``. Reads the expert's labels: a measurement, never a training input."""
+def scene_kinds(scene_folders: list[str]) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """The expert's labels of the cloud's scenes and each scene's kind: ``obstacle`` (its segmentation shows
+    an obstacle ahead, fil.guide.obstacle_repeats), else ``turn`` (the expert's lane-keeping steer beyond
+    TURN_STEER), else ``straight``. Reads the expert's labels: a measurement, never a training input."""
     ds = ShardDataset(scene_folders, ["segmentation"])
     expert = ds.all().labels().astype(np.float64)
     lane = ds.row_values("lane_steering").astype(np.float64)
     obstacle = obstacle_repeats(scene_folders, 2) > 1
     turn = ~obstacle & (np.abs(lane) > TURN_STEER)
+    return expert, {"all": np.ones_like(obstacle), "obstacle": obstacle, "turn": turn, "straight": ~obstacle & ~turn}
+
+
+def label_error_by_kind(scene_folders: list[str], labels: np.ndarray, kinds=None) -> dict[str, dict]:
+    """The fused labels' MAE against the expert's by scene kind (``scene_kinds``)."""
+    expert, masks = kinds or scene_kinds(scene_folders)
     err = np.abs(np.asarray(labels, dtype=np.float64) - expert)
-    out = {}
-    for kind, mask in (("all", np.ones_like(obstacle)), ("obstacle", obstacle), ("turn", turn)):
-        out[kind] = {"scenes": int(mask.sum()), "mae": float(err[mask].mean()) if mask.any() else None}
-    straight = ~obstacle & ~turn
-    out["straight"] = {"scenes": int(straight.sum()), "mae": float(err[straight].mean()) if straight.any() else None}
-    return out
+    return {k: {"scenes": int(m.sum()), "mae": float(err[m].mean()) if m.any() else None} for k, m in masks.items()}
+
+
+def rules_by_kind(uploads, reported, feats, scene_folders: list[str], sensors: list[str]) -> dict[str, dict]:
+    """Every fusion rule's labels of the same scenes scored by scene kind: the models run once over the
+    scenes (with their out-of-distribution scores), every rule reads the same outputs."""
+    from fil.fusion import FUSION_RULE_NAMES, fusion_rule_get  # noqa: PLC0415
+    from fil.fusion.context import FusionContext  # noqa: PLC0415
+    from fil.fusion.label import model_outputs_scored  # noqa: PLC0415
+
+    scenes = ShardDataset(scene_folders, sensors, require_labels=False)
+    ctx = FusionContext.of([m.sensor for m in uploads], reported)
+    labels: dict[str, list[np.ndarray]] = {r: [] for r in FUSION_RULE_NAMES}
+    for outputs, scores in model_outputs_scored(uploads, scenes.all().batches(LABEL_BATCH), feats):
+        for rule in FUSION_RULE_NAMES:
+            if rule in SCORED_RULES and scores is None:
+                continue
+            labels[rule].append(fusion_rule_get(rule)(outputs, ctx.with_scores(scores)))
+    kinds = scene_kinds(scene_folders)
+    return {r: label_error_by_kind(scene_folders, np.concatenate(v), kinds) for r, v in labels.items() if v}
 
 
 def robot_tracks(seed: int, index: int, tracks: int) -> list[int]:
@@ -143,11 +163,16 @@ def _done(model: Path, history: Path) -> dict | None:
 
 
 def robots_collect(
-    cfg: ExperimentConfig, root: Path, seed: int, log: Callable[[str], None], sensors: tuple[str, ...] | None = None
+    cfg: ExperimentConfig,
+    root: Path,
+    seed: int,
+    log: Callable[[str], None],
+    sensors: tuple[str, ...] | None = None,
+    collect_data: bool = True,
 ) -> list[dict]:
     """The seed's robots (``robot_specs`` with a :class:`Robot` each, under ``root/robots``; only those of
     ``sensors`` if given), their private demonstrations collected where missing (every sensor captured, so
-    that the oracle can pool them)."""
+    that the oracle can pool them; not with ``collect_data`` False: the robots only)."""
     robots = [r for r in robot_specs(cfg, seed) if sensors is None or r["sensor"] in sensors]
     sizes = cfg.frame_sizes()  # every sensor at its preset's input size (the oracle pools every robot's frames)
     for r in robots:
@@ -167,6 +192,8 @@ def robots_collect(
             weighting=cfg.weighting,
         )
         r["robot"] = Robot(rc, log=log)
+        if not collect_data:
+            continue
         for folder, track in zip(r["robot"].data_folders(), r["track_seeds"], strict=True):
             if not (folder / "meta.json").exists():
                 collect(CollectConfig(r["family"], track, rc.frames, sizes=sizes), folder, progress=False)
@@ -223,7 +250,10 @@ def run_seed(cfg: ExperimentConfig, work: Path, seed: int, keep: Path | None = N
     root = seed_dir(work, seed)
     manifest_path = root / "manifest.json"
     if manifest_path.exists():
-        return json.loads(manifest_path.read_text())
+        manifest = json.loads(manifest_path.read_text())
+        if cfg.label_oracle and "rules_by_kind" not in manifest:  # finished before that measurement existed
+            manifest = _Seed(cfg, root, seed, keep).backfill_rules(manifest, manifest_path)
+        return manifest
     return _Seed(cfg, root, seed, keep).run(manifest_path)
 
 
@@ -239,6 +269,7 @@ class _Seed:
         self.policies: list[dict] = []
         self.timings: dict[str, float] = {}
         self.robots: list[dict] = []
+        self.rules_by_kind: dict | None = None  # every rule's label error by scene kind (label_oracle runs)
 
     def add(self, method: str, sensor: str, path: Path, robot: str | None = None, **extra: object) -> None:
         self.policies.append(
@@ -294,6 +325,7 @@ class _Seed:
             "robots": [{k: v for k, v in r.items() if k != "robot"} for r in self.robots],
             "eval_tracks": eval_track_seeds(cfg, self.seed),
             "scene_families": list(cfg.scene_families_of(self.seed)),
+            **({"rules_by_kind": self.rules_by_kind} if self.rules_by_kind is not None else {}),
             "policies": self.policies,
             "fusion": fusion,
             "timings": self.timings,
@@ -301,6 +333,28 @@ class _Seed:
         self.timings["train_total_s"] = time.time() - self.log.t0
         manifest_path.write_text(json.dumps(manifest, indent=1))
         self.log(f"trained everything in {time.time() - self.log.t0:.0f} s")
+        return manifest
+
+    def backfill_rules(self, manifest: dict, manifest_path: Path) -> dict:
+        """Every rule's label error by scene kind for a seed that finished without it: its scenes captured
+        again (the same plan and seeds give the same scenes), its uploads read back, the scenes dropped
+        again."""
+        cfg = self.cfg
+        self.robots = robots_collect(cfg, self.root, self.seed, self.log, collect_data=False)
+        scene_folders, _, _ = cloud_scenes(cfg, self.root, self.seed)
+        uploads = [policy_load(r["robot"].model_path("general")) for r in self.robots]
+        # the feature statistics need the robots' own frames, which a finished seed no longer keeps: the
+        # rules that read them (ood_*) are left out of a filled-in seed unless the frames are still there
+        have = all(f.exists() for r in self.robots for f in r["robot"].data_folders())
+        feats = [self.feature_stats(r, m) for r, m in zip(self.robots, uploads, strict=True)] if have else None
+        reported = [r["val_mae"] for r in manifest["robots"]]
+        by_rule = rules_by_kind(uploads, reported, feats, scene_folders, list(cfg.sensors))
+        (self.cloud / "rules-by-kind.json").write_text(json.dumps(by_rule, indent=1))
+        if not cfg.keep_data:
+            shutil.rmtree(self.root / "scenes", ignore_errors=True)
+        manifest["rules_by_kind"] = by_rule
+        manifest_path.write_text(json.dumps(manifest, indent=1))
+        self.log("every rule's labels scored by scene kind (filled in for a seed that finished before)")
         return manifest
 
     def local(self) -> None:
@@ -359,6 +413,12 @@ class _Seed:
                 self.guide(rule, sensor, scene_folders, labels, audit)
             self.log(f"guides ({rule}) trained for {', '.join(cfg.sensors)}")
         if cfg.label_oracle:  # the same scenes, the same training, the expert's labels: perfect fusion
+            path = cloud / "rules-by-kind.json"
+            if not path.exists():  # every rule's labels of the same scenes, by scene kind (a measurement)
+                feats = feats or [self.feature_stats(r, m) for r, m in zip(self.robots, uploads, strict=True)]
+                by_rule = rules_by_kind(uploads, reported, feats, scene_folders, list(cfg.sensors))
+                path.write_text(json.dumps(by_rule, indent=1))
+            self.rules_by_kind = json.loads(path.read_text())
             expert = ShardDataset(scene_folders, ["segmentation"]).all().labels().astype(np.float32)
             for sensor in cfg.sensors:
                 self.guide(LABEL_ORACLE, sensor, scene_folders, expert, audit)

@@ -140,10 +140,12 @@ def analyse(cfg: ExperimentConfig, manifests: list[dict], rows: list[dict]) -> d
             "closure": closures,
             "local_at_home": at_home,
         }
-    for m in manifests:
-        for rule, stats in m.get("fusion", {}).items():
-            if "by_scene_kind" in stats:
-                out["label_error"].setdefault(rule, []).append(stats["by_scene_kind"])
+    for m in manifests:  # every rule's labels of the same scenes (the run labels its guides with the first)
+        by_rule = m.get("rules_by_kind") or {
+            rule: st["by_scene_kind"] for rule, st in m.get("fusion", {}).items() if "by_scene_kind" in st
+        }
+        for rule, kinds in by_rule.items():
+            out["label_error"].setdefault(rule, []).append(kinds)
     return finite_json(out)
 
 

@@ -143,6 +143,17 @@ def test_the_smoke_test_bed_runs_end_to_end(tmp_path: Path, capsys):
     assert [r["split"] for r in ranges] == ["validation"]
     man = json.loads(next((out / "work").glob("seed-1/manifest.json")).read_text())
     assert all(f.startswith("draw:2") for f in man["scene_families"])
+    # a seed that finished before every rule was scored is filled in on the next part: its scenes captured
+    # again are the same scenes (the median's row is the one measured while it ran)
+    path = out / "work" / "seed-1" / "manifest.json"
+    man = json.loads(path.read_text())
+    assert set(man["rules_by_kind"]) >= {"median", "mean", "sensor_median", "ood_weighted"}
+    measured = man.pop("rules_by_kind")
+    path.write_text(json.dumps(man))
+    assert experiment_main(["testbed", "--size", "testbed-smoke", "--out", str(out)]) == 0
+    filled = json.loads(path.read_text())["rules_by_kind"]
+    assert filled["median"] == measured["median"] == man["fusion"]["median"]["by_scene_kind"]
+    assert "ood_weighted" not in filled  # its feature statistics needed the robots' frames, gone by then
     # a rerun reuses every finished step and evaluation, and the report only reads the folder
     capsys.readouterr()
     assert experiment_main(["testbed", "--size", "testbed-smoke", "--out", str(out), "--report-only"]) == 0
