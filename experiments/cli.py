@@ -9,6 +9,7 @@ fil-experiment guides [--from reports/fil] [--size SIZE] --out reports/guides [-
                       [--split validation|test] [--arms paper,informative,more,more-informative,expert] [--smoke]
 fil-experiment testbed [--size testbed|testbed-smoke] --out reports/testbed [--seeds 1,2] [--split validation]
                        [--split test --sealed] [--report-only]
+fil-experiment newcomer --run reports/testbed [--size testbed] [--seeds 1,2] [--epochs 8]
 fil-experiment compare --run reports/full --baseline-run reports/fil --out reports/full/compare-fil
 fil-experiment bench ...   (moved to fil-bench; kept one release)
 
@@ -407,6 +408,40 @@ def _testbed_parser(sub) -> None:
     )
     t.add_argument("--report-only", action="store_true", help="report the finished seeds in the folder, run nothing")
     t.set_defaults(fn=cmd_testbed)
+    n = sub.add_parser("newcomer", help="a new robot joins a test-bed fleet: frames and epochs to competence")
+    n.add_argument("--run", default="reports/testbed", help="a test-bed run whose seeds have trained")
+    n.add_argument("--size", default="testbed", choices=[k for k in SIZES if k.startswith("testbed")])
+    n.add_argument("--seeds", type=_ints, default=None, help="its seeds (default every finished one)")
+    n.add_argument("--epochs", type=int, default=8)
+    n.add_argument("--frames", type=_ints, default=None, help="own frames tried (default 500,1000,2000,4000)")
+    n.add_argument("--val-frames", type=int, default=1000, help="held-out frames of the robot's home")
+    n.add_argument("--workers", type=int, default=2)
+    n.add_argument("--out", default=None, help="default RUN/newcomer")
+    n.set_defaults(fn=cmd_newcomer)
+
+
+def cmd_newcomer(args: argparse.Namespace) -> int:
+    from experiments.newcomer import run_newcomer  # noqa: PLC0415
+
+    run = Path(args.run)
+    try:
+        cfg = config_for(args.size)
+        seeds = list(args.seeds) if args.seeds else None
+        if seeds is None:
+            from experiments.run import finished_seeds  # noqa: PLC0415
+
+            seeds = finished_seeds(run / "work")
+        if not seeds:
+            raise ValueError(f"{run / 'work'} has no finished seed")
+        out = Path(args.out) if args.out else run / "newcomer"
+        frames = args.frames or (500, 1000, 2000, 4000)
+        path = run_newcomer(
+            cfg, run / "work", out, seeds, args.epochs, _command_line(), args.workers, frames, args.val_frames
+        )
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    print(path.read_text())
+    return 0
 
 
 def _git_commit() -> str:

@@ -158,3 +158,37 @@ def test_the_smoke_test_bed_runs_end_to_end(tmp_path: Path, capsys):
     capsys.readouterr()
     assert experiment_main(["testbed", "--size", "testbed-smoke", "--out", str(out), "--report-only"]) == 0
     assert "## The gate" in capsys.readouterr().out
+    # a new robot joins the seed's fleet: scratch against the guides, at two sizes of its own data
+    args = ["--run", str(out), "--size", "testbed-smoke", "--epochs", "1", "--frames", "60,120", "--val-frames", "60"]
+    assert experiment_main(["newcomer", *args]) == 0
+    res = json.loads((out / "newcomer" / "results.json").read_text())
+    assert set(res["summary"]) == {"rgb", "depth", "segmentation"}
+    assert set(res["summary"]["rgb"]["starts"]) == {"scratch", "guide-head", "guide-all", "label-oracle-all"}
+    # scratch reaches its own best error at the most frames by definition, at the latest there
+    assert all(r["frames_to_target"]["scratch"] in (60, 120) for r in res["rows"])
+    assert all(r["epochs_to_target"]["scratch"] is not None for r in res["rows"])
+    assert (out / "newcomer" / "newcomer.png").exists()
+
+
+def test_newcomer_target_and_reach_on_made_up_curves():
+    from experiments.newcomer import reach  # noqa: PLC0415
+
+    curves = {
+        "scratch": {
+            "100": {"val_mae": [0.3, 0.2], "wall_s": [0, 1], "best_val_mae": 0.2},
+            "400": {"val_mae": [0.3, 0.2, 0.1], "wall_s": [0, 1, 2], "best_val_mae": 0.1},
+        },
+        "guide-all": {
+            "100": {"val_mae": [0.2, 0.09], "wall_s": [0, 3], "best_val_mae": 0.09},
+            "400": {"val_mae": [0.15, 0.08], "wall_s": [0, 4], "best_val_mae": 0.08},
+        },
+        "guide-head": {
+            "100": {"val_mae": [0.2, 0.15], "wall_s": [0, 1], "best_val_mae": 0.15},
+            "400": {"val_mae": [0.2, 0.12], "wall_s": [0, 1], "best_val_mae": 0.12},
+        },
+    }
+    r = reach(curves)
+    assert r["target_mae"] == 0.1
+    assert r["frames_to_target"] == {"scratch": 400, "guide-all": 100, "guide-head": None}
+    assert r["epochs_to_target"] == {"scratch": 2, "guide-all": 1, "guide-head": None}
+    assert r["seconds_to_target"]["guide-all"] == 4

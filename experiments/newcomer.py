@@ -1,0 +1,249 @@
+"""Learning faster, as a new robot feels it (issue 35, item 5; the paper's Fig. 10 in a user's units).
+
+A robot joins a fleet whose guides are published: for every finished seed of a test-bed run, one new
+robot per sensor in a fresh home draw (a narrow slice its sensor's fleet did not live in that seed), with
+N of its own frames (N = 500, 1,000, 2,000, 4,000). It trains from scratch, or starts from the fleet's
+guide (head only, the paper's layer transfer; every layer), or from the label oracle's guide (what perfect
+fusion would have served). The target is the error the from-scratch policy reaches with 4,000 frames: its
+best validation MAE on frames of the robot's home that no policy trains on (another track of the same
+draw). Reported per sensor: the fewest frames each start needs to reach the target (of the N tried),
+the epochs and seconds it needs at 4,000 frames, with means over seeds and a plot of error against frames.
+
+Everything is offline (validation error on the robot's own held-out frames): closed-loop driving is the
+test bed's. Results go to ``OUT/newcomer/``; each (seed, sensor) is one JSON file, reused on a rerun.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from experiments.config import ExperimentConfig
+from experiments.pipeline import LABEL_ORACLE, seed_dir
+from fil.dataset import DatasetView, ShardDataset
+from fil.policy import policy_build
+from fil.runtime import policy_load
+from fil.sources import DatasetSource
+from fil.train import TrainConfig, train_bc
+from fil.transfer import transfer
+from sim.collect import CollectConfig, collect
+from sim.prior import RANGES, SLICES, draw_name
+
+FRAMES = (500, 1000, 2000, 4000)
+VAL_FRAMES = 1000
+STARTS = ("scratch", "guide-head", "guide-all", "label-oracle-all")
+
+
+def say(msg: str) -> None:
+    print(f"[newcomer {time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr, flush=True)
+
+
+def newcomer_home(cfg: ExperimentConfig, seed: int, sensor: str) -> str:
+    """A home-narrow draw no robot of ``seed`` lives in, in a slice its sensor's fleet did not have."""
+    i = cfg.sensors.index(sensor)
+    base = RANGES["home-narrow"][0] + 30 * seed + 12 + 3 * i  # the fleet's homes take 30 s + [0, 9)
+    want = (i + seed + 1) % len(SLICES)
+    return draw_name(base + (want - base) % len(SLICES))
+
+
+def _start_model(cfg: ExperimentConfig, seed: int, sensor: str, start: str, cloud: Path, classes: int):
+    if start == "scratch":
+        return policy_build(sensor, cfg.preset_of(sensor), classes, seed=seed * 100 + 77)
+    rule = LABEL_ORACLE if start.startswith(LABEL_ORACLE) else "median"
+    return policy_load(cloud / f"guide-{rule}-{sensor}.safetensors", expected_sensor=sensor)
+
+
+def run_one(
+    cfg: ExperimentConfig,
+    work: Path,
+    out: Path,
+    seed: int,
+    sensor: str,
+    epochs: int,
+    frames: tuple[int, ...] = FRAMES,
+    val_frames: int = VAL_FRAMES,
+) -> dict:
+    """One new robot of ``sensor`` in seed ``seed``'s fleet: every start at every N (JSON, reused)."""
+    path = out / f"seed-{seed}-{sensor}.json"
+    if path.exists():
+        return json.loads(path.read_text())
+    torch.set_num_threads(1)
+    home = newcomer_home(cfg, seed, sensor)
+    tmp = out / "data" / f"seed-{seed}-{sensor}"
+    sizes = tuple((s, px) for s, px in cfg.frame_sizes() if s == sensor)
+    own, val = tmp / "own", tmp / "val"
+    for folder, track, n in ((own, 9000 + seed, max(frames)), (val, 9500 + seed, val_frames)):
+        if not (folder / "meta.json").exists():
+            collect(CollectConfig(home, track, n, sensors=(sensor,), sizes=sizes), folder, progress=False)
+    ds, vds = ShardDataset([own], [sensor]), ShardDataset([val], [sensor])
+    vsrc = DatasetSource(vds.all(), sensor)
+    cloud = seed_dir(work, seed) / "cloud"
+    curves: dict[str, dict[str, dict]] = {}
+    for start in STARTS:
+        curves[start] = {}
+        for n in frames:
+            tcfg = TrainConfig(epochs=epochs, lr=cfg.lr, l2=cfg.l2, seed=seed, threads=1, patience=epochs + 1)
+            src = DatasetSource(DatasetView(ds, np.arange(min(n, len(ds)))), sensor)
+            model = _start_model(cfg, seed, sensor, start, cloud, ds.num_classes)
+            extra = 0.0  # a head-only transfer's one pass of the frozen layers counts in its seconds
+            if start == "scratch":
+                res = train_bc(model, src, vsrc, tcfg, progress=False)
+            else:
+                layers = "head" if start.endswith("head") else "all"
+                _, tres = transfer(model, src, vsrc, tcfg, layers=layers, progress=False)
+                res, extra = tres.train, tres.cache_s
+            curves[start][str(n)] = {
+                "val_mae": [r.val_mae for r in res.history],
+                "wall_s": [r.wall_s + extra for r in res.history],
+                "best_val_mae": res.best_val_mae,
+            }
+        top = curves[start][str(max(frames))]["best_val_mae"]
+        say(f"seed {seed} {sensor} ({home}): {start} done, best MAE at {max(frames)} frames {top:.4f}")
+    row = {"seed": seed, "sensor": sensor, "home": home, "epochs": epochs, "frames": list(frames), "curves": curves}
+    row |= reach(curves)
+    path.write_text(json.dumps(row, indent=1))
+    shutil.rmtree(tmp, ignore_errors=True)
+    return row
+
+
+def reach(curves: dict) -> dict:
+    """The target (scratch's best error at the most frames) and, per start, the fewest frames whose best
+    error reaches it, and the epochs and seconds to reach it at the most frames (None: not reached)."""
+    top = str(max(int(n) for n in curves["scratch"]))
+    target = curves["scratch"][top]["best_val_mae"]
+    out = {"target_mae": target, "frames_to_target": {}, "epochs_to_target": {}, "seconds_to_target": {}}
+    for start, by_n in curves.items():
+        ok = [int(n) for n, c in by_n.items() if c["best_val_mae"] <= target + 1e-12]
+        out["frames_to_target"][start] = min(ok) if ok else None
+        hist = by_n[top]
+        first = next((e for e, v in enumerate(hist["val_mae"]) if v <= target + 1e-12), None)
+        out["epochs_to_target"][start] = first
+        out["seconds_to_target"][start] = None if first is None else hist["wall_s"][first]
+    return out
+
+
+def summarise(rows: list[dict]) -> dict:
+    """Per sensor and start: the mean best error at each N with its spread over seeds, and how often each
+    start reached the target with at most a third of scratch's frames."""
+    out: dict = {}
+    frames = rows[0]["frames"]
+    for sensor in dict.fromkeys(r["sensor"] for r in rows):
+        mine = [r for r in rows if r["sensor"] == sensor]
+        out[sensor] = {"seeds": [r["seed"] for r in mine], "frames": frames, "starts": {}}
+        for start in STARTS:
+            by_n = {}
+            for n in frames:
+                v = np.array([r["curves"][start][str(n)]["best_val_mae"] for r in mine])
+                sd = float(v.std(ddof=1)) if len(v) > 1 else float("nan")
+                by_n[str(n)] = {"mean": float(v.mean()), "sd": sd}
+            reached = [r["frames_to_target"][start] for r in mine]
+            third = sum(1 for f in reached if f is not None and f <= max(frames) / 3)
+            out[sensor]["starts"][start] = {
+                "best_val_mae": by_n,
+                "frames_to_target": reached,
+                "epochs_to_target": [r["epochs_to_target"][start] for r in mine],
+                "seconds_to_target": [r["seconds_to_target"][start] for r in mine],
+                "third_of_the_frames": f"{third}/{len(mine)}",
+            }
+    return out
+
+
+def plot(summary: dict, path: Path) -> None:
+    import matplotlib  # noqa: PLC0415
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    fig, axes = plt.subplots(1, len(summary), figsize=(4.2 * len(summary), 3.4), squeeze=False)
+    for ax, (sensor, s) in zip(axes[0], summary.items(), strict=True):
+        frames = s["frames"]
+        for start, st in s["starts"].items():
+            m = np.array([st["best_val_mae"][str(n)]["mean"] for n in frames])
+            sd = np.nan_to_num(np.array([st["best_val_mae"][str(n)]["sd"] for n in frames]))
+            ax.errorbar(frames, m, yerr=sd, marker="o", capsize=3, label=start)
+        ax.set_xscale("log")
+        ax.set_xticks(frames, [str(n) for n in frames])
+        ax.set_title(f"{sensor}: a new robot's error")
+        ax.set_xlabel("own frames")
+        ax.set_ylabel("validation MAE (own home)")
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _cell(values: list) -> str:
+    return ", ".join("-" if v is None else (f"{v:.0f}" if isinstance(v, float) else str(v)) for v in values)
+
+
+def write_report(summary: dict, rows: list[dict], out: Path, command: str) -> Path:
+    lines = [
+        "# A new robot joins: frames, epochs and seconds to the from-scratch policy's error with the most frames",
+        "",
+        f"Command: `{command}`. One new robot per sensor and seed in a fresh narrow home draw; the target is "
+        "the from-scratch policy's best validation MAE with the most frames (frames of another track of the same "
+        "home). Per seed lists: '-' is 'not reached'.",
+        "",
+    ]
+    for sensor, s in summary.items():
+        frames, top = s["frames"], max(s["frames"])
+        lines += [
+            f"## {sensor} (seeds {', '.join(map(str, s['seeds']))})",
+            "",
+            "| start | " + " | ".join(f"MAE at {n}" for n in frames) + f" | frames to target | epochs at {top} | "
+            f"seconds at {top} | <= 1/3 of the frames |",
+            "|---" * (len(frames) + 5) + "|",
+        ]
+        for start, st in s["starts"].items():
+            maes = " | ".join(
+                f"{st['best_val_mae'][str(n)]['mean']:.4f}"
+                + ("" if math.isnan(st["best_val_mae"][str(n)]["sd"]) else f" ± {st['best_val_mae'][str(n)]['sd']:.4f}")
+                for n in frames
+            )
+            lines.append(
+                f"| {start} | {maes} | {_cell(st['frames_to_target'])} | {_cell(st['epochs_to_target'])} | "
+                f"{_cell(st['seconds_to_target'])} | {st['third_of_the_frames']} |"
+            )
+        lines.append("")
+    lines += ["![curves](newcomer.png)", ""]
+    path = out / "report.md"
+    path.write_text("\n".join(lines))
+    return path
+
+
+def run_newcomer(
+    cfg: ExperimentConfig,
+    work: Path,
+    out: Path,
+    seeds: list[int],
+    epochs: int,
+    command: str,
+    workers: int = 2,
+    frames: tuple[int, ...] = FRAMES,
+    val_frames: int = VAL_FRAMES,
+) -> Path:
+    """Every (seed, sensor) newcomer in ``workers`` processes, then the summary, the plot and the report."""
+    import multiprocessing  # noqa: PLC0415
+    from concurrent.futures import ProcessPoolExecutor  # noqa: PLC0415
+
+    out.mkdir(parents=True, exist_ok=True)
+    for seed in seeds:
+        if not (seed_dir(work, seed) / "manifest.json").exists():
+            raise ValueError(f"seed {seed} of {work} has not finished training: its guides are not there")
+    jobs = [(seed, sensor) for seed in seeds for sensor in cfg.sensors]
+    with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        futures = [
+            pool.submit(run_one, cfg, work, out, seed, sensor, epochs, frames, val_frames) for seed, sensor in jobs
+        ]
+        rows = [f.result() for f in futures]
+    summary = summarise(rows)
+    (out / "results.json").write_text(json.dumps({"summary": summary, "rows": rows}, indent=1))
+    plot(summary, out / "newcomer.png")
+    return write_report(summary, rows, out, command)
