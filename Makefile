@@ -4,7 +4,7 @@ PYTHON ?= python3
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: venv test lint compose-test demo sim-demo bench experiment experiment-quick imitation clean system-deps
+.PHONY: venv test lint compose-test demo sim-demo bench experiment experiment-quick imitation testbed clean system-deps
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -59,6 +59,11 @@ experiment: venv
 # which recipe makes the robots' own policies competent, chosen on the validation family
 imitation: venv
 	$(BIN)/fil-experiment imitation --out reports/imitation $(IMITATION_ARGS)
+
+# the test bed on drawn worlds (issue 35): its gate on validation draws, two seeds at a time on two cores:
+# make testbed TESTBED_ARGS=--seeds=1,2 then 3,4 ... (the sealed exam: TESTBED_ARGS="--split test --sealed")
+testbed: venv
+	$(BIN)/fil-experiment testbed --out reports/testbed-gate $(TESTBED_ARGS)
 
 experiment-quick: venv
 	$(BIN)/fil-experiment paper --quick --out results/paper-quick $(EXPERIMENT_ARGS)

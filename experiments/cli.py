@@ -407,6 +407,12 @@ def _testbed_parser(sub) -> None:
         help="drive the test draws: the sealed exam, once every design choice is fixed (its commit is recorded)",
     )
     t.add_argument("--report-only", action="store_true", help="report the finished seeds in the folder, run nothing")
+    t.add_argument(
+        "--gate",
+        action="store_true",
+        help="train only the gate's references (local, label oracle, pooled-data oracle); a later part without "
+        "it trains the rest into the same folder",
+    )
     t.set_defaults(fn=cmd_testbed)
     n = sub.add_parser("newcomer", help="a new robot joins a test-bed fleet: frames and epochs to competence")
     n.add_argument("--run", default="reports/testbed", help="a test-bed run whose seeds have trained")
@@ -466,9 +472,11 @@ def cmd_testbed(args: argparse.Namespace) -> int:
     if args.sealed and args.split != "test":
         raise UsageError("--sealed drives the test draws: give --split test")
     try:
-        cfg = config_for(args.size, seeds=args.seeds, workers=args.workers)
+        cfg = config_for(args.size, seeds=args.seeds, workers=args.workers, gate_only=args.gate or None)
     except ValueError as e:
         raise UsageError(str(e)) from None
+    if args.gate and args.split == "test":
+        raise UsageError("the gate is checked on validation draws only")
     out = Path(args.out)
     work = out / "work"
     report_dir = out / args.split
@@ -478,7 +486,7 @@ def cmd_testbed(args: argparse.Namespace) -> int:
         say(f"{args.size}: seeds {','.join(map(str, cfg.seeds))} on {args.split} draws, results in {report_dir}")
         manifests, rows, wall = run_experiment(cfg, work, fresh=args.fresh, split=args.split)
         say(f"this part took {wall / 60:.1f} min for {len(cfg.seeds)} seed(s)")
-        entry = {"split": args.split, "seeds": list(cfg.seeds), "commit": _git_commit()}
+        entry = {"split": args.split, "seeds": list(cfg.seeds), "gate_only": cfg.gate_only, "commit": _git_commit()}
         ranges["driven"] = [*ranges["driven"], entry]
         out.mkdir(parents=True, exist_ok=True)
         ranges_path.write_text(json.dumps(ranges, indent=1))

@@ -180,6 +180,10 @@ class ExperimentConfig:
     label_oracle: bool = False
     workers: int = 2  # processes
     keep_data: bool = False
+    # a run option, not part of the design (left out of the digest, so a later full part in the same folder
+    # reuses what it trained): train only what the test bed's gate reads (local policies, the label oracle,
+    # the pooled-data oracle, every rule's labels scored by scene kind), no guides, FedAvg or transfers
+    gate_only: bool = False
     extra: dict = field(default_factory=dict, compare=False, hash=False)
 
     def __post_init__(self) -> None:  # noqa: PLR0912, PLR0915 (one check per field, read top to bottom as the fields)
@@ -189,6 +193,8 @@ class ExperimentConfig:
             raise ValueError("need robots_per_sensor >= 1 and 1 <= eval_robots <= robots_per_sensor")
         if self.worlds not in WORLDS:
             raise ValueError(f"unknown worlds {self.worlds!r}; valid: {', '.join(WORLDS)}")
+        if self.gate_only and not self.label_oracle:
+            raise ValueError("gate_only trains the gate's references: it needs label_oracle")
         if self.worlds == "draws":
             if not 1 <= self.cloud_draws <= MAX_DRAWS or not 1 <= self.eval_draws <= MAX_DRAWS:
                 raise ValueError(f"cloud_draws and eval_draws must lie in [1, {MAX_DRAWS}]")
@@ -316,6 +322,7 @@ class ExperimentConfig:
         d.pop("extra")
         d.pop("workers")
         d.pop("keep_data")
+        d.pop("gate_only")
         return d
 
     def digest(self) -> str:
@@ -390,7 +397,6 @@ FULL_2026_12_17B = {
     "scene_frames": 2400,
     "scene_tracks": 12,
     "guide_obstacle_repeat": 4,
-    "sensor_presets": (("rgb", "fine"),),
     "rules": ("median",),
     "transfers": ("median", "median-block", "median-all"),
 }
@@ -470,25 +476,25 @@ SIZES: dict[str, ExperimentConfig] = {
 # in one narrow draw (12,000 frames over six tracks of it), the cloud's 40 draws x 500 scenes (a quarter in
 # graded bad weather, captured labelled for the label oracle only), the median's guides and their head-only
 # and every-layer transfers, FedAvg, the pooled-data oracle and the label oracle, driven on six fresh draws
-# of the split's range. rgb takes `fine` at 64x64 (fine96 took ~25 of a seed's 75 minutes in the first try);
-# its gate is checked on validation draws in normal weather (reports/testbed-gate).
+# of the split's range. Every net is `fast` (rgb's `fine` trained at ~100 samples/s a process on this
+# machine on 2026-12-21, which would have made a seed take hours); its gate is checked on validation draws
+# in normal weather (reports/testbed-gate).
 TESTBED = {
     "worlds": "draws",
     "cloud_draws": 40,
     "eval_draws": 6,
     "label_oracle": True,
-    "frames": 12000,
-    "robot_tracks": 6,
+    "frames": 8000,
+    "robot_tracks": 4,
     "epochs": 6,
     "oracle_epochs": 2,
-    "guide_epochs": 8,
+    "guide_epochs": 6,
     "transfer_epochs": 6,
-    "scene_frames": 500,
+    "scene_frames": 400,
     "scene_tracks": 1,
     "scene_weather_share": 0.25,
     "audit_frames": 0,
     "guide_obstacle_repeat": 4,
-    "sensor_presets": (("rgb", "fine"),),
     "rules": ("median",),
     "transfers": ("median", "median-all"),
     "weathers": ("normal",),
@@ -514,7 +520,6 @@ SIZES["testbed-smoke"] = ExperimentConfig(
         "transfer_epochs": 1,
         "fedavg_local_epochs": 1,
         "scene_frames": 60,
-        "sensor_presets": (),
         "eval_track_length": 250.0,
         "eval_starts": 1,
         "eval_robots": 1,

@@ -251,6 +251,8 @@ def run_seed(cfg: ExperimentConfig, work: Path, seed: int, keep: Path | None = N
     manifest_path = root / "manifest.json"
     if manifest_path.exists():
         manifest = json.loads(manifest_path.read_text())
+        if manifest.get("gate_only") and not cfg.gate_only:  # a gate's seed, now trained in full (reused)
+            return _Seed(cfg, root, seed, keep).run(manifest_path)
         if cfg.label_oracle and "rules_by_kind" not in manifest:  # finished before that measurement existed
             manifest = _Seed(cfg, root, seed, keep).backfill_rules(manifest, manifest_path)
         return manifest
@@ -311,10 +313,12 @@ class _Seed:
         )
         self.timings["collect_scenes_s"] = time.perf_counter() - t
         fusion = self.fusion_and_guides(scene_folders, audit_folders, audit_family)
-        self.fedavg()
+        if not cfg.gate_only:
+            self.fedavg()
         self.oracle()
         t = time.perf_counter()
-        self.transfers()
+        if not cfg.gate_only:
+            self.transfers()
         self.timings["transfer_s"] = time.perf_counter() - t
         if not cfg.keep_data:  # the models and histories stay; the frames are easy to recapture
             for r in self.robots:
@@ -325,6 +329,7 @@ class _Seed:
             "robots": [{k: v for k, v in r.items() if k != "robot"} for r in self.robots],
             "eval_tracks": eval_track_seeds(cfg, self.seed),
             "scene_families": list(cfg.scene_families_of(self.seed)),
+            **({"gate_only": True} if cfg.gate_only else {}),
             **({"rules_by_kind": self.rules_by_kind} if self.rules_by_kind is not None else {}),
             "policies": self.policies,
             "fusion": fusion,
@@ -386,7 +391,7 @@ class _Seed:
         scenes = ShardDataset(scene_folders, list(cfg.sensors), require_labels=False)
         audit = ShardDataset(audit_folders, list(cfg.sensors)) if audit_folders else None
         fusion: dict[str, dict] = {}
-        for rule in cfg.rules:
+        for rule in () if cfg.gate_only else cfg.rules:
             t = time.perf_counter()
             stats_path = cloud / f"fusion-{rule}.json"
             guide_files = [
