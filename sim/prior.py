@@ -34,7 +34,7 @@ import zlib
 
 import numpy as np
 
-from sim.families import Family, Layout, Look, family_slug  # noqa: F401 (family_slug: re-exported)
+from sim.family_types import Family, Layout, Look
 from sim.track import CAR_HALF_WIDTH, CLEARANCE
 
 DRAW_PREFIX = "draw:"

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sim.families import Family
+from sim.family_types import Family
 
 DS = 0.5  # centre-line sampling step, metres
 CAR_HALF_WIDTH = 0.9
