@@ -97,3 +97,16 @@ def test_two_policies_on_the_same_tracks_drive_the_same_challenges():
     b = evaluate_policy(builtin_policy("always-left"), "suburb", [4], starts=2, track_length=300.0)
     assert [o.key for o in a.outcomes] == [o.key for o in b.outcomes]
     assert all(o.passed for o in a.outcomes) and not all(o.passed for o in b.outcomes)
+
+
+def test_many_worlds_make_one_result_keyed_by_each_worlds_track():
+    from sim.evaluate import evaluate_worlds  # noqa: PLC0415
+
+    worlds = [("draw:30010", 30010), ("draw:30011", 30011), ("town", 5)]
+    res = evaluate_worlds("expert", worlds, starts=1, track_length=150.0)
+    one = [evaluate_worlds("expert", [w], starts=1, track_length=150.0) for w in worlds]
+    assert res.challenges.total == sum(r.challenges.total for r in one)
+    assert [o.track_seed for o in res.outcomes] == [o.track_seed for r in one for o in r.outcomes]
+    assert res.family == "draw:30010,draw:30011,town"
+    with pytest.raises(ValueError, match="track seeds must differ"):
+        evaluate_worlds("expert", [("draw:30010", 1), ("town", 1)])
