@@ -397,6 +397,7 @@ FULL_2026_12_17B = {
     "scene_frames": 2400,
     "scene_tracks": 12,
     "guide_obstacle_repeat": 4,
+    "sensor_presets": (("rgb", "fine"),),
     "rules": ("median",),
     "transfers": ("median", "median-block", "median-all"),
 }

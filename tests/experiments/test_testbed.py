@@ -48,8 +48,18 @@ def test_a_config_refuses_seeds_outside_the_ranges_and_homes_in_unseen_draws():
         ExperimentConfig(scene_families=("town", "draw:40005"))
     with pytest.raises(ValueError, match="draw:<seed>"):
         ExperimentConfig(scene_families=("town", "draw:nope"))
-    # the fields added for the test bed leave every earlier size's digest as it was
-    assert SIZES["full"].digest() == replace(SIZES["full"], worlds="named", label_oracle=False).digest()
+    # the fields added for the test bed leave every earlier size's digest as it was (computed on 39c6750)
+    before = {
+        "full": "5047bcb5ec1ff30b",
+        "full-2026-12-17b": "934cc340d43d0190",
+        "full-2026-12-17": "4418f5f34f93b145",
+        "full-2026-12-16": "6428aeb294efba98",
+        "paper-2026-12": "87d9a0e938c5d70d",
+        "quick": "88645a7656df7818",
+        "smoke": "f915ddbbdd54e442",
+    }
+    assert {k: SIZES[k].digest() for k in before} == before
+    assert SIZES["testbed"].digest() == replace(SIZES["testbed"], gate_only=True).digest()  # a run option
 
 
 def _rows(fail: dict[str, list[list[bool]]], seeds=(1, 2), robots=("rgb-1", "rgb-2")) -> list[dict]:
