@@ -178,6 +178,8 @@ class ExperimentConfig:
     # (what FIL would give with perfect fusion); the cloud's scenes are then captured labelled, and the
     # labels are read only for this reference and for the labels' error by scene kind
     label_oracle: bool = False
+    # (sensor, epochs) pairs: that sensor's local and FedAvg epochs where they differ from ``epochs``
+    sensor_epochs: tuple[tuple[str, int], ...] = ()
     workers: int = 2  # processes
     keep_data: bool = False
     # a run option, not part of the design (left out of the digest, so a later full part in the same folder
@@ -238,8 +240,11 @@ class ExperimentConfig:
             raise ValueError("scene_weather_share must lie in [0, 1)")
         if "normal" not in self.weathers:
             raise ValueError("the weathers must include normal (Table 1 is in normal weather)")
-        if self.epochs % self.fedavg_local_epochs:
-            raise ValueError("epochs must be a multiple of fedavg_local_epochs (FedAvg gets the same epochs)")
+        for sensor, e in ((None, self.epochs), *self.sensor_epochs):
+            if (sensor is not None and sensor not in SENSORS) or not isinstance(e, int) or e < 1:
+                raise ValueError(f"a sensor's epochs are a (sensor, epochs >= 1) pair; got {(sensor, e)!r}")
+            if e % self.fedavg_local_epochs:
+                raise ValueError("epochs must be a multiple of fedavg_local_epochs (FedAvg gets the same epochs)")
         for cell in self.weather_check:
             if len(cell) != 3 or cell[0] not in SENSORS or cell[1] not in WEATHERS or not 0 <= cell[2] <= 100:
                 raise ValueError(f"a weather check cell is (sensor, weather, % failed); got {cell!r}")
@@ -293,6 +298,10 @@ class ExperimentConfig:
         from sim.prior import draw_name, draw_seeds  # noqa: PLC0415
 
         return tuple((draw_name(s), s) for s in draw_seeds(split, self.eval_draws, MAX_DRAWS * seed))
+
+    def epochs_of(self, sensor: str) -> int:
+        """The local (and FedAvg) epochs of ``sensor``'s policies: its entry in sensor_epochs, else epochs."""
+        return dict(self.sensor_epochs).get(sensor, self.epochs)
 
     def preset_of(self, sensor: str) -> str:
         """The preset of ``sensor``'s policies: its entry in sensor_presets, else preset."""
@@ -351,6 +360,7 @@ ADDED_DEFAULTS = {
     "cloud_draws": 40,
     "eval_draws": 6,
     "label_oracle": False,
+    "sensor_epochs": [],
 }
 
 # The weather check of 2026-12-16 (reports/weather: `fil-experiment weather`, 2 seeds, validation family,
@@ -505,6 +515,12 @@ TESTBED = {
     "own_family": True,
     "weather_model": WEATHER_MODEL,
 }
+# the first gate (reports/testbed-gate, 2026-12-21, 2 seeds): rgb's label oracle hit 95% of the validation
+# draws' obstacles with `fast`, and depth's robots failed 42.6% of the challenges at home (their validation
+# error still falling fast at the sixth epoch); so rgb takes `fine` (its stride-1 stem: the imitation study
+# had found it halves the obstacles hit) and depth's robots 12 epochs (reports/testbed-gate-2)
+SIZES["testbed-2026-12-21"] = ExperimentConfig(**{**TESTBED, "seeds": (1, 2)})
+TESTBED = {**TESTBED, "sensor_presets": (("rgb", "fine"),), "sensor_epochs": (("depth", 12),)}
 SIZES["testbed"] = ExperimentConfig(**{**TESTBED, "seeds": (1, 2, 3, 4, 5, 6)})
 # the test bed's smallest real form, for CI: every step and the gate report, not the claims
 SIZES["testbed-smoke"] = ExperimentConfig(
@@ -524,6 +540,7 @@ SIZES["testbed-smoke"] = ExperimentConfig(
         "eval_track_length": 250.0,
         "eval_starts": 1,
         "eval_robots": 1,
+        "sensor_epochs": (("depth", 4),),
     }
 )
 

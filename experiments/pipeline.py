@@ -144,7 +144,8 @@ def train_general(
     preset = preset or cfg.preset_of(spec["sensor"])
     model = policy_build(spec["sensor"], preset, k, seed=seed * 100 + spec["index"])
     desc = f"[seed {seed}] {spec['name']} local"
-    res = train_bc(model, train, val, _train_cfg(cfg, cfg.epochs, seed), progress=progress, desc=desc)
+    epochs = cfg.epochs_of(spec["sensor"])
+    res = train_bc(model, train, val, _train_cfg(cfg, epochs, seed), progress=progress, desc=desc)
     return model, res, (train, val)
 
 
@@ -183,7 +184,7 @@ def robots_collect(
             seeds=tuple(r["track_seeds"]),
             frames=cfg.frames // cfg.robot_tracks,  # per track
             preset=cfg.preset_of(r["sensor"]),
-            epochs=cfg.epochs,
+            epochs=cfg.epochs_of(r["sensor"]),
             transfer_epochs=cfg.transfer_epochs,
             lr=cfg.lr,
             l2=cfg.l2,
@@ -508,9 +509,9 @@ class _Seed:
             model, res = fedavg_train(
                 sensor,
                 clients,
-                cfg.epochs // cfg.fedavg_local_epochs,
+                cfg.epochs_of(sensor) // cfg.fedavg_local_epochs,
                 cfg.fedavg_local_epochs,
-                _train_cfg(cfg, cfg.epochs, self.seed),
+                _train_cfg(cfg, cfg.epochs_of(sensor), self.seed),
                 preset=cfg.preset_of(sensor),
                 num_classes=sources[0][2],
                 desc=f"[seed {self.seed}] fedavg {sensor}",
