@@ -486,7 +486,13 @@ def cmd_testbed(args: argparse.Namespace) -> int:
         say(f"{args.size}: seeds {','.join(map(str, cfg.seeds))} on {args.split} draws, results in {report_dir}")
         manifests, rows, wall = run_experiment(cfg, work, fresh=args.fresh, split=args.split)
         say(f"this part took {wall / 60:.1f} min for {len(cfg.seeds)} seed(s)")
-        entry = {"split": args.split, "seeds": list(cfg.seeds), "gate_only": cfg.gate_only, "commit": _git_commit()}
+        entry = {
+            "split": args.split,
+            "seeds": list(cfg.seeds),
+            "gate_only": cfg.gate_only,
+            "commit": _git_commit(),
+            "command": _command_line(),
+        }
         ranges["driven"] = [*ranges["driven"], entry]
         out.mkdir(parents=True, exist_ok=True)
         ranges_path.write_text(json.dumps(ranges, indent=1))
@@ -499,8 +505,11 @@ def cmd_testbed(args: argparse.Namespace) -> int:
     meta = {
         "size": args.size,
         "split": args.split,
-        "command": _command_line(),
-        "commit": _git_commit(),
+        # the commands that drove this split into the folder (a report-only call runs nothing)
+        "command": "; ".join(e["command"] for e in ranges["driven"] if e["split"] == args.split and "command" in e)
+        or _command_line(),
+        "commit": "; ".join(dict.fromkeys(e["commit"] for e in ranges["driven"] if e["split"] == args.split))
+        or _git_commit(),
         "wall_min": total_wall / 60,
         "per_seed_min": 2 * total_wall / 60 / seeds_run,  # two seeds share the two cores
         "ranges_driven": ranges["driven"],

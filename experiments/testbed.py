@@ -30,6 +30,7 @@ from experiments.stats import finite_json
 
 GATE_MAX_PCT = 15.0
 GATE_HEADROOM_PP = 10.0
+HOME_MAX_PCT = 15.0  # a local policy failing more than this at home is flagged beside the gate
 ARMS = ("guide-median", "fil-median", "fil-median-all")  # what FIL gives a robot: the guide, its transfers
 METHODS = ("local", *ARMS, "fedavg", "oracle", LABEL_ORACLE)
 NAMES = {
@@ -42,6 +43,14 @@ NAMES = {
     LABEL_ORACLE: "label oracle (expert labels, same scenes)",
     "straight": "never steering (floor)",
     "expert": "expert (ceiling)",
+}
+SHORT = {
+    "guide-median": "guide",
+    "fil-median": "transfer (head)",
+    "fil-median-all": "transfer (all)",
+    "oracle": "pooled oracle",
+    LABEL_ORACLE: "label oracle",
+    "straight": "never steer",
 }
 SAMPLES = 10_000
 
@@ -176,7 +185,7 @@ def report_markdown(cfg: ExperimentConfig, res: dict, meta: dict) -> str:
         f"{cfg.cloud_draws} draws x {cfg.scene_frames} scenes, {cfg.scene_weather_share:.0%} in bad weather.  ",
         f"Wall time of this machine over every part: {meta['wall_min']:.1f} min "
         f"({meta['per_seed_min']:.1f} min a seed, two seeds at a time on two cores).  ",
-        f"Commit: `{meta['commit']}`.",
+        f"Commit(s) that ran it: `{meta['commit']}`.",
         "",
         "Intervals: 95% hierarchical bootstrap (seeds, robots, worlds); differences also paired t over seeds. "
         "Percent of challenges failed; differences are arm minus local in points (negative: fewer failures).",
@@ -186,20 +195,27 @@ def report_markdown(cfg: ExperimentConfig, res: dict, meta: dict) -> str:
         f"Label oracle at most {GATE_MAX_PCT:.0f}% and local at least {GATE_HEADROOM_PP:.0f} points above it, "
         "for every sensor.",
         "",
-        "| sensor | label oracle % | local % | headroom (pp) | gate |",
-        "|---|---|---|---|---|",
+        f"Beside it, the local policies at home (unseen tracks of their own draw): where they fail more than "
+        f"{HOME_MAX_PCT:.0f}% there, part of the headroom is a robot that never learned its own world, not a narrow "
+        "home, and the sensor's row says so.",
+        "",
+        "| sensor | label oracle % | local % | headroom (pp) | local at home % | gate |",
+        "|---|---|---|---|---|---|",
     ]
     for sensor, s in res["sensors"].items():
         g, loc = s["gate"], s["levels"].get("local")
         if g is None or loc is None:
-            lines.append(f"| {sensor} | n/a | n/a | n/a | not measured |")
+            lines.append(f"| {sensor} | n/a | n/a | n/a | n/a | not measured |")
             continue
+        home = s["local_at_home"]
+        home_cell = "n/a" if home is None else f"{home['pct']:.1f}"
+        home_note = "" if home is None or home["pct"] <= HOME_MAX_PCT else " (local not competent at home)"
         why = [] if g["oracle_ok"] else [f"label oracle above {GATE_MAX_PCT:.0f}%"]
         why += [] if g["headroom_ok"] else [f"headroom below {GATE_HEADROOM_PP:.0f} pp"]
         lines.append(
             f"| {sensor} | {g['label_oracle_pct']:.1f} {_fmt_ci(g['label_oracle_ci'])} | {loc['pct']:.1f} "
             f"{_fmt_ci(loc['ci'])} | {g['headroom_pp']:+.1f} {_fmt_ci(g['headroom_bootstrap_ci'], signed=True)} | "
-            f"{'**met**' if g['met'] else 'missed: ' + ', '.join(why)} |"
+            f"{home_cell} | {'**met**' if g['met'] else 'missed: ' + ', '.join(why)}{home_note} |"
         )
     lines += ["", "## Every policy against the sensor's local one", ""]
     for sensor, s in res["sensors"].items():
@@ -285,7 +301,7 @@ def plot_levels(res: dict, path: Path) -> None:
         ax.axhline(GATE_MAX_PCT, color="k", lw=0.8, ls=":")
         ax.set_xticks(
             range(len(names)),
-            [m.replace("fil-", "").replace("guide-", "guide ") for m in names],
+            [SHORT.get(m, m) for m in names],
             rotation=60,
             fontsize=7,
         )
