@@ -162,12 +162,28 @@ def test_the_smoke_test_bed_runs_end_to_end(tmp_path: Path, capsys):
     path.write_text(json.dumps(man))
     assert experiment_main(["testbed", "--size", "testbed-smoke", "--out", str(out)]) == 0
     filled = json.loads(path.read_text())["rules_by_kind"]
-    assert filled["median"] == measured["median"] == man["fusion"]["median"]["by_scene_kind"]
+    assert filled["median"] == measured["median"]
+    guided = man["fusion"]["median"]["by_scene_kind"]  # the guides' labels, kept as float32
+    assert {k: v["scenes"] for k, v in guided.items()} == {k: v["scenes"] for k, v in filled["median"].items()}
+    assert all(guided[k]["mae"] == pytest.approx(v["mae"], abs=1e-6) for k, v in filled["median"].items())
     assert "ood_weighted" not in filled  # its feature statistics needed the robots' frames, gone by then
     # a rerun reuses every finished step and evaluation, and the report only reads the folder
     capsys.readouterr()
     assert experiment_main(["testbed", "--size", "testbed-smoke", "--out", str(out), "--report-only"]) == 0
     assert "## The gate" in capsys.readouterr().out
+    # the sealed exam drives the same trained policies on the test draws, once, and records it
+    assert (
+        experiment_main(["testbed", "--size", "testbed-smoke", "--out", str(out), "--split", "test", "--sealed"]) == 0
+    )
+    driven = json.loads((out / "ranges.json").read_text())["driven"]
+    assert [r["split"] for r in driven][-1] == "test" and driven[-1]["commit"]
+    exam = json.loads((out / "test" / "results.json").read_text())
+    assert exam["meta"]["split"] == "test" and exam["seeds"] == [1]
+    worlds = {
+        o["track_seed"]
+        for o in json.loads(next((out / "work" / "seed-1" / "evals").glob("*.json")).read_text())["outcomes"]
+    }
+    assert {draw_role(w) for w in worlds} == {"test"}
     # a new robot joins the seed's fleet: scratch against the guides, at two sizes of its own data
     args = ["--run", str(out), "--size", "testbed-smoke", "--epochs", "1", "--frames", "60,120", "--val-frames", "60"]
     assert experiment_main(["newcomer", *args]) == 0
