@@ -464,6 +464,7 @@ def _git_commit() -> str:
 
 
 def cmd_testbed(args: argparse.Namespace) -> int:
+    from experiments.models import partial_drop  # noqa: PLC0415
     from experiments.run import collect_finished, parts_wall, run_experiment, say  # noqa: PLC0415
     from experiments.testbed import write_report  # noqa: PLC0415
 
@@ -484,7 +485,14 @@ def cmd_testbed(args: argparse.Namespace) -> int:
     ranges = json.loads(ranges_path.read_text()) if ranges_path.exists() else {"driven": []}
     if not args.report_only:
         say(f"{args.size}: seeds {','.join(map(str, cfg.seeds))} on {args.split} draws, results in {report_dir}")
-        manifests, rows, wall = run_experiment(cfg, work, fresh=args.fresh, split=args.split)
+        # an unfinished seed's models are mirrored under OUT/models/partial/ as they are trained (and put
+        # back first), so a part stopped mid-seed goes on in another checkout; a gate-only seed keeps its
+        # mirror for the part that completes it, a finished one drops it
+        keep = out / "models"
+        manifests, rows, wall = run_experiment(cfg, work, fresh=args.fresh, split=args.split, keep=keep)
+        for man in manifests:
+            if not man.get("gate_only"):
+                partial_drop(keep, man["seed"])
         say(f"this part took {wall / 60:.1f} min for {len(cfg.seeds)} seed(s)")
         entry = {
             "split": args.split,
