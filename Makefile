@@ -4,7 +4,7 @@ PYTHON ?= python3
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: venv test lint compose-test demo sim-demo bench experiment experiment-quick imitation testbed clean system-deps
+.PHONY: venv test lint docs compose-test demo sim-demo bench experiment experiment-quick imitation testbed clean system-deps
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -29,6 +29,12 @@ test: lint system-deps
 	urls=$$(scripts/services.sh start $$svc); eval "$$urls"; \
 	trap 'scripts/services.sh stop '"$$svc" EXIT; \
 	$(BIN)/python -m pytest
+
+# the documentation site (build/site): the reference pages generated from the code, then MkDocs with --strict,
+# so a broken link or anchor fails
+docs: venv
+	$(BIN)/python scripts/docs_pages.py
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict
 
 # docker compose up for real: the whole docker-compose.yml in containers, built from Debian's packages on a
 # Docker daemon of its own (scripts/docker-local.sh, as root), checked from the host, then down

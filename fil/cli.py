@@ -201,7 +201,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--stats",
         nargs="+",
         type=comma_list(kind="feature statistics file"),
-        help=f"the scoring rules ({', '.join(SCORED_RULES)}): each model's feature statistics (fil.ood JSON), in the "
+        help=f"the scoring rules ({', '.join(sorted(SCORED_RULES))}): each model's feature statistics (fil.ood JSON), "
+        "in the "
         "models' order, 'none' for none (default: NAME.features.json beside each NAME.safetensors, as robots keep it)",
     )
     p.add_argument("--batch-size", type=int, default=256)
