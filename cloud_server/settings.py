@@ -12,7 +12,7 @@ from pathlib import Path
 import environ
 from django.core.exceptions import ImproperlyConfigured
 
-from fil.logs import log_format
+from fil import envvars
 from fil.presets import frame_sizes, presets_of_size
 
 BASE_DIR = Path(__file__).resolve().parent.parent
@@ -20,13 +20,27 @@ env = environ.Env()
 if (BASE_DIR / ".env").is_file():
     env.read_env(BASE_DIR / ".env")
 
-DATA_DIR = Path(env("FIL_DATA_DIR", default=str(BASE_DIR / "var")))
-DEBUG = env.bool("DEBUG", default=True)
-SECRET_KEY = env("SECRET_KEY", default="insecure-development-key-only-for-debug" if DEBUG else "")
+
+def setting(name: str):
+    """A variable of the one table (fil.envvars: type, default, bounds); a bad value stops start-up naming it."""
+    try:
+        return envvars.read(name)
+    except envvars.SettingError as e:
+        raise ImproperlyConfigured(str(e)) from None
+
+
+# every cloud variable is read once here, so that the first bad one stops start-up, named
+for _name in envvars.VARS:
+    if envvars.VARS[_name].section == "cloud":
+        setting(_name)
+
+DATA_DIR = Path(setting("FIL_DATA_DIR") or BASE_DIR / "var")
+DEBUG = setting("DEBUG")
+SECRET_KEY = setting("SECRET_KEY") or ("insecure-development-key-only-for-debug" if DEBUG else "")
 if not SECRET_KEY:
     raise ImproperlyConfigured("SECRET_KEY must be set when DEBUG is off")
-ALLOWED_HOSTS = env.list("ALLOWED_HOSTS", default=["localhost", "127.0.0.1", "[::1]"])
-CSRF_TRUSTED_ORIGINS = env.list("CSRF_TRUSTED_ORIGINS", default=[])
+ALLOWED_HOSTS = setting("ALLOWED_HOSTS")
+CSRF_TRUSTED_ORIGINS = setting("CSRF_TRUSTED_ORIGINS")
 
 INSTALLED_APPS = [
     "django.contrib.admin",
@@ -95,34 +109,32 @@ STORAGES = {
 MEDIA_ROOT = DATA_DIR / "media"
 
 # ---- uploads: a model is a few hundred kB to a few MB; anything larger is refused while it streams in
-FIL_UPLOAD_MAX_BYTES = env.int("FIL_UPLOAD_MAX_BYTES", default=32 * 1024 * 1024)
+FIL_UPLOAD_MAX_BYTES = setting("FIL_UPLOAD_MAX_BYTES")
 FILE_UPLOAD_HANDLERS = ["cloud_server.federation.upload_limit.LimitedUploadHandler"]
 FILE_UPLOAD_MAX_MEMORY_SIZE = FIL_UPLOAD_MAX_BYTES + 1  # handled in memory by the limited handler
 DATA_UPLOAD_MAX_MEMORY_SIZE = 1024 * 1024  # the non-file fields of a request
 
 # ---- federation defaults (a round may override rule, l2, epochs, preset, sensors)
-FIL_SCENE_DIR = Path(env("FIL_SCENE_DIR", default=str(DATA_DIR / "scenes")))
-FIL_FUSION_RULE = env("FIL_FUSION_RULE", default="median")
-FIL_FUSION_L2 = env.float("FIL_FUSION_L2", default=1e-5)
-FIL_GUIDE_EPOCHS = env.int("FIL_GUIDE_EPOCHS", default=10)
-FIL_GUIDE_PRESET = env("FIL_GUIDE_PRESET", default="fast")
+FIL_SCENE_DIR = Path(setting("FIL_SCENE_DIR") or DATA_DIR / "scenes")
+FIL_FUSION_RULE = setting("FIL_FUSION_RULE")
+FIL_FUSION_L2 = setting("FIL_FUSION_L2")
+FIL_GUIDE_EPOCHS = setting("FIL_GUIDE_EPOCHS")
+FIL_GUIDE_PRESET = setting("FIL_GUIDE_PRESET")
 # sensor=preset pairs (e.g. "rgb=fine"): a sensor whose guide takes another preset than FIL_GUIDE_PRESET.
 # The experiment's full run gives rgb `fine` (its robots and guide); a robot fine-tunes whatever preset its
 # guide has, so rgb robots that trained `fast` move onto a `fine` policy with their first transfer
-FIL_GUIDE_SENSOR_PRESETS = env.dict("FIL_GUIDE_SENSOR_PRESETS", default={})
+FIL_GUIDE_SENSOR_PRESETS = setting("FIL_GUIDE_SENSOR_PRESETS")
 # a scene whose own segmentation capture shows an obstacle on the road ahead enters each epoch of a guide's
 # training this many times (fil.guide.obstacle_repeats; 1: every scene once). The guides' study chose 4 on
 # the validation family (reports/guides): obstacles are the guides' failures, and one scene in ten
-FIL_GUIDE_OBSTACLE_REPEAT = env.int("FIL_GUIDE_OBSTACLE_REPEAT", default=4)
-if FIL_GUIDE_OBSTACLE_REPEAT < 1:
-    raise ImproperlyConfigured(f"FIL_GUIDE_OBSTACLE_REPEAT must be at least 1, not {FIL_GUIDE_OBSTACLE_REPEAT}")
-FIL_GUIDE_SENSORS = env.list("FIL_GUIDE_SENSORS", default=["rgb", "depth", "segmentation"])
+FIL_GUIDE_OBSTACLE_REPEAT = setting("FIL_GUIDE_OBSTACLE_REPEAT")
+FIL_GUIDE_SENSORS = setting("FIL_GUIDE_SENSORS")
 # sensor=pixels pairs (e.g. "rgb=96"): a sensor whose square frames are not the cameras' default 64. The
 # scene database captures that sensor at that size (collect_scenes), so the cloud takes for it only uploads
 # and guides of a preset of that input size (fine96 for 96: the imitation study's choice for rgb,
 # reports/imitation-size); each guide's preset must fit its sensor's size, checked here
 try:
-    FIL_FRAME_SIZES = frame_sizes(env.dict("FIL_FRAME_SIZES", default={}))
+    FIL_FRAME_SIZES = frame_sizes(setting("FIL_FRAME_SIZES"))
 except ValueError as e:
     raise ImproperlyConfigured(f"FIL_FRAME_SIZES: {e}") from None
 for _sensor in FIL_GUIDE_SENSORS:
@@ -136,70 +148,49 @@ for _sensor in FIL_GUIDE_SENSORS:
 # a round whose fused labels have collapsed (fil.fusion.collapse: label spread across scenes, or most
 # private models near-constant, below these) is marked degraded; its guides are trained and published only
 # with FIL_PUBLISH_DEGRADED, and then every robot is told (the guide says degraded, with the reason)
-FIL_DEGRADED_LABEL_STD = env.float("FIL_DEGRADED_LABEL_STD", default=0.02)
-FIL_DEGRADED_MODEL_STD = env.float("FIL_DEGRADED_MODEL_STD", default=0.02)
-FIL_PUBLISH_DEGRADED = env.bool("FIL_PUBLISH_DEGRADED", default=False)
+FIL_DEGRADED_LABEL_STD = setting("FIL_DEGRADED_LABEL_STD")
+FIL_DEGRADED_MODEL_STD = setting("FIL_DEGRADED_MODEL_STD")
+FIL_PUBLISH_DEGRADED = setting("FIL_PUBLISH_DEGRADED")
 # disagreement screening (fil.fusion.disagreement): each upload's outputs against the fused labels and
 # the other uploads (their direction and spread; and, when their lines are set, the size of its
 # disagreement in median absolute deviations this round, FIL_FUSION_SCREEN_Z, and over its robot's recent
 # rounds, FIL_FUSION_SCREEN_HISTORY_Z); off, flag (recorded for staff), or exclude (fuse again without the
 # flagged, the default: measured, the labels it keeps are as good in clean fleets and better with faulty
 # robots than flag's, fil-experiment screening)
-FIL_FUSION_SCREEN = env("FIL_FUSION_SCREEN", default="exclude")
-if FIL_FUSION_SCREEN not in ("off", "flag", "exclude"):
-    raise ImproperlyConfigured(f"FIL_FUSION_SCREEN must be off, flag or exclude, not {FIL_FUSION_SCREEN!r}")
+FIL_FUSION_SCREEN = setting("FIL_FUSION_SCREEN")
 # the one-round line is off by default (0): measured, it only left out honest models far from home once the
 # direction and spread tests were in place (fil.fusion.disagreement); 3.5 is the usual line when it is wanted
-FIL_FUSION_SCREEN_Z = env.float("FIL_FUSION_SCREEN_Z", default=0.0)
-if FIL_FUSION_SCREEN_Z < 0:
-    raise ImproperlyConfigured(
-        f"FIL_FUSION_SCREEN_Z is a line in MADs, 0 or more (0: off), not {FIL_FUSION_SCREEN_Z!r}"
-    )
+FIL_FUSION_SCREEN_Z = setting("FIL_FUSION_SCREEN_Z")
 # the record's line is off by default (0) too: measured over eight rounds, what it alone caught labels no
 # worse kept, and it left out honest robots far from home; 2.0 is its line when it is wanted
-FIL_FUSION_SCREEN_HISTORY_Z = env.float("FIL_FUSION_SCREEN_HISTORY_Z", default=0.0)
-if FIL_FUSION_SCREEN_HISTORY_Z < 0:
-    raise ImproperlyConfigured(
-        f"FIL_FUSION_SCREEN_HISTORY_Z is a line in MADs, 0 or more (0: off), not {FIL_FUSION_SCREEN_HISTORY_Z!r}"
-    )
+FIL_FUSION_SCREEN_HISTORY_Z = setting("FIL_FUSION_SCREEN_HISTORY_Z")
 # an upload whose outputs correlate with the round's fused labels below this is flagged too (a model
 # that steers against the fleet: fil.fusion.disagreement.Agreement)
-FIL_FUSION_SCREEN_CORR = env.float("FIL_FUSION_SCREEN_CORR", default=0.0)
-if not -1.0 <= FIL_FUSION_SCREEN_CORR <= 1.0:
-    raise ImproperlyConfigured(
-        f"FIL_FUSION_SCREEN_CORR is a correlation line in [-1, 1] (-1: off), not {FIL_FUSION_SCREEN_CORR!r}"
-    )
+FIL_FUSION_SCREEN_CORR = setting("FIL_FUSION_SCREEN_CORR")
 # an upload whose outputs correlate negatively with most of the other uploads is flagged too, while those so
 # opposed are a minority of the round (fil.fusion.disagreement.against_majority)
-FIL_FUSION_SCREEN_MAJORITY = env.bool("FIL_FUSION_SCREEN_MAJORITY", default=True)
+FIL_FUSION_SCREEN_MAJORITY = setting("FIL_FUSION_SCREEN_MAJORITY")
 # an upload whose outputs vary less than this share of the round's median upload's is flagged too (a policy
 # that never learned: fil.fusion.disagreement.quiet_uploads); 0: off
-FIL_FUSION_SCREEN_SPREAD = env.float("FIL_FUSION_SCREEN_SPREAD", default=0.05)
-if not 0.0 <= FIL_FUSION_SCREEN_SPREAD < 1.0:
-    raise ImproperlyConfigured(
-        f"FIL_FUSION_SCREEN_SPREAD is a share of the median upload's spread in [0, 1) (0: off), "
-        f"not {FIL_FUSION_SCREEN_SPREAD!r}"
-    )
+FIL_FUSION_SCREEN_SPREAD = setting("FIL_FUSION_SCREEN_SPREAD")
 # a pending or running round that has not advanced for this long is re-sent by the workers' sweep (its
 # labelling and guide training report progress every batch and epoch, far more often than this)
-FIL_ROUND_STALE_S = env.int("FIL_ROUND_STALE_S", default=600)
-FIL_ROUND_SWEEP_S = env.int("FIL_ROUND_SWEEP_S", default=60)  # how often each worker sweeps the rounds
-FIL_ONLINE_EVERY = env.int("FIL_ONLINE_EVERY", default=0)  # f of Algorithm 1: a round after every f uploads; 0: off
+FIL_ROUND_STALE_S = setting("FIL_ROUND_STALE_S")
+FIL_ROUND_SWEEP_S = setting("FIL_ROUND_SWEEP_S")  # how often each worker sweeps the rounds
+FIL_ONLINE_EVERY = setting("FIL_ONLINE_EVERY")  # f of Algorithm 1: a round after every f uploads; 0: off
 # torch threads per task. 1: the worker runs two tasks at once (a round's guides train in parallel), and
 # two tasks of two threads each on two cores are far slower than of one (guides 34 s against 7 s in the
 # fleet benchmark: the threads spin against each other)
-FIL_TORCH_THREADS = env.int("FIL_TORCH_THREADS", default=1)
+FIL_TORCH_THREADS = setting("FIL_TORCH_THREADS")
 # models a labelling task runs at once, each in its own thread: labelling is the one step of a round with
 # nothing of it beside it, so it may use the worker's second core (1.97x with two threads)
-FIL_LABEL_THREADS = env.int("FIL_LABEL_THREADS", default=2)
-if FIL_TORCH_THREADS < 1 or FIL_LABEL_THREADS < 1:
-    raise ImproperlyConfigured("FIL_TORCH_THREADS and FIL_LABEL_THREADS must be at least 1")
+FIL_LABEL_THREADS = setting("FIL_LABEL_THREADS")
 # a worker that took no message (its own pings, every 10 s) for this long and runs nothing is down
-FIL_WORKER_CONSUME_S = env.int("FIL_WORKER_CONSUME_S", default=60)
-FIL_WORKER_STALE_S = env.int("FIL_WORKER_STALE_S", default=30)  # a worker heartbeat older than this is down
+FIL_WORKER_CONSUME_S = setting("FIL_WORKER_CONSUME_S")
+FIL_WORKER_STALE_S = setting("FIL_WORKER_STALE_S")  # a worker heartbeat older than this is down
 
 # ---- Celery: a broker server in production, the filesystem on the embedded default
-CELERY_BROKER_URL = env("CELERY_BROKER_URL", default="filesystem://")
+CELERY_BROKER_URL = setting("CELERY_BROKER_URL")
 if CELERY_BROKER_URL.startswith("filesystem://"):
     _queue = DATA_DIR / "broker" / "queue"
     for _d in (_queue, DATA_DIR / "broker" / "processed", DATA_DIR / "broker" / "control"):
@@ -223,7 +214,7 @@ CELERY_TASK_IGNORE_RESULT = True  # tasks report through the database, never thr
 CELERY_TASK_ACKS_LATE = True
 CELERY_TASK_REJECT_ON_WORKER_LOST = True
 CELERY_WORKER_PREFETCH_MULTIPLIER = 1
-CELERY_TASK_TIME_LIMIT = env.int("FIL_TASK_TIME_LIMIT", default=2 * 3600)
+CELERY_TASK_TIME_LIMIT = setting("FIL_TASK_TIME_LIMIT")
 CELERY_TASK_SOFT_TIME_LIMIT = CELERY_TASK_TIME_LIMIT - 60
 CELERY_BROKER_CONNECTION_RETRY_ON_STARTUP = True
 
@@ -243,8 +234,8 @@ REST_FRAMEWORK = {
 }
 # per robot; see cloud_server/api/throttling.py
 FIL_THROTTLE_RATES = {
-    "uploads": env("FIL_THROTTLE_UPLOADS", default="60/min"),
-    "rounds": env("FIL_THROTTLE_ROUNDS", default="600/min"),
+    "uploads": setting("FIL_THROTTLE_UPLOADS"),
+    "rounds": setting("FIL_THROTTLE_ROUNDS"),
 }
 SPECTACULAR_SETTINGS = {
     "TITLE": "FIL Cloud API",
@@ -260,30 +251,23 @@ SPECTACULAR_SETTINGS = {
 }
 
 
-def _log_format() -> str:
-    try:
-        return log_format(env("FIL_LOG_FORMAT", default="text"))
-    except ValueError as e:
-        raise ImproperlyConfigured(str(e)) from None
-
-
 # time, level and logger on every line (fil.logs); FIL_LOG_FORMAT=json: one JSON object a line, for containers
 LOGGING = {
     "version": 1,
     "disable_existing_loggers": False,
-    "formatters": {"fil": {"()": "fil.logs.formatter", "fmt": _log_format()}},
+    "formatters": {"fil": {"()": "fil.logs.formatter", "fmt": setting("FIL_LOG_FORMAT")}},
     "handlers": {"console": {"class": "logging.StreamHandler", "formatter": "fil"}},
-    "root": {"handlers": ["console"], "level": env("LOG_LEVEL", default="INFO")},
+    "root": {"handlers": ["console"], "level": setting("LOG_LEVEL")},
 }
 
 # ---- production hardening (DEBUG off): `manage.py check --deploy` passes without warnings
 if not DEBUG:
-    SECURE_SSL_REDIRECT = env.bool("SECURE_SSL_REDIRECT", default=True)
+    SECURE_SSL_REDIRECT = setting("SECURE_SSL_REDIRECT")
     SECURE_PROXY_SSL_HEADER = ("HTTP_X_FORWARDED_PROTO", "https")
-    SECURE_HSTS_SECONDS = env.int("SECURE_HSTS_SECONDS", default=31536000)
+    SECURE_HSTS_SECONDS = setting("SECURE_HSTS_SECONDS")
     SECURE_HSTS_INCLUDE_SUBDOMAINS = True
     SECURE_HSTS_PRELOAD = True
-    SESSION_COOKIE_SECURE = env.bool("SESSION_COOKIE_SECURE", default=True)
-    CSRF_COOKIE_SECURE = env.bool("CSRF_COOKIE_SECURE", default=True)
+    SESSION_COOKIE_SECURE = setting("SESSION_COOKIE_SECURE")
+    CSRF_COOKIE_SECURE = setting("CSRF_COOKIE_SECURE")
     SECURE_CONTENT_TYPE_NOSNIFF = True
     X_FRAME_OPTIONS = "DENY"

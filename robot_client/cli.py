@@ -22,10 +22,11 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from fil import envvars
 from fil.clikit import interruptible, parse, parser
 from fil.errors import FilError, UnknownNameError, WireFormatError
 from fil.faults import FAULTS
-from fil.presets import DEFAULT_PRESET, PRESET_NAMES
+from fil.presets import PRESET_NAMES
 from fil.sensors import SENSOR_NAMES
 from fil.transfer import TRANSFER_LAYERS
 from fil.weighting import WEIGHTINGS
@@ -68,36 +69,39 @@ def _choice(valid: tuple[str, ...]):
     return check
 
 
-def _env(ap: argparse.ArgumentParser, name: str, default: str | None, cast):
-    """A flag's default from the environment, checked now: a bad value is a usage error naming the variable
-    (exit 2), not a traceback."""
-    text = os.environ.get(name, default)
-    if text is None:
-        return None
+def _env(ap: argparse.ArgumentParser, name: str, cast=str):
+    """A flag's default from the environment, else the variable's default in the one table (fil.envvars),
+    checked now: a bad value is a usage error naming the variable (exit 2), not a traceback."""
+    text = os.environ.get(name)
     try:
-        return cast(text)
+        envvars.read(name)
+        if text is None:
+            text = envvars.VARS[name].shown_default() or None
+        return None if text is None else cast(text)
     except (ValueError, argparse.ArgumentTypeError) as e:
         ap.error(f"the environment's {name}={text!r} is not usable: {e}")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    env = os.environ.get
+    def env(name: str):
+        return _env(ap, name)
+
     ap = parser("fil-robot", "a robot of the FIL federation")
-    ap.add_argument("--home", default=env("FIL_ROBOT_HOME", "robot"), help="the robot's folder (data, models, ...)")
+    ap.add_argument("--home", default=env("FIL_ROBOT_HOME"), help="the robot's folder (data, models, ...)")
     ap.add_argument("--server", default=env("FIL_SERVER_URL"), help="the cloud's base URL")
     ap.add_argument("--token", default=env("FIL_TOKEN"), help="the robot's API token")
     ap.add_argument("--token-file", default=env("FIL_TOKEN_FILE"), help="read the token from this file instead")
-    ap.add_argument("--sensor", default=_env(ap, "FIL_SENSOR", None, _choice(SENSOR_NAMES)), choices=SENSOR_NAMES)
+    ap.add_argument("--sensor", default=_env(ap, "FIL_SENSOR", _choice(SENSOR_NAMES)), choices=SENSOR_NAMES)
     ap.add_argument(
         "--family",
         default=env("FIL_FAMILY"),
         help="the robot's private environment family: a named one or draw:<seed> (a world drawn from the prior)",
     )
-    ap.add_argument("--seeds", type=_seeds, default=_env(ap, "FIL_SEEDS", "1", _seeds), help="track seeds of its data")
-    ap.add_argument("--frames", type=int, default=_env(ap, "FIL_FRAMES", "3000", int), help="demonstrations per seed")
+    ap.add_argument("--seeds", type=_seeds, default=_env(ap, "FIL_SEEDS", _seeds), help="track seeds of its data")
+    ap.add_argument("--frames", type=int, default=_env(ap, "FIL_FRAMES", int), help="demonstrations per seed")
     ap.add_argument(
         "--preset",
-        default=_env(ap, "FIL_PRESET", DEFAULT_PRESET, _choice(PRESET_NAMES)),
+        default=_env(ap, "FIL_PRESET", _choice(PRESET_NAMES)),
         choices=PRESET_NAMES,
         help="the policy's net; frames are collected at its input size (fine96: 96x96). A cloud takes the "
         "presets of its frame size for the sensor (its FIL_FRAME_SIZES) and says so when it refuses one",
@@ -111,7 +115,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument(
         "--accept-degraded",
         action="store_true",
-        default=env("FIL_ACCEPT_DEGRADED", "0") == "1",
+        default=_env(ap, "FIL_ACCEPT_DEGRADED", lambda text: text.strip().lower() in envvars.TRUE),
         help="move onto a guide of a degraded round (collapsed labels; refused by default)",
     )
     ap.add_argument(

@@ -1,7 +1,7 @@
 """Write the docs site's generated reference pages: every command line's --help (from the parsers
 themselves), the REST API (from the drf-spectacular schema the server serves) and the configuration
-(from .env.example). `--check` fails, naming the page, where a committed page has drifted from what the
-code would write; a test runs it.
+(from the one table of variables, fil/envvars.py), and .env.example from the same table. `--check`
+fails, naming the file, where a committed one has drifted from what the code would write; a test runs it.
 
     python scripts/docs_pages.py [--check]
 """
@@ -14,6 +14,7 @@ import importlib
 import io
 import os
 import sys
+import textwrap
 import tomllib
 from pathlib import Path
 
@@ -160,34 +161,51 @@ def api_page() -> str:
     return "\n".join(lines).rstrip() + "\n"
 
 
+def _described(var) -> str:
+    text = var.what + var.bounds()
+    return f"{text}; {var.help}" if var.help else text
+
+
 def configuration_page() -> str:
+    from fil.envvars import SECTIONS, VARS  # noqa: PLC0415 - after sys.path names the checkout
+
     lines = [
         "# Configuration",
         "",
-        "The cloud server (web and worker) reads these variables from the environment or `./.env`;",
-        "with none set it runs as the embedded default (SQLite, files under `FIL_DATA_DIR`, Celery over",
-        "the filesystem). Generated from `.env.example`, where each is written with the comment above it;",
-        "a value that is shown commented out there is optional and off by default.",
-        "",
-        "| variable | example | what |",
-        "|---|---|---|",
+        "Every environment variable the cloud (web and worker), the robots and the world read, from the one",
+        "table in `fil/envvars.py` (type, default, bounds, description). A bad value stops start-up with a",
+        "message that names the variable; `.env.example` is written from the same table. With none set the",
+        "cloud runs as the embedded default (SQLite, files under `FIL_DATA_DIR`, Celery over the filesystem).",
     ]
-    comment: list[str] = []
-    for raw in (ROOT / ".env.example").read_text().splitlines():
-        line = raw.strip()
-        if not line:
-            comment = []
-            continue
-        body = line.lstrip("#").strip()
-        if "=" in body and body.split("=", 1)[0].isupper() and " " not in body.split("=", 1)[0]:
-            name, value = body.split("=", 1)
-            shown = f"`{value}`" if value else "(empty)"
-            if line.startswith("#"):
-                shown += ", optional"
-            lines.append(f"| `{name}` | {shown} | {_one_line(' '.join(comment))} |")
-            continue
-        comment.append(body)
+    for section, title in SECTIONS.items():
+        lines += ["", f"## {title}", "", "| variable | type | default | what |", "|---|---|---|---|"]
+        for var in VARS.values():
+            if var.section == section:
+                default = f"`{var.shown_default()}`" if var.shown_default() else "(unset)"
+                lines.append(f"| `{var.name}` | {var.kind} | {default} | {_one_line(_described(var))} |")
     return "\n".join(lines).rstrip() + "\n"
+
+
+def env_example() -> str:
+    """.env.example: the cloud's variables, then docker compose's, each with its description above it."""
+    from fil.envvars import VARS  # noqa: PLC0415 - after sys.path names the checkout
+
+    out = [
+        "# Settings of the FIL Cloud server (cloud_server/settings.py reads them from the environment or ./.env).",
+        "# Written from fil/envvars.py by scripts/docs_pages.py (make docs): edit the table, not this file.",
+        "# The embedded default needs none of them: SQLite and files under FIL_DATA_DIR, Celery over the filesystem.",
+    ]
+    for section in ("cloud", "compose"):
+        if section == "compose":
+            out += ["", "# docker compose only"]
+        for var in VARS.values():
+            if var.section != section:
+                continue
+            out.append("")
+            out += textwrap.wrap(_described(var), 108, initial_indent="# ", subsequent_indent="# ")
+            value = var.example if var.example is not None else var.shown_default()
+            out.append(f"{'# ' if var.optional else ''}{var.name}={value}")
+    return "\n".join(out) + "\n"
 
 
 PAGES = {"cli.md": cli_page, "api.md": api_page, "configuration.md": configuration_page}
@@ -197,13 +215,15 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--check", action="store_true", help="fail where a committed page has drifted")
     ap.add_argument("--dir", type=Path, default=OUT, help="the pages' folder (default docs/reference)")
+    ap.add_argument("--env-example", type=Path, default=ROOT / ".env.example", help="where .env.example is")
     args = ap.parse_args(argv)
     os.environ["COLUMNS"] = WIDTH
     sys.path.insert(0, str(ROOT))
     stale = []
-    for name, make in PAGES.items():
-        text = HEADER + make()
-        path = args.dir / name
+    outputs = {args.dir / name: HEADER + make() for name, make in PAGES.items()}
+    outputs[args.env_example] = env_example()
+    for path, text in outputs.items():
+        name = path.name
         if args.check:
             if not path.exists() or path.read_text() != text:
                 stale.append(name)
@@ -211,7 +231,8 @@ def main(argv: list[str] | None = None) -> int:
             path.parent.mkdir(parents=True, exist_ok=True)
             path.write_text(text)
     if stale:
-        print(f"{args.dir}: {', '.join(stale)} drifted from the code: run `make docs`", file=sys.stderr)
+        what = ", ".join(stale)
+        print(f"{what} drifted from the code (fil/envvars.py, the parsers, the API): run `make docs`", file=sys.stderr)
         return 1
     return 0
 
