@@ -11,7 +11,6 @@ fil-experiment testbed [--size testbed|testbed-smoke] --out reports/testbed [--s
                        [--split test --sealed] [--report-only]
 fil-experiment newcomer --run reports/testbed [--size testbed] [--seeds 1,2] [--epochs 8]
 fil-experiment compare --run reports/full --baseline-run reports/fil --out reports/full/compare-fil
-fil-experiment bench ...   (moved to fil-bench; kept one release)
 
 A run may be made in parts into one folder (``--seeds 1,2,3,4`` then ``--seeds 5,6,7,8``); the report
 covers every seed finished there. ``--split validation`` drives the policies in the validation family
@@ -326,15 +325,6 @@ def cmd_ood(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_bench(args: argparse.Namespace) -> int:
-    from onebox.system_bench import run_bench  # noqa: PLC0415 (moved there; this alias goes next release)
-
-    say_moved = "fil-experiment bench is now fil-bench (onebox.system_bench); this alias goes in the next release"
-    print(f"note: {say_moved}", file=sys.stderr)
-    run_bench(quick=args.quick, out=Path(args.out))
-    return 0
-
-
 def build_parser() -> argparse.ArgumentParser:
     ap = parser("fil-experiment", __doc__.split("\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -541,10 +531,9 @@ def _study_parsers(sub) -> None:
     w.add_argument("--seeds", type=_ints, default=None, help="study seeds (default 1,2)")
     w.add_argument(
         "--weather",
-        "--weathers",
         dest="weathers",
         default=None,
-        help="comma-separated weathers (default all, normal the control; --weathers: the old name)",
+        help="comma-separated weathers (default all, normal the control)",
     )
     w.add_argument("--smoke", action="store_true", help="the smallest real run, for CI")
     w.add_argument("--workers", type=int, default=None, help="processes (default 2)")
@@ -590,10 +579,6 @@ def _study_parsers(sub) -> None:
     c.add_argument("--split", default="test", choices=SPLITS)
     c.add_argument("--out", required=True, help="where compare.md and compare.json go")
     c.set_defaults(fn=cmd_compare)
-    b = sub.add_parser("bench", help="moved to fil-bench (kept one release)")
-    b.add_argument("--quick", action="store_true")
-    b.add_argument("--out", default="reports/bench")
-    b.set_defaults(fn=cmd_bench)
 
 
 @interruptible

@@ -355,11 +355,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--quick", action="store_true", help="small sizes: a few minutes")
     ap.add_argument(
         "--fleet",
-        "--robots",
         dest="robots",
         default=DEFAULT_ROBOTS,
-        help="the fleet as comma-separated sensor:family pairs (--robots: the old name, for one release; "
-        "init_cloud's --robots are name:sensor identities)",
+        help="the fleet as comma-separated sensor:family pairs (init_cloud's --robots are name:sensor identities)",
     )
     ap.add_argument("--robots-per-sensor", type=int, default=1)
     ap.add_argument("--seed", type=int, default=1, help="first track seed of the robots' private data")
@@ -392,10 +390,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--heldout", default="neighborhood")
     ap.add_argument(
         "--weather",
-        "--weathers",
         dest="weathers",
         default=",".join(WEATHERS),
-        help="comma-separated weathers the policies drive in (--weathers: the old name, for one release)",
+        help="comma-separated weathers the policies drive in",
     )
     ap.add_argument("--scene-frames", type=int, default=None, help="cloud scenes per family")
     ap.add_argument("--audit-frames", type=int, default=None)

@@ -121,7 +121,7 @@ VALID = {  # a command line each script parses; the environment check stops it b
     "fil-sim": ["bench"],
     "fil-robot": ["collect"],
     "fil-demo": [],
-    "fil-experiment": ["bench"],
+    "fil-experiment": ["testbed", "--report-only"],
     "fil-bench": [],
 }
 

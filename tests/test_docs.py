@@ -7,6 +7,7 @@ import re
 import shutil
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -47,3 +48,9 @@ def test_the_check_fails_on_a_page_edited_by_hand(tmp_path):
     page.write_text(page.read_text() + "\nan edit by hand\n")
     run = _check(pages, tmp_path)
     assert run.returncode == 1 and "configuration.md" in run.stderr
+
+
+def test_the_version_is_the_changelogs_newest_release():
+    declared = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["version"]
+    releases = re.findall(r"^## \[(\d+\.\d+\.\d+)\] - \d{4}-\d\d-\d\d$", (ROOT / "CHANGELOG.md").read_text(), re.M)
+    assert releases and releases[0] == declared, f"pyproject says {declared}, CHANGELOG's newest is {releases[:1]}"

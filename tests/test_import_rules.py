@@ -36,7 +36,7 @@ def test_core_sim_and_robot_import_with_django_blocked():
 
 
 def test_experiments_run_without_the_cloud_server():
-    # the experiment drives fil, sim and robot_client in-process; only `fil-experiment bench` starts the cloud
+    # the experiment drives fil, sim and robot_client in-process; it never starts the cloud
     res = _import_with_blocked(_modules("experiments"), ["django", "celery", "cloud_server"])
     assert res.returncode == 0, res.stderr
     assert res.stdout.strip() == "ok"
@@ -73,8 +73,7 @@ def test_blocking_really_blocks():
 
 
 def test_the_server_never_imports_the_one_machine_room():
-    # gunicorn and Celery run cloud_server alone; onebox (local processes, demo, benchmarks) stays outside it,
-    # and the deprecated cloud_server.stack re-export resolves onebox only when a name is asked for
+    # gunicorn and Celery run cloud_server alone; onebox (local processes, demo, benchmarks) stays outside it
     mods = [m for m in _modules("cloud_server") if ".migrations." not in m and not m.endswith(".tests")]
     code = "import os, sys\nos.environ.setdefault('DJANGO_SETTINGS_MODULE', 'cloud_server.settings')\n"
     code += "sys.modules['onebox'] = None\nimport django\ndjango.setup()\n"
@@ -89,18 +88,6 @@ def test_the_server_never_imports_the_one_machine_room():
 def test_onebox_talks_to_the_cloud_without_importing_it():
     res = _import_with_blocked(_modules("onebox"), ["django", "celery", "cloud_server"])
     assert res.returncode == 0, res.stderr
-
-
-def test_the_old_stack_path_still_gives_local_cloud():
-    import warnings  # noqa: PLC0415
-
-    import cloud_server.stack  # noqa: PLC0415
-    from onebox.cloud import LocalCloud  # noqa: PLC0415
-
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        assert cloud_server.stack.LocalCloud is LocalCloud
-    assert any(issubclass(w.category, DeprecationWarning) and "onebox.cloud" in str(w.message) for w in caught)
 
 
 PACKAGES = ("fil", "sim", "robot_client", "cloud_server", "experiments", "onebox")
