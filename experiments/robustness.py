@@ -357,62 +357,46 @@ def round_on_matrix(
     mode: str,
     scores: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> dict:
-    """What a round does with these uploads' outputs (rows), as ``cloud_server.federation.labelling``
-    does it, on matrices in memory: ``alone`` fuses every row; ``checks`` first leaves out the rows that
-    fail :func:`fil.fusion.screen.screen_outputs`; ``exclude`` then also the rows one round's screen
-    flags (:func:`fil.fusion.disagreement.screen_verdicts` with the cloud's default lines), and fuses
-    again (never every row). ``scores``: for a scored rule, each
-    row's scores on the scenes and on the audit subset. Returns the audit error of the labels, the scene
-    labels, the rows kept and why the others were left out, or ``failed`` with the reason."""
-    from fil.fusion import fusion_rule_get  # noqa: PLC0415
+    """What a round does with these uploads' outputs (rows): the cloud's own procedure
+    (:func:`fil.fusion.strategy.round_fuse`, which ``cloud_server.federation.labelling`` calls) on matrices
+    in memory. ``alone`` fuses every row; ``checks`` first leaves out the rows that fail the output checks;
+    ``exclude`` then also the rows one round's screen flags with the cloud's default lines, and fuses again
+    (never every row). ``scores``: for a scored rule, each row's scores on the scenes and on the audit
+    subset. Returns the audit error of the labels, the scene labels, the rows kept and why the others were
+    left out, or ``failed`` with the reason."""
     from fil.fusion.collapse import LABEL_STD_MIN, MODEL_STD_MIN, label_collapse  # noqa: PLC0415
-    from fil.fusion.context import FusionContext  # noqa: PLC0415
-    from fil.fusion.disagreement import Agreement, screen_verdicts  # noqa: PLC0415
     from fil.fusion.screen import screen_outputs  # noqa: PLC0415
+    from fil.fusion.strategy import NoUsableRows, ScreenLines, fuse_rows, round_fuse  # noqa: PLC0415
 
-    fuse = fusion_rule_get(rule)
-    rows = list(range(scene_out.shape[0]))
-    left_out: dict[int, str] = {}
     checks = screen_outputs(scene_out)
-    if mode != "alone":
-        left_out = {i: "checks" for i, v in enumerate(checks) if not v.ok}
-        rows = [i for i in rows if checks[i].ok]
-        if not rows:
-            return {"failed": "every upload was left out by the output checks", "rows": [], "left_out": left_out}
-
-    def labels(rs: list[int], out: np.ndarray, part: int) -> np.ndarray:
-        ctx = FusionContext.of([sensors[i] for i in rs], [reported[i] for i in rs])
-        return fuse(out[rs], ctx if scores is None else ctx.with_scores(scores[part][rs]))
-
+    left_out = {} if mode == "alone" else {i: "checks" for i, v in enumerate(checks) if not v.ok}
+    rows = [i for i in range(scene_out.shape[0]) if i not in left_out]
     try:
-        lab = labels(rows, scene_out, 0)
-        if mode == "exclude":
-            dis = np.abs(scene_out[rows] - lab).mean(axis=1)
-            agree = Agreement(len(rows))
-            agree.add(scene_out[rows], lab)
-            verdicts = screen_verdicts(
-                dis.tolist(),
-                correlation=agree.correlation(),
-                pair_correlation=agree.pair_correlation(),
-                spread=agree.spread(),
-            )
-            drop = [rows[j] for j, v in enumerate(verdicts) if v.flagged]
-            if drop and len(drop) < len(rows):
-                left_out.update({i: "screen" for i in drop})
-                rows = [i for i in rows if i not in drop]
-                lab = labels(rows, scene_out, 0)
-        audit_lab = labels(rows, audit_out, 1)
+        outcome = round_fuse(
+            scene_out,
+            sensors,
+            rule,
+            ScreenLines(mode="exclude" if mode == "exclude" else "off"),
+            reported,
+            scores=None if scores is None else scores[0],
+            checks=checks,
+            check_outputs=mode != "alone",
+        )
+        audit = fuse_rows(audit_out, outcome.rows, rule, sensors, reported, None if scores is None else scores[1])
+    except NoUsableRows:
+        return {"failed": "every upload was left out by the output checks", "rows": [], "left_out": left_out}
     except ValueError as e:  # the rule refuses NaN or infinite outputs: the round fails
         return {"failed": str(e), "rows": rows, "left_out": left_out}
+    lab, rows = outcome.labels, outcome.rows
     stds = [checks[i].std for i in rows]
     return {
-        "audit_mae": float(np.abs(audit_lab - expert).mean()),
-        "audit_err": np.abs(audit_lab - expert),
+        "audit_mae": float(np.abs(audit.labels - expert).mean()),
+        "audit_err": np.abs(audit.labels - expert),
         "scene_labels": lab,
         "label_std": float(lab.std()),
         "degraded": label_collapse(float(lab.std()), stds, LABEL_STD_MIN, MODEL_STD_MIN),
         "rows": rows,
-        "left_out": left_out,
+        "left_out": outcome.left_out,
     }
 
 

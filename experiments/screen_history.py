@@ -93,15 +93,12 @@ def play_rounds(
     rows' outputs on the audit subset, the expert's labels): then also the audit error of the median of the
     rows each screen keeps after round 1 (``audit_mae``), and, round by round, of the rows exclude keeps
     under each of ``LABEL_ARMS`` (``checks``: none left out but by the checks, as ``flag`` fuses)."""
-    from fil.fusion import fusion_rule_get  # noqa: PLC0415
-    from fil.fusion.context import FusionContext  # noqa: PLC0415
-    from fil.fusion.disagreement import Agreement, screen_verdicts  # noqa: PLC0415
+    from fil.fusion.disagreement import screen_verdicts  # noqa: PLC0415
     from fil.fusion.screen import screen_outputs  # noqa: PLC0415
-
-    fuse = fusion_rule_get("median")
+    from fil.fusion.strategy import fuse_rows  # noqa: PLC0415 (the cloud's fusion step, fil.fusion.strategy)
 
     def audit_error(rows: list[int]) -> float:
-        lab = fuse(audit[0][rows].astype(np.float64), FusionContext.of([sensors[i] for i in rows], None))
+        lab = fuse_rows(audit[0], rows, "median", sensors).labels
         return float(np.abs(lab - audit[1]).mean())
 
     chunks = np.array_split(rng.permutation(scene_out.shape[1]), rounds)
@@ -116,10 +113,8 @@ def play_rounds(
         left = {i: True for i in range(out.shape[0]) if i not in kept}  # left out by the checks
         flags = {arm: dict(left) for arm in ARMS}
         if len(kept) > 1:
-            lab = fuse(out[kept].astype(np.float64), FusionContext.of([sensors[i] for i in kept], None))
-            dis = np.abs(out[kept] - lab).mean(axis=1).tolist()
-            agree = Agreement(len(kept))
-            agree.add(out[kept], lab)
+            fused = fuse_rows(out, kept, "median", sensors)
+            dis, agree = fused.disagreement.tolist(), fused.agreement
             corr, pairs, sd = agree.correlation(), agree.pair_correlation(), agree.spread()
             for arm in ARMS:
                 past = [history[arm][i] for i in kept] if arm in RECORDS else None

@@ -14,13 +14,13 @@ from cloud_server.federation.models import FusionRound
 from cloud_server.federation.rounds import round_progress
 from cloud_server.federation.selectors import round_dir, scene_folders
 from fil.dataset import ShardDataset
-from fil.fusion import SCORED_RULES, fusion_rule_get
+from fil.fusion import SCORED_RULES
 from fil.fusion.collapse import label_collapse
-from fil.fusion.context import FusionContext
-from fil.fusion.disagreement import HISTORY_ROUNDS, MIN_SCORED, Agreement, screen_verdicts
+from fil.fusion.disagreement import HISTORY_ROUNDS, MIN_SCORED
 from fil.fusion.label import model_outputs_scored
 from fil.fusion.report import fusion_audit, label_summary
 from fil.fusion.screen import OutputChecks
+from fil.fusion.strategy import NoUsableRows, RoundOutcome, ScreenLines, round_fuse
 from fil.npfile import save_arrays
 from fil.ood import FeatureStats, FeatureStatsError
 from fil.runtime import policy_load
@@ -54,39 +54,47 @@ def round_label_scenes(r: FusionRound) -> dict:
     matrix, scores, verdicts = _outputs(r, models, scenes, (matrix_path, scores_path), total, stats_of)
     t_infer = time.perf_counter() - t0 - t_models
     try:
-        # a model whose outputs cannot be fused (NaN, out of range, constant) is left out with its reason
-        # and the round goes on with the rest
+        # the round's procedure (fil.fusion.strategy, the same the studies replay): a model whose outputs
+        # cannot be fused (NaN, out of range, constant) is left out with its reason, the rest fused, the
+        # disagreement screening run and, with exclude, the labels fused again without the flagged
         all_uploads = list(uploads)
-        excluded, rows = _checked(uploads, verdicts)
-        excluded = misfits + excluded
-        uploads, models = [uploads[i] for i in rows], [models[i] for i in rows]
         reported = reported_errors(uploads)
-        lab, spr, dev, out_hist, agree = _fuse(r, matrix, rows, [m.sensor for m in models], reported, scores)
-        # disagreement screening (fil.fusion.disagreement): each upload against the others, and its robot's record
-        screen = None
-        if settings.FIL_FUSION_SCREEN != "off":
-            screen = _screen(r, uploads, dev / total, agree)
-            drop = {e["upload"] for e in screen["uploads"] if e["flagged"]} if screen["mode"] == "exclude" else set()
-            if drop and len(drop) < len(uploads):  # never exclude every model: fuse again without the flagged
-                for e in screen["uploads"]:
-                    e["excluded"] = e["upload"] in drop
-                excluded += [
-                    {
-                        "upload": e["upload"],
-                        "robot": e["robot"],
-                        "sensor": e["sensor"],
-                        "reason": f"the disagreement screening flagged it: {e['reason']}",
-                        "screen": None,
-                    }
-                    for e in screen["uploads"]
-                    if e["excluded"]
-                ]
-                keep = [i for i, u in enumerate(uploads) if u.id not in drop]
-                uploads, models = [uploads[i] for i in keep], [models[i] for i in keep]
-                reported, rows = [reported[i] for i in keep], [rows[i] for i in keep]
-                lab, spr, dev, out_hist, agree = _fuse(r, matrix, rows, [m.sensor for m in models], reported, scores)
-            elif drop:
-                screen["note"] = "every upload was flagged: none excluded"
+        try:
+            outcome = round_fuse(
+                matrix,
+                [m.sensor for m in models],
+                r.rule,
+                screen_lines(),
+                reported,
+                history=_history(r, uploads),
+                scores=scores,
+                checks=verdicts,
+            )
+        except NoUsableRows:
+            excluded = [_left_out(uploads[i], verdicts[i]) for i in range(len(uploads))]
+            reasons = "; ".join(f"upload {e['upload']}: {e['reason']}" for e in excluded)
+            raise NoUsableModels(f"every model of the round was left out by the screening ({reasons})") from None
+        screen = _screen(uploads, outcome)
+        excluded = misfits + [
+            _left_out(uploads[i], verdicts[i]) for i, why in outcome.left_out.items() if why == "checks"
+        ]
+        if screen is not None:
+            excluded += [
+                {
+                    "upload": e["upload"],
+                    "robot": e["robot"],
+                    "sensor": e["sensor"],
+                    "reason": f"the disagreement screening flagged it: {e['reason']}",
+                    "screen": None,
+                }
+                for e in screen["uploads"]
+                if e["excluded"]
+            ]
+        fused = outcome.fused
+        uploads, models = [uploads[i] for i in fused.rows], [models[i] for i in fused.rows]
+        reported = [reported[i] for i in fused.rows]
+        lab, spr = fused.labels.astype(np.float32), fused.spread.astype(np.float32)
+        dis, out_hist = fused.disagreement, fused.out_hist
     finally:
         del matrix, scores
         matrix_path.unlink(missing_ok=True)
@@ -101,7 +109,7 @@ def round_label_scenes(r: FusionRound) -> dict:
         "excluded": excluded,
         "screen": screen,
         **label_summary(lab, spr),
-        **_per_model(uploads, dev / total, reported, out_hist),
+        **_per_model(uploads, dis, reported, out_hist),
     }
     model_std = {u.id: v.std for u, v in zip(all_uploads, verdicts, strict=True)}
     stats["collapse"] = _collapse(float(lab.std()), [model_std[u.id] for u in uploads])
@@ -143,18 +151,15 @@ def _size_misfits(uploads, models, scenes: ShardDataset) -> tuple[list[dict], li
     return out, kept_u, kept_m, scenes
 
 
-def _checked(uploads, verdicts) -> tuple[list[dict], list[int]]:
-    """(the uploads the output checks leave out, with their reasons; the rows of those kept)."""
-    excluded = [
-        {"upload": u.id, "robot": u.robot.name, "sensor": u.sensor, "reason": v.reason, "screen": v.to_dict()}
-        for u, v in zip(uploads, verdicts, strict=True)
-        if not v.ok
-    ]
-    rows = [i for i, v in enumerate(verdicts) if v.ok]
-    if not rows:
-        reasons = "; ".join(f"upload {e['upload']}: {e['reason']}" for e in excluded)
-        raise NoUsableModels(f"every model of the round was left out by the screening ({reasons})")
-    return excluded, rows
+def _left_out(upload, verdict) -> dict:
+    """An upload the output checks leave out, with its reason."""
+    return {
+        "upload": upload.id,
+        "robot": upload.robot.name,
+        "sensor": upload.sensor,
+        "reason": verdict.reason,
+        "screen": verdict.to_dict(),
+    }
 
 
 def _per_model(uploads, mae_to_label: np.ndarray, reported: list[float | None], out_hist: dict) -> dict:
@@ -210,37 +215,20 @@ def _outputs(r: FusionRound, models, scenes: ShardDataset, paths, total: int, st
     return matrix, scores, checks.verdicts()
 
 
-FUSE_CHUNK = 8192  # scenes per slice of the output matrix when fusing
+def screen_lines() -> ScreenLines:
+    """The disagreement screening's mode and lines, from the settings (0: a line off)."""
+    return ScreenLines(
+        mode=settings.FIL_FUSION_SCREEN,
+        z_max=settings.FIL_FUSION_SCREEN_Z or None,
+        history_z_max=settings.FIL_FUSION_SCREEN_HISTORY_Z or None,
+        corr_min=settings.FIL_FUSION_SCREEN_CORR,
+        majority=settings.FIL_FUSION_SCREEN_MAJORITY,
+        spread_min_ratio=settings.FIL_FUSION_SCREEN_SPREAD,
+    )
 
 
-def _fuse(r: FusionRound, matrix: np.ndarray, rows: list[int], sensors: list[str], reported, scores=None):
-    """Fuse the matrix's ``rows`` (the models kept) slice by slice: labels, spread, each model's summed
-    |output - label|, their correlations with the labels and with each other (an Agreement), output
-    histograms per sensor. ``scores``: the
-    models' scores of the scenes (a scored rule), sliced the same way."""
-    fuse = fusion_rule_get(r.rule)
-    ctx = FusionContext.of(sensors, reported)
-    labels, spread, dev, agree = [], [], np.zeros(len(rows)), Agreement(len(rows))
-    edges = np.linspace(-1.0, 1.0, 22)
-    out_hist = {s: np.zeros(21, dtype=np.int64) for s in sorted(set(sensors))}  # outputs of each sensor's models
-    rows_of = {s: [i for i, x in enumerate(sensors) if x == s] for s in out_hist}
-    for a in range(0, matrix.shape[1], FUSE_CHUNK):
-        outputs = np.asarray(matrix[rows, a : a + FUSE_CHUNK], dtype=np.float64)
-        sc = None if scores is None else np.asarray(scores[rows, a : a + FUSE_CHUNK], dtype=np.float64)
-        lab = fuse(outputs, ctx.with_scores(sc))
-        labels.append(lab.astype(np.float32))
-        spread.append((outputs.max(0) - outputs.min(0)).astype(np.float32))
-        dev += np.abs(outputs - lab).sum(axis=1)
-        agree.add(outputs, lab)
-        for s, rs in rows_of.items():
-            out_hist[s] += np.histogram(outputs[rs].ravel(), bins=edges)[0]
-    return np.concatenate(labels), np.concatenate(spread), dev, out_hist, agree
-
-
-def _screen(r: FusionRound, uploads, disagreement: np.ndarray, agree: Agreement) -> dict:
-    """Each upload's disagreement score this round, its robot's record over its earlier rounds, its
-    correlation with the fused labels, with how many of the other uploads it steers the opposite way, and
-    how much its outputs vary (fil.fusion.disagreement)."""
+def _history(r: FusionRound, uploads) -> list[list[float]]:
+    """Each upload's robot's disagreement scores in its earlier rounds, oldest first (the record)."""
     names = [u.robot.name for u in uploads]
     history: dict[str, list[float]] = {n: [] for n in names}
     earlier = FusionRound.objects.filter(id__lt=r.id, uploads__robot__name__in=names).distinct().order_by("-id")
@@ -248,30 +236,29 @@ def _screen(r: FusionRound, uploads, disagreement: np.ndarray, agree: Agreement)
         for e in ((past.stats or {}).get("screen") or {}).get("uploads", []):
             if e["robot"] in history and len(history[e["robot"]]) < HISTORY_ROUNDS:
                 history[e["robot"]].insert(0, e["score"])
-    verdicts = screen_verdicts(
-        disagreement.tolist(),
-        [history[n] for n in names],
-        settings.FIL_FUSION_SCREEN_Z or None,  # 0: off
-        settings.FIL_FUSION_SCREEN_HISTORY_Z or None,  # 0: off
-        correlation=agree.correlation().tolist(),
-        corr_min=settings.FIL_FUSION_SCREEN_CORR,
-        pair_correlation=agree.pair_correlation() if settings.FIL_FUSION_SCREEN_MAJORITY else None,
-        spread=agree.spread().tolist(),
-        spread_min_ratio=settings.FIL_FUSION_SCREEN_SPREAD,
-    )
-    return {
-        "mode": settings.FIL_FUSION_SCREEN,
-        "z_max": settings.FIL_FUSION_SCREEN_Z or None,
-        "history_z_max": settings.FIL_FUSION_SCREEN_HISTORY_Z or None,
+    return [history[n] for n in names]
+
+
+def _screen(uploads, outcome: RoundOutcome) -> dict | None:
+    """The screening's record for staff and the round's statistics: each judged upload's disagreement and
+    score, its robot's record, its correlation with the fused labels, with how many of the other uploads it
+    steers the opposite way, how much its outputs vary, and the verdict (fil.fusion.disagreement)."""
+    if outcome.screen is None:
+        return None
+    lines = screen_lines()
+    out = {
+        "mode": lines.mode,
+        "z_max": lines.z_max,
+        "history_z_max": lines.history_z_max,
         "min_scored": MIN_SCORED,
-        "corr_min": settings.FIL_FUSION_SCREEN_CORR,
-        "majority": settings.FIL_FUSION_SCREEN_MAJORITY,
-        "spread_min_ratio": settings.FIL_FUSION_SCREEN_SPREAD,
+        "corr_min": lines.corr_min,
+        "majority": lines.majority,
+        "spread_min_ratio": lines.spread_min_ratio,
         "uploads": [
             {
-                "upload": u.id,
-                "robot": u.robot.name,
-                "sensor": u.sensor,
+                "upload": uploads[i].id,
+                "robot": uploads[i].robot.name,
+                "sensor": uploads[i].sensor,
                 "disagreement": round(float(d), 5),
                 "score": round(v.score, 3),
                 "history_mean": round(v.history_mean, 3),
@@ -280,12 +267,15 @@ def _screen(r: FusionRound, uploads, disagreement: np.ndarray, agree: Agreement)
                 "opposed": v.opposed,  # [other uploads it correlates negatively with, others compared]
                 "spread": None if v.spread is None else round(v.spread, 6),
                 "flagged": v.flagged,
-                "excluded": False,
+                "excluded": outcome.left_out.get(i) == "screen",
                 "reason": v.reason,
             }
-            for u, d, v in zip(uploads, disagreement, verdicts, strict=True)
+            for i, d, v in zip(outcome.screened, outcome.first.disagreement, outcome.screen, strict=True)
         ],
     }
+    if outcome.note:
+        out["note"] = outcome.note
+    return out
 
 
 def _collapse(label_std: float, model_stds: list[float]) -> dict:
