@@ -69,7 +69,7 @@ imitation: venv
 # the test bed on drawn worlds (issue 35): its gate on validation draws, two seeds at a time on two cores:
 # make testbed TESTBED_ARGS=--seeds=1,2 then 3,4 ... (the sealed exam: TESTBED_ARGS="--split test --sealed")
 testbed: venv
-	$(BIN)/fil-experiment testbed --out reports/testbed-gate-2 $(TESTBED_ARGS)
+	$(BIN)/fil-experiment testbed --out reports/testbed-gate-3 $(TESTBED_ARGS)
 
 experiment-quick: venv
 	$(BIN)/fil-experiment paper --quick --out results/paper-quick $(EXPERIMENT_ARGS)

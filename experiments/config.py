@@ -484,12 +484,11 @@ SIZES: dict[str, ExperimentConfig] = {
 
 
 # the test bed (issue 35): every seed a fleet of its own on drawn worlds, each sensor's two robots at home
-# in one narrow draw (12,000 frames over six tracks of it), the cloud's 40 draws x 500 scenes (a quarter in
+# in one narrow draw (8,000 frames over four tracks of it), the cloud's 40 draws x 400 scenes (a quarter in
 # graded bad weather, captured labelled for the label oracle only), the median's guides and their head-only
 # and every-layer transfers, FedAvg, the pooled-data oracle and the label oracle, driven on six fresh draws
-# of the split's range. Every net is `fast` (rgb's `fine` trained at ~100 samples/s a process on this
-# machine on 2026-12-21, which would have made a seed take hours); its gate is checked on validation draws
-# in normal weather (reports/testbed-gate).
+# of the split's range. Every net `fast` at first (rgb's `fine` trained at ~100 samples/s a process on this
+# machine on 2026-12-21); its gate is checked on validation draws in normal weather (reports/testbed-gate).
 TESTBED = {
     "worlds": "draws",
     "cloud_draws": 40,
@@ -521,7 +520,7 @@ TESTBED = {
 # had found it halves the obstacles hit) and depth's robots 12 epochs (reports/testbed-gate-2)
 SIZES["testbed-2026-12-21"] = ExperimentConfig(**{**TESTBED, "seeds": (1, 2)})
 TESTBED = {**TESTBED, "sensor_presets": (("rgb", "fine"),), "sensor_epochs": (("depth", 12),)}
-SIZES["testbed"] = ExperimentConfig(**{**TESTBED, "seeds": (1, 2, 3, 4, 5, 6)})
+SIZES["testbed-2026-12-21b"] = ExperimentConfig(**{**TESTBED, "seeds": (1, 2, 3, 4, 5, 6)})
 # the test bed's smallest real form, for CI: every step and the gate report, not the claims
 SIZES["testbed-smoke"] = ExperimentConfig(
     **{
@@ -543,6 +542,15 @@ SIZES["testbed-smoke"] = ExperimentConfig(
         "sensor_epochs": (("depth", 4),),
     }
 )
+# the second gate (reports/testbed-gate-2, 2026-12-21, 2 seeds) missed for rgb and depth: rgb's label
+# oracle (`fine` at 64x64) hit 69.5% of the validation draws' obstacles though it took every turn, and
+# depth's label oracle hit 12.9% of them against its robots' 22.2%, 6.0 points of headroom in all. Both
+# references fail on the scenes with an obstacle ahead, so the third gate widens what the cloud's
+# database holds of them, 800 scenes a draw (twice as many, the same 40 draws), and gives rgb the input
+# size the imitation study found halves the obstacles hit (`fine96`, 96x96 frames; reports/imitation-size).
+# Chosen on the second gate's validation figures only (reports/testbed-gate-3).
+TESTBED = {**TESTBED, "sensor_presets": (("rgb", "fine96"),), "scene_frames": 800}
+SIZES["testbed"] = ExperimentConfig(**{**TESTBED, "seeds": (1, 2, 3, 4, 5, 6)})
 
 
 def config_for(size: str, **overrides: object) -> ExperimentConfig:
