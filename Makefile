@@ -4,7 +4,7 @@ PYTHON ?= python3
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: venv test lint docs compose-test demo sim-demo bench experiment experiment-quick imitation testbed clean system-deps
+.PHONY: venv check test lint docs compose-test demo sim-demo bench experiment experiment-quick imitation testbed clean system-deps
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -22,6 +22,10 @@ lint: venv
 
 system-deps:
 	scripts/system-deps.sh
+
+# the fast tier: lint and the unit tests (no services, no slow experiments)
+check: lint
+	$(BIN)/python -m pytest -m "unit and not slow" -q
 
 # PostgreSQL and Redis run on loopback in a temporary folder for the length of the test run
 test: lint system-deps
