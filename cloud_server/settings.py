@@ -21,18 +21,18 @@ if (BASE_DIR / ".env").is_file():
     env.read_env(BASE_DIR / ".env")
 
 
+# every cloud variable of the one table (fil.envvars: type, default, bounds) read once, here: the first bad
+# one stops start-up, named
+try:
+    _CLOUD = envvars.check_all("cloud")
+except envvars.SettingError as e:
+    raise ImproperlyConfigured(str(e)) from None
+
+
 def setting(name: str):
-    """A variable of the one table (fil.envvars: type, default, bounds); a bad value stops start-up naming it."""
-    try:
-        return envvars.read(name)
-    except envvars.SettingError as e:
-        raise ImproperlyConfigured(str(e)) from None
+    """A cloud variable's value, as read and checked at start-up."""
+    return _CLOUD[name]
 
-
-# every cloud variable is read once here, so that the first bad one stops start-up, named
-for _name in envvars.VARS:
-    if envvars.VARS[_name].section == "cloud":
-        setting(_name)
 
 DATA_DIR = Path(setting("FIL_DATA_DIR") or BASE_DIR / "var")
 DEBUG = setting("DEBUG")
