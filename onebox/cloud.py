@@ -110,10 +110,26 @@ class LocalCloud:
             cmd, cwd=ROOT, env=self.env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True
         )
 
-    def start_worker(self) -> None:
+    def start_worker(self, wait_ready: float | None = None) -> float | None:
+        """Start the Celery worker; with ``wait_ready`` seconds, wait until it logs that it is ready to
+        consume and return that moment (``time.time()``), else return None at once."""
+        log = self.data_dir / "worker.log"
+        offset = log.stat().st_size if log.exists() else 0
         worker = [str(BIN / "celery"), "-A", "cloud_server", "worker", "--loglevel", "INFO"]
         worker += ["--concurrency", str(self.worker_concurrency), "-n", f"fil-{self.port}@%h"]
         self._spawn("worker", worker)
+        if wait_ready is None:
+            return None
+        deadline = time.time() + wait_ready
+        while time.time() < deadline:
+            with open(log, "rb") as f:
+                f.seek(offset)
+                if b" ready." in f.read():
+                    return time.time()
+            if self.procs["worker"].poll() is not None:
+                raise RuntimeError(f"the worker process died:\n{self.logs()}")
+            time.sleep(0.1)
+        raise RuntimeError(f"the worker did not become ready in {wait_ready:.0f} s:\n{self.logs()}")
 
     def kill_worker(self) -> None:
         """SIGKILL the worker's whole process group, as a crash or an OOM kill would: nothing acknowledges."""

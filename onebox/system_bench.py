@@ -88,15 +88,26 @@ def run_bench(quick: bool = False, out: Path = Path("reports/bench")) -> dict:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = parser("fil-bench", "The system's figures beside their baselines.")
+    from onebox import soak  # noqa: PLC0415
+
+    p = parser("fil-bench", "The system's figures beside their baselines (fil-bench soak: the soak run).")
     p.add_argument("--quick", action="store_true", help="fewer repetitions (about a minute less)")
     p.add_argument("--out", default="reports/bench", help="where bench.json, bench.md and cloud/ go")
+    sub = p.add_subparsers(dest="command", required=False, metavar="{soak}")
+    soak.add_parser(sub)
     return p
 
 
 @interruptible
 def main(argv: list[str] | None = None) -> int:
-    args = parse(build_parser(), argv)
+    ap = build_parser()
+    args = parse(ap, argv)
+    if args.command == "soak":
+        from onebox import soak  # noqa: PLC0415
+
+        soak.check_args(ap, args)
+        res = soak.run_soak(args.minutes, args.robots, args.every, Path(args.out))
+        return 0 if all(met is not False for _, met, _ in soak.targets(res)) else 1
     run_bench(quick=args.quick, out=Path(args.out))
     return 0
 

@@ -13,6 +13,7 @@ from cloud_server.federation import plots
 from cloud_server.federation.errors import FederationError
 from cloud_server.federation.frames import collection_frame_sizes, sizes_text
 from cloud_server.federation.models import FusionRound, RoundState, SceneCollection, Upload
+from cloud_server.federation.retention import disk_used
 from cloud_server.federation.rounds import round_is_stale, round_rerun
 from sim.weather import conditions
 
@@ -111,6 +112,15 @@ class FusionRoundAdmin(ReadOnlyAdmin):
     list_display = ("id", "state", "degraded", "mode", "rule", "participant_count", "scenes", "duration", "created_at")
     list_filter = ("state", "degraded", "mode", "rule")
     actions = ["rerun_failed"]
+    change_list_template = "admin/federation/fusionround/change_list.html"
+
+    def changelist_view(self, request, extra_context=None):
+        """The list, headed by the disk the cloud uses and the retention policy."""
+        used = {k: f"{v / 1e6:.1f} MB" for k, v in disk_used().items()}
+        pruned = Upload.objects.filter(pruned_at__isnull=False).count()
+        disk = {"used": used, "retain": settings.FIL_RETAIN_ROUNDS, "pruned": pruned}
+        return super().changelist_view(request, {**(extra_context or {}), "disk": disk})
+
     fieldsets = (
         ("Round", {"fields": ("mode", "rule", "l2", "epochs", "preset", "sensor_presets", "sensors", "requested_by")}),
         ("State", {"fields": STATE_FIELDS}),

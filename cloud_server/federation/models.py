@@ -26,6 +26,8 @@ class Upload(models.Model):
     feature_stats = models.JSONField(null=True, blank=True)
     idempotency_key = models.CharField(max_length=200, null=True, blank=True)
     received_at = models.DateTimeField(auto_now_add=True)
+    # when retention removed its model file (federation.retention): the row, its hash and metrics stay
+    pruned_at = models.DateTimeField(null=True, blank=True)
 
     class Meta:
         ordering = ["-received_at", "-id"]
@@ -100,6 +102,10 @@ class FusionRound(models.Model):
     # stopped advancing; and when its current task was handed to the broker (null: queued, not sent)
     active_at = models.DateTimeField(null=True, blank=True)
     sent_at = models.DateTimeField(null=True, blank=True)
+    # which worker holds each running step ("label", "guide:<sensor>"): "<hostname>#<instance>" as the task
+    # that entered the step recorded it (cloud_server.robots.heartbeat.worker_identity); "" once the sweep
+    # found that worker lost and sent the step again. A step whose holder is lost is re-sent at once.
+    holders = models.JSONField(default=dict, blank=True)
 
     class Meta:
         ordering = ["-created_at", "-id"]

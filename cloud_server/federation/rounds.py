@@ -15,7 +15,11 @@ stays "queued, not sent" (``sent_at`` is null) and the request that made it stil
 (:func:`round_sweep`, run by every worker each minute) sends what was not sent and re-sends the task of a
 round that has not advanced (``active_at``) for ``FIL_ROUND_STALE_S``: a worker killed mid-round leaves
 its message unacknowledged in the broker, and the sweep does not wait for the broker's visibility timeout.
-A re-sent task that meets a round already further along does nothing.
+Sooner still: each running step records the worker that holds it (``holders``), and every worker's
+heartbeat re-sends at once a step whose worker is known lost (:func:`round_resume_lost`: its heartbeat
+older than ``FIL_WORKER_STALE_S``, or the worker restarted); ``FIL_ROUND_STALE_S`` stays the last resort
+for a step that hangs while its worker lives. A re-sent task that meets a round already further along does
+nothing.
 """
 
 from __future__ import annotations
@@ -134,7 +138,7 @@ def round_progress(round_id: int, **progress: object) -> None:
         FusionRound.objects.filter(pk=round_id).update(progress=r.progress, active_at=timezone.now())
 
 
-def _enter(round_id: int, allowed: tuple[str, ...], new_state: str) -> FusionRound | None:
+def _enter(round_id: int, allowed: tuple[str, ...], new_state: str, holder: str = "") -> FusionRound | None:
     with transaction.atomic():
         r = FusionRound.objects.select_for_update().get(pk=round_id)
         if r.state not in allowed:
@@ -143,15 +147,24 @@ def _enter(round_id: int, allowed: tuple[str, ...], new_state: str) -> FusionRou
         if new_state == RoundState.LABELLING:  # every delivery that starts labelling counts, re-deliveries too
             r.attempts += 1
             r.started_at = r.started_at or timezone.now()
+            r.holders = {**r.holders, LABEL_STEP: holder}
         r.state = new_state
         r.active_at = timezone.now()
-        r.save(update_fields=["state", "attempts", "started_at", "active_at"])
+        r.save(update_fields=["state", "attempts", "started_at", "active_at", "holders"])
         return r
 
 
-def round_label_begin(round_id: int) -> FusionRound | None:
-    """Enter labelling (pending or labelling before a re-delivery); None if the round is past it."""
-    return _enter(round_id, (RoundState.PENDING, RoundState.LABELLING), RoundState.LABELLING)
+LABEL_STEP = "label"
+
+
+def guide_step(sensor: str) -> str:
+    return f"guide:{sensor}"
+
+
+def round_label_begin(round_id: int, holder: str = "") -> FusionRound | None:
+    """Enter labelling (pending or labelling before a re-delivery), held by ``holder`` (the worker's
+    identity); None if the round is past it."""
+    return _enter(round_id, (RoundState.PENDING, RoundState.LABELLING), RoundState.LABELLING, holder)
 
 
 def round_labelled(round_id: int, stats: dict, labelling_s: float) -> bool:
@@ -185,11 +198,15 @@ def round_labelled(round_id: int, stats: dict, labelling_s: float) -> bool:
     return True
 
 
-def round_guide_needed(round_id: int, sensor: str) -> FusionRound | None:
-    """The round if it is training and has no guide for ``sensor`` yet, else None."""
-    r = FusionRound.objects.get(pk=round_id)
-    if r.state != RoundState.TRAINING or r.guides.filter(sensor=sensor).exists():
-        return None
+def round_guide_needed(round_id: int, sensor: str, holder: str = "") -> FusionRound | None:
+    """The round if it is training and has no guide for ``sensor`` yet (the step then recorded as held by
+    ``holder``), else None."""
+    with transaction.atomic():
+        r = FusionRound.objects.select_for_update().get(pk=round_id)
+        if r.state != RoundState.TRAINING or r.guides.filter(sensor=sensor).exists():
+            return None
+        r.holders = {**r.holders, guide_step(sensor): holder}
+        FusionRound.objects.filter(pk=round_id).update(holders=r.holders)
     return r
 
 
@@ -262,6 +279,60 @@ def round_rerun(round_id: int) -> FusionRound:
     r.save(update_fields=["state", "error", "finished_at", "progress", "active_at"])
     transaction.on_commit(lambda: _send(round_id, LABEL_TASK, [round_id]))
     return r
+
+
+def _worker_lost(holder: str, beats: dict, now) -> bool:
+    """Whether the worker ``<hostname>#<instance>`` is gone: no heartbeat row, a row that has not been
+    written for ``FIL_WORKER_STALE_S``, or one a restarted worker wrote with another start token. An empty
+    holder (a step already sent again, or recorded before holders existed) is not judged here."""
+    if not holder:
+        return False
+    hostname, _, instance = holder.rpartition("#")
+    beat = beats.get(hostname)
+    if beat is None:
+        return True
+    last_seen, current = beat
+    stale = now - last_seen > timedelta(seconds=settings.FIL_WORKER_STALE_S)
+    return stale or bool(current and instance and current != instance)
+
+
+def _steps_needed(r: FusionRound) -> list[str]:
+    if r.state == RoundState.LABELLING:
+        return [LABEL_STEP]
+    done = set(r.guides.values_list("sensor", flat=True))
+    return [guide_step(s) for s in r.sensors if s not in done]
+
+
+def round_resume_lost(now=None) -> list[tuple[int, str]]:
+    """Send again, at once, every running step whose worker is lost (see :func:`_worker_lost`), and mark
+    it so (its holder "") until a worker takes it; returns (round id, step) for each step sent."""
+    from cloud_server.robots.models import WorkerHeartbeat  # noqa: PLC0415 (a sibling app's table)
+
+    now = now or timezone.now()
+    beats = {
+        h: (seen, inst) for h, seen, inst in WorkerHeartbeat.objects.values_list("hostname", "last_seen", "instance")
+    }
+    sent: list[tuple[int, str]] = []
+    for candidate in FusionRound.objects.filter(state__in=(RoundState.LABELLING, RoundState.TRAINING)).order_by("id"):
+        if not any(_worker_lost(candidate.holders.get(s, ""), beats, now) for s in _steps_needed(candidate)):
+            continue
+        with transaction.atomic():
+            r = FusionRound.objects.select_for_update().get(pk=candidate.pk)
+            lost = [s for s in _steps_needed(r) if _worker_lost(r.holders.get(s, ""), beats, now)]
+            if not lost:
+                continue
+            held = {s: r.holders.get(s, "") for s in lost}
+            FusionRound.objects.filter(pk=r.pk).update(holders={**r.holders, **dict.fromkeys(lost, "")}, active_at=now)
+            rid = r.pk
+            if lost == [LABEL_STEP]:
+                transaction.on_commit(lambda rid=rid: _send(rid, LABEL_TASK, [rid]))
+            else:
+                sensors = [s.removeprefix("guide:") for s in lost]
+                transaction.on_commit(lambda rid=rid, sensors=sensors: _send_guides(rid, sensors))
+        for step in lost:
+            log.warning("round %s: %s was held by %s, which is lost; sent again", rid, step, held[step])
+            sent.append((rid, step))
+    return sent
 
 
 UNSENT_GRACE_S = 30  # a round's first send happens on commit; the sweep leaves it this long to do so

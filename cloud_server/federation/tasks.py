@@ -36,9 +36,10 @@ class RoundTask(Task):
         rounds.round_fail(int(args[0]), f"{self.name} failed: {type(exc).__name__}: {exc}")
 
 
-def round_label_run(round_id: int) -> bool:
-    """Label the scenes with the round's fusion rule; then queue the guides. False if there was nothing to do."""
-    r = rounds.round_label_begin(round_id)
+def round_label_run(round_id: int, holder: str = "") -> bool:
+    """Label the scenes with the round's fusion rule; then queue the guides. False if there was nothing to do.
+    ``holder``: the worker running it (heartbeat.worker_identity), recorded on the round's step."""
+    r = rounds.round_label_begin(round_id, holder)
     if r is None:
         return False
     t0 = time.perf_counter()
@@ -46,10 +47,10 @@ def round_label_run(round_id: int) -> bool:
     return rounds.round_labelled(round_id, stats, time.perf_counter() - t0)
 
 
-def round_guide_run(round_id: int, sensor: str) -> bool:
+def round_guide_run(round_id: int, sensor: str, holder: str = "") -> bool:
     """Train the round's guide for one sensor (skipped if it exists), then publish if all are there.
     False if the round is not training."""
-    r = rounds.round_guide_needed(round_id, sensor)
+    r = rounds.round_guide_needed(round_id, sensor, holder)
     if r is not None:
         guide_train_for_round(r, sensor)
     elif not rounds.round_is_training(round_id):
@@ -58,14 +59,14 @@ def round_guide_run(round_id: int, sensor: str) -> bool:
     return True
 
 
-@shared_task(base=RoundTask, name=rounds.LABEL_TASK)
-def round_label(round_id: int) -> bool:
-    return round_label_run(round_id)
+@shared_task(bind=True, base=RoundTask, name=rounds.LABEL_TASK)
+def round_label(self, round_id: int) -> bool:
+    return round_label_run(round_id, heartbeat.worker_identity(self.request.hostname))
 
 
-@shared_task(base=RoundTask, name=rounds.GUIDE_TASK)
-def round_train_guide(round_id: int, sensor: str) -> bool:
-    return round_guide_run(round_id, sensor)
+@shared_task(bind=True, base=RoundTask, name=rounds.GUIDE_TASK)
+def round_train_guide(self, round_id: int, sensor: str) -> bool:
+    return round_guide_run(round_id, sensor, heartbeat.worker_identity(self.request.hostname))
 
 
 @shared_task(bind=True, name="robots.worker_ping", ignore_result=True, acks_late=False)

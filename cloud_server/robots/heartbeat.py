@@ -1,11 +1,19 @@
-"""Worker heartbeats: each Celery worker process writes its row every few seconds from a thread; each
-minute it sweeps the rounds (:func:`cloud_server.federation.rounds.round_sweep`: sends what was not sent,
-re-sends what stopped advancing) and every few minutes the files that no row references
-(:func:`cloud_server.federation.files.sweep_orphans`)."""
+"""Worker heartbeats: each Celery worker process writes its row every few seconds from a thread, with
+its start token (:data:`INSTANCE`); at every beat it re-sends the round steps whose worker is lost
+(:func:`cloud_server.federation.rounds.round_resume_lost`), each minute it sweeps the rounds
+(:func:`cloud_server.federation.rounds.round_sweep`: sends what was not sent, re-sends what stopped
+advancing) and every few minutes the files that no row references
+(:func:`cloud_server.federation.files.sweep_orphans`).
+
+A worker is lost when its row has not been written for ``FIL_WORKER_STALE_S`` or carries another start
+token (a worker restarted under the same hostname): its steps are sent again within one beat, not after
+the broker's visibility timeout or the rounds' ``FIL_ROUND_STALE_S``."""
 
 from __future__ import annotations
 
 import logging
+import os
+import secrets
 import threading
 import time
 
@@ -19,6 +27,14 @@ INTERVAL_S = 5.0
 ROUND_SWEEP_EVERY_S = 60.0
 FILE_SWEEP_EVERY_S = 300.0
 _stop = threading.Event()
+# this worker's start token: made when the worker's main process imports the tasks, so the pool's forked
+# children (which run the tasks) share it with the heartbeat thread; a restarted worker has a new one
+INSTANCE = f"{os.getpid()}-{secrets.token_hex(4)}"
+
+
+def worker_identity(hostname: str | None) -> str:
+    """``<hostname>#<instance>``: what a task records as the holder of the round step it runs."""
+    return f"{hostname or 'worker'}#{INSTANCE}"
 
 
 PING_TASK = "robots.worker_ping"
@@ -28,7 +44,9 @@ PING_EVERY_S = 10.0
 def heartbeat_write(hostname: str, busy: bool = False) -> None:
     from cloud_server.robots.models import WorkerHeartbeat  # noqa: PLC0415 (apps are ready only in the worker)
 
-    WorkerHeartbeat.objects.update_or_create(hostname=hostname, defaults={"last_seen": timezone.now(), "busy": busy})
+    WorkerHeartbeat.objects.update_or_create(
+        hostname=hostname, defaults={"last_seen": timezone.now(), "busy": busy, "instance": INSTANCE}
+    )
 
 
 def consumed(hostname: str) -> None:
@@ -52,14 +70,17 @@ def _ping() -> None:
 
 def _loop(hostname: str) -> None:
     from cloud_server.federation.files import sweep_orphans  # noqa: PLC0415
-    from cloud_server.federation.rounds import round_sweep  # noqa: PLC0415
+    from cloud_server.federation.retention import prune_uploads  # noqa: PLC0415
+    from cloud_server.federation.rounds import round_resume_lost, round_sweep  # noqa: PLC0415
 
-    last = {"ping": 0.0, "rounds": 0.0, "files": 0.0}
+    last = {"ping": 0.0, "lost": 0.0, "rounds": 0.0, "files": 0.0, "retention": 0.0}
     every = float(getattr(settings, "FIL_ROUND_SWEEP_S", ROUND_SWEEP_EVERY_S))
     sweeps = (
         ("ping", PING_EVERY_S, _ping),
+        ("lost", INTERVAL_S, round_resume_lost),
         ("rounds", every, round_sweep),
         ("files", FILE_SWEEP_EVERY_S, sweep_orphans),
+        ("retention", FILE_SWEEP_EVERY_S, prune_uploads),
     )
     while not _stop.is_set():
         try:

@@ -43,3 +43,6 @@ class WorkerHeartbeat(models.Model):
     # it had tasks running at its last beat: alive is not enough, health wants a worker that consumes
     consumed_at = models.DateTimeField(null=True, blank=True)
     busy = models.BooleanField(default=False)
+    # this worker process's start token (heartbeat.INSTANCE): a worker restarted under the same hostname
+    # writes a new one, so the steps its predecessor held are known lost at its first beat
+    instance = models.CharField(max_length=40, blank=True, default="")

@@ -13,6 +13,7 @@ import pytest
 from django.core.files.uploadedfile import SimpleUploadedFile
 from safetensors.numpy import load_file
 
+from cloud_server.federation import rounds
 from cloud_server.federation.errors import NoParticipants, NoScenes, RoundConflict
 from cloud_server.federation.models import FusionRound, RoundState, SceneCollection, Upload
 from cloud_server.federation.rounds import (
@@ -395,3 +396,68 @@ def test_a_sensors_guide_takes_its_own_preset_from_the_settings_or_the_round(upl
     assert round_start(epochs=1, preset="wide").sensor_presets == {}
     with pytest.raises(UnknownNameError, match="rgb's preset"):
         round_start(epochs=1, sensor_presets={"rgb": "huge"})
+
+
+def _beat(hostname: str, instance: str, age_s: float = 0.0) -> None:
+    from datetime import timedelta  # noqa: PLC0415
+
+    from django.utils import timezone  # noqa: PLC0415
+
+    from cloud_server.robots.models import WorkerHeartbeat  # noqa: PLC0415
+
+    seen = timezone.now() - timedelta(seconds=age_s)
+    WorkerHeartbeat.objects.update_or_create(hostname=hostname, defaults={"last_seen": seen, "instance": instance})
+
+
+def test_a_step_whose_worker_is_lost_is_sent_again_at_once_and_only_once(
+    uploads, scenes, broker, settings, django_capture_on_commit_callbacks
+):
+    from cloud_server.federation.rounds import GUIDE_TASK, LABEL_TASK, round_resume_lost  # noqa: PLC0415
+
+    settings.FIL_WORKER_STALE_S, settings.FIL_ROUND_STALE_S = 30, 600
+    with django_capture_on_commit_callbacks(execute=True):
+        r = round_start(epochs=1, sensors=["rgb", "depth"])
+    broker.sent.clear()
+    # labelling, held by w1's first start: w1 beats, so nothing is lost
+    assert rounds.round_label_begin(r.id, "w1@host#A") is not None
+    _beat("w1@host", "A")
+    assert round_resume_lost() == [] and broker.sent == []
+    # w1 restarts under the same hostname: its first beat carries another token, and the step is lost
+    _beat("w1@host", "B")
+    with django_capture_on_commit_callbacks(execute=True):
+        assert round_resume_lost() == [(r.id, "label")]
+        assert round_resume_lost() == []  # sent once: the step waits for a worker to take it
+    assert broker.sent == [(LABEL_TASK, [r.id])]
+    assert FusionRound.objects.get(pk=r.id).holders["label"] == ""
+    # the re-delivery takes it (an attempt more), labels, and the guides are sent; w2 takes rgb and dies
+    with django_capture_on_commit_callbacks(execute=True):
+        assert round_label_run(r.id, "w1@host#B")
+    assert FusionRound.objects.get(pk=r.id).attempts == 2
+    broker.sent.clear()
+    _beat("w2@host", "C")
+    assert rounds.round_guide_needed(r.id, "rgb", "w2@host#C") is not None
+    assert rounds.round_guide_needed(r.id, "depth", "w1@host#B") is not None
+    assert round_resume_lost() == []
+    _beat("w2@host", "C", age_s=31)  # no beat for longer than FIL_WORKER_STALE_S
+    with django_capture_on_commit_callbacks(execute=True):
+        assert round_resume_lost() == [(r.id, "guide:rgb")]  # depth's worker lives: only rgb is sent
+    assert broker.sent == [(GUIDE_TASK, [r.id, "rgb"])]
+    round_guide_run(r.id, "depth", "w1@host#B")
+    round_guide_run(r.id, "rgb", "w1@host#B")
+    done = FusionRound.objects.get(pk=r.id)
+    assert done.state == RoundState.PUBLISHED and done.guides.count() == 2
+    assert round_resume_lost() == []  # a finished round holds nothing
+
+
+def test_a_holder_without_any_heartbeat_is_lost_and_an_unrecorded_one_is_left_to_the_sweep(
+    uploads, scenes, broker, django_capture_on_commit_callbacks
+):
+    from cloud_server.federation.rounds import round_resume_lost  # noqa: PLC0415
+
+    with django_capture_on_commit_callbacks(execute=True):
+        r = round_start(epochs=1, sensors=["rgb"])
+        s = round_start(epochs=1, sensors=["rgb"])
+    rounds.round_label_begin(r.id, "gone@host#A")  # a worker that never beat (its row pruned, or none)
+    rounds.round_label_begin(s.id, "")  # a task that recorded no holder: only FIL_ROUND_STALE_S re-sends it
+    with django_capture_on_commit_callbacks(execute=True):
+        assert round_resume_lost() == [(r.id, "label")]
