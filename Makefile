@@ -23,16 +23,19 @@ lint: venv
 system-deps:
 	scripts/system-deps.sh
 
+# both tiers run on two processes, a test file to each in turn (pytest-xdist; tests/conftest.py)
+PYTEST_PARALLEL ?= -n 2 --dist loadfile
+
 # the fast tier: lint and the unit tests (no services, no slow experiments)
 check: lint
-	$(BIN)/python -m pytest -m "unit and not slow" -q
+	$(BIN)/python -m pytest $(PYTEST_PARALLEL) -m "unit and not slow" -q
 
 # PostgreSQL and Redis run on loopback in a temporary folder for the length of the test run
 test: lint system-deps
 	@set -e; svc=$$(mktemp -d /tmp/fil-services.XXXXXX); \
 	urls=$$(scripts/services.sh start $$svc); eval "$$urls"; \
 	trap 'scripts/services.sh stop '"$$svc" EXIT; \
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest $(PYTEST_PARALLEL) --durations=25
 
 # the documentation site (build/site): the reference pages generated from the code, then MkDocs with --strict,
 # so a broken link or anchor fails
@@ -73,7 +76,7 @@ imitation: venv
 # the test bed on drawn worlds (issue 35): its gate on validation draws, two seeds at a time on two cores:
 # make testbed TESTBED_ARGS=--seeds=1,2 then 3,4 ... (the sealed exam: TESTBED_ARGS="--split test --sealed")
 testbed: venv
-	$(BIN)/fil-experiment testbed --out reports/testbed-gate-3 $(TESTBED_ARGS)
+	$(BIN)/fil-experiment testbed --out reports/testbed-gate-4 $(TESTBED_ARGS)
 
 experiment-quick: venv
 	$(BIN)/fil-experiment paper --quick --out results/paper-quick $(EXPERIMENT_ARGS)

@@ -28,6 +28,7 @@ import sys
 from pathlib import Path
 
 from experiments.config import SIZES, SPLITS, config_for
+from experiments.studies import STUDIES
 from fil.clikit import UsageError, interruptible, parse, parser
 
 # The paper's Table 1 and Table 2 as printed (a copy of the shared record), printed beside ours.
@@ -156,8 +157,8 @@ def cmd_paper(args: argparse.Namespace) -> int:
 
 
 def cmd_imitation(args: argparse.Namespace) -> int:
-    from experiments.imitation import RECIPES, SMOKE_RECIPES, StudyConfig, run_study  # noqa: PLC0415
-    from experiments.imitation_report import write_study_report  # noqa: PLC0415
+    from experiments.studies.imitation.report import write_study_report  # noqa: PLC0415
+    from experiments.studies.imitation.study import RECIPES, SMOKE_RECIPES, StudyConfig, run_study  # noqa: PLC0415
 
     table = SMOKE_RECIPES if args.smoke else RECIPES
     recipes = tuple(args.recipes.split(",")) if args.recipes else tuple(table)[: 2 if args.smoke else 3]
@@ -185,7 +186,7 @@ def cmd_imitation(args: argparse.Namespace) -> int:
 
 
 def cmd_weather(args: argparse.Namespace) -> int:
-    from experiments.weather_check import WeatherCheckConfig, run_check, write_report  # noqa: PLC0415
+    from experiments.studies.weather.study import WeatherCheckConfig, run_check, write_report  # noqa: PLC0415
 
     small = {"frames": 400, "epochs": 1, "train_tracks": 1, "eval_tracks": 1, "eval_track_length": 300.0}
     try:
@@ -203,9 +204,9 @@ def cmd_weather(args: argparse.Namespace) -> int:
 
 
 def cmd_robustness(args: argparse.Namespace) -> int:
-    from experiments.models import models_restore  # noqa: PLC0415
-    from experiments.robustness import Condition, RobustnessConfig, default_conditions, run_robustness  # noqa: PLC0415
-    from experiments.robustness_report import write_report  # noqa: PLC0415
+    from experiments.models import models_missing, models_restore  # noqa: PLC0415
+    from experiments.studies.robustness.report import write_report  # noqa: PLC0415
+    from experiments.studies.robustness.study import Condition, RobustnessConfig, default_conditions, run_robustness  # noqa: PLC0415
 
     source = Path(args.source)
     work = source / "work"
@@ -234,6 +235,8 @@ def cmd_robustness(args: argparse.Namespace) -> int:
     restored = models_restore(manifests, source / "models")
     if restored:
         print(f"restored {restored} kept models into {work}", file=sys.stderr)
+    if missing := models_missing(manifests, source / "models"):
+        raise SystemExit(f"error: {source}: {missing}")
     res = run_robustness(rc, Path(args.out))
     path = write_report(res, rc, Path(args.out), _command_line())
     print(path.read_text())
@@ -241,9 +244,9 @@ def cmd_robustness(args: argparse.Namespace) -> int:
 
 
 def cmd_guides(args: argparse.Namespace) -> int:
-    from experiments.guide_study import ARMS, GuideStudyConfig, run_guide_study, smoke_config  # noqa: PLC0415
-    from experiments.guide_study_report import write_report  # noqa: PLC0415
-    from experiments.models import models_restore  # noqa: PLC0415
+    from experiments.models import models_missing, models_restore  # noqa: PLC0415
+    from experiments.studies.guides.report import write_report  # noqa: PLC0415
+    from experiments.studies.guides.study import ARMS, GuideStudyConfig, run_guide_study, smoke_config  # noqa: PLC0415
 
     source = Path(args.source)
     work = source / "work"
@@ -266,6 +269,8 @@ def cmd_guides(args: argparse.Namespace) -> int:
     restored = models_restore(manifests, source / "models")
     if restored:
         print(f"restored {restored} kept models into {work}", file=sys.stderr)
+    if missing := models_missing(manifests, source / "models"):
+        raise SystemExit(f"error: {source}: {missing}")
     res = run_guide_study(gc, Path(args.out))  # one work folder for both splits: guides trained once
     out = Path(args.out) / gc.split
     out.mkdir(parents=True, exist_ok=True)
@@ -295,7 +300,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def cmd_screening(args: argparse.Namespace) -> int:
-    from experiments.screen_history import ScreeningConfig, run_screening, write_screening  # noqa: PLC0415
+    from experiments.studies.screening.study import ScreeningConfig, run_screening, write_screening  # noqa: PLC0415
 
     faults = tuple(args.faults.split(",")) if args.faults else ScreeningConfig.faults
     try:
@@ -308,7 +313,7 @@ def cmd_screening(args: argparse.Namespace) -> int:
 
 
 def cmd_ood(args: argparse.Namespace) -> int:
-    from experiments.ood_study import OodConfig, run_ood, write_ood  # noqa: PLC0415
+    from experiments.studies.ood.study import OodConfig, run_ood, write_ood  # noqa: PLC0415
 
     cfg = OodConfig(run=args.source, data=args.data, seeds=args.seeds, keep_data=args.keep_data)
     if args.choose_on:
@@ -337,7 +342,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _ood_parser(sub) -> None:
-    o = sub.add_parser("ood", help="label quality of the fusion weighted by out-of-distribution scores, from a run")
+    o = sub.add_parser("ood", help=STUDIES["ood"].question)
     o.add_argument("--from", dest="source", default="reports/full", help="a paper run's folder")
     o.add_argument("--data", default=None, help="a folder with the seeds' frames (laid out as the run's work)")
     o.add_argument("--seeds", type=_ints, default=None, help="seeds of that run (default all with robots)")
@@ -349,7 +354,7 @@ def _ood_parser(sub) -> None:
 
 
 def _screening_parser(sub) -> None:
-    s = sub.add_parser("screening", help="disagreement screening over rounds: a robot's record against one round")
+    s = sub.add_parser("screening", help=STUDIES["screening"].question)
     s.add_argument("--from", dest="source", default="reports/robustness", help="a robustness study's folder")
     s.add_argument("--rounds", type=int, default=8, help="rounds, each on a fresh share of the scenes")
     s.add_argument("--faults", default=None, help="comma-separated faults (default all)")
@@ -403,6 +408,14 @@ def _testbed_parser(sub) -> None:
         help="train only the gate's references (local, label oracle, pooled-data oracle); a later part without "
         "it trains the rest into the same folder",
     )
+    t.add_argument(
+        "--reuse",
+        default=None,
+        metavar="RUN",
+        help="a test-bed run's folder whose config differs only in the cloud's database (and maybe some "
+        "sensors' presets): its robots' policies, FedAvg, the pooled-data oracle and their evaluations are "
+        "copied, not retrained (experiments/reuse.py)",
+    )
     t.set_defaults(fn=cmd_testbed)
     n = sub.add_parser("newcomer", help="a new robot joins a test-bed fleet: frames and epochs to competence")
     n.add_argument("--run", default="reports/testbed", help="a test-bed run whose seeds have trained")
@@ -455,7 +468,8 @@ def _git_commit() -> str:
 
 def cmd_testbed(args: argparse.Namespace) -> int:
     from experiments.models import partial_drop  # noqa: PLC0415
-    from experiments.run import collect_finished, parts_wall, run_experiment, say  # noqa: PLC0415
+    from experiments.reuse import ReuseError  # noqa: PLC0415
+    from experiments.run import ConfigMismatchError, collect_finished, parts_wall, run_experiment, say  # noqa: PLC0415
     from experiments.testbed import write_report  # noqa: PLC0415
 
     if args.split == "test" and not args.sealed:
@@ -479,7 +493,13 @@ def cmd_testbed(args: argparse.Namespace) -> int:
         # back first), so a part stopped mid-seed goes on in another checkout; a gate-only seed keeps its
         # mirror for the part that completes it, a finished one drops it
         keep = out / "models"
-        manifests, rows, wall = run_experiment(cfg, work, fresh=args.fresh, split=args.split, keep=keep)
+        try:
+            reuse = Path(args.reuse) if args.reuse else None
+            manifests, rows, wall = run_experiment(
+                cfg, work, fresh=args.fresh, split=args.split, keep=keep, reuse=reuse
+            )
+        except (ConfigMismatchError, ReuseError) as e:
+            raise SystemExit(f"error: {e}") from None
         for man in manifests:
             if not man.get("gate_only"):
                 partial_drop(keep, man["seed"])
@@ -518,7 +538,7 @@ def cmd_testbed(args: argparse.Namespace) -> int:
 
 
 def _study_parsers(sub) -> None:
-    m = sub.add_parser("imitation", help="the robots' own policies by recipe, on the validation and own families")
+    m = sub.add_parser("imitation", help=STUDIES["imitation"].question)
     m.add_argument("--out", default="reports/imitation")
     m.add_argument("--seeds", type=_ints, default=None, help="study seeds (default 1,2,3,4)")
     m.add_argument("--recipes", default=None, help="comma-separated recipe names; the first is the baseline")
@@ -526,7 +546,7 @@ def _study_parsers(sub) -> None:
     m.add_argument("--smoke", action="store_true", help="the smallest real run, for CI")
     m.add_argument("--workers", type=int, default=None, help="processes (default 2)")
     m.set_defaults(fn=cmd_imitation)
-    w = sub.add_parser("weather", help="which sensor-weather cells a policy trained on that weather can clear")
+    w = sub.add_parser("weather", help=STUDIES["weather"].question)
     w.add_argument("--out", default="reports/weather")
     w.add_argument("--seeds", type=_ints, default=None, help="study seeds (default 1,2)")
     w.add_argument(
@@ -538,7 +558,7 @@ def _study_parsers(sub) -> None:
     w.add_argument("--smoke", action="store_true", help="the smallest real run, for CI")
     w.add_argument("--workers", type=int, default=None, help="processes (default 2)")
     w.set_defaults(fn=cmd_weather)
-    r = sub.add_parser("robustness", help="faulty and poisoned robots against the fusion rules, from a finished run")
+    r = sub.add_parser("robustness", help=STUDIES["robustness"].question)
     r.add_argument("--from", dest="source", default="reports/fil", help="the finished paper run's folder")
     r.add_argument("--size", default=None, choices=list(SIZES), help="that run's size (default: from its stamp)")
     r.add_argument("--out", default="reports/robustness")
@@ -548,14 +568,14 @@ def _study_parsers(sub) -> None:
     r.add_argument(
         "--rules",
         default=None,
-        help="comma-separated fusion rules (default: every rule of experiments.robustness.RULES; the "
+        help="comma-separated fusion rules (default: every rule of experiments.studies.robustness.study.RULES; the "
         "ood rules need each upload's feature statistics, made from its robot's recollected frames)",
     )
     r.add_argument("--draws", type=int, default=3, help="draws of which robots are faulty, per count")
     r.add_argument("--smoke", action="store_true", help="two closed-loop conditions besides the clean round, for CI")
     r.add_argument("--workers", type=int, default=None, help="processes (default 2)")
     r.set_defaults(fn=cmd_robustness)
-    g = sub.add_parser("guides", help="what a sensor's guide lacks: scenes, weathers, labels, from a finished run")
+    g = sub.add_parser("guides", help=STUDIES["guides"].question)
     g.add_argument("--from", dest="source", default="reports/fil", help="the finished paper run's folder")
     g.add_argument("--size", default=None, choices=list(SIZES), help="that run's size (default: from its stamp)")
     g.add_argument("--out", default="reports/guides", help="the report goes into OUT/SPLIT")

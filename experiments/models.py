@@ -166,3 +166,42 @@ def models_keep(manifests: list[dict], root: Path) -> Path:
     root.mkdir(parents=True, exist_ok=True)
     index.write_text(json.dumps({"models": entries}, indent=1) + "\n")
     return index
+
+
+RETIRED_WHY = (
+    "a superseded run: the tree keeps only the headline run's models (each entry's sha256 checks a restored file)"
+)
+
+
+def models_retire(root: Path, commit: str) -> list[Path]:
+    """Mark a superseded run's kept models as out of the tree: ``index.json`` records ``commit`` (one that
+    holds the files) and the command that brings them back; returns the model files, for the caller to
+    remove from the repository (``git rm``). The index's entries, with their SHA-256, stay."""
+    root = Path(root)
+    index_path = root / "index.json"
+    index = json.loads(index_path.read_text())
+    folder = root.as_posix()
+    index = {
+        "files_last_at": commit,
+        "restore": f"git checkout {commit} -- {folder}",
+        "why_removed": RETIRED_WHY,
+        **{k: v for k, v in index.items() if k not in ("files_last_at", "restore", "why_removed")},
+    }
+    index_path.write_text(json.dumps(index, indent=1) + "\n")
+    return sorted(root.rglob("*.safetensors"))
+
+
+def models_missing(manifests: list[dict], root: Path) -> str | None:
+    """None when every policy of ``manifests`` is in its work folder (after :func:`models_restore`); else a
+    message naming how many are missing and, for a run whose models left the tree, how to restore them."""
+    missing = [p["path"] for man in manifests for p in man["policies"] if not Path(p["path"]).exists()]
+    if not missing:
+        return None
+    index_path = Path(root) / "index.json"
+    index = json.loads(index_path.read_text()) if index_path.exists() else {}
+    how = (
+        f"its models left the tree; restore them with `{index['restore']}`"
+        if "restore" in index
+        else f"neither its work folder nor {root} holds them"
+    )
+    return f"{len(missing)} of the run's policies are missing (first: {missing[0]}): {how}"

@@ -18,14 +18,13 @@ from __future__ import annotations
 import json
 import math
 import shutil
-import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from experiments.config import ExperimentConfig
+from experiments.kit import run_log
 from experiments.pipeline import LABEL_ORACLE, seed_dir
 from fil.dataset import DatasetView, ShardDataset
 from fil.policy import policy_build
@@ -41,8 +40,7 @@ VAL_FRAMES = 1000
 STARTS = ("scratch", "guide-head", "guide-all", "label-oracle-all")
 
 
-def say(msg: str) -> None:
-    print(f"[newcomer {time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr, flush=True)
+say = run_log("newcomer")
 
 
 def newcomer_home(cfg: ExperimentConfig, seed: int, sensor: str) -> str:

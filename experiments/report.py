@@ -287,46 +287,17 @@ def _sensor_presets(cfg) -> str:
     )
 
 
-def write_report(
-    cfg: ExperimentConfig,
-    size: str,
-    manifests: list[dict],
-    rows: list[dict],
-    wall_s: float,
-    out: Path,
-    command: str,
-    paper: dict | None = None,
-    parts: list[dict] | None = None,
-    split: str = "test",
-    reused: dict | None = None,
-) -> dict:
-    """``reused``: the work folder's ``reused.json`` (experiments.reuse), when seeds reused another run's."""
-    out.mkdir(parents=True, exist_ok=True)
-    parts = parts or []
-    rows, own_rows = split_rows(rows)
-    own = own_family_summary(own_rows)
-    seeds = sorted(m["seed"] for m in manifests)
-    family = cfg.eval_family(split)
-    t1, t2 = table1(cfg, rows), table2(cfg, rows)
-    cv, reach = curves(cfg, manifests), epochs_to_reach(cfg, manifests)
-    info = informative_weathers(cfg, rows)
-    primary = primary_endpoints(cfg, rows, info)
-    secondary = secondary_comparisons(cfg, rows, info)
-    red = relative_reduction(cfg, rows)
-    timing = seed_timings(manifests, parts)
-    profile = stage_profile(manifests, rows)
-    fusion = _fusion_summary(manifests)
-    targets = targets_table(cfg, rows, manifests, info, primary, red, own)
-    _figures(out, cfg, primary, t1, t2, cv)
-
-    per_seed_machine = wall_s / len(seeds) if seeds else float("nan")
-    md = [
-        f"# FIL experiments: the paper's tables over {len(seeds)} seeds ({size}, {split} split: `{family}`)",
+def _header_md(cfg: ExperimentConfig, size: str, seeds: list[int], family: str, run: dict) -> list[str]:
+    """The title and what was run: command, wall time, robots, scenes, evaluation, training."""
+    per_seed_machine = run["wall_s"] / len(seeds) if seeds else float("nan")
+    return [
+        f"# FIL experiments: the paper's tables over {len(seeds)} seeds ({size}, {run['split']} split: `{family}`)",
         "",
-        f"Command: `{command}`. Wall time {wall_s / 60:.1f} min on this machine over {len(parts)} part(s) "
-        f"({cfg.workers} processes), {per_seed_machine / 60:.1f} min of the machine per seed.",
+        f"Command: `{run['command']}`. Wall time {run['wall_s'] / 60:.1f} min on this machine over "
+        f"{len(run['parts'])} part(s) ({cfg.workers} processes), {per_seed_machine / 60:.1f} min of the machine "
+        "per seed.",
         "",
-        *_reused_lines(reused, seeds),
+        *_reused_lines(run["reused"], seeds),
         f"Robots: {cfg.robots_per_sensor} per sensor ({', '.join(f'{s} in {f}' for s, f in cfg.robots)}), "
         f"{cfg.frames} demonstrations each over {cfg.robot_tracks} track(s) of its family (loss weighting "
         f"{cfg.weighting}); cloud scenes: {cfg.scene_frames} per family over {cfg.scene_tracks} track(s), "
@@ -341,6 +312,11 @@ def write_report(
         f"{cfg.transfer_epochs} transfer. Seeds {seeds} (tracks, scenes and training seeds all change with the seed). "
         "Every policy of a seed drives the same challenges (same tracks, starts and weather seeds).",
         "",
+    ]
+
+
+def _primary_md(primary: list[dict]) -> list[str]:
+    md = [
         "## Primary endpoints",
         "",
         "Declared in `experiments/config.py` before the run; differences are arm minus baseline in points of "
@@ -362,12 +338,11 @@ def write_report(
             f"| {c['name']} | {', '.join(c['weathers'])} | {c['arm_pct']:.1f} | {c['baseline_pct']:.1f} | "
             f"{c['diff_pp']:+.1f} | {_ci(c['bootstrap_ci'])} | {_ci(c['t_ci'])} | **{c['verdict']}** | {_mdd(c)} |"
         )
-    md += [
-        "",
-        "![Primary endpoints](endpoints.png)",
-        "",
-        *targets_md(targets),
-        *own_family_md(own),
+    return [*md, "", "![Primary endpoints](endpoints.png)", ""]
+
+
+def _methods_md(cfg: ExperimentConfig) -> list[str]:
+    return [
         "Cells below: mean ± half-width of the 95% interval over seeds (Student's t), then (failed/total) "
         f"challenges pooled over seeds and the {cfg.eval_robots} evaluated robot(s) per sensor; "
         "[paper x] is the paper's number for that cell (its Table 1 and Table 2 as printed; one run, no "
@@ -379,19 +354,33 @@ def write_report(
         "(head only, the paper; or with the last conv block); *FedAvg* = federated averaging among the robots "
         "of the sensor; *oracle* = one model trained on every robot's raw frames pooled (privacy-violating).",
         "",
+    ]
+
+
+def _tables_md(cfg: ExperimentConfig, family: str, t1: dict, t2: dict, paper: dict | None) -> list[str]:
+    """Table 1, Table 2 and Fig. 10, each with its figure."""
+    return [
         f"## Table 1: local vs cloud, normal weather, `{family}`",
         "",
-    ]
-    md += _table1_md(cfg, t1, paper)
-    md += ["![Table 1](table1.png)", "", f"## Table 2: general vs transferred, error rate % by weather, `{family}`", ""]
-    md += [_weather_line(cfg), "", *_table2_md(cfg, t2, paper)]
-    md += [
+        *_table1_md(cfg, t1, paper),
+        "![Table 1](table1.png)",
+        "",
+        f"## Table 2: general vs transferred, error rate % by weather, `{family}`",
+        "",
+        _weather_line(cfg),
+        "",
+        *_table2_md(cfg, t2, paper),
         "![Table 2](table2.png)",
         "",
         "## Fig. 10: validation error per epoch, general vs transferred",
         "",
         "![Fig. 10](fig10.png)",
         "",
+    ]
+
+
+def _secondary_md(secondary: list[dict]) -> list[str]:
+    return [
         "## Secondary comparisons (paired)",
         "",
         "Every other comparison the report makes, the same way as the primary endpoints. Table 1's kinds are "
@@ -401,53 +390,63 @@ def write_report(
         "|---|---|---|---|---|---|---|---|",
         *(_compare_row(c) for c in secondary),
         "",
+    ]
+
+
+def _informative_md(cfg: ExperimentConfig, info: dict) -> list[str]:
+    """Which weathers count for each sensor's Table 2 endpoint, and why."""
+    if cfg.weather_check:
+        rule = (
+            "A bad weather counts for a sensor's Table 2 endpoint when the weather check (`fil-experiment "
+            "weather`, on the validation family, declared in the config before this run) found that a policy "
+            f"trained on that weather's own data fails at most {WEATHER_CHECK_MAX_PCT:g}% of its challenges; "
+            "normal weather always counts. Each cell: the arms pooled vs the never-steering floor here, and "
+            "the check's error."
+        )
+    else:
+        rule = (
+            "A weather counts for a sensor's Table 2 endpoint when its two arms (local and transferred, pooled "
+            f"so that the choice favours neither) fail at least {INFORMATIVE_MARGIN_PP:g} points fewer "
+            "challenges than never steering."
+        )
+    md = [
         "## Informative weathers",
         "",
-        *(
-            [
-                "A bad weather counts for a sensor's Table 2 endpoint when the weather check (`fil-experiment "
-                "weather`, on the validation family, declared in the config before this run) found that a policy "
-                f"trained on that weather's own data fails at most {WEATHER_CHECK_MAX_PCT:g}% of its challenges; "
-                "normal weather always counts. Each cell: the arms pooled vs the never-steering floor here, and "
-                "the check's error.",
-            ]
-            if cfg.weather_check
-            else [
-                "A weather counts for a sensor's Table 2 endpoint when its two arms (local and transferred, pooled "
-                f"so that the choice favours neither) fail at least {INFORMATIVE_MARGIN_PP:g} points fewer "
-                "challenges than never steering.",
-            ]
-        ),
+        rule,
         "",
         "| sensor | " + " | ".join(cfg.weathers) + " |",
         "|---|" + "---|" * len(cfg.weathers),
     ]
     for sensor, ws in info.items():
-        md.append(
-            f"| {sensor} | "
-            + " | ".join(
-                f"{v['arms_pooled_pct']:.1f} vs floor {v['floor_pct']:.1f}"
-                + ("" if v.get("check_pct") is None else f", check {v['check_pct']:.1f}")
-                + f": {'yes' if v['informative'] else 'no'}"
-                for v in ws.values()
-            )
-            + " |"
+        cells = (
+            f"{v['arms_pooled_pct']:.1f} vs floor {v['floor_pct']:.1f}"
+            + ("" if v.get("check_pct") is None else f", check {v['check_pct']:.1f}")
+            + f": {'yes' if v['informative'] else 'no'}"
+            for v in ws.values()
         )
-    md += ["", "## What we found", "", *_findings(primary, secondary, info, red, fusion), ""]
-    md += ["## Fusion", "", FUSION_HEAD, "|---|---|---|---|---|"]
+        md.append(f"| {sensor} | " + " | ".join(cells) + " |")
+    return md
+
+
+def _fusion_md(fusion: dict) -> list[str]:
+    md = ["## Fusion", "", FUSION_HEAD, "|---|---|---|---|---|"]
     for rule, f in fusion.items():
         md.append(
             f"| {rule} | {f['scenes']:.0f} | {f['label_std']:.3f} | {f['spread_mean']:.3f} / {f['spread_p95']:.3f} "
             f"| {f.get('audit_fused_mae', float('nan')):.4f} |"
         )
-    md += _label_quality_md(fusion)
-    md += ["", "## Time per seed", "", "| seed | training (one process) | trained and evaluated, into its part |"]
+    return md + _label_quality_md(fusion)
+
+
+def _timing_md(timing: dict, profile: dict) -> list[str]:
+    md = ["", "## Time per seed", "", "| seed | training (one process) | trained and evaluated, into its part |"]
     md.append("|---|---|---|")
     for s_, t in timing.items():
         fin = "n/a" if t["finished_in_part_s"] is None else f"{t['finished_in_part_s'] / 60:.1f} min"
         md.append(f"| {s_} | {t['train_s'] / 60:.1f} min | {fin} |")
     total = sum(profile.values()) or 1.0
-    md += [
+    return [
+        *md,
         "",
         "Where a seed's time goes (process-seconds per seed, mean over seeds; two processes share the machine):",
         "",
@@ -455,18 +454,80 @@ def write_report(
         "|---|---|---|",
         *(f"| {k} | {v:.0f} | {100 * v / total:.0f}% |" for k, v in profile.items()),
     ]
-    md += ["", "## Design choices and their split", "", "| choice | split | note |", "|---|---|---|"]
-    md += [f"| {k} | {v['split']} | {v['note']} |" for k, v in CHOICES.items()]
-    if split == "test":
-        md += [
-            "",
-            "## Kept models",
-            "",
-            "Every trained policy is kept in `models/` (`models/index.json` lists path, sensor, family, seed, robot "
-            "and role); re-drive one with `fil-sim evaluate --policy models/seed-1/rgb-1/general.safetensors "
-            f"--family {family} --seeds {','.join(map(str, manifests[0]['eval_tracks']))} --starts {cfg.eval_starts} "
-            f"--track-length {cfg.eval_track_length:.0f}`.",
-        ]
+
+
+def _choices_md() -> list[str]:
+    return [
+        "",
+        "## Design choices and their split",
+        "",
+        "| choice | split | note |",
+        "|---|---|---|",
+        *(f"| {k} | {v['split']} | {v['note']} |" for k, v in CHOICES.items()),
+    ]
+
+
+def _kept_md(cfg: ExperimentConfig, family: str, manifests: list[dict]) -> list[str]:
+    return [
+        "",
+        "## Kept models",
+        "",
+        "Every trained policy is kept in `models/` (`models/index.json` lists path, sensor, family, seed, robot "
+        "and role); re-drive one with `fil-sim evaluate --policy models/seed-1/rgb-1/general.safetensors "
+        f"--family {family} --seeds {','.join(map(str, manifests[0]['eval_tracks']))} --starts {cfg.eval_starts} "
+        f"--track-length {cfg.eval_track_length:.0f}`.",
+    ]
+
+
+def write_report(
+    cfg: ExperimentConfig,
+    size: str,
+    manifests: list[dict],
+    rows: list[dict],
+    wall_s: float,
+    out: Path,
+    command: str,
+    paper: dict | None = None,
+    parts: list[dict] | None = None,
+    split: str = "test",
+    reused: dict | None = None,
+) -> dict:
+    """``reused``: the work folder's ``reused.json`` (experiments.reuse), when seeds reused another run's.
+    Writes ``report.md`` (one section function each, in order), ``results.json`` and the figures."""
+    out.mkdir(parents=True, exist_ok=True)
+    parts = parts or []
+    rows, own_rows = split_rows(rows)
+    own = own_family_summary(own_rows)
+    seeds = sorted(m["seed"] for m in manifests)
+    family = cfg.eval_family(split)
+    t1, t2 = table1(cfg, rows), table2(cfg, rows)
+    cv, reach = curves(cfg, manifests), epochs_to_reach(cfg, manifests)
+    info = informative_weathers(cfg, rows)
+    primary = primary_endpoints(cfg, rows, info)
+    secondary = secondary_comparisons(cfg, rows, info)
+    red = relative_reduction(cfg, rows)
+    timing = seed_timings(manifests, parts)
+    profile = stage_profile(manifests, rows)
+    fusion = _fusion_summary(manifests)
+    targets = targets_table(cfg, rows, manifests, info, primary, red, own)
+    _figures(out, cfg, primary, t1, t2, cv)
+
+    run = {"wall_s": wall_s, "split": split, "command": command, "parts": parts, "reused": reused}
+    md = [
+        *_header_md(cfg, size, seeds, family, run),
+        *_primary_md(primary),
+        *targets_md(targets),
+        *own_family_md(own),
+        *_methods_md(cfg),
+        *_tables_md(cfg, family, t1, t2, paper),
+        *_secondary_md(secondary),
+        *_informative_md(cfg, info),
+        *["", "## What we found", "", *_findings(primary, secondary, info, red, fusion), ""],
+        *_fusion_md(fusion),
+        *_timing_md(timing, profile),
+        *_choices_md(),
+        *(_kept_md(cfg, family, manifests) if split == "test" else []),
+    ]
     (out / "report.md").write_text("\n".join(md) + "\n")
     challenges, compact_rows = compact(rows)
     result = _clean(

@@ -32,17 +32,8 @@ def _row(target: str, sensor: str, met: bool | None, value: str) -> dict:
     return {"target": target, "sensor": sensor, "met": met, "value": value}
 
 
-def targets_table(
-    cfg: ExperimentConfig,
-    rows: list[dict],
-    manifests: list[dict],
-    info: dict,
-    primary: list[dict],
-    red: dict,
-    own: dict,
-) -> list[dict]:
-    out: list[dict] = []
-    prim = {(c["sensor"], c["arm"]): c for c in primary}
+def _own_rows(cfg: ExperimentConfig, own: dict) -> list[dict]:
+    out = []
     for sensor in cfg.sensors:
         c = own.get(sensor)
         if c is None:
@@ -51,7 +42,12 @@ def targets_table(
             e, o = c["error_rate_pct"], c["hit_obstacle_pct"]
             value = f"{e['mean']:.1f}% failed, {o['mean']:.1f}% obstacles hit" if e and o else "n/a"
             out.append(_row("own family: <= 10% failed, <= 10% obstacles hit", sensor, c["meets_target"], value))
-    worse = []
+    return out
+
+
+def _table1_rows(cfg: ExperimentConfig, primary: list[dict]) -> list[dict]:
+    out, worse = [], []
+    prim = {(c["sensor"], c["arm"]): c for c in primary}
     for sensor in cfg.sensors:
         c = prim.get((sensor, "guide-median"))
         if c is None or not c.get("defined"):
@@ -68,6 +64,12 @@ def targets_table(
         )
         worse += [sensor] if c["verdict"] == "hurts" else []
     out.append(_row("Table 1: no sensor significantly worse", "all", not worse, ", ".join(worse) or "none"))
+    return out
+
+
+def _table2_rows(cfg: ExperimentConfig, rows: list[dict], info: dict, red: dict) -> tuple[list[dict], dict]:
+    """Table 2's targets, and each sensor's best transfer variant (its name and comparison) for the rest."""
+    out: list[dict] = []
     sig = {"paper": 0, "best": 0}
     best_by_sensor: dict[str, tuple[str, dict]] = {}
     for sensor in cfg.sensors:
@@ -109,6 +111,11 @@ def targets_table(
             "n/a" if mean is None else f"{100 * mean:.1f}% over {len(cells)} cells",
         )
     )
+    return out, best_by_sensor
+
+
+def _fig10_rows(cfg: ExperimentConfig, manifests: list[dict], best_by_sensor: dict) -> list[dict]:
+    out = []
     for sensor in cfg.sensors:
         if sensor not in best_by_sensor:
             continue
@@ -129,6 +136,11 @@ def targets_table(
                 else ("never (median run)" if math.isinf(med) else f"{med:.2f} of the epochs (median run)"),
             )
         )
+    return out
+
+
+def _oracle_rows(rows: list[dict], best_by_sensor: dict) -> list[dict]:
+    out = []
     for sensor, (best_m, best) in best_by_sensor.items():
         ws = tuple(best["weathers"])
         try:
@@ -145,6 +157,26 @@ def targets_table(
             )
         )
     return out
+
+
+def targets_table(
+    cfg: ExperimentConfig,
+    rows: list[dict],
+    manifests: list[dict],
+    info: dict,
+    primary: list[dict],
+    red: dict,
+    own: dict,
+) -> list[dict]:
+    """Every target of the module's list, in its order, each a row (target, sensor, met, value)."""
+    table2, best_by_sensor = _table2_rows(cfg, rows, info, red)
+    return [
+        *_own_rows(cfg, own),
+        *_table1_rows(cfg, primary),
+        *table2,
+        *_fig10_rows(cfg, manifests, best_by_sensor),
+        *_oracle_rows(rows, best_by_sensor),
+    ]
 
 
 def _informative(info: dict, cell: str) -> bool:

@@ -15,6 +15,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from fil.names import SENSORS
+
 KINDS = ("str", "int", "float", "bool", "list", "pairs", "choice", "path", "url", "secret")
 TRUE = frozenset({"1", "true", "yes", "on", "y"})
 FALSE = frozenset({"0", "false", "no", "off", "n", ""})
@@ -251,7 +253,7 @@ _TABLE = (
         "how many times a scene with an obstacle ahead enters each guide epoch (1: every scene once)",
         minimum=1,
     ),
-    _v("FIL_GUIDE_SENSORS", "list", ["rgb", "depth", "segmentation"], "the sensors a round trains guides for"),
+    _v("FIL_GUIDE_SENSORS", "list", list(SENSORS), "the sensors a round trains guides for"),
     _v("FIL_ONLINE_EVERY", "int", 0, "f of the paper's Algorithm 1: a round after every f uploads", minimum=0, off="0"),
     _v(
         "FIL_DEGRADED_LABEL_STD",
@@ -352,6 +354,15 @@ _TABLE = (
     ),
     _v("FIL_ROUND_SWEEP_S", "int", 60, "how often each worker sweeps the rounds, in seconds", minimum=1),
     _v(
+        "FIL_RETAIN_ROUNDS",
+        "int",
+        0,
+        "keep the model files of the last N finished rounds' uploads (and of every robot's newest upload and "
+        "every unfinished round's); the workers' sweep prunes older ones",
+        minimum=0,
+        off="0",
+    ),
+    _v(
         "FIL_WORKER_STALE_S",
         "int",
         30,
@@ -385,7 +396,7 @@ _TABLE = (
         "a file holding the token, as a deployment's init step writes it",
         section="robot",
     ),
-    _v("FIL_SENSOR", "choice", None, "the robot's sensor", section="robot", choices=("rgb", "depth", "segmentation")),
+    _v("FIL_SENSOR", "choice", None, "the robot's sensor", section="robot", choices=SENSORS),
     _v("FIL_FAMILY", "str", None, "the robot's private world: a named family or draw:<seed>", section="robot"),
     _v("FIL_ROBOT_HOME", "path", "robot", "the robot's folder (data, models, history, outbox)", section="robot"),
     _v("FIL_SEEDS", "list", ["1"], "the track seeds of its demonstrations", section="robot"),

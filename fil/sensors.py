@@ -18,8 +18,9 @@ import numpy as np
 import torch
 
 from fil.errors import check_name
+from fil.names import SENSORS
 
-SENSOR_NAMES: tuple[str, ...] = ("rgb", "depth", "segmentation")
+SENSOR_NAMES: tuple[str, ...] = SENSORS
 
 
 def _rgb(raw: np.ndarray, num_classes: int) -> torch.Tensor:

@@ -25,6 +25,7 @@ import threading
 import time
 from pathlib import Path
 
+from fil import names
 from fil.clikit import EXIT_INTERRUPTED, UsageError, interruptible, parse, parser
 from fil.faults import FAULTS
 from fil.fusion import FUSION_RULE_NAMES
@@ -35,7 +36,7 @@ from onebox.cloud import BIN, ROOT, LocalCloud
 from onebox.demo_report import write_report
 from robot_client.staff import StaffClient
 
-WEATHERS = ("normal", "rain", "snow", "fog", "dust")
+WEATHERS = names.WEATHERS
 DEFAULT_ROBOTS = "rgb:town,depth:rural,segmentation:highway"
 # the robots' recipe, from the imitation study on the validation family (reports/imitation: more tracks of
 # the robot's family is the lever; steering-weighted loss did not help), scaled to the demo's time budget

@@ -12,7 +12,9 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
-WEATHERS = ("normal", "rain", "snow", "fog", "dust")
+from fil import names
+
+WEATHERS = names.WEATHERS
 
 
 def _find(evals: list[dict], model: str, weather: str) -> dict | None:

@@ -21,8 +21,13 @@ from dataclasses import replace
 from pathlib import Path
 
 from experiments.config import config_for
-from experiments.robustness import RobustnessConfig, closed_loop, default_conditions
-from experiments.robustness_report import closed_loop_comparisons, closed_loop_table, closed_loop_target, target_table
+from experiments.studies.robustness.report import (
+    closed_loop_comparisons,
+    closed_loop_table,
+    closed_loop_target,
+    target_table,
+)
+from experiments.studies.robustness.study import RobustnessConfig, closed_loop, default_conditions
 
 STUDY = Path("reports/robustness")
 

@@ -28,7 +28,7 @@ import requests
 
 ROOT = Path(__file__).resolve().parents[1]
 ROBOTS = ("robot-rgb", "robot-depth", "robot-segmentation")
-SENSORS = {"rgb", "depth", "segmentation"}
+SENSORS = {"rgb", "depth", "segmentation"}  # fil.names.SENSORS (a host-side script: tests/deploy checks the copy)
 # small enough for a CI run on 2 cores, large enough for every step to be real: robots trained just enough
 # that their last round is not degraded (400 frames and 3 epochs give models whose outputs vary by about
 # 0.001, and every round collapses; 2,000 frames and 3 epochs 0.03 to 0.10); three uploads each

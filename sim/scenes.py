@@ -17,7 +17,7 @@ from sim.errors import check_name
 from sim.families import family_slug
 from sim.weather import WEATHERS
 
-BAD_WEATHERS = tuple(w for w in WEATHERS if w != "normal")
+BAD_WEATHERS = tuple(w for w in WEATHERS if w != "normal")  # fil.names.BAD_WEATHERS
 DEFAULT_SEVERITIES = (0.3, 0.6, 0.9)
 TRACK_STRIDE = 10_000
 

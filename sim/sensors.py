@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from fil import names
 from sim.camera import Frame
 from sim.errors import check_name
 
-SENSORS: tuple[str, ...] = ("rgb", "depth", "segmentation")
+SENSORS: tuple[str, ...] = names.SENSORS
 
 
 def sensor_check(name: str) -> str:

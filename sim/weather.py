@@ -43,11 +43,12 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from fil import names
 from sim.camera import Frame
 from sim.classes import CLASS_ID
 from sim.errors import check_name
 
-WEATHERS: tuple[str, ...] = ("normal", "rain", "snow", "fog", "dust")
+WEATHERS: tuple[str, ...] = names.WEATHERS
 # The weather model's name: experiments record it, and refuse to extend a run made under another one. The
 # one before ("haze-2026-12", up to commit f8310cf) made fog a fixed extinction per severity, depth noise
 # proportional to range, and rain and snow a mask of particles that mostly returned false near ranges.

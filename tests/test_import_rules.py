@@ -43,9 +43,10 @@ def test_experiments_run_without_the_cloud_server():
 
 
 def test_sim_does_not_need_the_learning_core():
-    # every module of fil is blocked but fil.clikit, the CLI convention's standard-library-only module, and
+    # every module of fil is blocked but fil.clikit, the CLI convention's standard-library-only module,
+    # fil.names (the sensors and weathers, standard library only) and
     # fil.npfile, the packed numpy writer (numpy and safetensors, which the world's shards need anyway)
-    core = [m for m in _modules("fil") if m not in ("fil", "fil.clikit", "fil.npfile")]
+    core = [m for m in _modules("fil") if m not in ("fil", "fil.clikit", "fil.npfile", "fil.names")]
     res = _import_with_blocked(_modules("sim"), ["django", "torch", "cloud_server", "requests", *core])
     assert res.returncode == 0, res.stderr
 
@@ -183,3 +184,15 @@ def test_the_cycle_check_finds_a_cycle_hidden_in_a_function(tmp_path):
     graph = import_graph(tmp_path, ("pkg",))
     assert graph["pkg.c"] == {"pkg.a"}  # relative imports resolve
     assert import_cycles(graph) == [["pkg.a", "pkg.b"]]
+
+
+def test_the_experiment_never_imports_a_study():
+    # experiments/studies/* may build on the experiment; the experiment (all of experiments/ but the
+    # studies and the command line that dispatches to them) never on a study
+    graph = import_graph(ROOT, PACKAGES)
+    wrong = {
+        m: sorted(t for t in targets if t.startswith("experiments.studies"))
+        for m, targets in graph.items()
+        if m.startswith("experiments") and not m.startswith("experiments.studies") and m != "experiments.cli"
+    }
+    assert {m: t for m, t in wrong.items() if t} == {}

@@ -1,9 +1,9 @@
 """A fusion round's procedure as one pure function: outputs in; labels, per-upload verdicts and statistics out.
 
 The cloud's labelling task (``cloud_server.federation.labelling``) and every study that replays rounds on
-stored outputs (``experiments.robustness``, ``experiments.screen_history``) call :func:`round_fuse`, so a
-study measures the round the cloud runs. The steps, on a (uploads x scenes) output matrix (in memory or a
-memory map, read slice by slice):
+stored outputs (``experiments.studies.robustness.study``, ``experiments.studies.screening.study``) call
+:func:`round_fuse`, so a study measures the round the cloud runs. The steps, on a (uploads x scenes) output
+matrix (in memory or a memory map, read slice by slice):
 
 1. the output checks (:mod:`fil.fusion.screen`): a row that is not finite, leaves [-1, 1] or is constant is
    left out with its reason (``checks``; skipped with ``check_outputs=False``);

@@ -106,3 +106,9 @@ def test_a_guide_of_another_preset_fails_the_check(monkeypatch):
     monkeypatch.setattr(ct.requests, "get", lambda url, **k: Resp(answers[url.removeprefix("http://x")]))
     with pytest.raises(ct.Failed, match=r"the rgb guide has the preset the settings name, fine96 \(got \['fast'\]\)"):
         ct.check_fleet(FakeCompose({}), "http://x", "http://f", ("u", "p"), ("u", "p"), {"rgb": "fine96"})
+
+
+def test_the_scripts_sensors_are_the_projects():
+    from fil.names import SENSORS  # noqa: PLC0415
+
+    assert set(SENSORS) == ct.SENSORS

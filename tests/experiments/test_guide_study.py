@@ -3,7 +3,7 @@
 import pytest
 
 from experiments.config import SIZES, WEATHER_CHECK_MAX_PCT
-from experiments.guide_study import ARMS, GuideStudyConfig, _all_weather_arm, _guide_done, _label_summary
+from experiments.studies.guides.study import ARMS, GuideStudyConfig, _all_weather_arm, _guide_done, _label_summary
 
 
 def _gc(**kw) -> GuideStudyConfig:
@@ -43,7 +43,7 @@ def test_arms_are_checked_and_paired_with_the_papers():
 
 
 def test_a_rule_arm_is_paired_with_the_median_on_its_own_database():
-    from experiments.guide_study_report import ARM_WORDS, _median_twin  # noqa: PLC0415
+    from experiments.studies.guides.report import ARM_WORDS, _median_twin  # noqa: PLC0415
 
     assert ARMS["more-ood"].labels == "ood_error_weighted" and ARMS["more-ood"].scale == ARMS["more"].scale
     gc = _gc()
@@ -66,7 +66,7 @@ def test_labels_are_scored_apart_where_the_expert_swerves(tmp_path):
 
     import numpy as np  # noqa: PLC0415
 
-    from experiments.guide_study import AVOID_MIN, _avoidance, _with_avoidance  # noqa: PLC0415
+    from experiments.studies.guides.study import AVOID_MIN, _avoidance, _with_avoidance  # noqa: PLC0415
     from fil.dataset import dataset_write  # noqa: PLC0415
 
     n = 40
@@ -94,7 +94,7 @@ def test_labels_are_scored_apart_where_the_expert_swerves(tmp_path):
 
 
 def test_a_preset_arm_is_paired_with_its_twin_on_the_same_labels():
-    from experiments.guide_study_report import _preset_twin  # noqa: PLC0415
+    from experiments.studies.guides.report import _preset_twin  # noqa: PLC0415
     from fil.presets import PRESET_NAMES  # noqa: PLC0415
 
     fine = ARMS["more-fine"]
@@ -105,8 +105,8 @@ def test_a_preset_arm_is_paired_with_its_twin_on_the_same_labels():
 
 
 def test_an_obstacle_arm_is_paired_with_its_twin_without_the_repeats():
-    from experiments.guide_study import OBSTACLE_REPEAT  # noqa: PLC0415
-    from experiments.guide_study_report import _sampling_twin  # noqa: PLC0415
+    from experiments.studies.guides.report import _sampling_twin  # noqa: PLC0415
+    from experiments.studies.guides.study import OBSTACLE_REPEAT  # noqa: PLC0415
 
     assert ARMS["more-obstacles"].obstacles == OBSTACLE_REPEAT > 1
     assert _sampling_twin(_gc(), "more-obstacles") == "more" and _sampling_twin(_gc(), "more") is None
@@ -141,7 +141,7 @@ def test_a_finished_arm_reports_again_without_its_labels_or_guides(tmp_path):
 
 
 def test_an_uploads_arm_is_paired_with_the_runs_uploads_and_labelled_apart():
-    from experiments.guide_study_report import _uploads_twin  # noqa: PLC0415
+    from experiments.studies.guides.report import _uploads_twin  # noqa: PLC0415
 
     arm = ARMS["more-obstacles-rgb-fine"]
     assert arm.uploads == (("rgb", "fine"),) and arm.uploads_tag == "-rgb-fine"

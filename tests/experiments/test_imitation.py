@@ -11,8 +11,8 @@ from pathlib import Path
 import pytest
 
 from experiments.config import SIZES
-from experiments.imitation import RECIPES, StudyConfig, own_eval_tracks, val_eval_tracks
 from experiments.pipeline import eval_track_seeds, robot_tracks
+from experiments.studies.imitation.study import RECIPES, StudyConfig, own_eval_tracks, val_eval_tracks
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -54,7 +54,7 @@ def test_the_recipes_keep_frames_per_track_whole():
 def test_a_recipe_trains_with_its_own_preset(tmp_path):
     """A recipe may name the policy's preset (the mid-size ones against ``fast``); the robot trains that
     net on its own demonstrations and the history records the recipe."""
-    from experiments.imitation import SMOKE_RECIPES, train_robot  # noqa: PLC0415
+    from experiments.studies.imitation.study import SMOKE_RECIPES, train_robot  # noqa: PLC0415
     from fil.runtime import policy_load  # noqa: PLC0415
 
     assert RECIPES["twelve-tracks-fine"].preset == "fine" and RECIPES["twelve-tracks-wide"].preset == "wide"
@@ -72,7 +72,7 @@ def test_a_recipe_trains_with_its_own_preset(tmp_path):
 def test_a_recipe_of_another_input_size_collects_and_drives_at_that_size(tmp_path):
     """``fine96`` takes 96×96 frames: its robot demonstrates at that size (folders of their own beside the
     64×64 ones), and its policy is driven with a camera of that size."""
-    from experiments.imitation import SMOKE_RECIPES, train_robot  # noqa: PLC0415
+    from experiments.studies.imitation.study import SMOKE_RECIPES, train_robot  # noqa: PLC0415
     from fil.dataset import ShardDataset  # noqa: PLC0415
     from fil.runtime import SteeringPolicy, policy_load  # noqa: PLC0415
     from sim.evaluate import evaluate_policy  # noqa: PLC0415

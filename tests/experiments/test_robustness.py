@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from experiments.config import SIZES
-from experiments.robustness import (
+from experiments.studies.robustness.report import summarise, targets
+from experiments.studies.robustness.study import (
     CLEAN,
     Condition,
     RobustnessConfig,
@@ -18,7 +19,6 @@ from experiments.robustness import (
     round_on_matrix,
     rule_claim,
 )
-from experiments.robustness_report import summarise, targets
 
 SENSORS = ["rgb", "rgb", "depth", "depth", "segmentation", "segmentation"]
 

@@ -1,4 +1,4 @@
-"""Screening over rounds (experiments.screen_history) on output matrices of a known shape."""
+"""Screening over rounds (experiments.studies.screening.study) on output matrices of a known shape."""
 
 from __future__ import annotations
 
@@ -7,7 +7,13 @@ import json
 import numpy as np
 from safetensors.numpy import save_file
 
-from experiments.screen_history import ScreeningConfig, play_rounds, run_screening, worst_over_rounds, write_screening
+from experiments.studies.screening.study import (
+    ScreeningConfig,
+    play_rounds,
+    run_screening,
+    worst_over_rounds,
+    write_screening,
+)
 
 
 def _fleet(scenes: int = 4000, seed: int = 0) -> np.ndarray:

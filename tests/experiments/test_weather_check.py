@@ -11,9 +11,9 @@ from pathlib import Path
 import pytest
 
 from experiments.config import SIZES
-from experiments.imitation import StudyConfig, val_eval_tracks
 from experiments.pipeline import eval_track_seeds
-from experiments.weather_check import WeatherCheckConfig, analyse, informative_cells
+from experiments.studies.imitation.study import StudyConfig, val_eval_tracks
+from experiments.studies.weather.study import WeatherCheckConfig, analyse, informative_cells
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -9,6 +9,7 @@ gets a fresh database.
 
 from __future__ import annotations
 
+import itertools
 import os
 import secrets
 
@@ -50,6 +51,23 @@ def _drop_postgres(name: str) -> None:
         c.execute(f"DROP DATABASE IF EXISTS {name} WITH (FORCE)")
 
 
+# Redis's sixteen databases, shared by every test process of a parallel run (pytest-xdist): 3 is the cloud
+# benchmark's and 5 the compose stack's; each worker takes stacks' brokers from a share of its own, in turn,
+# and empties one before it uses it, so two stacks never read each other's queues
+_REDIS_SHARES = ((1, 2, 4, 6, 7, 8), (9, 10, 11, 12, 13, 14, 15))
+_redis_turn = itertools.count()
+
+
+def redis_broker() -> str:
+    import redis  # noqa: PLC0415
+
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0")
+    share = _REDIS_SHARES[int(worker.removeprefix("gw") or 0) % len(_REDIS_SHARES)]
+    url = f"{os.environ['FIL_TEST_REDIS_URL'].rstrip('/')}/{share[next(_redis_turn) % len(share)]}"
+    redis.Redis.from_url(url).flushdb()
+    return url
+
+
 @pytest.fixture(scope="module", params=BACKENDS)
 def stack(request, tmp_path_factory):
     backend = request.param
@@ -58,7 +76,7 @@ def stack(request, tmp_path_factory):
         if not HAVE_PRODUCTION:
             pytest.fail("CI must test PostgreSQL and Redis: FIL_TEST_POSTGRES_URL and FIL_TEST_REDIS_URL are not set")
         database, db_url = _fresh_postgres()
-        broker = f"{os.environ['FIL_TEST_REDIS_URL'].rstrip('/')}/{secrets.randbelow(15) + 1}"
+        broker = redis_broker()
     cloud = LocalCloud(
         tmp_path_factory.mktemp(f"stack-{backend}"), database_url=db_url, broker_url=broker, settings=SETTINGS
     )
