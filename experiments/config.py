@@ -6,8 +6,10 @@ import hashlib
 import json
 from dataclasses import asdict, dataclass, field, replace
 
-SENSORS = ("rgb", "depth", "segmentation")
-WEATHERS = ("normal", "rain", "snow", "fog", "dust")
+from fil import names
+
+SENSORS = names.SENSORS
+WEATHERS = names.WEATHERS
 DEFAULT_ROBOTS = (("rgb", "town"), ("depth", "rural"), ("segmentation", "highway"))
 SCENE_FAMILIES = ("industrial", "coast", "town", "rural", "highway")
 WEATHER_MODEL = "physical-2026-12-16"  # sim.weather.WEATHER_MODEL, without importing the world (a test pins it)
@@ -180,6 +182,9 @@ class ExperimentConfig:
     label_oracle: bool = False
     # (sensor, epochs) pairs: that sensor's local and FedAvg epochs where they differ from ``epochs``
     sensor_epochs: tuple[tuple[str, int], ...] = ()
+    # added 2026-12-22: the cloud's scenes are captured every ``scene_stride`` steps of the car (sim.collect's
+    # stride): the same number of scenes spread over that many times the road, so more distinct obstacles
+    scene_stride: int = 1
     workers: int = 2  # processes
     keep_data: bool = False
     # a run option, not part of the design (left out of the digest, so a later full part in the same folder
@@ -236,6 +241,8 @@ class ExperimentConfig:
             raise ValueError("robots with several tracks: at most 50 tracks each and 2 robots a sensor (their tracks)")
         if self.robot_tracks < 1 or self.frames < self.robot_tracks or self.scene_tracks < 1:
             raise ValueError("robot_tracks and scene_tracks must be at least 1, and frames at least robot_tracks")
+        if self.scene_stride < 1:
+            raise ValueError("scene_stride must be at least 1 (1: a scene every step of the car)")
         if not 0.0 <= self.scene_weather_share < 1.0:
             raise ValueError("scene_weather_share must lie in [0, 1)")
         if "normal" not in self.weathers:
@@ -361,6 +368,7 @@ ADDED_DEFAULTS = {
     "eval_draws": 6,
     "label_oracle": False,
     "sensor_epochs": [],
+    "scene_stride": 1,
 }
 
 # The weather check of 2026-12-16 (reports/weather: `fil-experiment weather`, 2 seeds, validation family,
@@ -550,6 +558,14 @@ SIZES["testbed-smoke"] = ExperimentConfig(
 # size the imitation study found halves the obstacles hit (`fine96`, 96x96 frames; reports/imitation-size).
 # Chosen on the second gate's validation figures only (reports/testbed-gate-3).
 TESTBED = {**TESTBED, "sensor_presets": (("rgb", "fine96"),), "scene_frames": 800}
+SIZES["testbed-2026-12-22"] = ExperimentConfig(**{**TESTBED, "seeds": (1, 2, 3, 4, 5, 6)})
+# the third gate (reports/testbed-gate-3, 2026-12-22, 2 seeds) missed for rgb and depth again, and again on
+# the obstacles: rgb's label oracle took every turn and straight but hit 54.6% of the obstacles, depth's
+# 25.2% (its robots 16.1%). A draw's 800 scenes were three or four episodes on one track, some ten obstacle
+# encounters a draw; capturing a scene every third step of the car spreads the same 800 scenes over the
+# whole track, some 25 encounters a draw (measured on three cloud draws), at the same training cost. The
+# robots, their frames and the pooled-data oracle are unchanged (reports/testbed-gate-4 reuses them).
+TESTBED = {**TESTBED, "scene_stride": 3}
 SIZES["testbed"] = ExperimentConfig(**{**TESTBED, "seeds": (1, 2, 3, 4, 5, 6)})
 
 

@@ -225,6 +225,7 @@ def cloud_scenes(cfg: ExperimentConfig, root: Path, seed: int) -> tuple[list[str
                 weather=spec.weather,
                 severity=spec.severity,
                 sizes=sizes,
+                stride=cfg.scene_stride,
             )
             collect(c, folder, progress=False)
         scene_folders.append(str(folder))
@@ -235,7 +236,13 @@ def cloud_scenes(cfg: ExperimentConfig, root: Path, seed: int) -> tuple[list[str
             folder = root / "scenes" / name
             if not (folder / "meta.json").exists():
                 c = CollectConfig(
-                    spec.family, spec.seed, spec.frames, weather=spec.weather, severity=spec.severity, sizes=sizes
+                    spec.family,
+                    spec.seed,
+                    spec.frames,
+                    weather=spec.weather,
+                    severity=spec.severity,
+                    sizes=sizes,
+                    stride=cfg.scene_stride,
                 )
                 collect(c, folder, progress=False)
             audit_folders.append(str(folder))

@@ -34,6 +34,7 @@ CLOUD_ONLY = frozenset(
     {
         "scene_frames",
         "scene_tracks",
+        "scene_stride",
         "scene_weather_share",
         "audit_frames",
         "guide_epochs",

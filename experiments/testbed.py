@@ -171,10 +171,10 @@ def _mean_kind(entries: list[dict], kind: str) -> str:
     return f"{np.mean(vals):.3f} ({scenes} scenes)" if vals else "n/a"
 
 
-def report_markdown(cfg: ExperimentConfig, res: dict, meta: dict) -> str:
-    """The report: the gate first, then the references and every arm, closure, kinds, labels, homes."""
+def _header_md(cfg: ExperimentConfig, res: dict, meta: dict) -> list[str]:
     seeds = res["seeds"]
-    lines = [
+    stride = f", a scene every {cfg.scene_stride} steps of the car" if cfg.scene_stride > 1 else ""
+    return [
         f"# The test bed on drawn worlds: {meta['split']} draws, {len(seeds)} seed(s)",
         "",
         f"Command: `{meta['command']}`  ",
@@ -182,7 +182,8 @@ def report_markdown(cfg: ExperimentConfig, res: dict, meta: dict) -> str:
         f"{cfg.eval_draws} fresh {meta['split']} draws a seed, one {cfg.eval_track_length:.0f} m track each, "
         f"{cfg.eval_starts} starts, normal weather. Each seed's fleet: each sensor's {cfg.robots_per_sensor} robots "
         f"at home in one narrow draw ({cfg.frames} frames over {cfg.robot_tracks} tracks of it); the cloud's "
-        f"{cfg.cloud_draws} draws x {cfg.scene_frames} scenes, {cfg.scene_weather_share:.0%} in bad weather.  ",
+        f"{cfg.cloud_draws} draws x {cfg.scene_frames} scenes{stride}, {cfg.scene_weather_share:.0%} in bad "
+        "weather.  ",
         f"Wall time of this machine over every part: {meta['wall_min']:.1f} min "
         f"({meta['per_seed_min']:.1f} min a seed, two seeds at a time on two cores).  ",
         f"Commit(s) that ran it: `{meta['commit']}`.",
@@ -190,6 +191,11 @@ def report_markdown(cfg: ExperimentConfig, res: dict, meta: dict) -> str:
         "Intervals: 95% hierarchical bootstrap (seeds, robots, worlds); differences also paired t over seeds. "
         "Percent of challenges failed; differences are arm minus local in points (negative: fewer failures).",
         "",
+    ]
+
+
+def _gate_md(res: dict) -> list[str]:
+    lines = [
         "## The gate",
         "",
         f"Label oracle at most {GATE_MAX_PCT:.0f}% and local at least {GATE_HEADROOM_PP:.0f} points above it, "
@@ -217,43 +223,49 @@ def report_markdown(cfg: ExperimentConfig, res: dict, meta: dict) -> str:
             f"{_fmt_ci(loc['ci'])} | {g['headroom_pp']:+.1f} {_fmt_ci(g['headroom_bootstrap_ci'], signed=True)} | "
             f"{home_cell} | {'**met**' if g['met'] else 'missed: ' + ', '.join(why)}{home_note} |"
         )
-    lines += ["", "## Every policy against the sensor's local one", ""]
-    for sensor, s in res["sensors"].items():
-        lines += [
-            f"### {sensor}",
-            "",
-            "| policy | % failed | interval | vs local (pp) | bootstrap | paired t | verdict |",
-            "|---|---|---|---|---|---|---|",
-        ]
-        for method, lv in s["levels"].items():
-            d = s["vs_local"].get(method)
-            cells = (
-                ["-", "-", "-", "-"]
-                if d is None
-                else [
-                    f"{d['diff_pp']:+.1f}",
-                    _fmt_ci(d["bootstrap_ci"], signed=True),
-                    _fmt_ci(d["t_ci"], signed=True),
-                    d["verdict"],
-                ]
-            )
-            lines.append(
-                f"| {NAMES.get(method, method)} | {lv['pct']:.1f} | {_fmt_ci(lv['ci'])} | " + " | ".join(cells) + " |"
-            )
-        lines += [""]
-        if s["local_at_home"]:
-            h = s["local_at_home"]
-            lines += [
-                f"Local policies at home (unseen tracks of their own draw): {h['pct']:.1f}% of "
-                f"{h['challenges']} challenges.",
-                "",
+    return lines
+
+
+def _sensor_md(sensor: str, s: dict) -> list[str]:
+    """One sensor's every policy against its local one, its robots at home, and the challenge kinds."""
+    lines = [
+        f"### {sensor}",
+        "",
+        "| policy | % failed | interval | vs local (pp) | bootstrap | paired t | verdict |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for method, lv in s["levels"].items():
+        d = s["vs_local"].get(method)
+        cells = (
+            ["-", "-", "-", "-"]
+            if d is None
+            else [
+                f"{d['diff_pp']:+.1f}",
+                _fmt_ci(d["bootstrap_ci"], signed=True),
+                _fmt_ci(d["t_ci"], signed=True),
+                d["verdict"],
             ]
-        lines += ["By challenge kind (% failed):", "", "| kind | " + " | ".join(s["by_kind"]["obstacle"]) + " |"]
-        lines.append("|---" * (1 + len(s["by_kind"]["obstacle"])) + "|")
-        for kind, vals in s["by_kind"].items():
-            lines.append(f"| {kind} | " + " | ".join(f"{v:.1f}" for v in vals.values()) + " |")
-        lines.append("")
-    lines += [
+        )
+        lines.append(
+            f"| {NAMES.get(method, method)} | {lv['pct']:.1f} | {_fmt_ci(lv['ci'])} | " + " | ".join(cells) + " |"
+        )
+    lines += [""]
+    if s["local_at_home"]:
+        h = s["local_at_home"]
+        lines += [
+            f"Local policies at home (unseen tracks of their own draw): {h['pct']:.1f}% of "
+            f"{h['challenges']} challenges.",
+            "",
+        ]
+    lines += ["By challenge kind (% failed):", "", "| kind | " + " | ".join(s["by_kind"]["obstacle"]) + " |"]
+    lines.append("|---" * (1 + len(s["by_kind"]["obstacle"])) + "|")
+    for kind, vals in s["by_kind"].items():
+        lines.append(f"| {kind} | " + " | ".join(f"{v:.1f}" for v in vals.values()) + " |")
+    return [*lines, ""]
+
+
+def _closure_md(res: dict) -> list[str]:
+    lines = [
         "## Gap closure: (local - X) / (local - reference)",
         "",
         "Reported where the sensor's gate is met; elsewhere the differences above are all there is.",
@@ -269,7 +281,11 @@ def report_markdown(cfg: ExperimentConfig, res: dict, meta: dict) -> str:
             lines.append(
                 f"| {sensor} | {NAMES[c['arm']]} | {NAMES[c['reference']]} | {c['gap_pp']:.1f} | {value} | {ci} |"
             )
-    lines += ["", "## The fused labels' error by scene kind (MAE against the expert, mean over seeds)", ""]
+    return lines
+
+
+def _labels_and_homes_md(res: dict) -> list[str]:
+    lines = ["", "## The fused labels' error by scene kind (MAE against the expert, mean over seeds)", ""]
     lines += ["| rule | all | obstacle ahead | turn | straight |", "|---|---|---|---|---|"]
     for rule, entries in res["label_error"].items():
         lines.append(
@@ -278,7 +294,24 @@ def report_markdown(cfg: ExperimentConfig, res: dict, meta: dict) -> str:
     lines += ["", "## Homes", "", "| seed | robots' homes |", "|---|---|"]
     for seed, homes in res["homes"].items():
         lines.append(f"| {seed} | " + ", ".join(f"{k}: {v}" for k, v in homes.items()) + " |")
-    lines += ["", "![levels](levels.png)", ""]
+    return lines
+
+
+def report_markdown(cfg: ExperimentConfig, res: dict, meta: dict) -> str:
+    """The report: the gate first, then the references and every arm, closure, kinds, labels, homes."""
+    lines = [
+        *_header_md(cfg, res, meta),
+        *_gate_md(res),
+        "",
+        "## Every policy against the sensor's local one",
+        "",
+        *(line for sensor, s in res["sensors"].items() for line in _sensor_md(sensor, s)),
+        *_closure_md(res),
+        *_labels_and_homes_md(res),
+        "",
+        "![levels](levels.png)",
+        "",
+    ]
     return "\n".join(lines)
 
 

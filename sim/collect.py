@@ -48,6 +48,9 @@ class CollectConfig:
     dart_sigma: float = 0.15  # std of the steering perturbation
     hold: tuple[int, int] = (2, 6)  # a perturbation is held for this many steps
     episode_frames: int = 300
+    # a frame is captured every ``stride`` steps (the car drives, perturbed, every step): a database of the
+    # same size spread over ``stride`` times the road, so more distinct obstacles and turns, fewer near-copies
+    stride: int = 1
     drop_window: int = 15
     shard_frames: int = 1000
     track_length: float = 900.0
@@ -68,6 +71,8 @@ class CollectConfig:
         check_name("weather", self.weather, WEATHERS)
         if self.frames < 1:
             raise ValueError("frames must be at least 1")
+        if not isinstance(self.stride, int) or self.stride < 1:
+            raise ValueError(f"stride must be a whole number of steps, at least 1; got {self.stride!r}")
 
     def size_of(self, sensor: str, camera: CameraConfig) -> int | None:
         """``sensor``'s frame size: its entry in ``sizes``, else None (the camera's own size)."""
@@ -127,6 +132,34 @@ class _Renders:
         return row
 
 
+def _episode(
+    cfg: CollectConfig, drive: Drive, renders: _Renders, rng: np.random.Generator, number: int, room: int
+) -> tuple[list[dict[str, np.ndarray]], bool]:
+    """One DART episode from the car's reset pose: its rows (at most ``room``, a row every ``cfg.stride``
+    steps) and whether the perturbed expert failed."""
+    episode: list[dict[str, np.ndarray]] = []
+    noise, hold, step = 0.0, 0, 0
+    while len(episode) < cfg.episode_frames and len(episode) < room:
+        if drive.s > drive.track.length:
+            break
+        label = drive.expert_steer()
+        if step % cfg.stride == 0:
+            row = renders.observe(drive)
+            if not cfg.unlabeled:
+                row["steering"] = np.float32(label)
+                row["lane_steering"] = np.float32(drive.expert_steer(avoid=False))
+            row["episode"] = np.int32(number)
+            episode.append(row)
+        step += 1
+        if hold <= 0:
+            noise = float(rng.normal(0.0, cfg.dart_sigma))
+            hold = int(rng.integers(cfg.hold[0], cfg.hold[1] + 1))
+        hold -= 1
+        if drive.step(label + noise).failed:
+            return episode, True
+    return episode, False
+
+
 def collect(
     cfg: CollectConfig, out_dir: str | Path, camera: CameraConfig | None = None, progress: bool = True
 ) -> CollectStats:
@@ -143,27 +176,8 @@ def collect(
     bar = tqdm(total=cfg.frames, desc=f"collect {cfg.family}/{cfg.seed}", unit="frame", disable=not progress)
     try:
         while stats.frames < cfg.frames:
-            episode: list[dict[str, np.ndarray]] = []
             drive.reset(float(rng.uniform(0.0, max(1.0, track.length - 150.0))))
-            noise, hold = 0.0, 0
-            failed = False
-            while len(episode) < cfg.episode_frames and stats.frames + len(episode) < cfg.frames:
-                if drive.s > track.length:
-                    break
-                row = renders.observe(drive)
-                label = drive.expert_steer()
-                if not cfg.unlabeled:
-                    row["steering"] = np.float32(label)
-                    row["lane_steering"] = np.float32(drive.expert_steer(avoid=False))
-                row["episode"] = np.int32(stats.episodes)
-                episode.append(row)
-                if hold <= 0:
-                    noise = float(rng.normal(0.0, cfg.dart_sigma))
-                    hold = int(rng.integers(cfg.hold[0], cfg.hold[1] + 1))
-                hold -= 1
-                if drive.step(label + noise).failed:
-                    failed = True
-                    break
+            episode, failed = _episode(cfg, drive, renders, rng, stats.episodes, cfg.frames - stats.frames)
             if failed:
                 stats.expert_failures += 1
                 cut = min(cfg.drop_window, len(episode))

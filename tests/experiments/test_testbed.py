@@ -59,8 +59,12 @@ def test_a_config_refuses_seeds_outside_the_ranges_and_homes_in_unseen_draws():
         "smoke": "f915ddbbdd54e442",
     }
     assert {k: SIZES[k].digest() for k in before} == before
-    # the test bed's gates ran in these configurations (reports/testbed-gate, reports/testbed-gate-2)
-    gates = {"testbed-2026-12-21": "a0f278081c349293", "testbed-2026-12-21b": "f92befcbed949df7"}
+    # the test bed's gates ran in these configurations (reports/testbed-gate, -gate-2, -gate-3)
+    gates = {
+        "testbed-2026-12-21": "a0f278081c349293",
+        "testbed-2026-12-21b": "f92befcbed949df7",
+        "testbed-2026-12-22": "95c1eaadd71cb248",
+    }
     assert {k: SIZES[k].digest() for k in gates} == gates
     assert SIZES["testbed"].digest() == replace(SIZES["testbed"], gate_only=True).digest()  # a run option
 

@@ -91,3 +91,16 @@ def test_sizes_capture_a_sensor_at_its_own_size_from_the_same_poses(tmp_path):
     ):
         with pytest.raises((ValueError, UnknownNameError), match=named):
             CollectConfig("town", 1, 10, sizes=bad)
+
+
+def test_stride_captures_every_kth_step_of_the_same_drive(tmp_path):
+    # the car drives (and is perturbed) every step either way: with stride 3, the k-th frame is the one a
+    # stride-1 collection captured at step 3k, so the same number of scenes covers three times the road
+    collect(CollectConfig("town", 4, 90, episode_frames=90), tmp_path / "every", progress=False)
+    collect(CollectConfig("town", 4, 30, episode_frames=30, stride=3), tmp_path / "third", progress=False)
+    every, third = _load(tmp_path / "every"), _load(tmp_path / "third")
+    assert len(third["rgb"]) == 30
+    np.testing.assert_array_equal(third["rgb"], every["rgb"][::3])
+    np.testing.assert_array_equal(third["steering"], every["steering"][::3])
+    with pytest.raises(ValueError, match="stride"):
+        CollectConfig("town", 4, 30, stride=0)
