@@ -1,4 +1,5 @@
-# FIL Cloud: the cloud (PostgreSQL, Redis, web, worker, init, flower) and one robot per sensor type.
+# FIL Cloud: the cloud (PostgreSQL, Redis, web, worker, init, flower, and the TLS proxy in front of web and
+# flower) and one robot per sensor type.
 #
 #   cp .env.example .env   # set SECRET_KEY, FIL_STAFF_PASSWORD, FIL_FLOWER_PASSWORD, POSTGRES_PASSWORD and
 #                          # TORCH_INDEX_URL (the package index of PyTorch's CPU-only wheels)
@@ -12,18 +13,27 @@
 # or `docker compose up --scale robot-rgb=1` per sensor; each robot keeps its data in its own volume.
 # The init service registers the robots and writes each token to the shared `tokens` volume, where the
 # robot reads it (FIL_TOKEN_FILE): no secret is copied by hand.
+#
+# HTTPS end to end: only the proxy publishes ports (HTTPS on FIL_HTTPS_PORT, 8443 by default; Flower on
+# FIL_FLOWER_PORT over TLS; plain HTTP on FIL_HTTP_PORT, which refuses API calls and redirects the rest).
+# On its first start it makes a private CA and a certificate for proxy, localhost, 127.0.0.1 and
+# FIL_TLS_HOSTS, kept in the `certs` volume; the robots verify against its ca.pem (FIL_CA_BUNDLE). To serve
+# your own certificate, put server.pem, server.key and ca.pem in that volume before `up`. From the host:
+#   docker compose cp proxy:/certs/ca.pem .  &&  curl --cacert ca.pem https://localhost:8443/api/v1/health/
 
 x-fil-env: &fil-env
   DEBUG: "0"
   SECRET_KEY: ${SECRET_KEY:?set SECRET_KEY in .env}
-  ALLOWED_HOSTS: ${ALLOWED_HOSTS:-localhost,127.0.0.1,web}
+  ALLOWED_HOSTS: ${ALLOWED_HOSTS:-localhost,127.0.0.1,web,proxy}
   DATABASE_URL: postgres://fil:${POSTGRES_PASSWORD:-fil}@db:5432/fil
   CELERY_BROKER_URL: redis://redis:6379/0
   FIL_DATA_DIR: /var/lib/fil
-  # plain HTTP inside the compose network; put a TLS proxy in front for anything else
-  SECURE_SSL_REDIRECT: ${SECURE_SSL_REDIRECT:-0}
-  SESSION_COOKIE_SECURE: ${SESSION_COOKIE_SECURE:-0}
-  CSRF_COOKIE_SECURE: ${CSRF_COOKIE_SECURE:-0}
+  # TLS ends at the proxy, which sets X-Forwarded-Proto (Django's SECURE_PROXY_SSL_HEADER); the web service
+  # is reachable only through it, so Django redirects anything that did not come over HTTPS and sends its
+  # cookies over HTTPS only. HSTS stays off by default: a private CA's certificate is not a public name's
+  SECURE_SSL_REDIRECT: ${SECURE_SSL_REDIRECT:-1}
+  SESSION_COOKIE_SECURE: ${SESSION_COOKIE_SECURE:-1}
+  CSRF_COOKIE_SECURE: ${CSRF_COOKIE_SECURE:-1}
   SECURE_HSTS_SECONDS: ${SECURE_HSTS_SECONDS:-0}
   FIL_ONLINE_EVERY: ${FIL_ONLINE_EVERY:-3}
   FIL_GUIDE_EPOCHS: ${FIL_GUIDE_EPOCHS:-8}
@@ -49,6 +59,8 @@ x-robot: &robot
   depends_on:
     init:
       condition: service_completed_successfully
+    proxy:
+      condition: service_healthy
   restart: on-failure
 
 services:
@@ -78,13 +90,15 @@ services:
     image: fil-cloud
     command: ["sh", "-c", "python manage.py migrate --noinput && exec gunicorn cloud_server.wsgi --bind 0.0.0.0:8000 --workers 2 --timeout 300"]
     environment: *fil-env
-    ports: ["${FIL_WEB_PORT:-8000}:8000"]
+    expose: ["8000"]  # inside the compose network only: the proxy is the way in
     volumes: ["fil-data:/var/lib/fil"]
     depends_on:
       db: {condition: service_healthy}
       redis: {condition: service_healthy}
     healthcheck:
-      test: ["CMD", "python", "-c", "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8000/api/v1/health/?scope=web', timeout=5)"]
+      # from inside the container, as the proxy would forward it (the header marks it HTTPS, so Django's
+      # redirect does not answer instead of the health endpoint)
+      test: ["CMD", "python", "-c", "import urllib.request as u; u.urlopen(u.Request('http://127.0.0.1:8000/api/v1/health/?scope=web', headers={'X-Forwarded-Proto': 'https'}), timeout=5)"]
       interval: 10s
       timeout: 8s
       retries: 30
@@ -125,36 +139,56 @@ services:
     environment:
       <<: *fil-env
       FLOWER_BASIC_AUTH: ${FIL_FLOWER_USER:-operator}:${FIL_FLOWER_PASSWORD:?set FIL_FLOWER_PASSWORD in .env}
-    ports: ["${FIL_FLOWER_PORT:-5555}:5555"]
+    expose: ["5555"]  # through the proxy, over TLS
     depends_on:
       redis: {condition: service_healthy}
 
+  proxy:
+    build:
+      context: docker/proxy
+      args:
+        BASE_IMAGE: ${FIL_PROXY_BASE_IMAGE:-debian:bookworm-slim}
+    image: fil-proxy
+    environment:
+      FIL_HTTPS_PORT: ${FIL_HTTPS_PORT:-8443}
+      FIL_TLS_HOSTS: ${FIL_TLS_HOSTS:-}
+    ports: ["${FIL_HTTPS_PORT:-8443}:443", "${FIL_HTTP_PORT:-8080}:80", "${FIL_FLOWER_PORT:-5555}:5555"]
+    volumes: ["certs:/certs"]
+    depends_on:
+      web: {condition: service_healthy}
+    healthcheck:  # nginx up, and the CA the robots verify against written
+      test: ["CMD-SHELL", "test -s /certs/ca.pem && kill -0 $$(cat /run/nginx.pid)"]
+      interval: 5s
+      timeout: 3s
+      retries: 30
+
   robot-rgb:
     <<: *robot
-    environment: {FIL_SERVER_URL: "http://web:8000", FIL_TOKEN_FILE: /tokens/rgb-1.token, FIL_SENSOR: rgb,
+    environment: {FIL_SERVER_URL: "https://proxy", FIL_CA_BUNDLE: /certs/ca.pem, FIL_TOKEN_FILE: /tokens/rgb-1.token, FIL_SENSOR: rgb,
                   FIL_FAMILY: town, FIL_ROBOT_HOME: /robot, FIL_FRAMES: "${FIL_ROBOT_FRAMES:-3000}", MPLBACKEND: Agg,
                   FIL_PRESET: "${FIL_RGB_PRESET:-fast}"}
-    volumes: ["tokens:/tokens:ro", "robot-rgb:/robot"]
+    volumes: ["tokens:/tokens:ro", "certs:/certs:ro", "robot-rgb:/robot"]
 
   robot-depth:
     <<: *robot
-    environment: {FIL_SERVER_URL: "http://web:8000", FIL_TOKEN_FILE: /tokens/depth-1.token, FIL_SENSOR: depth,
+    environment: {FIL_SERVER_URL: "https://proxy", FIL_CA_BUNDLE: /certs/ca.pem, FIL_TOKEN_FILE: /tokens/depth-1.token, FIL_SENSOR: depth,
                   FIL_FAMILY: rural, FIL_ROBOT_HOME: /robot, FIL_FRAMES: "${FIL_ROBOT_FRAMES:-3000}", MPLBACKEND: Agg,
                   FIL_PRESET: "${FIL_DEPTH_PRESET:-fast}"}
-    volumes: ["tokens:/tokens:ro", "robot-depth:/robot"]
+    volumes: ["tokens:/tokens:ro", "certs:/certs:ro", "robot-depth:/robot"]
 
   robot-segmentation:
     <<: *robot
-    environment: {FIL_SERVER_URL: "http://web:8000", FIL_TOKEN_FILE: /tokens/segmentation-1.token,
+    environment: {FIL_SERVER_URL: "https://proxy", FIL_CA_BUNDLE: /certs/ca.pem, FIL_TOKEN_FILE: /tokens/segmentation-1.token,
                   FIL_SENSOR: segmentation, FIL_FAMILY: highway, FIL_ROBOT_HOME: /robot,
                   FIL_FRAMES: "${FIL_ROBOT_FRAMES:-3000}", MPLBACKEND: Agg,
                   FIL_PRESET: "${FIL_SEGMENTATION_PRESET:-fast}"}
-    volumes: ["tokens:/tokens:ro", "robot-segmentation:/robot"]
+    volumes: ["tokens:/tokens:ro", "certs:/certs:ro", "robot-segmentation:/robot"]
 
 volumes:
   db-data:
   fil-data:
   tokens:
+  certs:
   robot-rgb:
   robot-depth:
   robot-segmentation:

@@ -178,6 +178,7 @@ FIL_FUSION_SCREEN_SPREAD = setting("FIL_FUSION_SCREEN_SPREAD")
 FIL_ROUND_STALE_S = setting("FIL_ROUND_STALE_S")
 FIL_ROUND_SWEEP_S = setting("FIL_ROUND_SWEEP_S")  # how often each worker sweeps the rounds
 FIL_RETAIN_ROUNDS = setting("FIL_RETAIN_ROUNDS")  # 0: every upload's file is kept (federation.retention)
+FIL_RETAIN_GUIDES = setting("FIL_RETAIN_GUIDES")  # 0: every guide's file is kept (federation.retention)
 FIL_ONLINE_EVERY = setting("FIL_ONLINE_EVERY")  # f of Algorithm 1: a round after every f uploads; 0: off
 # torch threads per task. 1: the worker runs two tasks at once (a round's guides train in parallel), and
 # two tasks of two threads each on two cores are far slower than of one (guides 34 s against 7 s in the

@@ -8,8 +8,9 @@
 
 Flags fall back to the environment: FIL_SERVER_URL, FIL_TOKEN, FIL_SENSOR, FIL_FAMILY, FIL_ROBOT_HOME,
 FIL_SEEDS (comma-separated), FIL_FRAMES, FIL_TOKEN_FILE (a file holding the token, as a deployment's init
-step writes it), FIL_FAULT (a faulty robot's fault). Log lines go to stdout with time, level and logger
-(FIL_LOG_FORMAT=json: one JSON object a line, for containers); -v / -q move the level.
+step writes it), FIL_CA_BUNDLE (the CA of a cloud with a private one), FIL_FAULT (a faulty robot's fault).
+Log lines go to stdout with time, level and logger (FIL_LOG_FORMAT=json: one JSON object a line, for
+containers); -v / -q move the level.
 """
 
 from __future__ import annotations
@@ -91,6 +92,13 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--server", default=env("FIL_SERVER_URL"), help="the cloud's base URL")
     ap.add_argument("--token", default=env("FIL_TOKEN"), help="the robot's API token")
     ap.add_argument("--token-file", default=env("FIL_TOKEN_FILE"), help="read the token from this file instead")
+    ap.add_argument(
+        "--ca-bundle",
+        default=env("FIL_CA_BUNDLE"),
+        help="PEM file of the CA(s) that signed the cloud's TLS certificate, for a cloud with a private CA (a "
+        "docker compose cloud's proxy writes its ca.pem to the certs volume); without it the system's trust "
+        "store. The certificate is always verified",
+    )
     ap.add_argument("--sensor", default=_env(ap, "FIL_SENSOR", _choice(SENSOR_NAMES)), choices=SENSOR_NAMES)
     ap.add_argument(
         "--family",
@@ -183,6 +191,7 @@ def _robot(args: argparse.Namespace) -> Robot:
         family=args.family,
         server_url=args.server,
         token=args.token,
+        ca_bundle=args.ca_bundle,
         seeds=args.seeds,
         frames=args.frames,
         preset=args.preset,

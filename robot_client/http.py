@@ -6,20 +6,27 @@ Connection errors, 5xx answers and 429 (a rate limit) are retried with exponenti
 carries an ``Idempotency-Key``: the server answers a replay with the first response and stores one row.
 The only bodies this client sends are a wire-format model (multipart, with small form fields) and small
 JSON; it has no method that takes a file path, an image or a dataset.
+
+TLS: the server's certificate is always verified, against the system's trust store or, for a cloud with
+a private CA (``docker compose``'s proxy makes one), against ``ca_bundle`` (``fil-robot --ca-bundle``,
+``FIL_CA_BUNDLE``). There is no way to turn verification off; a certificate that does not verify raises
+:class:`CloudCertificateError` at once (never retried), naming the bundle it was checked against.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import re
 from dataclasses import dataclass
+from pathlib import Path
 
 import requests
 from requests.adapters import HTTPAdapter
 from urllib3.util.retry import Retry
 
 from fil.wire import policy_decode
-from robot_client.errors import RobotError
+from robot_client.errors import RobotError, RobotUsageError
 
 RETRY_STATUSES = (429, 500, 502, 503, 504)  # 429: the cloud's rate limit; its Retry-After is honoured
 
@@ -38,6 +45,39 @@ class CloudUnreachable(RobotError):
     def __init__(self, url: str, cause: Exception) -> None:
         self.url = url
         super().__init__(f"the cloud at {url} is unreachable after retries: {type(cause).__name__}: {cause}")
+
+
+class CloudCertificateError(RobotError):
+    """The cloud's TLS certificate did not verify against the CA bundle in use: not retried."""
+
+    def __init__(self, url: str, ca_bundle: str | None, cause: Exception) -> None:
+        self.url, self.ca_bundle = url, ca_bundle
+        against = f"the CA bundle {ca_bundle}" if ca_bundle else "the system's trust store (no --ca-bundle given)"
+        super().__init__(
+            f"the cloud at {url} presented a TLS certificate that does not verify against {against}; give the CA "
+            f"that signed it with --ca-bundle or FIL_CA_BUNDLE (a docker compose cloud's is certs/ca.pem in its "
+            f"certs volume): {_reason(cause)}"
+        )
+
+
+def _reason(cause: Exception) -> str:
+    """The innermost reason of a requests/urllib3 error chain (the SSL verify failure), not its wrapping."""
+    text = str(cause)
+    m = re.search(r"(certificate verify failed: [^(')]*|Hostname mismatch[^(')]*|\[SSL[^\]]*\][^(')]*)", text)
+    return (m.group(1) if m else text[:300]).strip()
+
+
+def ca_bundle_check(path: str | None) -> str | None:
+    """``path`` when it names a readable file of PEM certificates (or is None); a clear error otherwise."""
+    if path is None or path == "":
+        return None
+    p = Path(path)
+    if not p.is_file():
+        raise RobotUsageError(f"the CA bundle {path} (--ca-bundle / FIL_CA_BUNDLE) is not a file")
+    head = p.read_bytes()[:1_000_000]
+    if b"-----BEGIN CERTIFICATE-----" not in head:
+        raise RobotUsageError(f"the CA bundle {path} (--ca-bundle / FIL_CA_BUNDLE) holds no PEM certificate")
+    return str(p)
 
 
 class NoGuideYet(CloudError):
@@ -74,10 +114,20 @@ class ApiSession:
     """The plumbing both clients share: one requests session with the retries, the cloud's error body turned
     into :class:`CloudError`, no answer into :class:`CloudUnreachable`."""
 
-    def __init__(self, url: str, *, retries: int = 5, backoff: float = 0.5, timeout: float = 60) -> None:
+    def __init__(
+        self,
+        url: str,
+        *,
+        retries: int = 5,
+        backoff: float = 0.5,
+        timeout: float = 60,
+        ca_bundle: str | None = None,
+    ) -> None:
         self.url = url.rstrip("/")
         self.timeout = timeout
+        self.ca_bundle = ca_bundle_check(ca_bundle)
         self.session = requests.Session()
+        self.session.verify = self.ca_bundle or True  # verified always: the bundle given, else the system's
         adapter = HTTPAdapter(max_retries=_retry(retries, backoff))
         self.session.mount("http://", adapter)
         self.session.mount("https://", adapter)
@@ -85,9 +135,12 @@ class ApiSession:
     def _request(self, method: str, path: str, **kw) -> requests.Response:
         url = f"{self.url}/api/v1/{path.lstrip('/')}"
         try:
-            resp = self.session.request(method, url, timeout=self.timeout, **kw)
+            # verify given per request: a session's own is overridden by REQUESTS_CA_BUNDLE in the environment
+            resp = self.session.request(method, url, timeout=self.timeout, verify=self.session.verify, **kw)
         except requests.exceptions.RetryError as e:  # 5xx until the retries ran out
             raise CloudError(503, "unavailable", f"the cloud kept failing: {e}", url) from None
+        except requests.exceptions.SSLError as e:  # before ConnectionError, its base: never retried
+            raise CloudCertificateError(self.url, self.ca_bundle, e) from None
         except requests.exceptions.ConnectionError as e:
             raise CloudUnreachable(self.url, e) from None
         except requests.exceptions.Timeout as e:

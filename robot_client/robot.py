@@ -45,6 +45,7 @@ class RobotConfig:
     family: str
     server_url: str | None = None
     token: str | None = None
+    ca_bundle: str | None = None  # PEM CAs the cloud's TLS certificate is checked against (None: the system's)
     seeds: tuple[int, ...] = (1,)
     frames: int = 3000  # demonstrations per seed
     preset: str = "fast"
@@ -114,7 +115,7 @@ class Robot:
     def client(self) -> CloudClient:
         if not self.cfg.server_url or not self.cfg.token:
             raise NeedsCloud("this needs the cloud: give --server and --token (or FIL_SERVER_URL, FIL_TOKEN)")
-        return CloudClient(self.cfg.server_url, self.cfg.token)
+        return CloudClient(self.cfg.server_url, self.cfg.token, ca_bundle=self.cfg.ca_bundle)
 
     def model_path(self, name: str) -> Path:
         return self.home / "models" / f"{name}.safetensors"

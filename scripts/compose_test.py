@@ -4,9 +4,13 @@ images (scripts/docker-local.sh compose-test builds them and runs this).
 
 It waits until the three robots have uploaded, a round has published a guide for every sensor and each
 robot has transferred onto a guide (every robot container exits 0 having done so, without a restart), then
-checks through the published ports: health, rounds and guides over the API, the admin login page, Flower
-with its basic auth, and the worker's own healthcheck. On failure it shows each service's state and last log
-lines. Always ends with `docker compose down -v`. Prints the time to the first published guide.
+checks through the proxy's published ports, over HTTPS verified against the CA the proxy made: health,
+rounds and guides over the API, the admin login page, Flower with its basic auth, and the worker's own
+healthcheck. And the TLS front: the web service publishes no port; plain HTTP to the API is refused with
+`https_required` and the admin is redirected to HTTPS; `fil-robot` refuses the proxy's certificate with a
+wrong CA bundle, and without one, with a message naming the bundle, while the right one gets through TLS
+to the token check. On failure it shows each service's state and last log lines. Always ends with
+`docker compose down -v`. Prints the time to the first published guide.
 """
 
 from __future__ import annotations
@@ -16,6 +20,7 @@ import io
 import json
 import os
 import secrets
+import shutil
 import socket
 import subprocess
 import sys
@@ -27,6 +32,7 @@ from pathlib import Path
 import requests
 
 ROOT = Path(__file__).resolve().parents[1]
+FIL_ROBOT = Path(sys.executable).parent / "fil-robot"
 ROBOTS = ("robot-rgb", "robot-depth", "robot-segmentation")
 SENSORS = {"rgb", "depth", "segmentation"}  # fil.names.SENSORS (a host-side script: tests/deploy checks the copy)
 # small enough for a CI run on 2 cores, large enough for every step to be real: robots trained just enough
@@ -131,6 +137,17 @@ class Failed(Exception):
     pass
 
 
+class Https:
+    """GETs verified against one CA bundle (given per request: a session's own is overridden by
+    REQUESTS_CA_BUNDLE in the environment)."""
+
+    ca: str | bool = True
+
+    @classmethod
+    def get(cls, url: str, **kw) -> requests.Response:
+        return requests.get(url, verify=cls.ca, **kw)
+
+
 def check(cond: bool, what: str) -> None:
     if not cond:
         raise Failed(what)
@@ -145,7 +162,7 @@ def wait_for_fleet(c: Compose, url: str, auth: tuple[str, str], timeout: float, 
         now = time.time()
         if first_guide is None:
             try:
-                rounds = requests.get(f"{url}/api/v1/rounds/", auth=auth, timeout=10).json()["results"]
+                rounds = Https.get(f"{url}/api/v1/rounds/", auth=auth, timeout=10).json()["results"]
                 if any(r["state"] == "published" for r in rounds):
                     first_guide = now - t_up
                     log(f"first round published {first_guide:.0f} s after up")
@@ -176,12 +193,12 @@ def check_fleet(
     flower_auth: tuple[str, str],
     presets: dict[str, str] | None = None,
 ) -> None:
-    health = requests.get(f"{url}/api/v1/health/", timeout=10)
+    health = Https.get(f"{url}/api/v1/health/", timeout=10)
     check(
         health.status_code == 200 and health.json()["ok"] is True,
         f"health (database, broker, worker) is ok: {health.text[:200]}",
     )
-    rounds = requests.get(f"{url}/api/v1/rounds/", auth=auth, timeout=10).json()["results"]
+    rounds = Https.get(f"{url}/api/v1/rounds/", auth=auth, timeout=10).json()["results"]
     published = [r for r in rounds if r["state"] == "published"]
     check(bool(published) and all(r["mode"] == "online" for r in rounds), f"{len(published)} online round(s) published")
     check({g["sensor"] for g in published[0]["guides"]} == SENSORS, "a published round has a guide for every sensor")
@@ -191,8 +208,8 @@ def check_fleet(
     degraded = [r["id"] for r in rounds if r["degraded"]]
     check(not published[0]["degraded"], f"its labels did not collapse (degraded rounds: {degraded or 'none'})")
     for sensor in sorted(SENSORS):
-        g = requests.get(f"{url}/api/v1/guides/{sensor}/", auth=auth, timeout=10)
-        w = requests.get(f"{url}/api/v1/guides/{sensor}/weights/", auth=auth, timeout=60)
+        g = Https.get(f"{url}/api/v1/guides/{sensor}/", auth=auth, timeout=10)
+        w = Https.get(f"{url}/api/v1/guides/{sensor}/weights/", auth=auth, timeout=60)
         check(
             g.status_code == 200 and w.status_code == 200 and len(w.content) > 1000,
             f"the {sensor} guide and its weights are served ({len(w.content)} bytes)",
@@ -205,15 +222,65 @@ def check_fleet(
             f"{r} uploaded {kinds.count('upload')} time(s) and transferred",
         )
         check(len(c.read_file(r, "/robot/models/online.safetensors")) > 1000, f"{r} kept its transferred model")
-    admin = requests.get(f"{url}/admin/login/", timeout=10)
+    admin = Https.get(f"{url}/admin/login/", timeout=10)
     check(admin.status_code == 200 and "csrfmiddlewaretoken" in admin.text, "the admin login page is served")
-    check(requests.get(flower, timeout=10).status_code == 401, "Flower refuses a request without credentials")
-    workers = requests.get(f"{flower}/api/workers", params={"refresh": "1"}, auth=flower_auth, timeout=30)
+    check(Https.get(flower, timeout=10).status_code == 401, "Flower refuses a request without credentials")
+    workers = Https.get(f"{flower}/api/workers", params={"refresh": "1"}, auth=flower_auth, timeout=30)
     check(
         workers.status_code == 200 and any(w.startswith("worker@") for w in workers.json()),
         f"Flower, with its credentials, sees the worker: {sorted(workers.json())}",
     )
     check(c.state("worker").startswith("running (healthy)"), f"the worker's own healthcheck: {c.state('worker')}")
+
+
+def _robot_guide(url: str, home: Path, *ca: str) -> subprocess.CompletedProcess:
+    """`fil-robot ... guide` from the host against the proxy, with a token that is not one."""
+    cmd = [str(FIL_ROBOT), "--home", str(home), "--sensor", "rgb", "--family", "town", "--server", url]
+    cmd += ["--token", "not-a-token", *ca, "guide"]
+    env = {k: v for k, v in os.environ.items() if k not in ("REQUESTS_CA_BUNDLE", "CURL_CA_BUNDLE")}
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=120, env=env, check=False)
+
+
+def check_tls(c: Compose, url: str, plain: str, https_port: int, ca: Path, tmp: Path) -> None:
+    ports = c.inspect("web")["NetworkSettings"]["Ports"]
+    check(not any(ports.values()), f"the web service publishes no port, only the proxy does: {ports}")
+    api = requests.get(f"{plain}/api/v1/health/", timeout=10, allow_redirects=False)
+    is_json = api.headers.get("Content-Type", "").startswith("application/json")
+    code = api.json().get("error", {}).get("code") if is_json else None
+    check(
+        api.status_code == 403 and code == "https_required",
+        f"plain HTTP to the API is refused: {api.status_code} {code}",
+    )
+    admin = requests.get(f"{plain}/admin/login/", timeout=10, allow_redirects=False)
+    where = admin.headers.get("Location", "")
+    check(
+        admin.status_code == 301 and where == f"https://127.0.0.1:{https_port}/admin/login/",
+        f"plain HTTP to the admin is redirected to HTTPS: {admin.status_code} {where}",
+    )
+    wrong = tmp / "wrong-ca.pem"
+    subprocess.run(
+        [
+            *("openssl", "req", "-x509", "-new", "-nodes", "-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:P-256"),
+            *("-days", "1", "-subj", "/CN=not the cloud CA", "-keyout", str(tmp / "wrong.key"), "-out", str(wrong)),
+        ],
+        capture_output=True,
+        check=True,
+    )
+    for what, flags, says in (
+        ("a wrong CA bundle", ["--ca-bundle", str(wrong)], f"does not verify against the CA bundle {wrong}"),
+        ("no CA bundle", [], "does not verify against the system's trust store"),
+    ):
+        res = _robot_guide(url, tmp / "robot", *flags)
+        check(
+            res.returncode == 1 and says in res.stderr and "certificate verify failed" in res.stderr,
+            f"fil-robot with {what} refuses the proxy's certificate: exit {res.returncode}, "
+            f"{res.stderr.strip()[-300:]}",
+        )
+    res = _robot_guide(url, tmp / "robot", "--ca-bundle", str(ca))
+    check(
+        res.returncode == 1 and "401" in res.stderr,
+        f"fil-robot with the proxy's CA gets through TLS to the token check: {res.stderr.strip()[-200:]}",
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -233,7 +300,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = ap.parse_args(argv)
 
-    web_port, flower_port = free_port(), free_port()
+    https_port, http_port, flower_port = free_port(), free_port(), free_port()
     staff = ("operator", secrets.token_urlsafe(12))
     flower_auth = ("operator", secrets.token_urlsafe(12))
     settings = {
@@ -243,7 +310,8 @@ def main(argv: list[str] | None = None) -> int:
         "FIL_STAFF_PASSWORD": staff[1],
         "FIL_FLOWER_USER": flower_auth[0],
         "FIL_FLOWER_PASSWORD": flower_auth[1],
-        "FIL_WEB_PORT": str(web_port),
+        "FIL_HTTPS_PORT": str(https_port),
+        "FIL_HTTP_PORT": str(http_port),
         "FIL_FLOWER_PORT": str(flower_port),
         **SMALL,
         **dict(args.setting),
@@ -256,16 +324,22 @@ def main(argv: list[str] | None = None) -> int:
     os.chmod(env_file, 0o600)
     project = f"filtest{secrets.token_hex(3)}"
     c = Compose([ROOT / "docker-compose.yml", *map(Path, args.override)], project, env_file)
-    url, flower = f"http://127.0.0.1:{web_port}", f"http://127.0.0.1:{flower_port}"
+    url, flower = f"https://127.0.0.1:{https_port}", f"https://127.0.0.1:{flower_port}"
+    plain = f"http://127.0.0.1:{http_port}"
     ok = False
     t_up = time.time()
     try:
         log(f"docker-compose up -d (project {project}; services: {', '.join(c.services())})")
         c.run("up", "-d", "--no-build", timeout=900)
         log(f"up returned after {time.time() - t_up:.0f} s (init done: scenes collected, robots registered)")
+        ca = tmp / "ca.pem"
+        ca.write_bytes(c.read_file("proxy", "/certs/ca.pem"))
+        Https.ca = str(ca)
+        log("the proxy's CA fetched from its certs volume; every request below is verified against it")
         first_guide = wait_for_fleet(c, url, staff, args.timeout, t_up)
         log(f"every robot finished {time.time() - t_up:.0f} s after up")
         check_fleet(c, url, flower, staff, flower_auth, guide_presets(settings))
+        check_tls(c, url, plain, https_port, ca, tmp)
         ok = True
         if args.build_seconds is not None:
             log(f"build {args.build_seconds:.0f} s")
@@ -278,7 +352,7 @@ def main(argv: list[str] | None = None) -> int:
             c.run("down", "-v", "--remove-orphans", timeout=300, check=False)
             log("down -v")
         env_file.unlink(missing_ok=True)
-        tmp.rmdir()
+        shutil.rmtree(tmp, ignore_errors=True)
     log("passed" if ok else "failed")
     return 0 if ok else 1
 

@@ -5,9 +5,9 @@
 #                                          packages if missing; start a Docker daemon of our own with its
 #                                          data, socket and pid file in DIR; print `export DOCKER_HOST=...`
 #   scripts/docker-local.sh build          (DOCKER_HOST set) build the images: a Debian base made with
-#                                          debootstrap from this machine's apt source, fil-local/postgres:15
-#                                          and fil-local/redis:7 from Debian's packages, and fil-cloud from
-#                                          the project's Dockerfile on that base
+#                                          debootstrap from this machine's apt source, fil-local/postgres:15,
+#                                          fil-local/redis:7 and fil-proxy from Debian's packages, and
+#                                          fil-cloud from the project's Dockerfile on that base
 #   scripts/docker-local.sh compose ARGS   docker-compose with docker-compose.local.yml on top of the real file
 #   scripts/docker-local.sh stop DIR       stop exactly the daemon started in DIR (by its pid) and remove DIR
 #   scripts/docker-local.sh compose-test [ARGS]
@@ -124,6 +124,8 @@ build_images() {
         -f "$ROOT/docker/local/postgres.Dockerfile" "$ROOT/docker/local" >/dev/null
     "$DOCKER" build -q --network host --build-arg "BASE_IMAGE=$BASE" -t fil-local/redis:7 \
         -f "$ROOT/docker/local/redis.Dockerfile" "$ROOT/docker/local" >/dev/null
+    log "building fil-proxy (nginx and openssl from Debian's packages)"
+    "$DOCKER" build -q --network host --build-arg "BASE_IMAGE=$BASE" -t fil-proxy "$ROOT/docker/proxy" >/dev/null
     # what pip here needs, on loopback for this build only
     serve=$(mktemp -d /tmp/fil-build-files.XXXXXX)
     cert=$(pip_setting PIP_CERT cert)

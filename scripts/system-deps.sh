@@ -1,11 +1,12 @@
 #!/usr/bin/env bash
 # The Debian packages the tests need beyond Python: PostgreSQL and Redis servers (the production
-# configuration's integration tests) and Chromium (the admin's browser test). Installs what is missing
-# when run as root; otherwise says what to install.
+# configuration's integration tests), Chromium (the admin's browser test) and openssl (the TLS tests' CA).
+# Installs what is missing when run as root; otherwise says what to install.
 set -euo pipefail
 need=()
 command -v redis-server >/dev/null 2>&1 || need+=(redis-server)
 [ -x /usr/bin/chromium ] || need+=(chromium)
+command -v openssl >/dev/null 2>&1 || need+=(openssl)  # the TLS tests make their own CA
 command -v initdb >/dev/null 2>&1 || ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1 || need+=(postgresql)
 [ ${#need[@]} -eq 0 ] && exit 0
 if [ "$(id -u)" != 0 ]; then

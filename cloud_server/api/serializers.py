@@ -144,6 +144,7 @@ class GuideSerializer(serializers.ModelSerializer):
             "weights_url",
             "degraded",
             "degraded_reason",
+            "pruned_at",  # set when retention (FIL_RETAIN_GUIDES) deleted its weights: they answer 410
         ]
 
     def get_weights_url(self, obj: Guide) -> str:

@@ -205,6 +205,21 @@ def _guide(sensor: str, round_id: int | None) -> Guide:
     return guide
 
 
+class GuidePruned(APIException):
+    status_code = status.HTTP_410_GONE
+    default_code = "guide_pruned"
+
+
+def _weights_of(guide: Guide) -> Guide:
+    """The guide, when its file is still kept; 410 naming what to fetch instead when retention pruned it."""
+    if guide.pruned_at is not None or not guide.file:
+        raise GuidePruned(
+            f"the {guide.sensor} guide of round {guide.round_id} was pruned by the cloud's retention "
+            f"(FIL_RETAIN_GUIDES keeps each sensor's newest guides); GET guides/{guide.sensor}/ for the newest"
+        )
+    return guide
+
+
 class GuideLatest(APIView):
     permission_classes = [IsRobotOrStaff]
 
@@ -215,19 +230,19 @@ class GuideLatest(APIView):
 
 def _weights_etag(request, sensor: str, round_id: int | None = None) -> str:
     """The guide weights' ETag: their sha256 (Django's ``condition`` quotes it and answers If-None-Match)."""
-    return _guide(sensor, round_id).sha256
+    return _weights_of(_guide(sensor, round_id)).sha256
 
 
 class GuideWeights(APIView):
     permission_classes = [IsRobotOrStaff]
 
     @extend_schema(
-        responses={(200, "application/octet-stream"): OpenApiTypes.BINARY, 304: None, **_errors(401, 404)},
+        responses={(200, "application/octet-stream"): OpenApiTypes.BINARY, 304: None, **_errors(401, 404, 410)},
         description="The guide's weights (fil wire format). ETag is the sha256; If-None-Match gives 304.",
     )
     @method_decorator(condition(etag_func=_weights_etag))
     def get(self, request, sensor: str, round_id: int | None = None):
-        guide = _guide(sensor, round_id)
+        guide = _weights_of(_guide(sensor, round_id))
         resp = FileResponse(guide.file.open("rb"), content_type="application/octet-stream")
         resp["Content-Disposition"] = f'attachment; filename="guide-{sensor}-round{guide.round_id}.safetensors"'
         resp["X-Fil-Sha256"] = guide.sha256

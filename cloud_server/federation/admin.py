@@ -117,8 +117,15 @@ class FusionRoundAdmin(ReadOnlyAdmin):
     def changelist_view(self, request, extra_context=None):
         """The list, headed by the disk the cloud uses and the retention policy."""
         used = {k: f"{v / 1e6:.1f} MB" for k, v in disk_used().items()}
-        pruned = Upload.objects.filter(pruned_at__isnull=False).count()
-        disk = {"used": used, "retain": settings.FIL_RETAIN_ROUNDS, "pruned": pruned}
+        from cloud_server.guides.models import Guide  # noqa: PLC0415 (a sibling app's table)
+
+        disk = {
+            "used": used,
+            "retain": settings.FIL_RETAIN_ROUNDS,
+            "pruned": Upload.objects.filter(pruned_at__isnull=False).count(),
+            "retain_guides": settings.FIL_RETAIN_GUIDES,
+            "pruned_guides": Guide.objects.filter(pruned_at__isnull=False).count(),
+        }
         return super().changelist_view(request, {**(extra_context or {}), "disk": disk})
 
     fieldsets = (

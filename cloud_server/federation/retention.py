@@ -1,12 +1,20 @@
-"""Retention: the model files of old uploads are pruned by policy, never one a row still needs.
+"""Retention: the model files of old uploads and superseded guides are pruned by policy, never one a row
+still needs.
 
 With ``FIL_RETAIN_ROUNDS`` = N > 0, an upload keeps its file when it is an input of one of the last N
 finished rounds (published or degraded, by when they finished), of any round not finished (pending,
 labelling, training, or failed: a failed round can be re-run with the same inputs), or the newest upload
 of its robot (the next round's input). Every other upload's file is deleted, and its row stays with its
 hash, metrics and rounds, ``file`` empty and ``pruned_at`` set: no row ever points to a missing file.
-Guides are kept (a robot may ask for any published round's guide). N = 0, the default, prunes nothing.
-The workers' sweep runs it with the orphan sweep (:mod:`cloud_server.robots.heartbeat`).
+N = 0, the default, prunes nothing.
+
+With ``FIL_RETAIN_GUIDES`` = M > 0, each sensor keeps the files of its newest M guides of finished rounds
+(by when the round finished) and always the guide the cloud serves as that sensor's newest; a guide of a
+round still training is never touched. An older guide's file is deleted and its row stays (hash, metrics,
+``pruned_at`` set): asking for its weights answers ``410 guide_pruned`` with what to fetch instead. M = 0,
+the default, keeps every guide (a robot may ask for any published round's guide).
+
+The workers' sweep runs both with the orphan sweep (:mod:`cloud_server.robots.heartbeat`).
 """
 
 from __future__ import annotations
@@ -63,6 +71,48 @@ def prune_uploads(retain_rounds: int | None = None) -> PruneResult:
         pruned.append(u.id)
         freed += u.size
     return PruneResult(pruned, freed)
+
+
+def guides_kept(retain_guides: int) -> set[int]:
+    """The ids of the guides whose files retention keeps (see the module's rules)."""
+    from cloud_server.guides.models import Guide  # noqa: PLC0415
+    from cloud_server.guides.selectors import guide_latest_for_sensor  # noqa: PLC0415
+
+    keep = set(Guide.objects.exclude(round__state__in=FINISHED).values_list("id", flat=True))
+    for sensor in set(Guide.objects.values_list("sensor", flat=True)):
+        newest = Guide.objects.filter(sensor=sensor, round__state__in=FINISHED)
+        keep |= set(newest.order_by("-round__finished_at", "-round_id").values_list("id", flat=True)[:retain_guides])
+        served = guide_latest_for_sensor(sensor)
+        if served is not None:
+            keep.add(served.id)
+    return keep
+
+
+def prune_guides(retain_guides: int | None = None) -> PruneResult:
+    """Delete the files of the guides :func:`guides_kept` leaves out (nothing when the policy is 0); the
+    ids in the result are guides'."""
+    from cloud_server.guides.models import Guide  # noqa: PLC0415
+
+    n = settings.FIL_RETAIN_GUIDES if retain_guides is None else retain_guides
+    if n <= 0:
+        return PruneResult([], 0)
+    pruned, freed = [], 0
+    for guide_id in Guide.objects.exclude(file="").exclude(id__in=guides_kept(n)).values_list("id", flat=True):
+        with transaction.atomic():  # under the row's lock, and the kept set judged again inside it
+            g = Guide.objects.select_for_update().get(pk=guide_id)
+            if not g.file or g.id in guides_kept(n):
+                continue
+            name = g.file.name
+            Guide.objects.filter(pk=g.pk).update(file="", pruned_at=timezone.now())
+            transaction.on_commit(lambda name=name: default_storage.delete(name))
+        pruned.append(g.id)
+        freed += g.size
+    return PruneResult(pruned, freed)
+
+
+def prune(retain_rounds: int | None = None, retain_guides: int | None = None) -> dict[str, PruneResult]:
+    """Both policies, as the workers' sweep runs them."""
+    return {"uploads": prune_uploads(retain_rounds), "guides": prune_guides(retain_guides)}
 
 
 def disk_used() -> dict[str, int]:

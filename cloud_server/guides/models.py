@@ -19,6 +19,8 @@ class Guide(models.Model):
     history = models.JSONField(default=dict, blank=True)  # fil TrainResult.to_dict()
     metrics = models.JSONField(default=dict, blank=True)  # validation MAE to fused labels, audit MAE, ...
     created_at = models.DateTimeField(auto_now_add=True)
+    # retention (FIL_RETAIN_GUIDES) deleted its file: the row stays with its hash and metrics, ``file`` empty
+    pruned_at = models.DateTimeField(null=True, blank=True)
 
     class Meta:
         ordering = ["-created_at", "-id"]

@@ -70,7 +70,7 @@ def _ping() -> None:
 
 def _loop(hostname: str) -> None:
     from cloud_server.federation.files import sweep_orphans  # noqa: PLC0415
-    from cloud_server.federation.retention import prune_uploads  # noqa: PLC0415
+    from cloud_server.federation.retention import prune  # noqa: PLC0415
     from cloud_server.federation.rounds import round_resume_lost, round_sweep  # noqa: PLC0415
 
     last = {"ping": 0.0, "lost": 0.0, "rounds": 0.0, "files": 0.0, "retention": 0.0}
@@ -80,7 +80,7 @@ def _loop(hostname: str) -> None:
         ("lost", INTERVAL_S, round_resume_lost),
         ("rounds", every, round_sweep),
         ("files", FILE_SWEEP_EVERY_S, sweep_orphans),
-        ("retention", FILE_SWEEP_EVERY_S, prune_uploads),
+        ("retention", FILE_SWEEP_EVERY_S, prune),
     )
     while not _stop.is_set():
         try:

@@ -1,14 +1,17 @@
-"""Retention (cloud_server.federation.retention): old uploads' files go by policy, never one a row needs."""
+"""Retention (cloud_server.federation.retention): old uploads' and guides' files go by policy, never one a
+row needs."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 from django.conf import settings as dj_settings
+from django.core.files.base import ContentFile
 from django.core.files.uploadedfile import SimpleUploadedFile
 
 from cloud_server.federation.models import FusionRound, RoundState, Upload
-from cloud_server.federation.retention import disk_used, prune_uploads, uploads_kept
+from cloud_server.federation.retention import disk_used, guides_kept, prune_guides, prune_uploads, uploads_kept
+from cloud_server.guides.models import Guide
 
 from .conftest import client_for, model_bytes
 
@@ -72,3 +75,55 @@ def test_disk_used_counts_each_folder(robots, settings, tmp_path):
     u = _upload(robots["rgb"], 1)
     used = disk_used()
     assert used["scenes"] == 10 and used["uploads"] >= u.size and used["guides"] == 0
+
+
+def _guide(r: FusionRound, sensor: str) -> Guide:
+    data = f"weights of {sensor} in round {r.id}".encode()
+    return Guide.objects.create(
+        round=r,
+        sensor=sensor,
+        preset="fast",
+        file=ContentFile(data, name=f"g{r.id}{sensor}"),
+        sha256="0" * 64,
+        size=len(data),
+    )
+
+
+def test_guide_pruning_keeps_the_newest_and_the_served_and_old_ones_answer_410(
+    robots, settings, django_capture_on_commit_callbacks, admin_client
+):
+    rounds = [_round(RoundState.PUBLISHED, [], finished_offset=t) for t in (-400, -300, -100)]
+    training = _round(RoundState.TRAINING, [])  # its guides are still being made: never touched
+    guides = {(r.id, s): _guide(r, s) for r in rounds for s in ("rgb", "depth")}
+    depth_only = _round(RoundState.DEGRADED, [], finished_offset=-50)  # the newest finished, but not served
+    newest_degraded = _guide(depth_only, "depth")
+    partial = _guide(training, "rgb")
+    settings.FIL_RETAIN_GUIDES = 0
+    assert prune_guides().pruned == []  # the default keeps every guide
+    with django_capture_on_commit_callbacks(execute=True):
+        res = prune_guides(retain_guides=1)
+    old, mid, new = rounds
+    # rgb keeps its newest finished (round 3); depth keeps the degraded round's (newest finished) and the
+    # one it serves as its newest (round 3's: guide_latest_for_sensor takes published rounds only)
+    want = {guides[(r.id, s)].id for r in (old, mid) for s in ("rgb", "depth")}
+    assert set(res.pruned) == want and res.freed_bytes == sum(Guide.objects.get(pk=i).size for i in want)
+    assert guides_kept(1) >= {guides[(new.id, "rgb")].id, guides[(new.id, "depth")].id, newest_degraded.id, partial.id}
+    for g in Guide.objects.all():
+        if g.id in res.pruned:
+            assert g.file.name == "" and g.pruned_at is not None and g.sha256  # the row stays, without its file
+        else:
+            assert g.file.name and (Path(dj_settings.MEDIA_ROOT) / g.file.name).exists(), g
+    c = client_for(robots["rgb"][1])
+    gone = c.get(f"/api/v1/rounds/{old.id}/guides/rgb/weights/")
+    assert gone.status_code == 410 and gone.json()["error"]["code"] == "guide_pruned"
+    assert "GET guides/rgb/ for the newest" in gone.json()["error"]["message"]
+    meta = c.get(f"/api/v1/rounds/{old.id}/guides/rgb/").json()  # what it was is still told
+    assert meta["pruned_at"] is not None and meta["round"] == old.id
+    served = c.get("/api/v1/guides/rgb/weights/")
+    assert served.status_code == 200 and served["X-Fil-Round"] == str(new.id)
+    with django_capture_on_commit_callbacks(execute=True):
+        assert prune_guides(retain_guides=1).pruned == []  # nothing twice
+    settings.FIL_RETAIN_GUIDES = 1
+    listing = admin_client.get("/admin/federation/fusionround/").content.decode()
+    assert "newest 1 of finished rounds" in listing
+    assert f"{len(want)} guide files pruned so far" in listing

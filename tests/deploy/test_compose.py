@@ -25,7 +25,7 @@ def services() -> dict:
 
 
 def test_the_services_a_deployment_needs(services):
-    assert set(services) == {"db", "redis", *CLOUD, *ROBOTS}
+    assert set(services) == {"db", "redis", "proxy", *CLOUD, *ROBOTS}
     assert services["db"]["image"].startswith("postgres:") and services["redis"]["image"].startswith("redis:")
     for name in (*CLOUD, *ROBOTS):
         assert services[name].get("image") == "fil-cloud" or services[name].get("build"), name
@@ -140,10 +140,39 @@ def test_every_image_builds_from_one_dockerfile_on_a_chosen_base(services):
     assert {".venv", ".git", "results", "reports", ".env"} <= ignored
 
 
+def test_https_end_to_end_only_the_proxy_is_published(services):
+    """TLS ends at the proxy (issue 37): nothing else publishes a port, the robots reach the cloud over HTTPS
+    and verify the proxy's certificate against the CA it writes to the certs volume."""
+    assert {name for name, s in services.items() if s.get("ports")} == {"proxy"}
+    proxy = services["proxy"]
+    assert proxy["ports"] == ["8443:443", "8080:80", "5555:5555"] and proxy["volumes"] == ["certs:/certs"]
+    assert proxy["build"]["context"] == "docker/proxy" and proxy["depends_on"]["web"]["condition"] == "service_healthy"
+    assert "/certs/ca.pem" in proxy["healthcheck"]["test"][1]
+    text = (ROOT / "docker" / "proxy" / "Dockerfile").read_text()
+    assert "ARG BASE_IMAGE=debian:bookworm-slim" in text and "nginx openssl" in text
+    conf = (ROOT / "docker" / "proxy" / "nginx.conf").read_text()
+    assert "proxy_set_header X-Forwarded-Proto https;" in conf and '"https_required"' in conf
+    assert "listen 443 ssl;" in conf and "listen 5555 ssl;" in conf and "http://web:8000" in conf
+    for name in ("web", "flower"):
+        assert "ports" not in services[name] and services[name]["expose"], name
+    for r in ROBOTS:
+        env = services[r]["environment"]
+        assert env["FIL_SERVER_URL"] == "https://proxy" and env["FIL_CA_BUNDLE"] == "/certs/ca.pem", r
+        assert "certs:/certs:ro" in services[r]["volumes"], r
+        assert services[r]["depends_on"]["proxy"]["condition"] == "service_healthy", r
+    env = services["web"]["environment"]
+    assert "proxy" in env["ALLOWED_HOSTS"].split(",")  # the Host the robots send
+    assert [env[k] for k in ("SECURE_SSL_REDIRECT", "SESSION_COOKIE_SECURE", "CSRF_COOKIE_SECURE")] == ["1"] * 3
+    # the web healthcheck comes from inside, marked as the proxy marks what it forwards
+    assert "X-Forwarded-Proto" in " ".join(services["web"]["healthcheck"]["test"])
+
+
 def test_the_local_override_replaces_only_the_public_images():
     raw = yaml.safe_load((ROOT / "docker-compose.local.yml").read_text())
-    assert set(raw["services"]) == {"db", "redis"}
-    assert {s["image"] for s in raw["services"].values()} == {"fil-local/postgres:15", "fil-local/redis:7"}
+    assert set(raw["services"]) == {"db", "redis", "proxy"}
+    assert {raw["services"][s]["image"] for s in ("db", "redis")} == {"fil-local/postgres:15", "fil-local/redis:7"}
+    # the proxy is built, never pulled: on the local route, on the Debian base scripts/docker-local.sh makes
+    assert raw["services"]["proxy"] == {"build": {"args": {"BASE_IMAGE": "fil-local/debian:bookworm"}}}
     for f in ("postgres.Dockerfile", "redis.Dockerfile", "postgres-entrypoint.sh"):
         assert (ROOT / "docker" / "local" / f).exists(), f
 

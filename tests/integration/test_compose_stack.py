@@ -1,7 +1,8 @@
 """docker-compose's services started as local processes, with the commands and environment the compose
 file gives them (hosts and paths mapped to this machine), against a real PostgreSQL and Redis: web
 (migrate, gunicorn), a Celery worker, the init step, and three robots in online mode (Algorithm 1, small
-f). Rounds must run, guides be published, and every robot transfer onto a guide."""
+f). Rounds must run, guides be published, and every robot transfer onto a guide. The TLS proxy in front is
+not among them (plain HTTP on loopback here): make compose-test runs the whole file over HTTPS."""
 
 from __future__ import annotations
 
@@ -66,9 +67,12 @@ def test_compose_services_run_online_fil(tmp_path):
             for inside, outside in host_paths.items():
                 if v.startswith(inside):
                     env[k] = outside + v[len(inside) :]
-        if "FIL_SERVER_URL" in env:
+        if "FIL_SERVER_URL" in env:  # TLS is the proxy's, which make compose-test runs: here plain HTTP
             env["FIL_SERVER_URL"] = url
+            env.pop("FIL_CA_BUNDLE")
             env["FIL_ROBOT_HOME"] = str(tmp_path / name)
+        if name == "web":
+            env["SECURE_SSL_REDIRECT"] = "0"
         env["FIL_TORCH_THREADS"] = "1"
         return env
 
