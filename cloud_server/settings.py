@@ -187,6 +187,8 @@ FIL_TORCH_THREADS = setting("FIL_TORCH_THREADS")
 # models a labelling task runs at once, each in its own thread: labelling is the one step of a round with
 # nothing of it beside it, so it may use the worker's second core (1.97x with two threads)
 FIL_LABEL_THREADS = setting("FIL_LABEL_THREADS")
+# a round with more scenes is labelled in chunks of this many that any worker takes (federation.labelling)
+FIL_LABEL_CHUNK_SCENES = setting("FIL_LABEL_CHUNK_SCENES")
 # a worker that took no message (its own pings, every 10 s) for this long and runs nothing is down
 FIL_WORKER_CONSUME_S = setting("FIL_WORKER_CONSUME_S")
 FIL_WORKER_STALE_S = setting("FIL_WORKER_STALE_S")  # a worker heartbeat older than this is down

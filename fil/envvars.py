@@ -339,6 +339,15 @@ _TABLE = (
     ),
     _v("FIL_LABEL_THREADS", "int", 2, "how many models a labelling task runs at once, one thread each", minimum=1),
     _v(
+        "FIL_LABEL_CHUNK_SCENES",
+        "int",
+        1024,
+        "scenes a labelling chunk (rounded up to a multiple of 256): a round with more is labelled in chunks "
+        "that any worker takes, then merged; 0: every round in one task",
+        minimum=0,
+        off="0",
+    ),
+    _v(
         "FIL_TASK_TIME_LIMIT",
         "int",
         7200,

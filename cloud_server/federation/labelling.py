@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import time
 from collections import defaultdict
+from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -13,7 +15,7 @@ from django.conf import settings
 from cloud_server.federation.models import FusionRound
 from cloud_server.federation.rounds import round_progress
 from cloud_server.federation.selectors import round_dir, scene_folders
-from fil.dataset import ShardDataset
+from fil.dataset import DatasetView, ShardDataset
 from fil.fusion import SCORED_RULES
 from fil.fusion.collapse import label_collapse
 from fil.fusion.disagreement import HISTORY_ROUNDS, MIN_SCORED
@@ -32,27 +34,181 @@ class NoUsableModels(ValueError):
     """The screening left no model to fuse (the round fails with the reasons)."""
 
 
-def round_label_scenes(r: FusionRound) -> dict:
+@dataclass
+class LabelInputs:
+    """What a round labels with, the same for whichever task computes it: the uploads and models kept (in
+    upload order), the scenes of their sensors, the uploads left out for their frame size, and each kept
+    upload's feature statistics (a scored rule; else None)."""
+
+    uploads: list
+    models: list
+    scenes: ShardDataset
+    misfits: list[dict]
+    folders: list[str]
+    stats_of: list | None
+    load_s: float
+
+    @property
+    def total(self) -> int:
+        return len(self.scenes)
+
+
+def label_inputs(r: FusionRound) -> LabelInputs:
     torch.set_num_threads(settings.FIL_TORCH_THREADS)
     t0 = time.perf_counter()
     uploads = list(r.uploads.select_related("robot").order_by("id"))
     models = [policy_load(u.file.path) for u in uploads]  # through the strict decoder again
-    t_models = time.perf_counter() - t0
     folders = scene_folders()
     scenes = ShardDataset(folders, sorted({m.sensor for m in models}), require_labels=False)
     # a model whose input size is not its sensor's in the scene database (captured before FIL_FRAME_SIZES
     # changed, say) cannot label it: it is left out with the sizes named, like a model the checks fail
     misfits, uploads, models, scenes = _size_misfits(uploads, models, scenes)
-    total = len(scenes)
+    stats_of = feature_stats_of(uploads, models) if r.rule in SCORED_RULES else None
+    return LabelInputs(uploads, models, scenes, misfits, folders, stats_of, time.perf_counter() - t0)
+
+
+def round_label_scenes(r: FusionRound, inp: LabelInputs | None = None) -> dict:
+    """The labelling in one task: the inference pass and the fusion (what the chunks and their merge do
+    between several tasks, byte for byte)."""
+    inp = inp or label_inputs(r)
+    t0 = time.perf_counter()
     out = round_dir(r.id)
     out.mkdir(parents=True, exist_ok=True)
     # ONE inference pass: every model on its own sensor's view of every scene, streamed in batches into an
     # output matrix on disk (4 bytes a model and scene); the checks, the fusion and the screening's second
     # fusion all read that matrix, so no model runs twice and memory holds one batch of frames
-    matrix_path, scores_path = out / "outputs.f32", out / "scores.f32"
-    stats_of = feature_stats_of(uploads, models) if r.rule in SCORED_RULES else None
-    matrix, scores, verdicts = _outputs(r, models, scenes, (matrix_path, scores_path), total, stats_of)
-    t_infer = time.perf_counter() - t0 - t_models
+    paths = (out / "outputs.f32", out / "scores.f32")
+    matrix, scores, verdicts = _outputs(r, inp.models, inp.scenes, paths, inp.total, inp.stats_of)
+    timings = {"load_models_s": round(inp.load_s, 3), "inference_s": round(time.perf_counter() - t0, 3)}
+    return _fuse_and_report(r, inp, matrix, scores, verdicts, paths, timings)
+
+
+# ---- the labelling across workers: a plan, chunks of scenes, a merge -------------------------------------
+#
+# A round with more scenes than FIL_LABEL_CHUNK_SCENES is labelled in chunks: the plan (the label task)
+# cuts the scenes into ranges of that many (a multiple of BATCH, so every chunk's batches are the one-task
+# pass's batches and its outputs the same bits); each chunk task (any worker) runs every model on its range
+# and writes its own block file; the merge task, sent when the last chunk is done, assembles the blocks
+# into the output matrix, runs the output checks over it in the one-task pass's batch order and fuses
+# exactly as the one-task path does. Each file is written by one task only, so a shared volume needs no
+# locking (several hosts included); a chunk sent twice writes the same bytes.
+
+
+def chunk_size(total: int) -> int:
+    """Scenes a chunk for a round of ``total`` scenes (FIL_LABEL_CHUNK_SCENES rounded up to a multiple of
+    BATCH); 0 where the round is one task (the setting 0, or no more scenes than one chunk)."""
+    size = int(settings.FIL_LABEL_CHUNK_SCENES)
+    if size <= 0:
+        return 0
+    size = -(-size // BATCH) * BATCH
+    return size if total > size else 0
+
+
+def _block_paths(round_id: int, attempt: int, index: int) -> tuple[Path, Path]:
+    out = round_dir(round_id)
+    return out / f"block-{attempt}-{index}.f32", out / f"block-{attempt}-{index}.scores.f32"
+
+
+def label_plan(r: FusionRound, inp: LabelInputs) -> dict | None:
+    """The round's chunks (None: label in one task), for this attempt of its labelling; earlier attempts'
+    blocks are removed."""
+    size = chunk_size(inp.total)
+    if not size:
+        return None
+    out = round_dir(r.id)
+    out.mkdir(parents=True, exist_ok=True)
+    for old in out.glob("block-*.f32"):
+        old.unlink(missing_ok=True)  # a late chunk of an earlier attempt keeps its open file; nothing reads it
+    return {
+        "attempt": r.attempts,
+        "size": size,
+        "chunks": -(-inp.total // size),
+        "total": inp.total,
+        "models": [u.id for u in inp.uploads],
+        "done": [],
+        "seconds": {},
+    }
+
+
+def _check_plan(inp: LabelInputs, plan: dict) -> None:
+    if inp.total != plan["total"] or [u.id for u in inp.uploads] != plan["models"]:
+        raise ValueError(
+            f"the round's inputs changed since its labelling was planned: {inp.total} scenes and uploads "
+            f"{[u.id for u in inp.uploads]}, planned {plan['total']} and {plan['models']}"
+        )
+
+
+def round_label_chunk(r: FusionRound, plan: dict, index: int) -> float:
+    """Chunk ``index`` of the plan: every model on its scenes, into the chunk's block files; the seconds."""
+    inp = label_inputs(r)
+    _check_plan(inp, plan)
+    t0 = time.perf_counter()
+    start, stop = index * plan["size"], min(plan["total"], (index + 1) * plan["size"])
+    shape = (len(inp.models), stop - start)
+    paths = _block_paths(r.id, plan["attempt"], index)
+    tmp = [p.with_suffix(".part") for p in paths]
+    block = np.lib.format.open_memmap(tmp[0], mode="w+", dtype=np.float32, shape=shape)
+    scored = inp.stats_of is not None
+    scores = np.lib.format.open_memmap(tmp[1], mode="w+", dtype=np.float32, shape=shape) if scored else None
+    view = DatasetView(inp.scenes, np.arange(start, stop))
+    done = 0
+    passes = model_outputs_scored(inp.models, view.batches(BATCH), inp.stats_of, threads=settings.FIL_LABEL_THREADS)
+    for outputs, sc in passes:
+        with np.errstate(over="ignore", invalid="ignore"):
+            block[:, done : done + outputs.shape[1]] = outputs
+            if scores is not None:
+                scores[:, done : done + outputs.shape[1]] = sc
+        done += outputs.shape[1]
+    for arr, part, final in ((block, tmp[0], paths[0]), (scores, tmp[1], paths[1])):
+        if arr is not None:
+            arr.flush()
+            del arr
+            part.replace(final)  # whole or absent: the merge never reads half a block
+    return time.perf_counter() - t0
+
+
+def round_label_merge(r: FusionRound, plan: dict) -> dict:
+    """The chunks' blocks assembled into the output matrix, then the one-task path's checks and fusion."""
+    inp = label_inputs(r)
+    _check_plan(inp, plan)
+    out = round_dir(r.id)
+    paths = (out / f"outputs-{plan['attempt']}.f32", out / f"scores-{plan['attempt']}.f32")
+    shape = (len(inp.models), inp.total)
+    matrix = np.lib.format.open_memmap(paths[0], mode="w+", dtype=np.float32, shape=shape)
+    scored = inp.stats_of is not None
+    scores = np.lib.format.open_memmap(paths[1], mode="w+", dtype=np.float32, shape=shape) if scored else None
+    blocks = []
+    for i in range(plan["chunks"]):
+        start = i * plan["size"]
+        block_path, score_path = _block_paths(r.id, plan["attempt"], i)
+        block = np.load(block_path, mmap_mode="r")
+        matrix[:, start : start + block.shape[1]] = block
+        if scores is not None:
+            scores[:, start : start + block.shape[1]] = np.load(score_path, mmap_mode="r")
+        blocks += [block_path, score_path]
+    # the output checks in the one-task pass's order (its batches, as float64): the same sums, bit for bit
+    checks = OutputChecks(len(inp.models))
+    for b in range(0, inp.total, BATCH):
+        checks.add(matrix[:, b : b + BATCH].astype(np.float64))
+    seconds = plan.get("seconds", {})
+    timings = {
+        "load_models_s": round(inp.load_s, 3),
+        "inference_s": round(sum(seconds.values()), 3),  # the chunks' own, summed over workers
+        "chunks": plan["chunks"],
+        "chunk_scenes": plan["size"],
+    }
+    try:
+        return _fuse_and_report(r, inp, matrix, scores, checks.verdicts(), paths, timings)
+    finally:
+        for p in blocks:
+            p.unlink(missing_ok=True)
+
+
+def _fuse_and_report(r: FusionRound, inp: LabelInputs, matrix, scores, verdicts, paths, timings: dict) -> dict:
+    """The round's procedure on its output matrix (which it removes), the fused labels saved, the stats."""
+    t0 = time.perf_counter()
+    uploads, models, total = inp.uploads, inp.models, inp.total
+    out = round_dir(r.id)
     try:
         # the round's procedure (fil.fusion.strategy, the same the studies replay): a model whose outputs
         # cannot be fused (NaN, out of range, constant) is left out with its reason, the rest fused, the
@@ -75,7 +231,7 @@ def round_label_scenes(r: FusionRound) -> dict:
             reasons = "; ".join(f"upload {e['upload']}: {e['reason']}" for e in excluded)
             raise NoUsableModels(f"every model of the round was left out by the screening ({reasons})") from None
         screen = _screen(uploads, outcome)
-        excluded = misfits + [
+        excluded = inp.misfits + [
             _left_out(uploads[i], verdicts[i]) for i, why in outcome.left_out.items() if why == "checks"
         ]
         if screen is not None:
@@ -97,14 +253,14 @@ def round_label_scenes(r: FusionRound) -> dict:
         dis, out_hist = fused.disagreement, fused.out_hist
     finally:
         del matrix, scores
-        matrix_path.unlink(missing_ok=True)
-        scores_path.unlink(missing_ok=True)
-    t_fusion = time.perf_counter() - t0 - t_models - t_infer
+        for p in paths:
+            p.unlink(missing_ok=True)
+    t_fusion = time.perf_counter() - t0
     save_arrays({"labels": lab, "spread": spr}, out / "labels.safetensors", metadata={"rule": r.rule})
 
     stats = {
         "scenes": total,
-        "scene_folders": folders,
+        "scene_folders": inp.folders,
         "participants": len(models),
         "excluded": excluded,
         "screen": screen,
@@ -114,14 +270,15 @@ def round_label_scenes(r: FusionRound) -> dict:
     model_std = {u.id: v.std for u, v in zip(all_uploads, verdicts, strict=True)}
     stats["collapse"] = _collapse(float(lab.std()), [model_std[u.id] for u in uploads])
     t1 = time.perf_counter()
+    stats_of = inp.stats_of
     sent = None if stats_of is None else dict(zip([u.id for u in all_uploads], stats_of, strict=True))
     stats |= _audit_and_stats_count(models, uploads, r.rule, reported, sent)
+    n_models = len(all_uploads)
     stats["timings"] = {
-        "load_models_s": round(t_models, 3),
-        "inference_s": round(t_infer, 3),
+        **timings,
         "fusion_s": round(t_fusion, 3),
         "audit_s": round(time.perf_counter() - t1, 3),
-        "model_scenes_per_s": round(len(all_uploads) * total / max(t_infer, 1e-9), 1),
+        "model_scenes_per_s": round(n_models * total / max(timings["inference_s"], 1e-9), 1),
     }
     return stats
 

@@ -106,6 +106,8 @@ class FusionRound(models.Model):
     # that entered the step recorded it (cloud_server.robots.heartbeat.worker_identity); "" once the sweep
     # found that worker lost and sent the step again. A step whose holder is lost is re-sent at once.
     holders = models.JSONField(default=dict, blank=True)
+    # a chunked labelling's plan (rounds.round_label_planned): attempt, chunk size, chunks, done, seconds
+    label_plan = models.JSONField(default=dict, blank=True)
 
     class Meta:
         ordering = ["-created_at", "-id"]

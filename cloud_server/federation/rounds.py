@@ -15,7 +15,11 @@ stays "queued, not sent" (``sent_at`` is null) and the request that made it stil
 (:func:`round_sweep`, run by every worker each minute) sends what was not sent and re-sends the task of a
 round that has not advanced (``active_at``) for ``FIL_ROUND_STALE_S``: a worker killed mid-round leaves
 its message unacknowledged in the broker, and the sweep does not wait for the broker's visibility timeout.
-Sooner still: each running step records the worker that holds it (``holders``), and every worker's
+A round with many scenes is labelled in chunks (``FIL_LABEL_CHUNK_SCENES``): the label task plans them
+(:func:`round_label_planned`), any worker takes any chunk (:func:`round_chunk_begin`, :func:`round_chunk_done`)
+and the last chunk done sends the merge (:func:`round_merge_begin`); a chunk or a merge of an attempt that
+is over does nothing. Sooner still: each running step (the plan, each chunk, the merge, each sensor's guide)
+records the worker that holds it (``holders``), and every worker's
 heartbeat re-sends at once a step whose worker is known lost (:func:`round_resume_lost`: its heartbeat
 older than ``FIL_WORKER_STALE_S``, or the worker restarted); ``FIL_ROUND_STALE_S`` stays the last resort
 for a step that hangs while its worker lives. A re-sent task that meets a round already further along does
@@ -43,6 +47,8 @@ from fil.sensors import SENSOR_NAMES
 
 log = logging.getLogger(__name__)
 LABEL_TASK = "federation.round_label"
+CHUNK_TASK = "federation.round_label_chunk"
+MERGE_TASK = "federation.round_label_merge"
 GUIDE_TASK = "federation.round_train_guide"
 
 
@@ -110,6 +116,28 @@ def round_start(
     return r
 
 
+def round_take_newest(requested_by: str) -> FusionRound | None:
+    """The newest online round still pending, its participants made the newest uploads (the round due now
+    joins it); None if there is none. Under the round's row lock, so a worker that takes it meanwhile
+    takes it either before (and it is not pending) or after (with the newest participants)."""
+    with transaction.atomic():
+        pending = FusionRound.objects.filter(mode=RoundMode.ONLINE, state=RoundState.PENDING).order_by("-id")
+        r = pending.select_for_update().first()
+        if r is None:
+            return None
+        uploads = latest_uploads()
+        if not uploads:
+            return None
+        r.uploads.set(uploads)
+        taken = int((r.progress or {}).get("rounds_joined", 0)) + 1
+        FusionRound.objects.filter(pk=r.pk).update(
+            requested_by=f"{requested_by} (the newest uploads of {taken} round(s) due while it was pending)"[:150],
+            progress={**r.progress, "rounds_joined": taken},
+        )
+    log.info("round %s: still pending, it takes the newest uploads (%s)", r.pk, requested_by)
+    return r
+
+
 BROKER_DOWN = (OSError, KombuOperationalError)  # what a send raises when the broker cannot be reached
 
 
@@ -154,11 +182,90 @@ def _enter(round_id: int, allowed: tuple[str, ...], new_state: str, holder: str 
         return r
 
 
-LABEL_STEP = "label"
+LABEL_STEP = "label"  # the labelling in one task, or its plan
+MERGE_STEP = "label:merge"  # the chunked labelling's merge
 
 
 def guide_step(sensor: str) -> str:
     return f"guide:{sensor}"
+
+
+def chunk_step(index: int) -> str:
+    return f"label:{index}"
+
+
+def _plan_of(r: FusionRound) -> dict | None:
+    """The labelling plan of the round's current attempt (chunked labelling), or None."""
+    plan = r.label_plan or {}
+    return plan if r.state == RoundState.LABELLING and plan.get("attempt") == r.attempts else None
+
+
+def round_label_planned(round_id: int, plan: dict) -> bool:
+    """Record the plan of a chunked labelling and send its chunks, one task each (any worker takes any);
+    False if the round left this attempt's labelling meanwhile."""
+    with transaction.atomic():
+        r = FusionRound.objects.select_for_update().get(pk=round_id)
+        if r.state != RoundState.LABELLING or r.attempts != plan["attempt"]:
+            return False
+        holders = {k: v for k, v in r.holders.items() if not k.startswith("label")}
+        holders |= {chunk_step(i): "" for i in range(plan["chunks"])}
+        progress = {**r.progress, "stage": "labelling", "chunks": plan["chunks"], "chunks_done": 0}
+        FusionRound.objects.filter(pk=round_id).update(
+            label_plan=plan, holders=holders, progress=progress, active_at=timezone.now()
+        )
+        attempt, chunks = plan["attempt"], plan["chunks"]
+        transaction.on_commit(lambda: [_send(round_id, CHUNK_TASK, [round_id, attempt, i]) for i in range(chunks)])
+    log.info("round %s: labelling in %s chunks of %s scenes", round_id, plan["chunks"], plan["size"])
+    return True
+
+
+def round_chunk_begin(round_id: int, attempt: int, index: int, holder: str = "") -> tuple[FusionRound, dict] | None:
+    """Take chunk ``index`` of the labelling's ``attempt``, held by ``holder``; None if it is done, or the
+    round is past that attempt (a late or repeated delivery)."""
+    with transaction.atomic():
+        r = FusionRound.objects.select_for_update().get(pk=round_id)
+        plan = _plan_of(r)
+        if plan is None or plan["attempt"] != attempt or index in plan["done"] or not 0 <= index < plan["chunks"]:
+            log.info("round %s: chunk %s of attempt %s has nothing to do", round_id, index, attempt)
+            return None
+        r.holders = {**r.holders, chunk_step(index): holder}
+        FusionRound.objects.filter(pk=round_id).update(holders=r.holders, active_at=timezone.now())
+        return r, plan
+
+
+def round_chunk_done(round_id: int, attempt: int, index: int, seconds: float) -> bool:
+    """Record chunk ``index`` as done; the last one sends the merge. False if the attempt is over."""
+    with transaction.atomic():
+        r = FusionRound.objects.select_for_update().get(pk=round_id)
+        plan = _plan_of(r)
+        if plan is None or plan["attempt"] != attempt:
+            return False
+        if index not in plan["done"]:
+            plan = {**plan, "done": sorted([*plan["done"], index]), "seconds": {**plan["seconds"], str(index): seconds}}
+        holders = {k: v for k, v in r.holders.items() if k != chunk_step(index)}
+        last = len(plan["done"]) == plan["chunks"]
+        if last:
+            holders[MERGE_STEP] = ""
+        fraction = round(0.5 * len(plan["done"]) / plan["chunks"], 4)
+        progress = {**r.progress, "stage": "labelling", "fraction": fraction, "chunks_done": len(plan["done"])}
+        FusionRound.objects.filter(pk=round_id).update(
+            label_plan=plan, holders=holders, progress=progress, active_at=timezone.now()
+        )
+        if last:
+            transaction.on_commit(lambda: _send(round_id, MERGE_TASK, [round_id, attempt]))
+    return True
+
+
+def round_merge_begin(round_id: int, attempt: int, holder: str = "") -> tuple[FusionRound, dict] | None:
+    """Take the merge of the labelling's ``attempt``; None unless every chunk of it is done."""
+    with transaction.atomic():
+        r = FusionRound.objects.select_for_update().get(pk=round_id)
+        plan = _plan_of(r)
+        if plan is None or plan["attempt"] != attempt or len(plan["done"]) != plan["chunks"]:
+            return None
+        r.holders = {**r.holders, MERGE_STEP: holder}
+        FusionRound.objects.filter(pk=round_id).update(holders=r.holders, active_at=timezone.now())
+        return r, plan
 
 
 def round_label_begin(round_id: int, holder: str = "") -> FusionRound | None:
@@ -298,7 +405,11 @@ def _worker_lost(holder: str, beats: dict, now) -> bool:
 
 def _steps_needed(r: FusionRound) -> list[str]:
     if r.state == RoundState.LABELLING:
-        return [LABEL_STEP]
+        plan = _plan_of(r)
+        if plan is None:
+            return [LABEL_STEP]
+        left = [chunk_step(i) for i in range(plan["chunks"]) if i not in plan["done"]]
+        return left or [MERGE_STEP]
     done = set(r.guides.values_list("sensor", flat=True))
     return [guide_step(s) for s in r.sensors if s not in done]
 
@@ -323,16 +434,25 @@ def round_resume_lost(now=None) -> list[tuple[int, str]]:
                 continue
             held = {s: r.holders.get(s, "") for s in lost}
             FusionRound.objects.filter(pk=r.pk).update(holders={**r.holders, **dict.fromkeys(lost, "")}, active_at=now)
-            rid = r.pk
-            if lost == [LABEL_STEP]:
-                transaction.on_commit(lambda rid=rid: _send(rid, LABEL_TASK, [rid]))
-            else:
-                sensors = [s.removeprefix("guide:") for s in lost]
-                transaction.on_commit(lambda rid=rid, sensors=sensors: _send_guides(rid, sensors))
+            rid, attempt = r.pk, r.attempts
+            transaction.on_commit(lambda rid=rid, lost=lost, attempt=attempt: _send_steps(rid, lost, attempt))
         for step in lost:
             log.warning("round %s: %s was held by %s, which is lost; sent again", rid, step, held[step])
             sent.append((rid, step))
     return sent
+
+
+def _send_steps(round_id: int, steps: list[str], attempt: int) -> None:
+    """Send each step's task again: the labelling (or its plan), a chunk, the merge, or a sensor's guide."""
+    for step in steps:
+        if step == LABEL_STEP:
+            _send(round_id, LABEL_TASK, [round_id])
+        elif step == MERGE_STEP:
+            _send(round_id, MERGE_TASK, [round_id, attempt])
+        elif step.startswith("label:"):
+            _send(round_id, CHUNK_TASK, [round_id, attempt, int(step.removeprefix("label:"))])
+        else:
+            _send_guides(round_id, [step.removeprefix("guide:")])
 
 
 UNSENT_GRACE_S = 30  # a round's first send happens on commit; the sweep leaves it this long to do so

@@ -11,7 +11,7 @@ from django.db import IntegrityError, transaction
 from cloud_server.federation.errors import IdempotencyConflict, InvalidFeatureStats, InvalidMetrics, SensorNotAllowed
 from cloud_server.federation.files import dated_folder, discard, write_whole
 from cloud_server.federation.models import OnlineCounter, RoundMode, Upload
-from cloud_server.federation.rounds import round_start
+from cloud_server.federation.rounds import round_start, round_take_newest
 from cloud_server.robots.models import Robot
 from fil.ood import FeatureStats, FeatureStatsError
 from fil.wire import policy_decode
@@ -116,7 +116,10 @@ def upload_create(
 
 
 def _online_count(upload: Upload) -> None:
-    """Algorithm 1: with FIL_ONLINE_EVERY = f > 0, every f-th upload starts an online round."""
+    """Algorithm 1: with FIL_ONLINE_EVERY = f > 0, every f-th upload starts an online round; or, while an
+    online round is still pending (no worker has taken it yet), that round takes the newest uploads instead
+    (rounds.round_take_newest), so uploads faster than the workers fuse never pile up rounds that would
+    fuse models already superseded."""
     every = settings.FIL_ONLINE_EVERY
     if every <= 0:
         return
@@ -124,5 +127,7 @@ def _online_count(upload: Upload) -> None:
     counter.uploads_since_round += 1
     if counter.uploads_since_round >= every:
         counter.uploads_since_round = 0
-        round_start(mode=RoundMode.ONLINE, requested_by=f"online after upload {upload.pk}")
+        why = f"online after upload {upload.pk}"
+        if round_take_newest(why) is None:
+            round_start(mode=RoundMode.ONLINE, requested_by=why)
     counter.save()

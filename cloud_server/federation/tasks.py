@@ -16,8 +16,7 @@ import time
 from celery import Task, shared_task
 from django.db import InterfaceError, OperationalError
 
-from cloud_server.federation import rounds
-from cloud_server.federation.labelling import round_label_scenes
+from cloud_server.federation import labelling, rounds
 from cloud_server.guides.services import guide_train_for_round
 
 TRANSIENT = (OperationalError, InterfaceError, ConnectionError, TimeoutError)
@@ -37,14 +36,41 @@ class RoundTask(Task):
 
 
 def round_label_run(round_id: int, holder: str = "") -> bool:
-    """Label the scenes with the round's fusion rule; then queue the guides. False if there was nothing to do.
+    """Label the scenes with the round's fusion rule, then queue the guides; or, for a round with more
+    scenes than one chunk, plan the chunks and send them. False if there was nothing to do.
     ``holder``: the worker running it (heartbeat.worker_identity), recorded on the round's step."""
     r = rounds.round_label_begin(round_id, holder)
     if r is None:
         return False
     t0 = time.perf_counter()
-    stats = round_label_scenes(r)
+    inp = labelling.label_inputs(r)
+    plan = labelling.label_plan(r, inp)
+    if plan is not None:
+        return rounds.round_label_planned(round_id, plan)
+    stats = labelling.round_label_scenes(r, inp)
     return rounds.round_labelled(round_id, stats, time.perf_counter() - t0)
+
+
+def round_chunk_run(round_id: int, attempt: int, index: int, holder: str = "") -> bool:
+    """Label chunk ``index`` of the plan of the labelling's ``attempt``; the last chunk sends the merge.
+    False if there was nothing to do (done already, or the attempt is over)."""
+    taken = rounds.round_chunk_begin(round_id, attempt, index, holder)
+    if taken is None:
+        return False
+    r, plan = taken
+    seconds = labelling.round_label_chunk(r, plan, index)
+    return rounds.round_chunk_done(round_id, attempt, index, round(seconds, 3))
+
+
+def round_merge_run(round_id: int, attempt: int, holder: str = "") -> bool:
+    """Merge the chunks of the labelling's ``attempt`` and fuse, then queue the guides."""
+    taken = rounds.round_merge_begin(round_id, attempt, holder)
+    if taken is None:
+        return False
+    r, plan = taken
+    stats = labelling.round_label_merge(r, plan)
+    started = r.started_at.timestamp() if r.started_at else time.time()
+    return rounds.round_labelled(round_id, stats, time.time() - started)
 
 
 def round_guide_run(round_id: int, sensor: str, holder: str = "") -> bool:
@@ -62,6 +88,16 @@ def round_guide_run(round_id: int, sensor: str, holder: str = "") -> bool:
 @shared_task(bind=True, base=RoundTask, name=rounds.LABEL_TASK)
 def round_label(self, round_id: int) -> bool:
     return round_label_run(round_id, heartbeat.worker_identity(self.request.hostname))
+
+
+@shared_task(bind=True, base=RoundTask, name=rounds.CHUNK_TASK)
+def round_label_chunk(self, round_id: int, attempt: int, index: int) -> bool:
+    return round_chunk_run(round_id, attempt, index, heartbeat.worker_identity(self.request.hostname))
+
+
+@shared_task(bind=True, base=RoundTask, name=rounds.MERGE_TASK)
+def round_label_merge(self, round_id: int, attempt: int) -> bool:
+    return round_merge_run(round_id, attempt, heartbeat.worker_identity(self.request.hostname))
 
 
 @shared_task(bind=True, base=RoundTask, name=rounds.GUIDE_TASK)

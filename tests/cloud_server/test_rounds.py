@@ -112,7 +112,9 @@ def test_participants_are_the_newest_upload_of_each_robot(robots, scenes):
     assert list(r.uploads.all()) == [new] and old not in r.uploads.all()
 
 
-def test_online_mode_starts_a_round_every_f_uploads(robots, scenes, settings, django_capture_on_commit_callbacks):
+def test_online_mode_starts_a_round_every_f_uploads_and_a_pending_one_takes_the_newest(
+    robots, scenes, settings, django_capture_on_commit_callbacks
+):
     settings.FIL_ONLINE_EVERY = 2
     c = client_for(robots["rgb"][1])
 
@@ -121,12 +123,22 @@ def test_online_mode_starts_a_round_every_f_uploads(robots, scenes, settings, dj
         assert c.post("/api/v1/uploads/", form, format="multipart").status_code == 201
 
     with django_capture_on_commit_callbacks():
-        for seed in range(5):
+        for seed in range(3):
             up(seed)
-    rounds = list(FusionRound.objects.order_by("id"))
-    assert [r.mode for r in rounds] == ["online", "online"]  # after uploads 2 and 4
+    (first,) = FusionRound.objects.order_by("id")  # after upload 2
     ups = list(Upload.objects.order_by("id"))
-    assert [r.uploads.get() for r in rounds] == [ups[1], ups[3]]  # each fuses the newest model at its start
+    assert first.mode == "online" and first.uploads.get() == ups[1]  # it fuses the newest model at its start
+    rounds.round_label_begin(first.id)  # a worker takes it
+    with django_capture_on_commit_callbacks():
+        for seed in range(3, 8):
+            up(seed)
+    # upload 4 starts a second round; no worker takes it, so the rounds due after uploads 6 and 8 join it:
+    # it fuses the newest model when it starts, instead of three rounds queueing behind one another
+    later = list(FusionRound.objects.order_by("id"))[1:]
+    ups = list(Upload.objects.order_by("id"))
+    assert [r.mode for r in later] == ["online"] and later[0].uploads.get() == ups[7]
+    assert later[0].progress["rounds_joined"] == 2 and "2 round(s) due" in later[0].requested_by
+    assert FusionRound.objects.get(pk=first.id).uploads.get() == ups[1]  # a round already taken keeps its own
 
 
 def test_a_task_that_finally_fails_records_the_failure_on_the_round(uploads, scenes):

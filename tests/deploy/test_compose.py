@@ -117,6 +117,13 @@ def test_flower_is_installed_for_the_monitor():
     assert res.returncode == 0 and "monitoring" in res.stdout
 
 
+def test_the_worker_scales_out(services):
+    """`docker compose up --scale worker=N`: nothing of the worker's may clash between its containers."""
+    worker = services["worker"]
+    assert "container_name" not in worker and "ports" not in worker and "hostname" not in worker
+    assert "%h" in worker["command"][worker["command"].index("--hostname") + 1]  # each container its own node
+
+
 def test_the_worker_healthcheck_pings_that_worker_and_flower_asks_for_credentials(services):
     worker = services["worker"]
     cmd = worker["command"]

@@ -110,8 +110,10 @@ def test_a_round_whose_worker_is_lost_mid_labelling_or_mid_training_is_sent_agai
         took[step], after, logged = _kill_and_recover(cloud, rid)
         assert after["state"] == "published", f"{after.get('error')}\n{cloud.logs()}"
         assert sorted(g["sensor"] for g in after["guides"]) == sorted(after["sensors"])  # one guide per sensor
-        # labelling ran again only where its worker was lost in it
-        assert after["attempts"] == (2 if step == "labelling" else 1), after
+        # the 2,400 scenes are labelled in chunks (FIL_LABEL_CHUNK_SCENES 1024): a chunk or the merge lost is
+        # sent again within the same attempt, the plan step lost starts one more; training never relabels
+        assert after["attempts"] in ((1, 2) if step == "labelling" else (1,)), after
+        assert after["progress"].get("chunks") == 3, after["progress"]
         # the lost-worker path sent it again (the sweep's deadline never fired), naming the step it found lost
         lost_step = "label" if step == "labelling" else "guide:"
         resent = [ln for ln in logged.splitlines() if f"round {rid}: {lost_step}" in ln and "which is lost" in ln]
