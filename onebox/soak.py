@@ -19,6 +19,7 @@ import argparse
 import json
 import os
 import shutil
+import signal
 import subprocess
 import tempfile
 import threading
@@ -119,8 +120,19 @@ def _growth(samples: list[dict], key: str, warmup_s: float) -> dict:
     return {"warm_mb": warm, "end_mb": end, "growth": (end - warm) / warm if warm else None, "per_hour_mb": slope}
 
 
+def _stop_on_sigterm() -> None:
+    """SIGTERM (kill, a CI timeout) unwinds like Ctrl-C, so the cloud's processes are stopped, not orphaned
+    (an orphaned worker would go on taking the next run's messages from the broker)."""
+
+    def stop(signum, frame):
+        raise SystemExit(128 + signum)
+
+    signal.signal(signal.SIGTERM, stop)
+
+
 def run_soak(minutes: float, robots: int, every: int, out: Path) -> dict:
     out.mkdir(parents=True, exist_ok=True)
+    _stop_on_sigterm()
     models = {s: policy_encode(policy_build(s, num_classes=9, seed=1)) for s in SENSOR_NAMES}
     with tempfile.TemporaryDirectory() as tmp:
         svc = Path(tempfile.mkdtemp(prefix="fil-services-"))
@@ -134,9 +146,9 @@ def run_soak(minutes: float, robots: int, every: int, out: Path) -> dict:
             "FIL_DEGRADED_LABEL_STD": "0",  # untrained models: their labels would be judged collapsed
             "FIL_DEGRADED_MODEL_STD": "0",
         }
-        cloud = LocalCloud(
-            Path(tmp) / "cloud", database_url=db, broker_url=urls["FIL_TEST_REDIS_URL"] + "/4", settings=settings
-        )
+        broker = urls["FIL_TEST_REDIS_URL"].rstrip("/") + "/4"  # the soak's own database of the broker
+        _flush(broker)  # a message an earlier run left (its rounds unfinished) is not this run's work
+        cloud = LocalCloud(Path(tmp) / "cloud", database_url=db, broker_url=broker, settings=settings)
         try:
             cloud.setup()
             cloud.manage("collect_scenes", "--families", "industrial,coast", "--frames", "150")
@@ -144,6 +156,7 @@ def run_soak(minutes: float, robots: int, every: int, out: Path) -> dict:
             res = _soak(cloud, db, minutes, robots, models)
         finally:
             cloud.stop()
+            _flush(broker)
             if "FIL_TEST_POSTGRES_URL" not in os.environ:
                 subprocess.run([str(ROOT / "scripts" / "services.sh"), "stop", str(svc)], check=False)
             shutil.rmtree(svc, ignore_errors=True)
@@ -154,6 +167,12 @@ def run_soak(minutes: float, robots: int, every: int, out: Path) -> dict:
     print(_markdown(res))
     print(f"wrote {out / 'soak.json'}, {out / 'soak.md'} and {out / 'soak.png'}", flush=True)
     return res
+
+
+def _flush(broker_url: str) -> None:
+    import redis  # noqa: PLC0415 (Celery's Redis transport's own client)
+
+    redis.Redis.from_url(broker_url).flushdb()
 
 
 def _soak(cloud: LocalCloud, db: str, minutes: float, robots: int, models: dict[str, bytes]) -> dict:

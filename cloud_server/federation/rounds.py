@@ -341,7 +341,10 @@ def round_publish_if_complete(round_id: int) -> bool:
 
 def round_fail(round_id: int, error: str) -> None:
     with transaction.atomic():
-        r = FusionRound.objects.select_for_update().get(pk=round_id)
+        r = FusionRound.objects.select_for_update().filter(pk=round_id).first()
+        if r is None:  # a task of a round that is gone (deleted, or another cloud's on a shared broker)
+            log.warning("round %s does not exist; its task's failure is not recorded: %s", round_id, error)
+            return
         if r.state in (RoundState.PUBLISHED, RoundState.FAILED, RoundState.DEGRADED):
             return
         r.state = RoundState.FAILED

@@ -473,3 +473,8 @@ def test_a_holder_without_any_heartbeat_is_lost_and_an_unrecorded_one_is_left_to
     rounds.round_label_begin(s.id, "")  # a task that recorded no holder: only FIL_ROUND_STALE_S re-sends it
     with django_capture_on_commit_callbacks(execute=True):
         assert round_resume_lost() == [(r.id, "label")]
+
+
+def test_a_task_of_a_round_that_is_gone_fails_quietly(db, caplog):
+    round_fail(987654, "round_label failed: DoesNotExist")  # e.g. another cloud's message on a shared broker
+    assert not FusionRound.objects.exists() and "does not exist" in caplog.text
