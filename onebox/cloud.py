@@ -137,6 +137,21 @@ class LocalCloud:
         os.killpg(p.pid, signal.SIGKILL)
         p.wait(timeout=30)
 
+    def restart_worker(self, concurrency: int, settings: dict[str, str] | None = None) -> float:
+        """Stop the worker (SIGTERM: it finishes its task first) and start it again with ``concurrency``
+        processes and ``settings`` added to its environment; returns when it is ready to consume."""
+        p = self.procs.pop("worker", None)
+        if p is not None and p.poll() is None:
+            os.killpg(p.pid, signal.SIGTERM)
+            try:
+                p.wait(timeout=60)
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+                p.wait(timeout=30)
+        self.worker_concurrency = concurrency
+        self.env.update(settings or {})
+        return self.start_worker(wait_ready=120)
+
     def start(self, timeout: float = 180) -> None:
         """Start the worker and the web server; return when the health endpoint reports all parts ok."""
         self.start_worker()

@@ -9,6 +9,10 @@
 * Fleet: a round with 100 uploads (mixed sensors, every tenth faulty) on 10,000 scenes: labelling
   throughput (model-scenes/s) beside the raw batched inference rate of the same models in one process
   (the limit), the guides' time, and the worker's peak memory.
+* Curve: rounds of 10, 30, 100 and 300 uploads on the same 10,000 scenes, labelled in chunks by 1 and then 2
+  worker processes (one core each), beside the one-task labelling of the 100-upload round: each round's
+  labelling and guide time and each worker process's peak memory, a plot, and a projection from the
+  measured per-chunk cost to 1,000 robots x 100,000 scenes on 1, 8 and 32 workers.
 
 PostgreSQL and Redis come from ``FIL_TEST_POSTGRES_URL``/``FIL_TEST_REDIS_URL`` or are started with
 scripts/services.sh. Prints a table, writes ``bench.json`` and ``bench.png``.
@@ -245,6 +249,164 @@ def bench_fleet(
     }
 
 
+CURVE_FLEETS, CURVE_WORKERS, CURVE_SCENES = (10, 30, 100, 300), (1, 2), 10_000  # issue 38's curve
+CURVE_SPEEDUP_TARGET, CURVE_SPEEDUP_AT = 1.7, 100  # 2 workers against 1 on the 100 x 10,000 round
+PROJECT_MODELS, PROJECT_SCENES, PROJECT_WORKERS = 1000, 100_000, (1, 8, 32)
+
+
+def worker_process_peaks_mb(cloud: LocalCloud) -> list[float]:
+    """The peak resident memory (VmHWM) of each of the worker's pool processes (the ones that run tasks),
+    from /proc; the main process (which only dispatches) is left out."""
+    root = cloud.procs["worker"].pid
+    peaks = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+            if int(fields[1]) != root:
+                continue
+            for line in Path(stat.parent / "status").read_text().splitlines():
+                if line.startswith("VmHWM:"):
+                    peaks.append(round(int(line.split()[1]) / 1024, 1))
+        except (OSError, ValueError, IndexError):
+            continue
+    return sorted(peaks)
+
+
+def _upload_all(cloud: LocalCloud, uploads: list[tuple[str, bytes, str | None]], prefix: str) -> list[int]:
+    staff = cloud.staff_client()
+    ids = []
+    for i, (sensor, data, _) in enumerate(uploads):
+        token = staff.robot_create(f"{prefix}-{i}", sensor)["token"]
+        up = requests.post(
+            f"{cloud.url}/api/v1/uploads/",
+            headers={"Authorization": f"Bearer {token}", "Idempotency-Key": str(uuid.uuid4())},
+            files={"file": ("m.safetensors", data, "application/octet-stream")},
+            data={"sensor": sensor, "preset": "fast"},
+            timeout=300,
+        )
+        up.raise_for_status()
+        ids.append(up.json()["id"])
+    return ids
+
+
+def _curve_round(
+    cloud: LocalCloud, ids: list[int], workers: int, chunk: int, epochs: int, label_threads: int = 1
+) -> dict:
+    """One round of the curve on a freshly started worker of ``workers`` processes (so each process's peak
+    memory is this round's), labelled in chunks of ``chunk`` scenes (0: one task), ``label_threads`` models
+    at once in a task."""
+    cloud.restart_worker(
+        workers,
+        {"FIL_LABEL_CHUNK_SCENES": str(chunk), "FIL_LABEL_THREADS": str(label_threads), "FIL_TORCH_THREADS": "1"},
+    )
+    staff = cloud.staff_client()
+    rid = staff.round_start(epochs=epochs, uploads=ids)["id"]
+    d = staff.round_wait(rid, timeout=7200)
+    if d["state"] != "published":
+        raise RuntimeError(f"the curve's round {rid} {d['state']}: {d['error'] or d['degraded_reason']}")
+    t = d["stats"]["timings"]
+    chunks = int(t.get("chunks", 1))
+    size = int(t.get("chunk_scenes", d["stats"]["scenes"]))
+    guides = {g["sensor"]: g["metrics"]["train_s"] for g in d["guides"]}
+    return {
+        "uploads": len(ids),
+        "workers": workers,
+        "label_threads": label_threads,
+        "chunked": bool(chunk),
+        "scenes": d["stats"]["scenes"],
+        "participants": d["stats"]["participants"],
+        "chunks": chunks,
+        "chunk_scenes": size,
+        "labelling_s": t["labelling_s"],
+        "inference_s": t["inference_s"],  # the chunks' own seconds, summed over the workers
+        "fusion_s": t["fusion_s"],
+        "assemble_s": t.get("assemble_s"),
+        "chunks_by": t.get("chunks_by"),  # the merge's assembly of the blocks and its output checks
+        # what one model on one scene costs inside a chunk (loading the models included)
+        "chunk_s_per_model_scene": t["inference_s"] / (len(ids) * d["stats"]["scenes"]),
+        "guide_train_s": guides,
+        "guides_s": t["total_s"] - t["labelling_s"],
+        "total_s": t["total_s"],
+        "process_peak_rss_mb": worker_process_peaks_mb(cloud),
+    }
+
+
+def bench_curve(
+    cloud: LocalCloud,
+    fleets: tuple[int, ...],
+    scenes: int,
+    workers: tuple[int, ...],
+    chunk: int,
+    epochs: int = 1,
+    baseline_at: int | None = None,
+) -> dict:
+    """The fleet-size curve: the same uploads (mixed sensors, every tenth faulty) and scenes, rounds of each
+    fleet size labelled in chunks by each number of worker processes (one core and one torch thread each),
+    and the one-task labelling of the ``baseline_at`` round (the one worker process, its default two models
+    at once) beside it. Each row is printed as it is measured."""
+    uploads = fleet_models(max(fleets))
+    ids = _upload_all(cloud, uploads, "curve")
+    cloud.manage(
+        "collect_scenes", "--families", "industrial,coast", "--frames", str(scenes // 2), "--seed", "3000", "--replace"
+    )
+    rows = []
+    for w in workers:
+        for n in fleets:
+            row = _curve_round(cloud, ids[:n], w, chunk, epochs)
+            rows.append(row)
+            print(
+                f"curve: {n:4d} uploads, {w} worker process(es): {row['chunks']} chunks of {row['chunk_scenes']} "
+                f"scenes; labelling {row['labelling_s']:7.1f} s (chunks {row['inference_s']:.1f} s of work, "
+                f"fusion {row['fusion_s']:.1f} s), guides {row['guides_s']:5.1f} s, total {row['total_s']:7.1f} s; "
+                f"peak memory per process {', '.join(f'{m:.0f}' for m in row['process_peak_rss_mb'])} MB",
+                flush=True,
+            )
+    baseline = None
+    if baseline_at:
+        baseline = _curve_round(cloud, ids[:baseline_at], 1, 0, epochs, label_threads=2)
+        print(
+            f"curve baseline: {baseline_at} uploads in one labelling task (one worker process, two models at "
+            f"once on the two cores): labelling {baseline['labelling_s']:.1f} s, total {baseline['total_s']:.1f} s",
+            flush=True,
+        )
+    return {"rows": rows, "baseline": baseline, "projection": curve_projection(rows, scenes)}
+
+
+def curve_projection(rows: list[dict], scenes: int) -> dict:
+    """On paper, from the measured rounds: labelling 1,000 robots x 100,000 scenes with 1, 8 and 32 workers.
+
+    Chunk work is the largest fleet's measured cost per model and scene (one worker process, so no
+    contention); it divides over the workers. The merge and fusion run in one task: their cost per model and
+    scene is that fleet's (labelling time less the chunks' wall time), scaled to the projected matrix. The
+    guides: the measured guide phase scaled by scenes (one task per sensor, so at most three in parallel).
+    """
+    one = [r for r in rows if r["workers"] == min(x["workers"] for x in rows)]
+    big = max(one, key=lambda r: r["uploads"])
+    per_ms = big["chunk_s_per_model_scene"]
+    serial_per_ms = max(big["labelling_s"] - big["inference_s"] / big["workers"], 0.0) / (
+        big["uploads"] * big["scenes"]
+    )
+    work = PROJECT_MODELS * PROJECT_SCENES
+    scale = PROJECT_SCENES / scenes
+    guide_s = list(big["guide_train_s"].values())
+    out = {
+        "models": PROJECT_MODELS,
+        "scenes": PROJECT_SCENES,
+        "from": {"uploads": big["uploads"], "scenes": big["scenes"], "workers": big["workers"]},
+        "chunk_s_per_model_scene": per_ms,
+        "serial_s_per_model_scene": serial_per_ms,
+        "workers": {},
+    }
+    for w in PROJECT_WORKERS:
+        lab = work * per_ms / w + work * serial_per_ms
+        loads = [0.0] * w  # the guide tasks, longest first, each to the least loaded worker
+        for g in sorted(guide_s, reverse=True):
+            loads[loads.index(min(loads))] += g
+        guides = scale * max(loads)
+        out["workers"][str(w)] = {"labelling_s": lab, "guides_s": guides, "total_s": lab + guides}
+    return out
+
+
 def worker_peak_rss_mb(cloud: LocalCloud) -> float:
     """The largest peak resident memory (VmHWM) among the Celery worker's processes, from /proc."""
     root = cloud.procs["worker"].pid
@@ -319,6 +481,38 @@ def _plot(res: dict, path: Path) -> None:
     plt.close(fig)
 
 
+def plot_curve(curve: dict, path: Path) -> None:
+    """The curve: labelling time against fleet size for each number of worker processes (the one-task
+    baseline as a point), and each round's largest per-process peak memory."""
+    import matplotlib  # noqa: PLC0415
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    rows, base = curve["rows"], curve.get("baseline")
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.8))
+    for i, w in enumerate(sorted({r["workers"] for r in rows})):
+        mine = sorted((r for r in rows if r["workers"] == w), key=lambda r: r["uploads"])
+        x = [r["uploads"] for r in mine]
+        a.plot(x, [r["labelling_s"] for r in mine], "o-", color=f"C{i}", label=f"labelling, {w} worker(s)")
+        a.plot(x, [r["total_s"] for r in mine], "s--", color=f"C{i}", alpha=0.6, label=f"whole round, {w} worker(s)")
+        b.plot(x, [max(r["process_peak_rss_mb"], default=0) for r in mine], "o-", color=f"C{i}", label=f"{w} worker(s)")
+    if base:
+        a.plot([base["uploads"]], [base["labelling_s"]], "k*", ms=11, label="one task, 2 models at once")
+        b.plot([base["uploads"]], [max(base["process_peak_rss_mb"], default=0)], "k*", ms=11, label="one task")
+    scenes = rows[0]["scenes"] if rows else 0
+    a.set(xscale="log", yscale="log", xlabel="uploads in the round", ylabel="seconds")
+    a.set_title(f"a round on {scenes:,} scenes")
+    b.set(xscale="log", xlabel="uploads in the round", ylabel="MB", ylim=(0, None))
+    b.set_title("peak memory of a worker process")
+    for ax in (a, b):
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def _measure(cloud: LocalCloud, args: argparse.Namespace, parts: set[str], models: dict[str, bytes]) -> dict:
     """The parts asked for, against a started cloud, each printed as it is measured."""
     res: dict = {"setup": "gunicorn 2 workers, PostgreSQL, Redis, 1 Celery worker (2 processes), loopback"}
@@ -370,22 +564,80 @@ def _measure(cloud: LocalCloud, args: argparse.Namespace, parts: set[str], model
             f"memory {rss:.0f} MB (before the round {rss0:.0f} MB; "
             f"target < {FLEET_RSS_TARGET_MB:.0f})"
         )
+    if "curve" in parts:
+        fleets = tuple(args.curve_fleets) if args.curve_fleets else ((6, 12) if args.quick else CURVE_FLEETS)
+        scenes = args.curve_scenes or (1000 if args.quick else CURVE_SCENES)
+        chunk = 256 if args.quick else args.curve_chunk
+        at = max(f for f in fleets if f <= CURVE_SPEEDUP_AT) if min(fleets) <= CURVE_SPEEDUP_AT else None
+        res["curve"] = c = bench_curve(cloud, fleets, scenes, CURVE_WORKERS, chunk, epochs=1, baseline_at=at)
+        for line in curve_summary(c):
+            print(line, flush=True)
     return res
+
+
+def curve_summary(c: dict) -> list[str]:
+    """The curve's verdicts: the speedup of 2 workers at the 100-upload round, memory, the projection."""
+    rows = {(r["uploads"], r["workers"]): r for r in c["rows"]}
+    out = []
+    at = max((n for n, w in rows if n <= CURVE_SPEEDUP_AT), default=None)
+    if at is not None and (at, 1) in rows and (at, 2) in rows:
+        sp = rows[at, 1]["labelling_s"] / rows[at, 2]["labelling_s"]
+        c["speedup"] = {"uploads": at, "labelling": sp, "total": rows[at, 1]["total_s"] / rows[at, 2]["total_s"]}
+        verdict = "met" if sp >= CURVE_SPEEDUP_TARGET else "missed"
+        out.append(
+            f"curve: 2 workers label the {at}-upload round {sp:.2f}x faster than 1 "
+            f"(target >= {CURVE_SPEEDUP_TARGET}x at {CURVE_SPEEDUP_AT} uploads: {verdict}); the whole round "
+            f"{c['speedup']['total']:.2f}x"
+        )
+    peaks = {n: max(r["process_peak_rss_mb"], default=0) for (n, w), r in rows.items() if w == 1}
+    if peaks:
+        lo, hi = min(peaks), max(peaks)
+        c["memory"] = {
+            "smallest_fleet_mb": peaks[lo],
+            "largest_fleet_mb": peaks[hi],
+            "growth_mb": peaks[hi] - peaks[lo],
+        }
+        out.append(
+            f"curve: peak memory of a worker process {peaks[lo]:.0f} MB at {lo} uploads, {peaks[hi]:.0f} MB at {hi} "
+            f"(+{peaks[hi] - peaks[lo]:.0f} MB for {hi - lo} more models)"
+        )
+    p = c["projection"]
+    cells = ", ".join(f"{w} worker(s) {v['total_s'] / 3600:.2f} h" for w, v in p["workers"].items())
+    out.append(
+        f"curve: projected on paper, {p['models']:,} robots x {p['scenes']:,} scenes (from {p['from']['uploads']} "
+        f"uploads x {p['from']['scenes']:,} scenes, {1e6 * p['chunk_s_per_model_scene']:.1f} us a model-scene in "
+        f"chunks, {1e6 * p['serial_s_per_model_scene']:.2f} us in the merge): {cells}"
+    )
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="fewer uploads and scenes (a smoke run)")
     ap.add_argument("--out", default="results/bench-cloud")
-    ap.add_argument("--parts", default="uploads,rounds,fleet", help="comma-separated: uploads, rounds, fleet")
+    ap.add_argument(
+        "--parts", default="uploads,rounds,fleet,curve", help="comma-separated: uploads, rounds, fleet, curve"
+    )
     ap.add_argument("--fleet", type=int, default=None, help="models in the fleet round (default 100; quick 12)")
     ap.add_argument("--fleet-scenes", type=int, default=None, help="scenes of the fleet round (default 10000)")
+    ap.add_argument(
+        "--curve-fleets",
+        type=lambda v: [int(x) for x in v.split(",")],
+        default=None,
+        help="the curve's fleet sizes, comma-separated (default 10,30,100,300; quick 6,12)",
+    )
+    ap.add_argument("--curve-scenes", type=int, default=None, help="the curve's scenes (default 10000; quick 1000)")
+    ap.add_argument(
+        "--curve-chunk", type=int, default=1024, help="the curve's FIL_LABEL_CHUNK_SCENES (default 1024, the default)"
+    )
     ap.add_argument("--torch-threads", type=int, default=1, help="the worker's FIL_TORCH_THREADS (default 1)")
     ap.add_argument("--label-threads", type=int, default=2, help="the worker's FIL_LABEL_THREADS (default 2)")
     args = ap.parse_args(argv)
     parts = set(args.parts.split(","))
-    if not parts <= {"uploads", "rounds", "fleet"}:
-        ap.error(f"--parts takes uploads, rounds, fleet; got {args.parts!r}")
+    if not parts <= {"uploads", "rounds", "fleet", "curve"}:
+        ap.error(f"--parts takes uploads, rounds, fleet, curve; got {args.parts!r}")
+    if args.curve_fleets and min(args.curve_fleets) < 1:
+        ap.error("--curve-fleets takes positive fleet sizes")
     if args.torch_threads < 1 or args.label_threads < 1:
         ap.error("--torch-threads and --label-threads must be at least 1")
     out = Path(args.out)
@@ -419,7 +671,9 @@ def main(argv: list[str] | None = None) -> int:
             shutil.rmtree(svc, ignore_errors=True)
     (out / "bench.json").write_text(json.dumps(res, indent=2))
     _plot(res, out / "bench.png")
-    print(f"wrote {out / 'bench.json'} and {out / 'bench.png'}")
+    if res.get("curve"):
+        plot_curve(res["curve"], out / "curve.png")
+    print(f"wrote {out / 'bench.json'} and {out / 'bench.png'}" + (" and curve.png" if res.get("curve") else ""))
     return 0
 
 

@@ -9,7 +9,9 @@ rounds and guides over the API, the admin login page, Flower with its basic auth
 healthcheck. And the TLS front: the web service publishes no port; plain HTTP to the API is refused with
 `https_required` and the admin is redirected to HTTPS; `fil-robot` refuses the proxy's certificate with a
 wrong CA bundle, and without one, with a message naming the bundle, while the right one gets through TLS
-to the token check. On failure it shows each service's state and last log lines. Always ends with
+to the token check. And scaling out: the worker runs as ``--scale worker=N`` containers (default 2), every
+one of them healthy and seen by Flower, and a round's labelling chunks were taken by more than one of
+them. On failure it shows each service's state and last log lines. Always ends with
 `docker compose down -v`. Prints the time to the first published guide.
 """
 
@@ -48,6 +50,8 @@ SMALL = {
     "FIL_SCENE_FRAMES": "150",
     "FIL_AUDIT_FRAMES": "40",
     "FIL_TORCH_THREADS": "1",
+    # 750 scenes in chunks of 256: three labelling chunks a round, for the workers to share
+    "FIL_LABEL_CHUNK_SCENES": "256",
 }
 
 
@@ -91,19 +95,26 @@ class Compose:
             raise RuntimeError(f"docker-compose {' '.join(args)} failed ({res.returncode}):\n{res.stderr[-3000:]}")
         return res.stdout
 
+    def containers(self, service: str) -> list[str]:
+        return sorted(self.run("ps", "-q", service, check=False).split())
+
     def container(self, service: str) -> str | None:
-        ids = self.run("ps", "-q", service, check=False).split()
+        ids = self.containers(service)
         return ids[0] if ids else None
 
-    def inspect(self, service: str) -> dict:
-        cid = self.container(service)
+    def inspect(self, service: str, cid: str | None = None) -> dict:
+        cid = cid or self.container(service)
         if cid is None:
             return {}
         out = subprocess.run([self.docker, "inspect", cid], capture_output=True, text=True, check=True).stdout
         return json.loads(out)[0]
 
-    def state(self, service: str) -> str:
-        info = self.inspect(service)
+    def states(self, service: str) -> list[str]:
+        """The state of each of a scaled service's containers."""
+        return [self.state(service, cid) for cid in self.containers(service)]
+
+    def state(self, service: str, cid: str | None = None) -> str:
+        info = self.inspect(service, cid)
         if not info:
             return "not created"
         st = info["State"]
@@ -192,6 +203,7 @@ def check_fleet(
     auth: tuple[str, str],
     flower_auth: tuple[str, str],
     presets: dict[str, str] | None = None,
+    workers: int = 1,
 ) -> None:
     health = Https.get(f"{url}/api/v1/health/", timeout=10)
     check(
@@ -225,12 +237,22 @@ def check_fleet(
     admin = Https.get(f"{url}/admin/login/", timeout=10)
     check(admin.status_code == 200 and "csrfmiddlewaretoken" in admin.text, "the admin login page is served")
     check(Https.get(flower, timeout=10).status_code == 401, "Flower refuses a request without credentials")
-    workers = Https.get(f"{flower}/api/workers", params={"refresh": "1"}, auth=flower_auth, timeout=30)
+    seen = Https.get(f"{flower}/api/workers", params={"refresh": "1"}, auth=flower_auth, timeout=30)
+    nodes = sorted(w for w in seen.json() if w.startswith("worker@")) if seen.status_code == 200 else []
+    check(len(nodes) == workers, f"Flower, with its credentials, sees the {workers} worker(s): {nodes}")
+    states = c.states("worker")
     check(
-        workers.status_code == 200 and any(w.startswith("worker@") for w in workers.json()),
-        f"Flower, with its credentials, sees the worker: {sorted(workers.json())}",
+        len(states) == workers and all(s.startswith("running (healthy)") for s in states),
+        f"each worker's own healthcheck: {states}",
     )
-    check(c.state("worker").startswith("running (healthy)"), f"the worker's own healthcheck: {c.state('worker')}")
+    if workers > 1:
+        # the chunks of the rounds' labelling, by worker host: more than one container took some
+        hosts: dict[str, int] = {}
+        for r in published:
+            d = Https.get(f"{url}/api/v1/rounds/{r['id']}/", auth=auth, timeout=10).json()
+            for host, n in (d["stats"].get("timings", {}).get("chunks_by") or {}).items():
+                hosts[host] = hosts.get(host, 0) + n
+        check(len(hosts) >= 2, f"the labelling chunks of {len(published)} round(s) were shared by the workers: {hosts}")
 
 
 def _robot_guide(url: str, home: Path, *ca: str) -> subprocess.CompletedProcess:
@@ -283,11 +305,12 @@ def check_tls(c: Compose, url: str, plain: str, https_port: int, ca: Path, tmp: 
     )
 
 
-def main(argv: list[str] | None = None) -> int:
+def _args(argv: list[str] | None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--override", action="append", default=[], help="a compose file on top of docker-compose.yml")
     ap.add_argument("--timeout", type=float, default=1800, help="seconds for the fleet to finish")
     ap.add_argument("--build-seconds", type=float, default=None, help="how long the images took (printed)")
+    ap.add_argument("--workers", type=int, default=2, help="worker containers (`up --scale worker=N`; default 2)")
     ap.add_argument("--keep", action="store_true", help="leave the services up (for a look); down -v by hand")
     ap.add_argument(
         "--setting",
@@ -299,6 +322,13 @@ def main(argv: list[str] | None = None) -> int:
         "FIL_GUIDE_SENSOR_PRESETS=rgb=fine96 FIL_FRAME_SIZES=rgb=96 (one --setting each)",
     )
     args = ap.parse_args(argv)
+    if args.workers < 1:
+        ap.error("--workers takes at least 1")
+    return args
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _args(argv)
 
     https_port, http_port, flower_port = free_port(), free_port(), free_port()
     staff = ("operator", secrets.token_urlsafe(12))
@@ -329,8 +359,9 @@ def main(argv: list[str] | None = None) -> int:
     ok = False
     t_up = time.time()
     try:
-        log(f"docker-compose up -d (project {project}; services: {', '.join(c.services())})")
-        c.run("up", "-d", "--no-build", timeout=900)
+        scale = f"worker={args.workers}"
+        log(f"docker-compose up -d --scale {scale} (project {project}; services: {', '.join(c.services())})")
+        c.run("up", "-d", "--no-build", "--scale", scale, timeout=900)
         log(f"up returned after {time.time() - t_up:.0f} s (init done: scenes collected, robots registered)")
         ca = tmp / "ca.pem"
         ca.write_bytes(c.read_file("proxy", "/certs/ca.pem"))
@@ -338,7 +369,7 @@ def main(argv: list[str] | None = None) -> int:
         log("the proxy's CA fetched from its certs volume; every request below is verified against it")
         first_guide = wait_for_fleet(c, url, staff, args.timeout, t_up)
         log(f"every robot finished {time.time() - t_up:.0f} s after up")
-        check_fleet(c, url, flower, staff, flower_auth, guide_presets(settings))
+        check_fleet(c, url, flower, staff, flower_auth, guide_presets(settings), args.workers)
         check_tls(c, url, plain, https_port, ca, tmp)
         ok = True
         if args.build_seconds is not None:

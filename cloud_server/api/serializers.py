@@ -243,6 +243,8 @@ def _robot_stats(stats: dict) -> dict:
     """What a robot may see of a round's statistics: aggregates of the fused labels, nothing that names
     a file on the server or another robot's model."""
     out = {k: stats[k] for k in ROBOT_STATS if k in stats}
+    if "timings" in out:  # which worker hosts labelled the chunks is the operator's business
+        out["timings"] = {k: v for k, v in out["timings"].items() if k != "chunks_by"}
     if "by_sensor" in stats:
         out["by_sensor"] = {s: {"models": v.get("models")} for s, v in stats["by_sensor"].items()}
     if "audit" in stats:

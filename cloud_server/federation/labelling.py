@@ -167,10 +167,20 @@ def round_label_chunk(r: FusionRound, plan: dict, index: int) -> float:
     return time.perf_counter() - t0
 
 
+def chunks_by(plan: dict) -> dict[str, int]:
+    """How many of the plan's chunks each worker host labelled (the holder's host, ``host#instance``)."""
+    out: dict[str, int] = {}
+    for holder in plan.get("by", {}).values():
+        host = holder.split("#", 1)[0] or "unknown"
+        out[host] = out.get(host, 0) + 1
+    return dict(sorted(out.items()))
+
+
 def round_label_merge(r: FusionRound, plan: dict) -> dict:
     """The chunks' blocks assembled into the output matrix, then the one-task path's checks and fusion."""
     inp = label_inputs(r)
     _check_plan(inp, plan)
+    t0 = time.perf_counter()
     out = round_dir(r.id)
     paths = (out / f"outputs-{plan['attempt']}.f32", out / f"scores-{plan['attempt']}.f32")
     shape = (len(inp.models), inp.total)
@@ -196,6 +206,8 @@ def round_label_merge(r: FusionRound, plan: dict) -> dict:
         "inference_s": round(sum(seconds.values()), 3),  # the chunks' own, summed over workers
         "chunks": plan["chunks"],
         "chunk_scenes": plan["size"],
+        "assemble_s": round(time.perf_counter() - t0, 3),  # the blocks into one matrix, and its output checks
+        "chunks_by": chunks_by(plan),
     }
     try:
         return _fuse_and_report(r, inp, matrix, scores, checks.verdicts(), paths, timings)

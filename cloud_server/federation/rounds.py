@@ -241,7 +241,9 @@ def round_chunk_done(round_id: int, attempt: int, index: int, seconds: float) ->
         if plan is None or plan["attempt"] != attempt:
             return False
         if index not in plan["done"]:
-            plan = {**plan, "done": sorted([*plan["done"], index]), "seconds": {**plan["seconds"], str(index): seconds}}
+            by = {**plan.get("by", {}), str(index): r.holders.get(chunk_step(index), "")}  # who labelled it
+            done = sorted([*plan["done"], index])
+            plan = {**plan, "done": done, "seconds": {**plan["seconds"], str(index): seconds}, "by": by}
         holders = {k: v for k, v in r.holders.items() if k != chunk_step(index)}
         last = len(plan["done"]) == plan["chunks"]
         if last:

@@ -206,3 +206,11 @@ def test_staff_give_a_sensors_guide_its_own_preset_and_bad_names_are_refused(
         body = _error(staff_client.post("/api/v1/rounds/", {"sensor_presets": bad}, format="json"), 400, "invalid")
         assert named in str(body["fields"]["sensor_presets"])
     assert FusionRound.objects.count() == 1  # nothing of a refused request is stored
+
+
+def test_a_robot_does_not_see_which_worker_hosts_labelled_a_rounds_chunks():
+    from cloud_server.api.serializers import _robot_stats  # noqa: PLC0415
+
+    stats = {"scenes": 2048, "timings": {"labelling_s": 9.5, "chunks": 2, "chunks_by": {"worker@a1b2": 2}}}
+    assert _robot_stats(stats)["timings"] == {"labelling_s": 9.5, "chunks": 2}
+    assert stats["timings"]["chunks_by"] == {"worker@a1b2": 2}  # the operator's copy is untouched

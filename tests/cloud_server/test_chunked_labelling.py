@@ -95,7 +95,9 @@ def test_chunked_labels_are_byte_identical_to_the_one_task_path(
     one = labelling.round_label_scenes(FusionRound.objects.get(pk=many.id))
     assert (round_dir(many.id) / "labels.safetensors").read_bytes() == chunked  # labels and spread, bit for bit
     assert {k: v for k, v in one.items() if k != "timings"} == {k: v for k, v in many.stats.items() if k != "timings"}
-    assert many.stats["timings"]["chunks"] == -(-160 // size) and many.stats["timings"]["chunk_scenes"] == size
+    n = -(-160 // size)
+    assert many.stats["timings"]["chunks"] == n and many.stats["timings"]["chunk_scenes"] == size
+    assert many.stats["timings"]["chunks_by"] == {f"w{i}@host": 1 for i in range(n)}  # who labelled each chunk
     assert many.stats["participants"] == 6
     if rule == "ood_weighted":
         assert many.stats["feature_stats"] == {"sent": 3, "of": 6}
@@ -144,7 +146,9 @@ def test_a_chunk_whose_worker_is_lost_is_sent_again_alone(
     assert broker.sent == [(MERGE_TASK, [r.id, 1])]
     with capture(execute=True):
         assert round_merge_run(r.id, 1, "w1@host#A")
-    assert FusionRound.objects.get(pk=r.id).state == RoundState.TRAINING
+    r = FusionRound.objects.get(pk=r.id)
+    assert r.state == RoundState.TRAINING
+    assert r.stats["timings"]["chunks_by"] == {"w1@host": 3}  # the lost chunk counts for who did it again
 
 
 def test_a_re_delivered_label_task_plans_a_new_attempt_and_the_old_chunks_do_nothing(

@@ -1,4 +1,4 @@
-"""The cloud benchmark stays runnable: its quick form against PostgreSQL and Redis (about a minute)."""
+"""The cloud benchmark stays runnable: its quick form against PostgreSQL and Redis (about two minutes)."""
 
 from __future__ import annotations
 
@@ -32,5 +32,21 @@ def test_quick_cloud_bench_reports_uploads_beside_the_baseline_and_a_round_split
     assert fleet["labelling_model_scenes_per_s"] > 0 and fleet["raw_model_scenes_per_s"] > 0
     assert fleet["raw_contiguous_model_scenes_per_s"] > 0
     assert set(fleet["guide_train_s"]) == {"rgb", "depth", "segmentation"} and fleet["worker_peak_rss_mb"] > 0
+    # the curve: the same uploads and scenes, rounds of 6 and 12 labelled in chunks by 1 and 2 worker processes
+    curve = res["curve"]
+    assert [(r["uploads"], r["workers"]) for r in curve["rows"]] == [(6, 1), (12, 1), (6, 2), (12, 2)]
+    for r in curve["rows"]:
+        assert r["chunked"] and r["chunks"] == 4 and r["chunk_scenes"] == 256 and r["scenes"] == 1000
+        assert sum(r["chunks_by"].values()) == 4  # every chunk labelled, by this cloud's worker host
+        assert len(r["process_peak_rss_mb"]) == r["workers"] and min(r["process_peak_rss_mb"]) > 0
+        assert 0 < r["labelling_s"] < r["total_s"] and set(r["guide_train_s"]) == {"rgb", "depth", "segmentation"}
+    base = curve["baseline"]
+    assert base["uploads"] == 12 and not base["chunked"] and base["chunks"] == 1 and base["label_threads"] == 2
+    assert set(curve["projection"]["workers"]) == {"1", "8", "32"}
+    hours = [curve["projection"]["workers"][w]["total_s"] for w in ("1", "8", "32")]
+    assert hours[0] > hours[1] > hours[2] > 0
+    assert curve["speedup"]["uploads"] == 12 and curve["speedup"]["labelling"] > 0
+    assert (tmp_path / "curve.png").stat().st_size > 10_000
     out = capsys.readouterr().out
     assert "baseline, decode + write" in out and "labelling" in out and "fleet round: 12 models" in out
+    assert "curve: 2 workers label the 12-upload round" in out and "projected on paper, 1,000 robots" in out
