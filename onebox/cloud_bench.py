@@ -565,7 +565,7 @@ def _measure(cloud: LocalCloud, args: argparse.Namespace, parts: set[str], model
             f"target < {FLEET_RSS_TARGET_MB:.0f})"
         )
     if "curve" in parts:
-        fleets = tuple(args.curve_fleets) if args.curve_fleets else ((6, 12) if args.quick else CURVE_FLEETS)
+        fleets = tuple(args.curve_fleets) if args.curve_fleets else ((12,) if args.quick else CURVE_FLEETS)
         scenes = args.curve_scenes or (1000 if args.quick else CURVE_SCENES)
         chunk = 256 if args.quick else args.curve_chunk
         at = max(f for f in fleets if f <= CURVE_SPEEDUP_AT) if min(fleets) <= CURVE_SPEEDUP_AT else None
@@ -624,7 +624,7 @@ def main(argv: list[str] | None = None) -> int:
         "--curve-fleets",
         type=lambda v: [int(x) for x in v.split(",")],
         default=None,
-        help="the curve's fleet sizes, comma-separated (default 10,30,100,300; quick 6,12)",
+        help="the curve's fleet sizes, comma-separated (default 10,30,100,300; quick 12)",
     )
     ap.add_argument("--curve-scenes", type=int, default=None, help="the curve's scenes (default 10000; quick 1000)")
     ap.add_argument(

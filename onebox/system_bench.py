@@ -78,6 +78,17 @@ def run_bench(quick: bool = False, out: Path = Path("reports/bench")) -> dict:
             f"{per_k:.1f} s (labelling {rd['labelling_s'] / (rd['scenes'] / 1000):.2f} s)",
             f"total {rd['total_s']:.1f} s",
         )
+    curve = c.get("curve") or {}
+    if curve.get("speedup"):
+        sp = curve["speedup"]
+        _line(
+            rows,
+            f"labelling {sp['uploads']} uploads in chunks: 2 workers against 1",
+            f"{sp['labelling']:.2f}x",
+            f"target >= {cloud_bench.CURVE_SPEEDUP_TARGET}x at {cloud_bench.CURVE_SPEEDUP_AT} uploads x 10k scenes",
+        )
+    for w, v in (curve.get("projection") or {}).get("workers", {}).items():
+        _line(rows, f"projected round, 1,000 robots x 100k scenes, {w} worker(s)", f"{v['total_s'] / 3600:.2f} h", "")
     res = {"quick": quick, "sim": s, "fil": f, "cloud": c, "summary": [list(x) for x in rows]}
     (out / "bench.json").write_text(json.dumps(res, indent=1))
     md = ["| figure | measured | baseline or target (same run) |", "|---|---|---|"]

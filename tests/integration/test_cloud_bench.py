@@ -32,9 +32,9 @@ def test_quick_cloud_bench_reports_uploads_beside_the_baseline_and_a_round_split
     assert fleet["labelling_model_scenes_per_s"] > 0 and fleet["raw_model_scenes_per_s"] > 0
     assert fleet["raw_contiguous_model_scenes_per_s"] > 0
     assert set(fleet["guide_train_s"]) == {"rgb", "depth", "segmentation"} and fleet["worker_peak_rss_mb"] > 0
-    # the curve: the same uploads and scenes, rounds of 6 and 12 labelled in chunks by 1 and 2 worker processes
+    # the curve: the same 12 uploads and 1,000 scenes labelled in chunks by 1 and by 2 worker processes
     curve = res["curve"]
-    assert [(r["uploads"], r["workers"]) for r in curve["rows"]] == [(6, 1), (12, 1), (6, 2), (12, 2)]
+    assert [(r["uploads"], r["workers"]) for r in curve["rows"]] == [(12, 1), (12, 2)]
     for r in curve["rows"]:
         assert r["chunked"] and r["chunks"] == 4 and r["chunk_scenes"] == 256 and r["scenes"] == 1000
         assert sum(r["chunks_by"].values()) == 4  # every chunk labelled, by this cloud's worker host

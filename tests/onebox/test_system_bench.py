@@ -42,6 +42,10 @@ def test_summary_has_every_figure_beside_its_baseline(tmp_path, monkeypatch, cap
                     "uploads": [{"robots": 10, "p50_ms": 47.0, "p95_ms": 64.0}],
                     "decode_write": {"p50_ms": 1.4, "p95_ms": 1.9},
                     "rounds": [{"scenes": 1000, "epochs": 2, "total_s": 4.9, "labelling_s": 0.9}],
+                    "curve": {
+                        "speedup": {"uploads": 12, "labelling": 1.8, "total": 1.5},
+                        "projection": {"workers": {"1": {"total_s": 36000.0}, "8": {"total_s": 5400.0}}},
+                    },
                 }
             )
         )
@@ -62,3 +66,5 @@ def test_summary_has_every_figure_beside_its_baseline(tmp_path, monkeypatch, cap
     md = (tmp_path / "out" / "bench.md").read_text()
     assert md.count("\n") == len(names) + 2
     assert "fusion round" in capsys.readouterr().out
+    assert rows["labelling 12 uploads in chunks: 2 workers against 1"][1] == "1.80x"
+    assert rows["projected round, 1,000 robots x 100k scenes, 8 worker(s)"][1] == "1.50 h"
