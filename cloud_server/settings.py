@@ -189,6 +189,7 @@ FIL_TORCH_THREADS = setting("FIL_TORCH_THREADS")
 FIL_LABEL_THREADS = setting("FIL_LABEL_THREADS")
 # a round with more scenes is labelled in chunks of this many that any worker takes (federation.labelling)
 FIL_LABEL_CHUNK_SCENES = setting("FIL_LABEL_CHUNK_SCENES")
+FIL_LABEL_CHUNK_MODELS = setting("FIL_LABEL_CHUNK_MODELS")
 # a worker that took no message (its own pings, every 10 s) for this long and runs nothing is down
 FIL_WORKER_CONSUME_S = setting("FIL_WORKER_CONSUME_S")
 FIL_WORKER_STALE_S = setting("FIL_WORKER_STALE_S")  # a worker heartbeat older than this is down

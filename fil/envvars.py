@@ -348,6 +348,15 @@ _TABLE = (
         off="0",
     ),
     _v(
+        "FIL_LABEL_CHUNK_MODELS",
+        "int",
+        100,
+        "models a labelling chunk: a round with more uploads is labelled in chunks of this many models on each "
+        "range of scenes, so a chunk's memory does not grow with the fleet; 0: every model in each chunk",
+        minimum=0,
+        off="0",
+    ),
+    _v(
         "FIL_TASK_TIME_LIMIT",
         "int",
         7200,

@@ -83,25 +83,45 @@ def round_label_scenes(r: FusionRound, inp: LabelInputs | None = None) -> dict:
     return _fuse_and_report(r, inp, matrix, scores, verdicts, paths, timings)
 
 
-# ---- the labelling across workers: a plan, chunks of scenes, a merge -------------------------------------
+# ---- the labelling across workers: a plan, chunks of scenes x models, a merge -----------------------------
 #
-# A round with more scenes than FIL_LABEL_CHUNK_SCENES is labelled in chunks: the plan (the label task)
-# cuts the scenes into ranges of that many (a multiple of BATCH, so every chunk's batches are the one-task
-# pass's batches and its outputs the same bits); each chunk task (any worker) runs every model on its range
-# and writes its own block file; the merge task, sent when the last chunk is done, assembles the blocks
-# into the output matrix, runs the output checks over it in the one-task pass's batch order and fuses
-# exactly as the one-task path does. Each file is written by one task only, so a shared volume needs no
-# locking (several hosts included); a chunk sent twice writes the same bytes.
+# A round with more scenes than FIL_LABEL_CHUNK_SCENES, or more uploads than FIL_LABEL_CHUNK_MODELS, is
+# labelled in chunks: the plan (the label task) cuts the scenes into ranges of that many (a multiple of
+# BATCH, so every chunk's batches are the one-task pass's batches and its outputs the same bits) and the
+# models into groups of that many; each chunk task (any worker) loads only its group's models, runs them on
+# its range and writes its own block file, so a chunk's memory does not grow with the fleet; the merge task,
+# sent when the last chunk is done, assembles the blocks into the output matrix, runs the output checks
+# over it in the one-task pass's batch order and fuses exactly as the one-task path does. Each file is
+# written by one task only, so a shared volume needs no locking (several hosts included); a chunk sent twice
+# writes the same bytes.
 
 
-def chunk_size(total: int) -> int:
-    """Scenes a chunk for a round of ``total`` scenes (FIL_LABEL_CHUNK_SCENES rounded up to a multiple of
-    BATCH); 0 where the round is one task (the setting 0, or no more scenes than one chunk)."""
+def models_per_chunk(models: int) -> int:
+    """Models a chunk for a round of ``models`` uploads (FIL_LABEL_CHUNK_MODELS; every model where 0)."""
+    group = int(settings.FIL_LABEL_CHUNK_MODELS)
+    return models if group <= 0 else max(1, min(group, models))
+
+
+def chunk_size(total: int, models: int = 0) -> int:
+    """Scenes a chunk for a round of ``total`` scenes and ``models`` uploads (FIL_LABEL_CHUNK_SCENES rounded
+    up to a multiple of BATCH); 0 where the round is one task (the setting 0, or no more scenes than one
+    chunk and no more models than one group)."""
     size = int(settings.FIL_LABEL_CHUNK_SCENES)
     if size <= 0:
         return 0
     size = -(-size // BATCH) * BATCH
-    return size if total > size else 0
+    return size if total > size or models_per_chunk(models) < models else 0
+
+
+def chunk_cell(plan: dict, index: int) -> tuple[int, int, int, int]:
+    """Chunk ``index``'s rows of the output matrix (its models, ``g0:g1`` of the plan's) and columns (its
+    scenes, ``start:stop``): the chunks run range by range within a group, group after group. A plan made
+    before model groups (no ``ranges``) is one group."""
+    ranges = plan.get("ranges", plan["chunks"])
+    group = plan.get("group", len(plan["models"]))
+    g, k = divmod(index, ranges)
+    start = k * plan["size"]
+    return g * group, min(len(plan["models"]), (g + 1) * group), start, min(plan["total"], start + plan["size"])
 
 
 def _block_paths(round_id: int, attempt: int, index: int) -> tuple[Path, Path]:
@@ -112,17 +132,22 @@ def _block_paths(round_id: int, attempt: int, index: int) -> tuple[Path, Path]:
 def label_plan(r: FusionRound, inp: LabelInputs) -> dict | None:
     """The round's chunks (None: label in one task), for this attempt of its labelling; earlier attempts'
     blocks are removed."""
-    size = chunk_size(inp.total)
+    size = chunk_size(inp.total, len(inp.models))
     if not size:
         return None
     out = round_dir(r.id)
     out.mkdir(parents=True, exist_ok=True)
     for old in out.glob("block-*.f32"):
         old.unlink(missing_ok=True)  # a late chunk of an earlier attempt keeps its open file; nothing reads it
+    ranges, group = -(-inp.total // size), models_per_chunk(len(inp.models))
+    groups = -(-len(inp.models) // group)
     return {
         "attempt": r.attempts,
         "size": size,
-        "chunks": -(-inp.total // size),
+        "ranges": ranges,
+        "group": group,
+        "groups": groups,
+        "chunks": ranges * groups,
         "total": inp.total,
         "models": [u.id for u in inp.uploads],
         "done": [],
@@ -138,13 +163,34 @@ def _check_plan(inp: LabelInputs, plan: dict) -> None:
         )
 
 
-def round_label_chunk(r: FusionRound, plan: dict, index: int) -> float:
-    """Chunk ``index`` of the plan: every model on its scenes, into the chunk's block files; the seconds."""
-    inp = label_inputs(r)
-    _check_plan(inp, plan)
+def chunk_inputs(r: FusionRound, plan: dict, ids: list[int]) -> LabelInputs:
+    """What one chunk labels with: only its group's uploads (``ids``, in the plan's order) and models,
+    through the strict decoder again, and the scenes of their sensors. The plan left out the misfits."""
+    torch.set_num_threads(settings.FIL_TORCH_THREADS)
     t0 = time.perf_counter()
-    start, stop = index * plan["size"], min(plan["total"], (index + 1) * plan["size"])
-    shape = (len(inp.models), stop - start)
+    by_id = {u.id: u for u in r.uploads.select_related("robot").filter(id__in=ids)}
+    if set(by_id) != set(ids):
+        gone = sorted(set(ids) - set(by_id))
+        raise ValueError(f"the round's inputs changed since its labelling was planned: uploads {gone} are gone")
+    uploads = [by_id[i] for i in ids]
+    models = [policy_load(u.file.path) for u in uploads]
+    folders = scene_folders()
+    scenes = ShardDataset(folders, sorted({m.sensor for m in models}), require_labels=False)
+    if len(scenes) != plan["total"]:
+        raise ValueError(
+            f"the round's inputs changed since its labelling was planned: {len(scenes)} scenes, planned {plan['total']}"
+        )
+    stats_of = feature_stats_of(uploads, models) if r.rule in SCORED_RULES else None
+    return LabelInputs(uploads, models, scenes, [], folders, stats_of, time.perf_counter() - t0)
+
+
+def round_label_chunk(r: FusionRound, plan: dict, index: int) -> float:
+    """Chunk ``index`` of the plan: its group's models on its scenes, into the chunk's block files; the
+    seconds (loading its models included)."""
+    t0 = time.perf_counter()
+    g0, g1, start, stop = chunk_cell(plan, index)
+    inp = chunk_inputs(r, plan, plan["models"][g0:g1])
+    shape = (g1 - g0, stop - start)
     paths = _block_paths(r.id, plan["attempt"], index)
     tmp = [p.with_suffix(".part") for p in paths]
     block = np.lib.format.open_memmap(tmp[0], mode="w+", dtype=np.float32, shape=shape)
@@ -189,12 +235,14 @@ def round_label_merge(r: FusionRound, plan: dict) -> dict:
     scores = np.lib.format.open_memmap(paths[1], mode="w+", dtype=np.float32, shape=shape) if scored else None
     blocks = []
     for i in range(plan["chunks"]):
-        start = i * plan["size"]
+        g0, g1, start, stop = chunk_cell(plan, i)
         block_path, score_path = _block_paths(r.id, plan["attempt"], i)
         block = np.load(block_path, mmap_mode="r")
-        matrix[:, start : start + block.shape[1]] = block
+        if block.shape != (g1 - g0, stop - start):
+            raise ValueError(f"chunk {i}'s block is {block.shape}, planned {(g1 - g0, stop - start)}")
+        matrix[g0:g1, start:stop] = block
         if scores is not None:
-            scores[:, start : start + block.shape[1]] = np.load(score_path, mmap_mode="r")
+            scores[g0:g1, start:stop] = np.load(score_path, mmap_mode="r")
         blocks += [block_path, score_path]
     # the output checks in the one-task pass's order (its batches, as float64): the same sums, bit for bit
     checks = OutputChecks(len(inp.models))
@@ -206,6 +254,7 @@ def round_label_merge(r: FusionRound, plan: dict) -> dict:
         "inference_s": round(sum(seconds.values()), 3),  # the chunks' own, summed over workers
         "chunks": plan["chunks"],
         "chunk_scenes": plan["size"],
+        "chunk_models": plan.get("group", len(plan["models"])),
         "assemble_s": round(time.perf_counter() - t0, 3),  # the blocks into one matrix, and its output checks
         "chunks_by": chunks_by(plan),
     }

@@ -215,7 +215,8 @@ def round_label_planned(round_id: int, plan: dict) -> bool:
         )
         attempt, chunks = plan["attempt"], plan["chunks"]
         transaction.on_commit(lambda: [_send(round_id, CHUNK_TASK, [round_id, attempt, i]) for i in range(chunks)])
-    log.info("round %s: labelling in %s chunks of %s scenes", round_id, plan["chunks"], plan["size"])
+    group = plan.get("group", len(plan["models"]))
+    log.info("round %s: labelling in %s chunks of %s scenes x %s models", round_id, plan["chunks"], plan["size"], group)
     return True
 
 

@@ -44,9 +44,10 @@ def _fleet(robots, scene_folders, scored: bool) -> None:
             upload_create(robot=robot, data=data, sensor=s, preset="fast", feature_stats=stats)
 
 
-def _label_in_chunks(settings, broker, rule: str, capture, size: int = 64) -> FusionRound:
-    settings.FIL_LABEL_CHUNK_SCENES = size
-    n = -(-160 // size)
+def _label_in_chunks(settings, broker, rule: str, capture, size: int = 64, group: int = 0) -> FusionRound:
+    """The round labelled chunk by chunk, in an odd order; ``group``: models a chunk (0: all six)."""
+    settings.FIL_LABEL_CHUNK_SCENES, settings.FIL_LABEL_CHUNK_MODELS = size, group
+    n = -(-160 // size) * (-(-6 // group) if group else 1)
     with capture(execute=True):
         r = round_start(epochs=1, sensors=["rgb"], rule=rule)
     broker.sent.clear()
@@ -55,6 +56,7 @@ def _label_in_chunks(settings, broker, rule: str, capture, size: int = 64) -> Fu
     r.refresh_from_db()
     plan = r.label_plan
     assert r.state == RoundState.LABELLING and plan["chunks"] == n and plan["size"] == size and plan["done"] == []
+    assert plan["group"] == (group or 6) and plan["ranges"] * plan["groups"] == n
     assert broker.sent == [(CHUNK_TASK, [r.id, 1, i]) for i in range(n)]
     assert not (round_dir(r.id) / "labels.safetensors").exists()
     broker.sent.clear()
@@ -74,7 +76,17 @@ def _label_in_chunks(settings, broker, rule: str, capture, size: int = 64) -> Fu
     return r
 
 
-@pytest.mark.parametrize(("rule", "size"), [("median", 64), ("median", 128), ("ood_weighted", 64)])
+@pytest.mark.parametrize(
+    ("rule", "size", "group"),
+    [
+        ("median", 64, 0),
+        ("median", 128, 0),
+        ("ood_weighted", 64, 0),
+        ("median", 64, 4),  # models in groups of 4 and 2 on each range of scenes
+        ("ood_weighted", 256, 4),  # every scene in one range, the models in two groups
+        ("median", 64, 1),  # one model a chunk
+    ],
+)
 def test_chunked_labels_are_byte_identical_to_the_one_task_path(
     robots,
     scenes,
@@ -84,10 +96,11 @@ def test_chunked_labels_are_byte_identical_to_the_one_task_path(
     small_batches,
     rule,
     size,
+    group,
     django_capture_on_commit_callbacks,
 ):
     _fleet(robots, scene_folders, scored=rule == "ood_weighted")
-    many = _label_in_chunks(settings, broker, rule, django_capture_on_commit_callbacks, size)
+    many = _label_in_chunks(settings, broker, rule, django_capture_on_commit_callbacks, size, group)
     assert many.state == RoundState.TRAINING
     chunked = (round_dir(many.id) / "labels.safetensors").read_bytes()
     # the one-task path on the very same round (the same inputs and the same history of earlier rounds)
@@ -95,8 +108,9 @@ def test_chunked_labels_are_byte_identical_to_the_one_task_path(
     one = labelling.round_label_scenes(FusionRound.objects.get(pk=many.id))
     assert (round_dir(many.id) / "labels.safetensors").read_bytes() == chunked  # labels and spread, bit for bit
     assert {k: v for k, v in one.items() if k != "timings"} == {k: v for k, v in many.stats.items() if k != "timings"}
-    n = -(-160 // size)
+    n = -(-160 // size) * (-(-6 // group) if group else 1)
     assert many.stats["timings"]["chunks"] == n and many.stats["timings"]["chunk_scenes"] == size
+    assert many.stats["timings"]["chunk_models"] == (group or 6)
     assert many.stats["timings"]["chunks_by"] == {f"w{i}@host": 1 for i in range(n)}  # who labelled each chunk
     assert many.stats["participants"] == 6
     if rule == "ood_weighted":
@@ -183,9 +197,39 @@ def test_a_re_delivered_label_task_plans_a_new_attempt_and_the_old_chunks_do_not
 
 
 def test_a_small_round_stays_one_task_and_the_setting_rounds_to_whole_batches(settings):
-    settings.FIL_LABEL_CHUNK_SCENES = 1000
+    settings.FIL_LABEL_CHUNK_SCENES, settings.FIL_LABEL_CHUNK_MODELS = 1000, 100
     assert labelling.chunk_size(1024) == 0  # no more scenes than one chunk (1000 rounds up to 1024)
+    assert labelling.chunk_size(1024, 100) == 0  # ... and no more models than one group
+    assert labelling.chunk_size(1024, 101) == 1024  # more models: one range of scenes, two groups
     assert labelling.chunk_size(1025) == 1024
+    assert labelling.models_per_chunk(300) == 100 and labelling.models_per_chunk(7) == 7
+    settings.FIL_LABEL_CHUNK_MODELS = 0
+    assert labelling.chunk_size(1024, 10**4) == 0 and labelling.models_per_chunk(300) == 300
     settings.FIL_LABEL_CHUNK_SCENES = 0
-    assert labelling.chunk_size(10**6) == 0
+    assert labelling.chunk_size(10**6, 10**4) == 0
     assert LABEL_TASK == "federation.round_label"
+
+
+def test_a_chunk_loads_only_its_own_models(
+    robots, scenes, scene_folders, settings, broker, small_batches, monkeypatch, django_capture_on_commit_callbacks
+):
+    """What bounds a chunk's memory: it decodes its group's models, never the whole fleet's."""
+    _fleet(robots, scene_folders, scored=False)
+    settings.FIL_LABEL_CHUNK_SCENES, settings.FIL_LABEL_CHUNK_MODELS = 64, 4
+    capture = django_capture_on_commit_callbacks
+    with capture(execute=True):
+        r = round_start(epochs=1, sensors=["rgb"])
+        assert round_label_run(r.id, "w1@host#A")
+    plan = FusionRound.objects.get(pk=r.id).label_plan
+    assert (plan["ranges"], plan["groups"], plan["chunks"]) == (3, 2, 6)
+    loaded: list[str] = []
+    real = labelling.policy_load
+    monkeypatch.setattr(labelling, "policy_load", lambda path: loaded.append(str(path)) or real(path))
+    for i in range(plan["chunks"]):
+        loaded.clear()
+        g0, g1, start, stop = labelling.chunk_cell(plan, i)
+        with capture(execute=True):
+            assert round_chunk_run(r.id, 1, i, "w1@host#A")
+        assert len(loaded) == g1 - g0 == (4 if i < 3 else 2)
+        block = np.load(round_dir(r.id) / f"block-1-{i}.f32")
+        assert block.shape == (g1 - g0, stop - start) == (g1 - g0, 64 if i % 3 < 2 else 32)
