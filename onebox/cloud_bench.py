@@ -357,7 +357,8 @@ def bench_curve(
             rows.append(row)
             print(
                 f"curve: {n:4d} uploads, {w} worker process(es): {row['chunks']} chunks of {row['chunk_scenes']} "
-                f"scenes x {row['chunk_models']} models; labelling {row['labelling_s']:7.1f} s (chunks {row['inference_s']:.1f} s of work, "
+                f"scenes x {row['chunk_models']} models; labelling {row['labelling_s']:7.1f} s "
+                f"(chunks {row['inference_s']:.1f} s of work, "
                 f"fusion {row['fusion_s']:.1f} s), guides {row['guides_s']:5.1f} s, total {row['total_s']:7.1f} s; "
                 f"peak memory per process {', '.join(f'{m:.0f}' for m in row['process_peak_rss_mb'])} MB",
                 flush=True,
