@@ -10,8 +10,8 @@ healthcheck. And the TLS front: the web service publishes no port; plain HTTP to
 `https_required` and the admin is redirected to HTTPS; `fil-robot` refuses the proxy's certificate with a
 wrong CA bundle, and without one, with a message naming the bundle, while the right one gets through TLS
 to the token check. And scaling out: the worker runs as ``--scale worker=N`` containers (default 2), every
-one of them healthy and seen by Flower, and a round's labelling chunks were taken by more than one of
-them. On failure it shows each service's state and last log lines. Always ends with
+one of them healthy and seen by Flower, and every labelling chunk of the published rounds was recorded by
+one of them. On failure it shows each service's state and last log lines. Always ends with
 `docker compose down -v`. Prints the time to the first published guide.
 """
 
@@ -245,14 +245,20 @@ def check_fleet(
         len(states) == workers and all(s.startswith("running (healthy)") for s in states),
         f"each worker's own healthcheck: {states}",
     )
-    if workers > 1:
-        # the chunks of the rounds' labelling, by worker host: more than one container took some
-        hosts: dict[str, int] = {}
-        for r in published:
-            d = Https.get(f"{url}/api/v1/rounds/{r['id']}/", auth=auth, timeout=10).json()
-            for host, n in (d["stats"].get("timings", {}).get("chunks_by") or {}).items():
-                hosts[host] = hosts.get(host, 0) + n
-        check(len(hosts) >= 2, f"the labelling chunks of {len(published)} round(s) were shared by the workers: {hosts}")
+    # the rounds' labelling ran in chunks, each recorded by one of the running worker containers (which of
+    # them takes a chunk is the broker's choice: the count is shown, not required)
+    hosts: dict[str, int] = {}
+    planned = 0
+    for r in published:
+        t = Https.get(f"{url}/api/v1/rounds/{r['id']}/", auth=auth, timeout=10).json()["stats"].get("timings", {})
+        planned += int(t.get("chunks", 0))
+        for host, n in (t.get("chunks_by") or {}).items():
+            hosts[host] = hosts.get(host, 0) + n
+    check(
+        planned > 0 and sum(hosts.values()) == planned and set(hosts) <= set(nodes),
+        f"the {len(published)} published round(s) were labelled in {planned} chunks, each by a running worker: "
+        f"{hosts} ({len(hosts)} of {workers} worker(s) took some)",
+    )
 
 
 def _robot_guide(url: str, home: Path, *ca: str) -> subprocess.CompletedProcess:
