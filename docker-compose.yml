@@ -113,8 +113,10 @@ services:
     volumes: ["fil-data:/var/lib/fil"]
     depends_on:
       web: {condition: service_healthy}
-    healthcheck:  # this worker answers a ping over the broker (not the web service, not another worker)
-      test: ["CMD-SHELL", "celery -A cloud_server inspect ping --timeout 10 -d worker@$$HOSTNAME"]
+    # this worker answers a ping over the broker (not the web service, not another worker); the broker's
+    # URL alone, not the app: loading Django and the tasks (torch) took 16 s of a loaded machine's 25
+    healthcheck:
+      test: ["CMD-SHELL", "celery -b \"$$CELERY_BROKER_URL\" inspect ping --timeout 10 -d worker@$$HOSTNAME"]
       interval: 30s
       timeout: 25s
       retries: 5

@@ -130,6 +130,9 @@ def test_the_worker_healthcheck_pings_that_worker_and_flower_asks_for_credential
     assert cmd[cmd.index("--hostname") + 1] == "worker@%h"  # a node name the healthcheck can address
     test = worker["healthcheck"]["test"]
     assert test[0] == "CMD-SHELL" and "inspect ping" in test[1] and "-d worker@$$HOSTNAME" in test[1]
+    # the broker alone, without loading the app (Django, the tasks, torch): a ping within its timeout under load
+    assert '-b "$$CELERY_BROKER_URL"' in test[1] and "-A" not in test[1].split()
+    assert "CELERY_BROKER_URL" in worker["environment"]
     assert "web:8000" not in " ".join(test)  # not the web service's health
     assert services["flower"]["environment"]["FLOWER_BASIC_AUTH"] == "operator:fpw"
 
