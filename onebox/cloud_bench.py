@@ -204,18 +204,7 @@ def bench_fleet(
     time and the worker's peak memory."""
     uploads = fleet_models(n_models)
     staff = cloud.staff_client()
-    ids = []
-    for i, (sensor, data, _) in enumerate(uploads):
-        token = staff.robot_create(f"fleet-{i}", sensor)["token"]
-        up = requests.post(
-            f"{cloud.url}/api/v1/uploads/",
-            headers={"Authorization": f"Bearer {token}", "Idempotency-Key": str(uuid.uuid4())},
-            files={"file": ("m.safetensors", data, "application/octet-stream")},
-            data={"sensor": sensor, "preset": "fast"},
-            timeout=300,
-        )
-        up.raise_for_status()
-        ids.append(up.json()["id"])
+    ids = _upload_all(cloud, uploads, "fleet")
     cloud.manage(
         "collect_scenes", "--families", "industrial,coast", "--frames", str(scenes // 2), "--seed", "3000", "--replace"
     )
@@ -601,7 +590,7 @@ def curve_summary(c: dict) -> list[str]:
         }
         out.append(
             f"curve: peak memory of a worker process {peaks[lo]:.0f} MB at {lo} uploads, {peaks[hi]:.0f} MB at {hi} "
-            f"(+{peaks[hi] - peaks[lo]:.0f} MB for {hi - lo} more models)"
+            f"({peaks[hi] - peaks[lo]:+.0f} MB for {hi - lo} more models)"
         )
     p = c["projection"]
     cells = ", ".join(f"{w} worker(s) {v['total_s'] / 3600:.2f} h" for w, v in p["workers"].items())
