@@ -243,22 +243,33 @@ CURVE_SPEEDUP_TARGET, CURVE_SPEEDUP_AT = 1.7, 100  # 2 workers against 1 on the 
 PROJECT_MODELS, PROJECT_SCENES, PROJECT_WORKERS = 1000, 100_000, (1, 8, 32)
 
 
-def worker_process_peaks_mb(cloud: LocalCloud) -> list[float]:
-    """The peak resident memory (VmHWM) of each of the worker's pool processes (the ones that run tasks),
-    from /proc; the main process (which only dispatches) is left out."""
-    root = cloud.procs["worker"].pid
-    peaks = []
+def _vmhwm_mb(pid: int) -> float | None:
+    """A process's peak resident memory (VmHWM) in MB, from /proc; None if it is gone."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024
+    except (OSError, ValueError, IndexError):
+        return None
+    return None
+
+
+def _pool_pids(cloud: LocalCloud) -> list[int]:
+    """The worker's pool processes (children of its main process: the ones that run tasks), from /proc."""
+    root, out = cloud.procs["worker"].pid, []
     for stat in Path("/proc").glob("[0-9]*/stat"):
         try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-            if int(fields[1]) != root:
-                continue
-            for line in Path(stat.parent / "status").read_text().splitlines():
-                if line.startswith("VmHWM:"):
-                    peaks.append(round(int(line.split()[1]) / 1024, 1))
+            if int(stat.read_text().rsplit(")", 1)[1].split()[1]) == root:
+                out.append(int(stat.parent.name))
         except (OSError, ValueError, IndexError):
             continue
-    return sorted(peaks)
+    return out
+
+
+def worker_process_peaks_mb(cloud: LocalCloud) -> list[float]:
+    """The peak resident memory of each of the worker's pool processes; the main process (which only
+    dispatches) is left out."""
+    return sorted(round(m, 1) for m in map(_vmhwm_mb, _pool_pids(cloud)) if m is not None)
 
 
 def _upload_all(cloud: LocalCloud, uploads: list[tuple[str, bytes, str | None]], prefix: str) -> list[int]:
@@ -399,24 +410,9 @@ def curve_projection(rows: list[dict], scenes: int) -> dict:
 
 
 def worker_peak_rss_mb(cloud: LocalCloud) -> float:
-    """The largest peak resident memory (VmHWM) among the Celery worker's processes, from /proc."""
-    root = cloud.procs["worker"].pid
-    pids, peak = {root}, 0.0
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if int(fields[1]) == root:  # a child of the worker's main process (the prefork pool)
-            pids.add(int(stat.parent.name))
-    for pid in pids:
-        try:
-            for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-                if line.startswith("VmHWM:"):
-                    peak = max(peak, int(line.split()[1]) / 1024)
-        except OSError:
-            continue
-    return peak
+    """The largest peak resident memory (VmHWM) among the Celery worker's processes, its main one included."""
+    pids = [cloud.procs["worker"].pid, *_pool_pids(cloud)]
+    return max((m for m in map(_vmhwm_mb, pids) if m is not None), default=0.0)
 
 
 def _plot(res: dict, path: Path) -> None:
