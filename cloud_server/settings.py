@@ -227,6 +227,7 @@ CELERY_BROKER_CONNECTION_RETRY_ON_STARTUP = True
 REST_FRAMEWORK = {
     "DEFAULT_AUTHENTICATION_CLASSES": [
         "cloud_server.robots.auth.RobotTokenAuthentication",
+        "cloud_server.api.staff_auth.StaffTokenAuthentication",  # Basic's password check, once (its docstring)
         "rest_framework.authentication.SessionAuthentication",
         "rest_framework.authentication.BasicAuthentication",
     ],

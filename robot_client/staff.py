@@ -7,8 +7,9 @@
     staff.round_rerun(r["id"])                           # a failed (or stale) round, again
 
 It shares the robots' plumbing (retries with backoff, the cloud's error body as :class:`CloudError`), and
-authenticates with HTTP Basic as a staff user. The demo, the cloud benchmark and the integration tests
-drive the cloud through it. It never imports the server.
+authenticates as a staff user: its password once, then a staff token (HTTP Basic where the cloud has
+none). The demo, the cloud benchmark and the integration tests drive the cloud through it. It never
+imports the server.
 """
 
 from __future__ import annotations
@@ -16,16 +17,55 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 
+import requests
+
 from robot_client.errors import Pending
-from robot_client.http import ApiSession
+from robot_client.http import ApiSession, CloudError
 
 ENDED = ("published", "degraded", "failed")  # a round in one of these states does not change any more
 
 
 class StaffClient(ApiSession):
+    """Its password is sent once, for a staff token (``POST staff/token/``) that every later request carries
+    (``Authorization: Staff <token>``) and that is fetched again when it expires: HTTP Basic on every
+    request would cost the cloud a password hash (about a second of CPU) per poll. A cloud without the
+    endpoint gets HTTP Basic, as before."""
+
     def __init__(self, url: str, auth: tuple[str, str], **kw) -> None:
         super().__init__(url, **kw)
-        self.session.auth = auth
+        self._auth = auth
+        self._token: str | None = None
+        self._basic = False  # the cloud has no staff tokens: Basic on every request
+
+    def _login(self) -> None:
+        try:
+            body = super()._request("POST", "staff/token/", auth=self._auth).json()
+        except CloudError as e:
+            if e.status != 404:
+                raise
+            self._basic = True
+            return
+        token = body.get("token") if isinstance(body, dict) else None
+        if not isinstance(token, str) or not token:
+            raise CloudError(502, "bad_staff_token", f"the cloud's staff token answer has no token: {body!r:.200}", "")
+        self._token = token
+        self.session.headers["Authorization"] = f"Staff {self._token}"
+
+    def _request(self, method: str, path: str, **kw) -> requests.Response:
+        if self._basic:
+            return super()._request(method, path, auth=self._auth, **kw)
+        if self._token is None:
+            self._login()
+            return self._request(method, path, **kw)
+        try:
+            return super()._request(method, path, **kw)
+        except CloudError as e:
+            if e.status != 401:
+                raise
+            self._token = None  # expired, or the password changed: once more with a fresh token
+            self.session.headers.pop("Authorization", None)
+            self._login()
+            return super()._request(method, path, **({"auth": self._auth} if self._basic else {}), **kw)
 
     # ---- robots and their tokens ---------------------------------------------------------------------
     def robot_create(self, name: str, sensor: str) -> dict:

@@ -58,6 +58,11 @@ class TokenSerializer(serializers.Serializer):
     token = serializers.CharField(read_only=True)
 
 
+class StaffTokenSerializer(serializers.Serializer):
+    token = serializers.CharField(read_only=True, help_text="send it as 'Authorization: Staff <token>'")
+    expires_in_s = serializers.IntegerField(read_only=True)
+
+
 class UploadCreateSerializer(serializers.Serializer):
     file = serializers.FileField(help_text="the model in the fil wire format (safetensors); never data")
     sensor = _choice(SENSOR_CHOICES)

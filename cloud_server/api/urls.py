@@ -33,6 +33,7 @@ urlpatterns = [
     path("robots/me/", views.RobotMe.as_view(), name="robot-me"),
     path("robots/<id:pk>/", views.RobotDetail.as_view(), name="robot-detail"),
     path("robots/<id:pk>/token/", views.RobotToken.as_view(), name="robot-token"),
+    path("staff/token/", views.StaffToken.as_view(), name="staff-token"),
     path("health/", views.Health.as_view(), name="health"),
     path("schema/", SpectacularAPIView.as_view(), name="schema"),
     path("docs/", SpectacularSwaggerView.as_view(url_name="api:schema"), name="docs"),

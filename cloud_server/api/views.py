@@ -11,6 +11,7 @@ from django.views.decorators.http import condition
 from drf_spectacular.types import OpenApiTypes
 from drf_spectacular.utils import OpenApiParameter, OpenApiResponse, extend_schema
 from rest_framework import generics, status
+from rest_framework.authentication import BasicAuthentication, SessionAuthentication
 from rest_framework.exceptions import APIException, NotFound, ValidationError
 from rest_framework.parsers import JSONParser, MultiPartParser
 from rest_framework.permissions import AllowAny
@@ -28,10 +29,12 @@ from cloud_server.api.serializers import (
     RoundCreateSerializer,
     RoundDetailSerializer,
     RoundSerializer,
+    StaffTokenSerializer,
     TokenSerializer,
     UploadCreateSerializer,
     UploadSerializer,
 )
+from cloud_server.api.staff_auth import STAFF_TOKEN_MAX_AGE_S, staff_token_issue
 from cloud_server.api.throttling import RoundThrottle, UploadThrottle
 from cloud_server.federation.models import FusionRound, Upload
 from cloud_server.federation.rounds import round_rerun, round_start
@@ -299,6 +302,23 @@ class RobotToken(APIView):
     def delete(self, request, pk: int):
         token_revoke(robot=get_object_or_404(Robot, pk=pk))
         return Response(status=status.HTTP_204_NO_CONTENT)
+
+
+class StaffToken(APIView):
+    """A staff user's password, checked once, for a signed token that expires (cloud_server.api.staff_auth):
+    what a polling script sends instead of HTTP Basic, whose password check costs about a second of CPU."""
+
+    permission_classes = [IsStaff]
+    authentication_classes = [BasicAuthentication, SessionAuthentication]  # a token cannot renew itself
+
+    @extend_schema(
+        request=None,
+        responses={201: StaffTokenSerializer, **_errors(401, 403)},
+        description="A staff token for 'Authorization: Staff <token>', valid expires_in_s seconds.",
+    )
+    def post(self, request):
+        body = {"token": staff_token_issue(request.user), "expires_in_s": STAFF_TOKEN_MAX_AGE_S}
+        return Response(body, status=status.HTTP_201_CREATED)
 
 
 class Health(APIView):

@@ -214,3 +214,53 @@ def test_a_robot_does_not_see_which_worker_hosts_labelled_a_rounds_chunks():
     stats = {"scenes": 2048, "timings": {"labelling_s": 9.5, "chunks": 2, "chunks_by": {"worker@a1b2": 2}}}
     assert _robot_stats(stats)["timings"] == {"labelling_s": 9.5, "chunks": 2}
     assert stats["timings"]["chunks_by"] == {"worker@a1b2": 2}  # the operator's copy is untouched
+
+
+def test_a_staff_password_buys_a_staff_token_that_expires_and_dies_with_a_new_password(
+    db, robots, django_user_model, settings
+):
+    """``POST staff/token/`` (Basic, staff only) gives ``Authorization: Staff <token>``, checked by an HMAC
+    instead of the password hasher; a tampered, expired or outdated token is a 401 naming the way out."""
+    import base64  # noqa: PLC0415
+
+    from rest_framework.test import APIClient  # noqa: PLC0415
+
+    from cloud_server.api import staff_auth  # noqa: PLC0415
+
+    settings.PASSWORD_HASHERS = ["django.contrib.auth.hashers.MD5PasswordHasher"]  # tokens, not hashing, here
+    op = django_user_model.objects.create_user("op", password="pw", is_staff=True)
+    django_user_model.objects.create_user("visitor", password="pw", is_staff=False)
+
+    def basic(user: str, pw: str) -> APIClient:
+        c = APIClient()
+        c.credentials(HTTP_AUTHORIZATION="Basic " + base64.b64encode(f"{user}:{pw}".encode()).decode())
+        return c
+
+    resp = basic("op", "pw").post("/api/v1/staff/token/")
+    assert resp.status_code == 201, resp.content
+    body = resp.json()
+    assert body["expires_in_s"] == staff_auth.STAFF_TOKEN_MAX_AGE_S and "pw" not in body["token"]
+    staff = APIClient()
+    staff.credentials(HTTP_AUTHORIZATION=f"Staff {body['token']}")
+    assert staff.get("/api/v1/robots/").status_code == 200  # a staff-only endpoint
+    assert "vendor" in staff.get("/api/v1/health/").json()["database"]  # the details only staff see
+    # the token cannot renew itself, nor can a robot or a non-staff user get one
+    assert staff.post("/api/v1/staff/token/").status_code in (401, 403)
+    assert basic("visitor", "pw").post("/api/v1/staff/token/").status_code == 403
+    assert basic("op", "wrong").post("/api/v1/staff/token/").status_code == 401
+    _error(client_for(robots["rgb"][1]).post("/api/v1/staff/token/"), 401, "not_authenticated")  # a robot token: none
+    # tampered, expired, or from before a password change: 401, with where a new one comes from
+    forged = APIClient()
+    forged.credentials(HTTP_AUTHORIZATION=f"Staff {body['token'][:-2]}xx")
+    assert "POST /api/v1/staff/token/" in _error(forged.get("/api/v1/robots/"), 401, "authentication_failed")["message"]
+    assert staff_auth.staff_token_user(body["token"]) == op
+    assert staff_auth.staff_token_user(body["token"], max_age=-1) is None  # expired
+    op.set_password("new")
+    op.save()
+    assert staff.get("/api/v1/robots/").status_code == 401
+    op.set_password("pw")
+    op.is_staff = False
+    op.save()
+    assert staff_auth.staff_token_user(staff_auth.signing.dumps({"u": op.pk, "h": "x"}, salt="other")) is None
+    with pytest.raises(ValueError, match="staff"):
+        staff_auth.staff_token_issue(op)
