@@ -467,7 +467,9 @@ SIZES: dict[str, ExperimentConfig] = {
         audit_frames=40,
         weathers=("normal", "fog"),
         eval_tracks=1,
-        eval_track_length=400.0,
+        # 250 m still holds obstacles, turns and straights on each seed's track (400 until 2026-12-24, when
+        # the smoke run was the suite's longest test)
+        eval_track_length=250.0,
         eval_starts=1,
         eval_robots=1,
         epochs=2,

@@ -26,6 +26,16 @@ def test_a_seed_with_rgb_at_96_trains_every_policy_at_its_sensors_size(tmp_path:
         transfers=("median", "median-all"),
         own_family=False,
         keep_data=True,
+        # what is checked is every policy's input size, not its skill: the smallest data that trains each
+        # (rgb's stride-1 stem at 96x96 is the slowest net of the project)
+        frames=250,
+        robot_tracks=1,
+        scene_frames=40,
+        audit_frames=20,
+        epochs=1,
+        oracle_epochs=1,
+        guide_epochs=1,
+        transfer_epochs=1,
     )
     assert cfg.frame_sizes() == (("rgb", 96),)
     manifest = run_seed(cfg, tmp_path, 1)

@@ -56,9 +56,9 @@ def test_a_config_refuses_seeds_outside_the_ranges_and_homes_in_unseen_draws():
         "full-2026-12-16": "6428aeb294efba98",
         "paper-2026-12": "87d9a0e938c5d70d",
         "quick": "88645a7656df7818",
-        "smoke": "f915ddbbdd54e442",
     }
     assert {k: SIZES[k].digest() for k in before} == before
+    assert SIZES["smoke"].digest() == "a5a05fbe420bb898"  # f915ddbbdd54e442 until its track went to 250 m
     # the test bed's gates ran in these configurations (reports/testbed-gate, -gate-2, -gate-3)
     gates = {
         "testbed-2026-12-21": "a0f278081c349293",

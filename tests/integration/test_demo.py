@@ -4,11 +4,37 @@ from __future__ import annotations
 
 import json
 import subprocess
+from pathlib import Path
 
 from onebox.cloud import BIN, ROOT
 
+TIMEOUT_S = 1200  # the demo alone takes about 3.5 min here; under a loaded CI machine's test run up to 4x that
 
-def test_the_demo_runs_the_whole_pipeline_and_stops_everything(tmp_path):
+
+def _logs_tail(out: Path, chars: int = 1500) -> str:
+    """The last lines of every log the demo wrote (cloud web and worker, each robot): what a timeout shows."""
+    parts = []
+    for log in sorted(out.rglob("*.log")):
+        text = log.read_text(errors="replace")
+        lines = [line for line in text.splitlines() if "worker_ping" not in line]
+        parts.append(f"--- {log.relative_to(out)}\n" + "\n".join(lines)[-chars:])
+    return "\n".join(parts)
+
+
+def _run_demo(cmd: list[str], out: Path) -> subprocess.CompletedProcess:
+    try:
+        return subprocess.run(
+            cmd, cwd=ROOT, capture_output=True, text=True, timeout=TIMEOUT_S, stdin=subprocess.DEVNULL, check=False
+        )
+    except subprocess.TimeoutExpired as e:
+        said = (e.stdout or b"").decode(errors="replace") if isinstance(e.stdout, bytes) else (e.stdout or "")
+        raise AssertionError(f"fil-demo ran past {TIMEOUT_S} s; it said:\n{said[-3000:]}\n{_logs_tail(out)}") from e
+
+
+def test_the_demo_runs_the_whole_pipeline_leaves_out_a_faulty_robot_and_stops_everything(tmp_path):
+    """The README's demo, small: three robots over real HTTP, the last one (``--faulty constant:1``) uploading
+    a constant policy; the real worker's round leaves it out with the reason, publishes every guide, and every
+    robot transfers and is evaluated in two weathers."""
     out = tmp_path / "demo"
     cmd = [
         str(BIN / "fil-demo"),
@@ -40,10 +66,10 @@ def test_the_demo_runs_the_whole_pipeline_and_stops_everything(tmp_path):
         "2",
         "--weather-share",
         "0.25",
+        "--faulty",
+        "constant:1",
     ]
-    res = subprocess.run(
-        cmd, cwd=ROOT, capture_output=True, text=True, timeout=900, stdin=subprocess.DEVNULL, check=False
-    )
+    res = _run_demo(cmd, out)
     assert res.returncode == 0, res.stdout[-4000:] + res.stderr[-2000:]
     for step in ("step 1/5", "step 2/5", "step 3/5", "step 4/5", "step 5/5", "every process stopped"):
         assert step in res.stdout, step
@@ -53,6 +79,12 @@ def test_the_demo_runs_the_whole_pipeline_and_stops_everything(tmp_path):
     assert "| normal | fog | mean |" in md
     data = json.loads((out / "results.json").read_text())
     assert data["round"]["state"] == "published" and len(data["results"]) == 3
+    # the faulty robot: named as such, left out of the round with the reason, and the round went on
+    assert "segmentation-highway-1 (segmentation in highway, FAULTY: constant)" in res.stdout
+    assert "left out upload" in res.stdout and "it steers +1.000 whatever it sees" in res.stdout
+    assert sorted(g["sensor"] for g in data["round"]["guides"]) == ["depth", "rgb", "segmentation"]
+    excluded = [p for p in data["round"]["participants"] if p["excluded"]]
+    assert [p["robot"] for p in excluded] == ["segmentation-highway-1"]
     for r in data["results"].values():
         assert {(e["policy"], e["weather"]) for e in r["evaluations"]} == {
             (m, w) for m in ("general", "guide", "transferred") for w in ("normal", "fog")
@@ -65,45 +97,3 @@ def test_the_demo_runs_the_whole_pipeline_and_stops_everything(tmp_path):
     # nothing it started is left running
     left = subprocess.run(["pgrep", "-f", str(out)], capture_output=True, text=True, check=False)
     assert left.stdout.strip() == "", left.stdout
-
-
-def test_a_faulty_robot_in_the_demo_is_left_out_and_the_round_goes_on(tmp_path):
-    """``--faulty constant:1``: the last robot uploads a constant policy over real HTTP; the real worker's
-    round leaves it out with the reason, publishes every guide, and every robot transfers."""
-    out = tmp_path / "demo"
-    cmd = [
-        str(BIN / "fil-demo"),
-        "--quick",
-        "--no-serve",
-        "--out",
-        str(out),
-        "--scene-frames",
-        "100",
-        "--audit-frames",
-        "30",
-        "--frames",
-        "2000",
-        "--epochs",
-        "3",
-        "--transfer-epochs",
-        "2",
-        "--guide-epochs",
-        "2",
-        "--weather",
-        "normal",
-        "--starts",
-        "1",
-        "--faulty",
-        "constant:1",
-    ]
-    res = subprocess.run(
-        cmd, cwd=ROOT, capture_output=True, text=True, timeout=900, stdin=subprocess.DEVNULL, check=False
-    )
-    assert res.returncode == 0, res.stdout[-4000:] + res.stderr[-2000:]
-    assert "segmentation-highway-1 (segmentation in highway, FAULTY: constant)" in res.stdout
-    assert "left out upload" in res.stdout and "it steers +1.000 whatever it sees" in res.stdout
-    data = json.loads((out / "results.json").read_text())
-    assert data["round"]["state"] == "published" and len(data["results"]) == 3
-    assert sorted(g["sensor"] for g in data["round"]["guides"]) == ["depth", "rgb", "segmentation"]
-    excluded = [p for p in data["round"]["participants"] if p["excluded"]]
-    assert [p["robot"] for p in excluded] == ["segmentation-highway-1"]
