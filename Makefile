@@ -65,7 +65,8 @@ bench: venv system-deps
 # full-2026-12-17, reports/fil 4 of full-2026-12-16, reports/paper 8 of paper-2026-12. The seeds finished in
 # reports/full-fine lend their depth and segmentation robots' local, FedAvg and oracle policies and
 # evaluations, which neither the database nor rgb's preset touch; rgb's are trained afresh with `fine96` on
-# 96x96 frames (--reuse, experiments/reuse.py).
+# 96x96 frames (--reuse, experiments/reuse.py). reports/full-fine's models have left the tree: restore them
+# first (the command in reports/full-fine/models/index.json), or the reused seeds train those policies again.
 experiment: venv
 	$(BIN)/fil-experiment paper --out reports/full-96 --reuse reports/full-fine $(EXPERIMENT_ARGS)
 

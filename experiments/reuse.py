@@ -128,25 +128,27 @@ def reuse_independent(cfg: ExperimentConfig, work: Path, source: Path) -> dict[i
         man = json.loads(manifest.read_text())
         listing: list[dict] = []
         mine = [p for p in man["policies"] if p["method"] in INDEPENDENT and p["sensor"] in sensors]
+        lent = []  # the policies whose model file is there to copy: only their evaluations are reused
         for p in mine:
             model = Path(p["path"])
             if not model.exists():
                 model = source / "models" / _kept_path(seed, p)
             if not model.exists():
-                continue  # neither in its work folder nor kept: this run trains it
+                continue  # neither in its work folder nor kept (a retired run): this run trains and drives it
+            lent.append(p)
             _copy(model, _target(p, root), listing)
             hist = Path(p["history"]) if p.get("history") else None
             if hist is not None and hist.exists():
                 name = "general.json" if p["method"] == "local" else f"{p['method']}-{p['sensor']}.json"
                 sub = Path("robots") / p["robot"] / "history" if p["method"] == "local" else Path("cloud")
                 _copy(hist, root / sub / name, listing)
-        reused = {f"{p['method']}_{p['robot'] or p['sensor']}" for p in mine}
+        reused = {f"{p['method']}_{p['robot'] or p['sensor']}" for p in lent}
         reused |= {f"{m}_all" for m in REFERENCES}
         for folder in EVAL_DIRS.values():
             for f in sorted((src_root / folder).glob("*.json")):
                 if f.name.rsplit("-", 1)[0] in reused:
                     _copy(f, root / folder / f.name, listing)
-        robots = {p["robot"] for p in mine if p["method"] == "local"}
+        robots = {p["robot"] for p in lent if p["method"] == "local"}
         for f in sorted((src_root / OWN_DIR).glob(f"{OWN_FAMILY}_*.json")):
             if f.stem.split("_", 1)[1] in robots:
                 _copy(f, root / OWN_DIR / f.name, listing)

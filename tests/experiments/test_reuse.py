@@ -203,3 +203,22 @@ def test_a_sensor_with_another_preset_is_trained_afresh_and_the_others_reused(tm
     assert record["from"]["1"]["fresh"] == ["rgb"] and "rgb" not in record["from"]["1"]["sensors"]
     line = _reused_lines(record, [1])[0]
     assert "policies of depth" in line and "preset of rgb" in line
+
+
+def test_a_policy_whose_model_left_the_tree_is_trained_and_driven_again_not_half_reused(tmp_path: Path) -> None:
+    """A retired source run (scripts/retire_models.py) has its manifest and evaluations but no model files:
+    such a policy is trained afresh, so its old evaluations must not be copied beside the new model."""
+    cfg = config_for("smoke", seeds=(1,))
+    source = _source_run(tmp_path, cfg)
+    root_src = source / "work" / "seed-1"
+    (root_src / "robots/rgb-1/models/general.safetensors").unlink()  # retired: neither in work/ nor models/
+    work = tmp_path / "new" / "work"
+    _prepare(cfg, work, fresh=False)
+    copied = reuse_independent(cfg, work, source)
+    root = work / "seed-1"
+    assert not (root / "robots/rgb-1/models/general.safetensors").exists()
+    for rel in ("evals/local_rgb-1-normal.json", "evals/local_rgb-1-fog.json", "evals-own/own-family_rgb-1.json"):
+        assert not (root / rel).exists(), rel  # the old model's outcomes, not the one this run trains
+    for rel in ("cloud/oracle-rgb.safetensors", "evals/oracle_rgb-fog.json", "evals/expert_all-normal.json"):
+        assert (root / rel).exists(), rel  # the others still lent
+    assert copied[1] > 0
