@@ -323,7 +323,7 @@ class StaffToken(APIView):
 
 class Health(APIView):
     """Without staff credentials: ok or not per component and nothing else (no vendor, transport or host
-    name); staff (session or Basic) see the details. Bad credentials are not an error here."""
+    name); staff (session, Basic or a staff token) see the details. Bad credentials are not an error here."""
 
     permission_classes = [AllowAny]
 
