@@ -169,15 +169,11 @@ def wait_for_fleet(c: Compose, url: str, auth: tuple[str, str], timeout: float, 
     """Until every robot has exited 0; returns the seconds from `up` to the first published guide."""
     first_guide = None
     last_line = 0.0
-    token = None  # a staff token, so that each poll is not a password hash for the web container
     while True:
         now = time.time()
         if first_guide is None:
             try:
-                if token is None:
-                    token = Https.post(f"{url}/api/v1/staff/token/", auth=auth, timeout=10).json()["token"]
-                staff = {"Authorization": f"Staff {token}"}
-                rounds = Https.get(f"{url}/api/v1/rounds/", headers=staff, timeout=10).json()["results"]
+                rounds = Https.get(f"{url}/api/v1/rounds/", auth=auth, timeout=10).json()["results"]
                 if any(r["state"] == "published" for r in rounds):
                     first_guide = now - t_up
                     log(f"first round published {first_guide:.0f} s after up")
