@@ -23,8 +23,10 @@ lint: venv
 system-deps:
 	scripts/system-deps.sh
 
-# both tiers run on two processes, a test file to each in turn (pytest-xdist; tests/conftest.py)
-PYTEST_PARALLEL ?= -n 2 --dist loadfile
+# both tiers run on two processes, a test file to each in turn (pytest-xdist; tests/conftest.py), in the
+# order conftest gives (pytest-xdist 3.9 otherwise sorts the files by their number of tests, which put the
+# longest file, the paper smoke with two tests, 16 minutes late on the critical path)
+PYTEST_PARALLEL ?= -n 2 --dist loadfile --no-loadscope-reorder
 
 # the fast tier: lint and the unit tests (no services, no slow experiments)
 check: lint

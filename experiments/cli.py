@@ -94,6 +94,7 @@ def finished_run(work: Path, size: str | None, seeds: tuple[int, ...] | None):
 def cmd_paper(args: argparse.Namespace) -> int:
     from experiments.models import models_keep, models_restore, partial_drop  # noqa: PLC0415
     from experiments.report import write_report  # noqa: PLC0415 (matplotlib only when reporting)
+    from experiments.retire import retired_hint  # noqa: PLC0415
     from experiments.reuse import ReuseError  # noqa: PLC0415
     from experiments.run import (  # noqa: PLC0415
         ConfigMismatchError,
@@ -118,7 +119,8 @@ def cmd_paper(args: argparse.Namespace) -> int:
     if args.report_only:
         manifests, rows = collect_finished(cfg, work, args.split)
         if not manifests:
-            raise SystemExit(f"error: {work} holds no seed whose {args.split} evaluations are all done")
+            gone = retired_hint(work)
+            raise SystemExit(f"error: {work} holds no seed whose {args.split} evaluations are all done{gone}")
     else:
         restored = models_restore(finished_manifests(work), out / "models")
         if restored:
@@ -468,6 +470,7 @@ def _git_commit() -> str:
 
 def cmd_testbed(args: argparse.Namespace) -> int:
     from experiments.models import partial_drop  # noqa: PLC0415
+    from experiments.retire import retired_hint  # noqa: PLC0415
     from experiments.reuse import ReuseError  # noqa: PLC0415
     from experiments.run import ConfigMismatchError, collect_finished, parts_wall, run_experiment, say  # noqa: PLC0415
     from experiments.testbed import write_report  # noqa: PLC0415
@@ -517,7 +520,8 @@ def cmd_testbed(args: argparse.Namespace) -> int:
     else:
         manifests, rows = collect_finished(cfg, work, args.split)
     if not manifests:
-        raise SystemExit(f"error: {work} holds no seed whose {args.split} evaluations are all done")
+        gone = retired_hint(work)
+        raise SystemExit(f"error: {work} holds no seed whose {args.split} evaluations are all done{gone}")
     total_wall, parts = parts_wall(work)
     seeds_run = sum(len(p["seeds"]) for p in parts) or 1
     meta = {

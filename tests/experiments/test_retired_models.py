@@ -9,6 +9,7 @@ import numpy as np
 from safetensors.numpy import save_file
 
 from experiments.models import models_missing, models_restore, models_retire
+from experiments.retire import retired_hint, work_retire
 
 
 def _kept(root):
@@ -50,3 +51,45 @@ def test_a_missing_policy_is_named_with_the_restore_command(tmp_path):
     msg = models_missing(manifests, root)
     assert msg is not None and "1 of the run's policies are missing" in msg
     assert f"git checkout c0ffee -- {root.as_posix()}" in msg
+
+
+def _work(root):
+    files = {
+        "config.json": '{"digest": "d"}',
+        "parts.json": "[]",
+        "seed-1/manifest.json": "{}",
+        "seed-1/evals/local_rgb-1-normal.json": '{"error_rate_pct": 12.5}',
+        "seed-1/cloud/stats-median.json": "{}",
+    }
+    for rel, text in files.items():
+        (root / rel).parent.mkdir(parents=True, exist_ok=True)
+        (root / rel).write_text(text)
+    return [root / rel for rel in files]
+
+
+def test_retiring_a_work_folder_keeps_its_config_and_manifests_and_lists_the_rest(tmp_path):
+    work = tmp_path / "reports" / "old" / "work"
+    tracked = _work(work)
+    (work / "seed-1" / "scenes").mkdir()
+    (work / "seed-1" / "scenes" / "frames.npy").write_bytes(b"untracked")  # never listed: not in the commit
+    gone = work_retire(work, "c0ffee" * 6 + "c0ff", tracked)
+    assert [p.relative_to(work).as_posix() for p in gone] == [
+        "seed-1/cloud/stats-median.json",
+        "seed-1/evals/local_rgb-1-normal.json",
+    ]
+    record = json.loads((work / "retired.json").read_text())
+    assert record["restore"] == f"git checkout {'c0ffee' * 6 + 'c0ff'} -- {work.as_posix()}"
+    entry = next(e for e in record["files"] if e["path"].endswith("local_rgb-1-normal.json"))
+    assert entry["bytes"] == len('{"error_rate_pct": 12.5}') and len(entry["sha256"]) == 64
+    # what a report-only call says once the files are gone
+    for p in gone:
+        p.unlink()
+    hint = retired_hint(work)
+    assert "2 of its files left the tree" in hint and record["restore"] in hint
+    assert retired_hint(tmp_path / "reports" / "new" / "work") == ""
+    # retiring again (a file added since) keeps the earlier entries and records the newer commit
+    (work / "seed-1" / "evals" / "late.json").write_text("{}")
+    again = work_retire(work, "beef", [*tracked, work / "seed-1" / "evals" / "late.json"])
+    assert [p.name for p in again] == ["late.json"]
+    record = json.loads((work / "retired.json").read_text())
+    assert record["files_last_at"] == "beef" and len(record["files"]) == 3
