@@ -51,6 +51,7 @@ def test_the_recipes_keep_frames_per_track_whole():
         assert r.frames % r.tracks == 0 and r.frames // r.tracks >= 1000
 
 
+@pytest.mark.slow  # collects, trains and drives (10-17 s): `make test` runs it, `make check` does not
 def test_a_recipe_trains_with_its_own_preset(tmp_path):
     """A recipe may name the policy's preset (the mid-size ones against ``fast``); the robot trains that
     net on its own demonstrations and the history records the recipe."""
@@ -69,6 +70,7 @@ def test_a_recipe_trains_with_its_own_preset(tmp_path):
         StudyConfig(robots=())
 
 
+@pytest.mark.slow  # collects, trains and drives (10-17 s): `make test` runs it, `make check` does not
 def test_a_recipe_of_another_input_size_collects_and_drives_at_that_size(tmp_path):
     """``fine96`` takes 96×96 frames: its robot demonstrates at that size (folders of their own beside the
     64×64 ones), and its policy is driven with a camera of that size."""

@@ -4,6 +4,7 @@ from fil.bench import run_bench
 from fil.presets import PRESET_NAMES
 
 
+@pytest.mark.slow  # the quick benchmark trains and drives for minutes: `make test` runs it, `make check` does not
 def test_quick_bench_reports_every_figure_beside_its_baseline():
     lines = []
     res = run_bench(quick=True, log=lines.append)

@@ -1,6 +1,6 @@
 """Learning really happens, on frames collected in the simulated world (see ``sim_data`` in conftest).
 
-Not timed, but each step is small: about 40 s in all on 2 cores.
+Not timed; the module took 317 s beside the rest of the unit tier on 2026-12-24, so it is `slow`.
 """
 
 import numpy as np
@@ -14,6 +14,9 @@ from fil.policy import policy_build
 from fil.sources import DatasetSource
 from fil.train import TrainConfig, mean_baseline_mae, train_bc
 from fil.transfer import transfer
+
+# real training on collected frames (minutes on two cores): CI's `make test` runs it, `make check` does not
+pytestmark = pytest.mark.slow
 
 
 def _sources(folder, sensor: str = "rgb"):

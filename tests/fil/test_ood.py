@@ -87,6 +87,7 @@ def test_a_dataset_of_one_episode_holds_out_frames(rgb, tmp_path):
     assert st.frames == 32 and st.threshold > 0
 
 
+@pytest.mark.slow  # collects frames in two families (sim_data): `make test` runs it, `make check` does not
 def test_the_score_tells_another_family_from_home(sim_data):
     # even an untrained net's pooled features tell rural scenes from town ones (their colours and layout)
     model = policy_build("rgb", seed=0).eval()
