@@ -55,6 +55,23 @@ SHORT = {
 SAMPLES = 10_000
 
 
+def _by_obstacle(rows: list[dict], sensor: str) -> dict:
+    """{obstacle kind: {method: [failed, total]}} over every evaluation of ``sensor`` in normal weather (the
+    never-steering floor beside them): which obstacles a policy does not avoid, pooled, without intervals."""
+    out: dict[str, dict[str, list[int]]] = {}
+    for r in rows:
+        if r["weather"] != "normal" or r["method"] not in (*METHODS, "straight"):
+            continue
+        if r["sensor"] != sensor and r["method"] != "straight":
+            continue
+        for o in r.get("outcomes", ()):
+            if o["kind"] == "obstacle":
+                cell = out.setdefault(o["detail"] or "?", {}).setdefault(r["method"], [0, 0])
+                cell[0] += not o["passed"]
+                cell[1] += 1
+    return {k: out[k] for k in sorted(out)}
+
+
 def _level_ci(u, which: str, samples: int = SAMPLES, seed: int = 0) -> tuple[float, float]:
     """95% hierarchical bootstrap interval of one side's failure rate (``fa`` or ``fb``)."""
     idx = _draw(u.fa.shape, samples, np.random.default_rng(seed))
@@ -118,6 +135,7 @@ def analyse(cfg: ExperimentConfig, manifests: list[dict], rows: list[dict]) -> d
                     continue
                 kinds[kind][method] = u.baseline_pct if method == "local" else u.arm_pct
         lo, lo_diff = levels.get(LABEL_ORACLE), diffs.get(LABEL_ORACLE)
+        obstacles = _by_obstacle(rows, sensor)
         gate = None
         if lo is not None and lo_diff is not None:
             headroom = -lo_diff["diff_pp"]
@@ -145,6 +163,7 @@ def analyse(cfg: ExperimentConfig, manifests: list[dict], rows: list[dict]) -> d
             "levels": levels,
             "vs_local": diffs,
             "by_kind": kinds,
+            "by_obstacle": obstacles,
             "gate": gate,
             "closure": closures,
             "local_at_home": at_home,
@@ -261,6 +280,18 @@ def _sensor_md(sensor: str, s: dict) -> list[str]:
     lines.append("|---" * (1 + len(s["by_kind"]["obstacle"])) + "|")
     for kind, vals in s["by_kind"].items():
         lines.append(f"| {kind} | " + " | ".join(f"{v:.1f}" for v in vals.values()) + " |")
+    if s.get("by_obstacle"):
+        methods = [m for m in (*METHODS, "straight") if any(m in v for v in s["by_obstacle"].values())]
+        lines += [
+            "",
+            "Obstacles hit by kind (failed / met, every seed, robot and world pooled):",
+            "",
+            "| obstacle | " + " | ".join(SHORT.get(m, m) for m in methods) + " |",
+            "|---" * (1 + len(methods)) + "|",
+        ]
+        for kind, cells in s["by_obstacle"].items():
+            vals = [f"{cells[m][0]}/{cells[m][1]}" if m in cells else "-" for m in methods]
+            lines.append(f"| {kind} | " + " | ".join(vals) + " |")
     return [*lines, ""]
 
 

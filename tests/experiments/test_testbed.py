@@ -10,7 +10,7 @@ import pytest
 
 from experiments.cli import main as experiment_main
 from experiments.config import SIZES, ExperimentConfig
-from experiments.testbed import analyse, closure
+from experiments.testbed import _sensor_md, analyse, closure
 from sim.prior import RANGES, draw_role, draw_seed, draw_slice
 
 
@@ -124,6 +124,13 @@ def test_gap_closure_and_the_gate_on_made_up_outcomes():
     assert gate["met"]
     levels = res["sensors"]["rgb"]["levels"]
     assert levels["straight"]["pct"] == pytest.approx(100.0) and levels["local"]["pct"] == pytest.approx(50.0)
+    # obstacles by kind, pooled: two robots a seed for local, one policy a seed for the references
+    boxes = res["sensors"]["rgb"]["by_obstacle"]["box"]
+    assert boxes["local"] == [20, 40] and boxes["label-oracle"] == [2, 20] and boxes["straight"] == [20, 20]
+    assert "expert" not in boxes
+    md = "\n".join(_sensor_md("rgb", res["sensors"]["rgb"]))
+    assert "| obstacle | local | guide | transfer (head) | pooled oracle | label oracle | never steer |" in md
+    assert "| box | 20/40 | 6/20 | 20/40 | 0/20 | 2/20 | 20/20 |" in md
     # a label oracle that fails 30% misses the gate on its level (its 20 points of headroom are enough)
     fail["label-oracle"] = [ten(2), ten(1)]
     gate = analyse(cfg, [{"seed": 1, "robots": []}], _rows(fail, seeds=(1,)))["sensors"]["rgb"]["gate"]
