@@ -200,6 +200,8 @@ if CELERY_BROKER_URL.startswith("filesystem://"):
     _queue = DATA_DIR / "broker" / "queue"
     for _d in (_queue, DATA_DIR / "broker" / "processed", DATA_DIR / "broker" / "control"):
         _d.mkdir(parents=True, exist_ok=True)  # kombu expects its folders to exist
+    # kombu's own filesystem transport can hand the worker a half-written message (cloud_server.broker)
+    CELERY_BROKER_TRANSPORT = "cloud_server.broker:Transport"
     CELERY_BROKER_TRANSPORT_OPTIONS = {
         "data_folder_in": str(_queue),
         "data_folder_out": str(_queue),

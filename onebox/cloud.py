@@ -165,11 +165,16 @@ class LocalCloud:
                     return
             except (requests.RequestException, ValueError):
                 pass
-            for name, p in self.procs.items():
-                if p.poll() is not None:
-                    raise RuntimeError(f"the {name} process died:\n{self.logs()}")
+            self.check_alive()
             time.sleep(0.5)
         raise RuntimeError(f"the cloud did not become healthy in {timeout:.0f} s:\n{self.logs()}")
+
+    def check_alive(self) -> None:
+        """Raise :class:`RuntimeError` (with the logs) if a process of the cloud has exited: a caller that
+        waits on the cloud's work stops at once instead of waiting out its timeout on a dead worker."""
+        for name, p in self.procs.items():
+            if p.poll() is not None:
+                raise RuntimeError(f"the {name} process died (exit {p.returncode}):\n{self.logs()}")
 
     def logs(self, tail: int = 3000) -> str:
         return "\n".join(f"--- {p.name}\n{p.read_text()[-tail:]}" for p in sorted(self.data_dir.glob("*.log")))

@@ -222,7 +222,7 @@ def _robots_register(args: argparse.Namespace, staff: StaffClient, out: Path) ->
     return robots
 
 
-def _round(args: argparse.Namespace, staff: StaffClient, robots: list[dict], runs, out: Path) -> dict:
+def _round(args: argparse.Namespace, staff: StaffClient, robots: list[dict], runs, out: Path, cloud=None) -> dict:
     """Step 3: once every robot has uploaded, the operator's round; it must publish guides."""
     while staff.uploads_count() < len(robots):
         for name, p in runs:
@@ -231,7 +231,15 @@ def _round(args: argparse.Namespace, staff: StaffClient, robots: list[dict], run
         time.sleep(1)
     rid = staff.round_start(rule=args.rule)["id"]
     say(f"step 3/5: fusion round {rid} ({args.rule} of {len(robots)} private models) started")
-    d = staff.round_wait(rid, on_change=lambda line: say(f"step 3/5: {line}"))
+
+    def cloud_alive() -> None:
+        if cloud is not None:
+            try:
+                cloud.check_alive()
+            except RuntimeError as e:
+                raise SystemExit(f"error: round {rid} cannot finish: {e}") from None
+
+    d = staff.round_wait(rid, on_change=lambda line: say(f"step 3/5: {line}"), check=cloud_alive)
     if d["state"] == "failed":
         raise SystemExit(f"error: round {rid} failed: {d['error']}")
     if d["state"] == "degraded":
@@ -321,7 +329,7 @@ def run(args: argparse.Namespace) -> int:
             (r["name"], fleet.start(r["name"], [*_robot_cmd(args, cloud, r), *offline], out / f"{r['name']}.log"))
             for r in robots
         ]
-        d = _round(args, staff, robots, runs, out)
+        d = _round(args, staff, robots, runs, out, cloud)
         say(f"step 4/5: guides published for {', '.join(g['sensor'] for g in d['guides'])}; robots transfer")
         fleet.wait(runs)
         results = _evaluate(args, cloud, robots, fleet)

@@ -112,11 +112,15 @@ class StaffClient(ApiSession):
         timeout: float = 3600,
         poll: float = 1.0,
         on_change: Callable[[str], None] | None = None,
+        check: Callable[[], None] | None = None,
     ) -> dict:
         """Poll until the round has ended (published, degraded or failed) and return it; ``on_change`` gets a
-        line each time its state or stage changes. :class:`Pending` if it has not ended after ``timeout``."""
+        line each time its state or stage changes. :class:`Pending` if it has not ended after ``timeout``.
+        ``check`` is called before each poll; what it raises ends the wait (a dead worker, say)."""
         deadline, said = time.monotonic() + timeout, ""
         while True:
+            if check is not None:
+                check()
             d = self.round_get(round_id)
             stage, frac = d["progress"].get("stage", ""), d["progress"].get("fraction", 0)
             line = f"round {round_id}: {d['state']}, {stage} {100 * frac:.0f}%"

@@ -136,3 +136,19 @@ def test_round_wait_gives_up_as_pending(fake_cloud):
     cloud = _cloud(fake_cloud, lambda seen: json_reply(200, {"id": 5, "state": "labelling", "progress": {}}))
     with pytest.raises(Pending, match="round 5 has not ended"):
         _client(cloud).round_wait(5, timeout=0.05, poll=0.01)
+
+
+def test_round_wait_stops_when_its_check_raises(fake_cloud):
+    # the demo's check: the cloud's worker has died, so the round would wait out its whole timeout
+    cloud = _cloud(fake_cloud, lambda seen: json_reply(200, {"id": 5, "state": "pending", "progress": {}}))
+    calls = []
+
+    def check() -> None:
+        calls.append(1)
+        if len(calls) == 3:
+            raise RuntimeError("the worker process died (exit 1)")
+
+    with pytest.raises(RuntimeError, match="worker process died"):
+        _client(cloud).round_wait(5, timeout=60, poll=0.01, check=check)
+    polls = [r for r in cloud.requests if r.path.endswith("/rounds/5/")]
+    assert len(polls) == 2  # two polls, then the check ended the wait before a third
