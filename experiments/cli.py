@@ -469,7 +469,7 @@ def _git_commit() -> str:
 
 
 def cmd_testbed(args: argparse.Namespace) -> int:
-    from experiments.models import partial_drop  # noqa: PLC0415
+    from experiments.models import models_keep, partial_drop  # noqa: PLC0415
     from experiments.retire import retired_hint  # noqa: PLC0415
     from experiments.reuse import ReuseError  # noqa: PLC0415
     from experiments.run import ConfigMismatchError, collect_finished, parts_wall, run_experiment, say  # noqa: PLC0415
@@ -522,6 +522,10 @@ def cmd_testbed(args: argparse.Namespace) -> int:
     if not manifests:
         gone = retired_hint(work)
         raise SystemExit(f"error: {work} holds no seed whose {args.split} evaluations are all done{gone}")
+    if args.split == "test" and not args.report_only:
+        # the sealed exam is the headline: every policy it drove is kept, with OUT/models/index.json
+        # naming each one's role, seed, robot and home draw (the validation parts keep none: the tree's budget)
+        models_keep(manifests, out / "models")
     total_wall, parts = parts_wall(work)
     seeds_run = sum(len(p["seeds"]) for p in parts) or 1
     meta = {

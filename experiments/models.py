@@ -29,6 +29,7 @@ ROLES = {  # experiment method -> role in the index (the names of the first kept
     "guide-mean": "guide-mean",
     "fedavg": "fedavg",
     "oracle": "oracle",
+    "label-oracle": "label-oracle",  # the guide trained on the expert's labels (the test bed's reference)
 }
 
 

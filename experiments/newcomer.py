@@ -30,7 +30,7 @@ from fil.dataset import DatasetView, ShardDataset
 from fil.policy import policy_build
 from fil.runtime import policy_load
 from fil.sources import DatasetSource
-from fil.train import TrainConfig, train_bc
+from fil.train import TrainConfig, mean_baseline_mae, train_bc
 from fil.transfer import transfer
 from sim.collect import CollectConfig, collect
 from sim.prior import RANGES, SLICES, draw_name
@@ -70,8 +70,9 @@ def run_one(
 ) -> dict:
     """One new robot of ``sensor`` in seed ``seed``'s fleet: every start at every N (JSON, reused)."""
     path = out / f"seed-{seed}-{sensor}.json"
-    if path.exists():
-        return json.loads(path.read_text())
+    done = json.loads(path.read_text()) if path.exists() else None
+    if done is not None and "mean_mae" in done:
+        return done
     torch.set_num_threads(1)
     home = newcomer_home(cfg, seed, sensor)
     tmp = out / "data" / f"seed-{seed}-{sensor}"
@@ -82,6 +83,14 @@ def run_one(
             collect(CollectConfig(home, track, n, sensors=(sensor,), sizes=sizes), folder, progress=False)
     ds, vds = ShardDataset([own], [sensor]), ShardDataset([val], [sensor])
     vsrc = DatasetSource(vds.all(), sensor)
+    # what learning must beat: always predicting the mean steering of the most frames (a row measured before
+    # this was recorded gets it from the same frames, collected again: the same home, tracks and seeds)
+    mean_mae = mean_baseline_mae(DatasetSource(ds.all(), sensor), vsrc)
+    if done is not None:
+        done["mean_mae"] = mean_mae
+        path.write_text(json.dumps(done, indent=1))
+        shutil.rmtree(tmp, ignore_errors=True)
+        return done
     cloud = seed_dir(work, seed) / "cloud"
     curves: dict[str, dict[str, dict]] = {}
     for start in STARTS:
@@ -105,6 +114,7 @@ def run_one(
         top = curves[start][str(max(frames))]["best_val_mae"]
         say(f"seed {seed} {sensor} ({home}): {start} done, best MAE at {max(frames)} frames {top:.4f}")
     row = {"seed": seed, "sensor": sensor, "home": home, "epochs": epochs, "frames": list(frames), "curves": curves}
+    row["mean_mae"] = mean_mae
     row |= reach(curves)
     path.write_text(json.dumps(row, indent=1))
     shutil.rmtree(tmp, ignore_errors=True)
@@ -134,7 +144,19 @@ def summarise(rows: list[dict]) -> dict:
     frames = rows[0]["frames"]
     for sensor in dict.fromkeys(r["sensor"] for r in rows):
         mine = [r for r in rows if r["sensor"] == sensor]
-        out[sensor] = {"seeds": [r["seed"] for r in mine], "frames": frames, "starts": {}}
+        top = str(max(frames))
+        out[sensor] = {
+            "seeds": [r["seed"] for r in mine],
+            "frames": frames,
+            "starts": {},
+            # always predicting the mean steering: a target near it means scratch had not learned yet
+            "mean_mae": [r.get("mean_mae") for r in mine],
+            # scratch's best epoch at the most frames (1-based) of its epochs: the last one means it was still
+            # improving when it stopped, so its target is an early-training error, not a converged one
+            "scratch_best_epoch": [1 + int(np.argmin(r["curves"]["scratch"][top]["val_mae"])) for r in mine],
+            "epochs": [r["epochs"] for r in mine],
+            "target_mae": [r["target_mae"] for r in mine],
+        }
         for start in STARTS:
             by_n = {}
             for n in frames:
@@ -177,6 +199,10 @@ def plot(summary: dict, path: Path) -> None:
     plt.close(fig)
 
 
+def _mae_list(values: list) -> str:
+    return ", ".join(f"{v:.4f}" for v in values)
+
+
 def _cell(values: list) -> str:
     return ", ".join("-" if v is None else (f"{v:.0f}" if isinstance(v, float) else str(v)) for v in values)
 
@@ -192,8 +218,13 @@ def write_report(summary: dict, rows: list[dict], out: Path, command: str) -> Pa
     ]
     for sensor, s in summary.items():
         frames, top = s["frames"], max(s["frames"])
+        means = ", ".join("-" if m is None else f"{m:.4f}" for m in s["mean_mae"])
+        best = ", ".join(f"{b}/{e}" for b, e in zip(s["scratch_best_epoch"], s["epochs"], strict=True))
         lines += [
             f"## {sensor} (seeds {', '.join(map(str, s['seeds']))})",
+            "",
+            f"Target (scratch's best MAE at {top} frames), per seed: {_mae_list(s['target_mae'])}; predicting the "
+            f"mean steering: {means}; scratch's best epoch there: {best} (the last epoch: still improving).",
             "",
             "| start | " + " | ".join(f"MAE at {n}" for n in frames) + f" | frames to target | epochs at {top} | "
             f"seconds at {top} | <= 1/3 of the frames |",

@@ -198,6 +198,13 @@ def test_the_smoke_test_bed_runs_end_to_end(tmp_path: Path, capsys):
         for o in json.loads(next((out / "work" / "seed-1" / "evals").glob("*.json")).read_text())["outcomes"]
     }
     assert {draw_role(w) for w in worlds} == {"test"}
+    # the exam's policies are kept, each with its role and its robot's home draw, and re-drive from the index
+    index = json.loads((out / "models" / "index.json").read_text())["models"]
+    roles = {m["role"] for m in index}
+    assert {"general", "guide", "transferred", "fedavg", "oracle", "label-oracle"} <= roles
+    homes = {m["family"] for m in index if m["role"] == "general"}
+    assert homes and all(draw_role(draw_seed(h)).startswith("home") for h in homes)
+    assert all((out / "models" / m["path"]).exists() for m in index)
     # a new robot joins the seed's fleet: scratch against the guides, at two sizes of its own data
     args = ["--run", str(out), "--size", "testbed-smoke", "--epochs", "1", "--frames", "60,120", "--val-frames", "60"]
     assert experiment_main(["newcomer", *args]) == 0
@@ -232,3 +239,21 @@ def test_newcomer_target_and_reach_on_made_up_curves():
     assert r["frames_to_target"] == {"scratch": 400, "guide-all": 100, "guide-head": None}
     assert r["epochs_to_target"] == {"scratch": 2, "guide-all": 1, "guide-head": None}
     assert r["seconds_to_target"]["guide-all"] == 4
+
+
+def test_newcomer_report_names_the_baseline_and_whether_scratch_was_still_improving(tmp_path: Path):
+    from experiments.newcomer import STARTS, reach, summarise, write_report  # noqa: PLC0415
+
+    def curve(maes):
+        return {"val_mae": maes, "wall_s": list(range(len(maes))), "best_val_mae": min(maes)}
+
+    rows = []
+    for seed, scratch in ((1, [0.20, 0.15, 0.12]), (2, [0.20, 0.11, 0.13])):
+        curves = {start: {"60": curve([0.3, 0.25]), "120": curve(scratch)} for start in STARTS}
+        rows.append({"seed": seed, "sensor": "depth", "epochs": 3, "frames": [60, 120], "curves": curves})
+        rows[-1] |= reach(curves) | {"mean_mae": 0.15}
+    summary = summarise(rows)["depth"]
+    assert summary["scratch_best_epoch"] == [3, 2] and summary["mean_mae"] == [0.15, 0.15]
+    text = write_report(summarise(rows), rows, tmp_path, "cmd").read_text()
+    assert "predicting the mean steering: 0.1500, 0.1500" in text
+    assert "scratch's best epoch there: 3/3, 2/3" in text
