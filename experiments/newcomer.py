@@ -151,9 +151,9 @@ def summarise(rows: list[dict]) -> dict:
             "starts": {},
             # always predicting the mean steering: a target near it means scratch had not learned yet
             "mean_mae": [r.get("mean_mae") for r in mine],
-            # scratch's best epoch at the most frames (1-based) of its epochs: the last one means it was still
-            # improving when it stopped, so its target is an early-training error, not a converged one
-            "scratch_best_epoch": [1 + int(np.argmin(r["curves"]["scratch"][top]["val_mae"])) for r in mine],
+            # scratch's best epoch at the most frames (the history's epoch 0 is before any training): the last
+            # one means it was still improving when it stopped, so its target is an early-training error
+            "scratch_best_epoch": [int(np.argmin(r["curves"]["scratch"][top]["val_mae"])) for r in mine],
             "epochs": [r["epochs"] for r in mine],
             "target_mae": [r["target_mae"] for r in mine],
         }
@@ -163,10 +163,12 @@ def summarise(rows: list[dict]) -> dict:
                 v = np.array([r["curves"][start][str(n)]["best_val_mae"] for r in mine])
                 sd = float(v.std(ddof=1)) if len(v) > 1 else float("nan")
                 by_n[str(n)] = {"mean": float(v.mean()), "sd": sd}
+            served = [r["curves"][start][top]["val_mae"][0] for r in mine]  # before any own frame
             reached = [r["frames_to_target"][start] for r in mine]
             third = sum(1 for f in reached if f is not None and f <= max(frames) / 3)
             out[sensor]["starts"][start] = {
                 "best_val_mae": by_n,
+                "as_served_mae": served,
                 "frames_to_target": reached,
                 "epochs_to_target": [r["epochs_to_target"][start] for r in mine],
                 "seconds_to_target": [r["seconds_to_target"][start] for r in mine],
@@ -189,6 +191,7 @@ def plot(summary: dict, path: Path) -> None:
             sd = np.nan_to_num(np.array([st["best_val_mae"][str(n)]["sd"] for n in frames]))
             ax.errorbar(frames, m, yerr=sd, marker="o", capsize=3, label=start)
         ax.set_xscale("log")
+        ax.minorticks_off()  # the log axis's minor labels (6x10^2, 3x10^3) would overprint the frame counts
         ax.set_xticks(frames, [str(n) for n in frames])
         ax.set_title(f"{sensor}: a new robot's error")
         ax.set_xlabel("own frames")
@@ -197,6 +200,10 @@ def plot(summary: dict, path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def _mae_mean(values: list) -> str:
+    return f"{np.mean(values):.4f}" + (f" ± {np.std(values, ddof=1):.4f}" if len(values) > 1 else "")
 
 
 def _mae_list(values: list) -> str:
@@ -224,11 +231,14 @@ def write_report(summary: dict, rows: list[dict], out: Path, command: str) -> Pa
             f"## {sensor} (seeds {', '.join(map(str, s['seeds']))})",
             "",
             f"Target (scratch's best MAE at {top} frames), per seed: {_mae_list(s['target_mae'])}; predicting the "
-            f"mean steering: {means}; scratch's best epoch there: {best} (the last epoch: still improving).",
+            f"mean steering: {means}; scratch's best epoch there (of its epochs; the last: still improving): "
+            f"{best}. 'As served': a start's error on the home before any own frame.",
             "",
-            "| start | " + " | ".join(f"MAE at {n}" for n in frames) + f" | frames to target | epochs at {top} | "
+            "| start | as served | "
+            + " | ".join(f"MAE at {n}" for n in frames)
+            + f" | frames to target | epochs at {top} | "
             f"seconds at {top} | <= 1/3 of the frames |",
-            "|---" * (len(frames) + 5) + "|",
+            "|---" * (len(frames) + 6) + "|",
         ]
         for start, st in s["starts"].items():
             maes = " | ".join(
@@ -237,7 +247,8 @@ def write_report(summary: dict, rows: list[dict], out: Path, command: str) -> Pa
                 for n in frames
             )
             lines.append(
-                f"| {start} | {maes} | {_cell(st['frames_to_target'])} | {_cell(st['epochs_to_target'])} | "
+                f"| {start} | {_mae_mean(st['as_served_mae'])} | {maes} "
+                f"| {_cell(st['frames_to_target'])} | {_cell(st['epochs_to_target'])} | "
                 f"{_cell(st['seconds_to_target'])} | {st['third_of_the_frames']} |"
             )
         lines.append("")

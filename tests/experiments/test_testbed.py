@@ -253,7 +253,7 @@ def test_newcomer_report_names_the_baseline_and_whether_scratch_was_still_improv
         rows.append({"seed": seed, "sensor": "depth", "epochs": 3, "frames": [60, 120], "curves": curves})
         rows[-1] |= reach(curves) | {"mean_mae": 0.15}
     summary = summarise(rows)["depth"]
-    assert summary["scratch_best_epoch"] == [3, 2] and summary["mean_mae"] == [0.15, 0.15]
+    assert summary["scratch_best_epoch"] == [2, 1] and summary["mean_mae"] == [0.15, 0.15]
     text = write_report(summarise(rows), rows, tmp_path, "cmd").read_text()
     assert "predicting the mean steering: 0.1500, 0.1500" in text
-    assert "scratch's best epoch there: 3/3, 2/3" in text
+    assert "still improving): 2/3, 1/3" in text
