@@ -9,7 +9,7 @@ fil-experiment guides [--from reports/fil] [--size SIZE] --out reports/guides [-
                       [--split validation|test] [--arms paper,informative,more,more-informative,expert] [--smoke]
 fil-experiment testbed [--size testbed|testbed-smoke] --out reports/testbed [--seeds 1,2] [--split validation]
                        [--split test --sealed] [--report-only]
-fil-experiment newcomer --run reports/testbed [--size testbed] [--seeds 1,2] [--epochs 8]
+fil-experiment newcomer --run reports/testbed [--size testbed] [--seeds 1,2] [--sensors depth] [--epochs 8]
 fil-experiment compare --run reports/full --baseline-run reports/fil --out reports/full/compare-fil
 
 A run may be made in parts into one folder (``--seeds 1,2,3,4`` then ``--seeds 5,6,7,8``); the report
@@ -40,6 +40,10 @@ def _ints(text: str) -> tuple[int, ...]:
         return tuple(int(x) for x in text.split(",") if x)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
+
+
+def _names(text: str) -> tuple[str, ...]:
+    return tuple(x for x in text.split(",") if x)
 
 
 def _kinds(text: str) -> tuple[str | None, ...]:
@@ -423,7 +427,10 @@ def _testbed_parser(sub) -> None:
     n.add_argument("--run", default="reports/testbed", help="a test-bed run whose seeds have trained")
     n.add_argument("--size", default="testbed", choices=[k for k in SIZES if k.startswith("testbed")])
     n.add_argument("--seeds", type=_ints, default=None, help="its seeds (default every finished one)")
-    n.add_argument("--epochs", type=int, default=8)
+    n.add_argument(
+        "--epochs", type=int, default=None, help="every start's epochs (default: the size's epochs of each sensor)"
+    )
+    n.add_argument("--sensors", type=_names, default=None, help="the sensors whose newcomers run (default all)")
     n.add_argument("--frames", type=_ints, default=None, help="own frames tried (default 500,1000,2000,4000)")
     n.add_argument("--val-frames", type=int, default=1000, help="held-out frames of the robot's home")
     n.add_argument("--workers", type=int, default=2)
@@ -447,7 +454,16 @@ def cmd_newcomer(args: argparse.Namespace) -> int:
         out = Path(args.out) if args.out else run / "newcomer"
         frames = args.frames or (500, 1000, 2000, 4000)
         path = run_newcomer(
-            cfg, run / "work", out, seeds, args.epochs, _command_line(), args.workers, frames, args.val_frames
+            cfg,
+            run / "work",
+            out,
+            seeds,
+            args.epochs,
+            _command_line(),
+            args.workers,
+            frames,
+            args.val_frames,
+            sensors=args.sensors,
         )
     except ValueError as e:
         raise UsageError(str(e)) from None

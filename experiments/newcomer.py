@@ -263,13 +263,15 @@ def run_newcomer(
     work: Path,
     out: Path,
     seeds: list[int],
-    epochs: int,
+    epochs: int | None,
     command: str,
     workers: int = 2,
     frames: tuple[int, ...] = FRAMES,
     val_frames: int = VAL_FRAMES,
+    sensors: tuple[str, ...] | None = None,
 ) -> Path:
-    """Every (seed, sensor) newcomer in ``workers`` processes, then the summary, the plot and the report."""
+    """Every (seed, sensor) newcomer in ``workers`` processes, then the summary, the plot and the report.
+    ``epochs`` None: each sensor trains as the run's own robots did (``cfg.epochs_of``)."""
     import multiprocessing  # noqa: PLC0415
     from concurrent.futures import ProcessPoolExecutor  # noqa: PLC0415
 
@@ -277,10 +279,19 @@ def run_newcomer(
     for seed in seeds:
         if not (seed_dir(work, seed) / "manifest.json").exists():
             raise ValueError(f"seed {seed} of {work} has not finished training: its guides are not there")
-    jobs = [(seed, sensor) for seed in seeds for sensor in cfg.sensors]
+    unknown = sorted(set(sensors or ()) - set(cfg.sensors))
+    if unknown:
+        raise ValueError(f"no such sensor in this run: {', '.join(unknown)}; it has {', '.join(cfg.sensors)}")
+    jobs = [(seed, sensor) for seed in seeds for sensor in cfg.sensors if not sensors or sensor in sensors]
+    for seed, sensor in jobs:  # a row measured otherwise is never reused as if it were this one
+        path = out / f"seed-{seed}-{sensor}.json"
+        want = epochs or cfg.epochs_of(sensor)
+        if path.exists() and json.loads(path.read_text())["epochs"] != want:
+            raise ValueError(f"{path} was measured with other epochs than {want}: give another --out")
     with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
         futures = [
-            pool.submit(run_one, cfg, work, out, seed, sensor, epochs, frames, val_frames) for seed, sensor in jobs
+            pool.submit(run_one, cfg, work, out, seed, sensor, epochs or cfg.epochs_of(sensor), frames, val_frames)
+            for seed, sensor in jobs
         ]
         rows = [f.result() for f in futures]
     summary = summarise(rows)

@@ -257,3 +257,19 @@ def test_newcomer_report_names_the_baseline_and_whether_scratch_was_still_improv
     text = write_report(summarise(rows), rows, tmp_path, "cmd").read_text()
     assert "predicting the mean steering: 0.1500, 0.1500" in text
     assert "still improving): 2/3, 1/3" in text
+
+
+def test_newcomer_never_reuses_a_row_measured_with_other_epochs_and_names_an_unknown_sensor(tmp_path: Path):
+    from experiments.cli import config_for  # noqa: PLC0415
+    from experiments.newcomer import run_newcomer  # noqa: PLC0415
+
+    cfg = config_for("testbed-smoke")
+    work, out = tmp_path / "work", tmp_path / "newcomer"
+    (work / "seed-1").mkdir(parents=True)
+    (work / "seed-1" / "manifest.json").write_text("{}")
+    out.mkdir()
+    (out / "seed-1-depth.json").write_text(json.dumps({"epochs": 8}))
+    with pytest.raises(ValueError, match="measured with other epochs than 3: give another --out"):
+        run_newcomer(cfg, work, out, [1], 3, "cmd", sensors=("depth",))
+    with pytest.raises(ValueError, match="no such sensor in this run: lidar"):
+        run_newcomer(cfg, work, out, [1], 8, "cmd", sensors=("lidar",))
