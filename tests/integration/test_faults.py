@@ -1,15 +1,74 @@
 """Faults on the real stack (gunicorn, a Celery worker process; PostgreSQL and Redis in CI): a worker
 whose whole process group is killed mid-round, and the round still publishes exactly one guide per sensor,
-with nothing lost and nothing doubled."""
+with nothing lost and nothing doubled.
+
+These tests take the broker and the database down, so their production stack runs on a PostgreSQL and a
+Redis of its own (scripts/services.sh in a folder of the module's, on free ports), never on the servers
+that ``make test`` started for every test: stopping that Redis (``shutdown nosave``) empties every
+database of it and restarting that PostgreSQL ends every connection, which a test running beside these
+on the other pytest-xdist process would meet as a fault of its own (CI 2026-12-24: the lost-worker
+test's round lost a guide task and stayed in training for its 600 s).
+"""
 
 from __future__ import annotations
 
+import os
+import shutil
+import subprocess
+import tempfile
 import time
 import uuid
+from pathlib import Path
 
+import pytest
 import requests
 
+from onebox.cloud import LocalCloud
+
+from .conftest import BACKENDS, HAVE_PRODUCTION, SETTINGS
 from .test_round_end_to_end import PRIVATE, _upload, trained_models  # noqa: F401 (the fixture)
+
+SERVICES = Path(__file__).resolve().parents[2] / "scripts" / "services.sh"
+
+
+def _own_services(folder: Path) -> dict[str, str]:
+    """Start a PostgreSQL and a Redis for this module alone; returns FIL_TEST_* as services.sh prints them."""
+    env = {k: v for k, v in os.environ.items() if k not in ("FIL_PG_PORT", "FIL_REDIS_PORT")}
+    out = subprocess.run(
+        [str(SERVICES), "start", str(folder)], check=True, capture_output=True, text=True, timeout=180, env=env
+    ).stdout
+    urls = dict(line.removeprefix("export ").split("=", 1) for line in out.splitlines() if line.startswith("export "))
+    return urls
+
+
+@pytest.fixture(scope="module", params=BACKENDS)
+def stack(request, tmp_path_factory):
+    """conftest's stack, but in production on servers of this module's own (the module docstring)."""
+    backend = request.param
+    services, db_url, broker = None, None, None
+    if backend == "production":
+        if not HAVE_PRODUCTION:
+            pytest.fail("CI must test PostgreSQL and Redis: FIL_TEST_POSTGRES_URL and FIL_TEST_REDIS_URL are not set")
+        # under /tmp itself: PostgreSQL runs as its own user, who cannot enter pytest's private folders
+        services = Path(tempfile.mkdtemp(prefix="fil-fault-services."))
+        urls = _own_services(services)
+        db_url, broker = urls["FIL_TEST_POSTGRES_URL"], f"{urls['FIL_TEST_REDIS_URL']}/1"
+    cloud = LocalCloud(
+        tmp_path_factory.mktemp(f"faults-{backend}"), database_url=db_url, broker_url=broker, settings=SETTINGS
+    )
+    cloud.backend, cloud.services_dir = backend, services
+    try:
+        cloud.setup()
+        cloud.manage("collect_scenes", "--families", "industrial,coast", "--frames", "150", "--audit-frames", "60")
+        cloud.start()
+        yield cloud
+    finally:
+        cloud.stop()
+        if services is not None:
+            if broker:  # the outage test starts Redis again without services.sh's pid file
+                subprocess.run(["redis-cli", "-u", broker, "shutdown", "nosave"], check=False, capture_output=True)
+            subprocess.run([str(SERVICES), "stop", str(services)], check=False, capture_output=True, timeout=120)
+            shutil.rmtree(services, ignore_errors=True)
 
 
 def _round(stack, rid: int) -> dict:
@@ -51,7 +110,6 @@ def test_a_round_whose_worker_is_killed_mid_training_still_publishes_once(stack,
 
 
 def _redis(stack, action: str) -> None:
-    import subprocess  # noqa: PLC0415
     from urllib.parse import urlsplit  # noqa: PLC0415
 
     port = str(urlsplit(stack.env["CELERY_BROKER_URL"]).port)
@@ -84,7 +142,6 @@ def _redis(stack, action: str) -> None:
 
 
 def test_a_broker_outage_loses_no_upload_and_no_round(stack, trained_models):  # noqa: F811
-    import pytest  # noqa: PLC0415
 
     if stack.backend != "production":
         pytest.skip("the embedded broker is a folder: it cannot go down apart from the disk")
@@ -112,19 +169,15 @@ def test_a_broker_outage_loses_no_upload_and_no_round(stack, trained_models):  #
 
 def test_a_database_restart_under_uploads_stores_each_upload_exactly_once(stack, trained_models):  # noqa: F811
     import hashlib  # noqa: PLC0415
-    import os  # noqa: PLC0415
-    import subprocess  # noqa: PLC0415
     import threading  # noqa: PLC0415
-    from pathlib import Path  # noqa: PLC0415
 
-    import pytest  # noqa: PLC0415
     import torch  # noqa: PLC0415
 
     from fil.wire import policy_decode, policy_encode  # noqa: PLC0415
     from robot_client.http import CloudClient  # noqa: PLC0415
 
-    if stack.backend != "production" or not os.environ.get("FIL_TEST_SERVICES_DIR"):
-        pytest.skip("restarts the PostgreSQL server that scripts/services.sh started")
+    if stack.backend != "production":
+        pytest.skip("restarts the stack's own PostgreSQL server: production only")
     token = stack.create_robot(f"restart-{uuid.uuid4().hex[:6]}", "rgb")
     client = CloudClient(stack.url, token, retries=10, backoff=0.5)
     model = policy_decode(trained_models["rgb"]).to_model()
@@ -148,7 +201,7 @@ def test_a_database_restart_under_uploads_stores_each_upload_exactly_once(stack,
     time.sleep(0.8)  # a couple of uploads in, the database goes away and comes back
     root = Path(__file__).resolve().parents[2]
     subprocess.run(
-        [str(root / "scripts" / "services.sh"), "restart-pg", os.environ["FIL_TEST_SERVICES_DIR"]],
+        [str(root / "scripts" / "services.sh"), "restart-pg", str(stack.services_dir)],
         check=True,
         timeout=120,
     )
