@@ -9,6 +9,7 @@ gets a fresh database.
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import os
 import secrets
@@ -68,25 +69,45 @@ def redis_broker() -> str:
     return url
 
 
+@contextlib.contextmanager
+def stack_on(
+    folder,
+    backend: str,
+    database_url: str | None = None,
+    broker_url: str | None = None,
+    settings: dict[str, str] = SETTINGS,
+    frames: int = 150,
+):
+    """A started LocalCloud on ``folder`` (the stack's settings; ``frames`` cloud scenes a family)."""
+    cloud = LocalCloud(folder, database_url=database_url, broker_url=broker_url, settings=settings)
+    cloud.backend = backend
+    try:
+        cloud.setup()
+        cloud.manage(
+            "collect_scenes", "--families", "industrial,coast", "--frames", str(frames), "--audit-frames", "60"
+        )
+        cloud.start()
+        yield cloud
+    finally:
+        cloud.stop()
+
+
+def production_required() -> None:
+    if not HAVE_PRODUCTION:
+        pytest.fail("CI must test PostgreSQL and Redis: FIL_TEST_POSTGRES_URL and FIL_TEST_REDIS_URL are not set")
+
+
 @pytest.fixture(scope="module", params=BACKENDS)
 def stack(request, tmp_path_factory):
     backend = request.param
     database, db_url, broker = None, None, None
     if backend == "production":
-        if not HAVE_PRODUCTION:
-            pytest.fail("CI must test PostgreSQL and Redis: FIL_TEST_POSTGRES_URL and FIL_TEST_REDIS_URL are not set")
+        production_required()
         database, db_url = _fresh_postgres()
         broker = redis_broker()
-    cloud = LocalCloud(
-        tmp_path_factory.mktemp(f"stack-{backend}"), database_url=db_url, broker_url=broker, settings=SETTINGS
-    )
-    cloud.backend = backend
     try:
-        cloud.setup()
-        cloud.manage("collect_scenes", "--families", "industrial,coast", "--frames", "150", "--audit-frames", "60")
-        cloud.start()
-        yield cloud
+        with stack_on(tmp_path_factory.mktemp(f"stack-{backend}"), backend, db_url, broker) as cloud:
+            yield cloud
     finally:
-        cloud.stop()
         if database:
             _drop_postgres(database)

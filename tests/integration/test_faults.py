@@ -23,9 +23,7 @@ from pathlib import Path
 import pytest
 import requests
 
-from onebox.cloud import LocalCloud
-
-from .conftest import BACKENDS, HAVE_PRODUCTION, SETTINGS
+from .conftest import BACKENDS, production_required, stack_on
 from .test_round_end_to_end import PRIVATE, _upload, trained_models  # noqa: F401 (the fixture)
 
 SERVICES = Path(__file__).resolve().parents[2] / "scripts" / "services.sh"
@@ -47,23 +45,16 @@ def stack(request, tmp_path_factory):
     backend = request.param
     services, db_url, broker = None, None, None
     if backend == "production":
-        if not HAVE_PRODUCTION:
-            pytest.fail("CI must test PostgreSQL and Redis: FIL_TEST_POSTGRES_URL and FIL_TEST_REDIS_URL are not set")
+        production_required()
         # under /tmp itself: PostgreSQL runs as its own user, who cannot enter pytest's private folders
         services = Path(tempfile.mkdtemp(prefix="fil-fault-services."))
         urls = _own_services(services)
         db_url, broker = urls["FIL_TEST_POSTGRES_URL"], f"{urls['FIL_TEST_REDIS_URL']}/1"
-    cloud = LocalCloud(
-        tmp_path_factory.mktemp(f"faults-{backend}"), database_url=db_url, broker_url=broker, settings=SETTINGS
-    )
-    cloud.backend, cloud.services_dir = backend, services
     try:
-        cloud.setup()
-        cloud.manage("collect_scenes", "--families", "industrial,coast", "--frames", "150", "--audit-frames", "60")
-        cloud.start()
-        yield cloud
+        with stack_on(tmp_path_factory.mktemp(f"faults-{backend}"), backend, db_url, broker) as cloud:
+            cloud.services_dir = services
+            yield cloud
     finally:
-        cloud.stop()
         if services is not None:
             if broker:  # the outage test starts Redis again without services.sh's pid file
                 subprocess.run(["redis-cli", "-u", broker, "shutdown", "nosave"], check=False, capture_output=True)

@@ -22,9 +22,7 @@ import uuid
 
 import pytest
 
-from onebox.cloud import LocalCloud
-
-from .conftest import HAVE_PRODUCTION, SETTINGS, _drop_postgres, _fresh_postgres, redis_broker
+from .conftest import HAVE_PRODUCTION, SETTINGS, _drop_postgres, _fresh_postgres, redis_broker, stack_on
 from .test_faults import _wait
 from .test_round_end_to_end import PRIVATE, _upload, trained_models  # noqa: F401 (the fixture)
 
@@ -45,14 +43,11 @@ def cloud(tmp_path_factory):
     if not HAVE_PRODUCTION:
         pytest.fail("CI must test PostgreSQL and Redis: FIL_TEST_POSTGRES_URL and FIL_TEST_REDIS_URL are not set")
     database, db_url = _fresh_postgres()
-    c = LocalCloud(tmp_path_factory.mktemp("lost"), database_url=db_url, broker_url=redis_broker(), settings=DEFAULTS)
     try:
-        c.setup()
-        c.manage("collect_scenes", "--families", "industrial,coast", "--frames", "1200", "--audit-frames", "60")
-        c.start()
-        yield c
+        folder = tmp_path_factory.mktemp("lost")
+        with stack_on(folder, "production", db_url, redis_broker(), settings=DEFAULTS, frames=1200) as c:
+            yield c
     finally:
-        c.stop()
         _drop_postgres(database)
 
 
