@@ -60,6 +60,7 @@ nav:
       - Weather check: experiments/weather.md
       - What a guide lacks: experiments/guides.md
       - Fusion that knows what each robot has seen: experiments/ood.md
+      - Which teacher knows which scene: experiments/teachers.md
       - Faulty and poisoned robots: experiments/robustness.md
   - Benchmarks: benchmarks.md
   - Status: status.md

@@ -336,6 +336,23 @@ def cmd_ood(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_teachers(args: argparse.Namespace) -> int:
+    from experiments.studies.teachers.study import TeachersConfig, run_drives, run_study, write_report  # noqa: PLC0415
+
+    cfg = TeachersConfig(run=args.run, size=args.size, data=args.data, seeds=args.seeds)
+    if args.smoke:
+        cfg = dataclasses.replace(cfg, reference=200, epochs=1, powers=(1.0,))
+    out = Path(args.out)
+    try:
+        seeds = run_study(cfg, out)
+        drives = run_drives(cfg, args.drive, args.sensors, out) if args.drive else None
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    path = write_report(cfg, seeds, drives, out, _command_line())
+    print(path.read_text())
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = parser("fil-experiment", __doc__.split("\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -344,7 +361,31 @@ def build_parser() -> argparse.ArgumentParser:
     _study_parsers(sub)
     _screening_parser(sub)
     _ood_parser(sub)
+    _teachers_parser(sub)
     return ap
+
+
+def _teachers_parser(sub) -> None:
+    t = sub.add_parser("teachers", help=STUDIES["teachers"].question)
+    t.add_argument("--run", default="reports/testbed-gate-4", help="a test-bed run's folder (its seeds' robots)")
+    t.add_argument("--size", default="testbed", help="that run's size (to recapture its frames)")
+    t.add_argument("--data", default=None, help="a folder with the seeds' frames (laid out as the run's work)")
+    t.add_argument("--seeds", type=_ints, default=(1, 2), help="seeds of that run (default 1,2)")
+    t.add_argument(
+        "--drive",
+        type=lambda s: tuple(x for x in s.split(",") if x),
+        default=(),
+        help="comma-separated rules whose labels train guides that are then driven",
+    )
+    t.add_argument(
+        "--sensors",
+        type=lambda s: tuple(x for x in s.split(",") if x),
+        default=("segmentation", "depth"),
+        help="the guides' sensors with --drive",
+    )
+    t.add_argument("--smoke", action="store_true", help="a small reference and one epoch (CI)")
+    t.add_argument("--out", default="reports/teachers")
+    t.set_defaults(fn=cmd_teachers)
 
 
 def _ood_parser(sub) -> None:

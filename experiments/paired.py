@@ -226,6 +226,12 @@ def verdict(boot: tuple[float, float], t: tuple[float, float] | None) -> str:
     return {-1: "helps", 1: "hurts", 0: "within noise"}[a]
 
 
+def intervals_text(c: dict) -> tuple[str, str]:
+    """A comparison's (bootstrap, paired t) intervals as the tables print them."""
+    b, t = c["bootstrap_ci"], c["t_ci"]
+    return f"[{b[0]:+.1f}, {b[1]:+.1f}]", "n/a" if t is None else f"[{t[0]:+.1f}, {t[1]:+.1f}]"
+
+
 def compare(
     rows: list[dict],
     arm: str,

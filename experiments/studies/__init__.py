@@ -60,6 +60,13 @@ STUDIES: dict[str, Study] = {
             "robustness",
         ),
         Study(
+            "teachers",
+            "teachers",
+            "which teacher knows which scene: per-scene fusion weights from discriminators, from a test-bed run",
+            ("teachers",),
+            "teachers",
+        ),
+        Study(
             "screening",
             "screening",
             "disagreement screening over rounds: a robot's record against one round",

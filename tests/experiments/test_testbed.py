@@ -215,6 +215,25 @@ def test_the_smoke_test_bed_runs_end_to_end(tmp_path: Path, capsys):
     assert all(r["frames_to_target"]["scratch"] in (60, 120) for r in res["rows"])
     assert all(r["epochs_to_target"]["scratch"] is not None for r in res["rows"])
     assert (out / "newcomer" / "newcomer.png").exists()
+    # which teacher knows which scene: the seed's frames recaptured, every rule and both discriminators'
+    # weights scored, and one rule's guide trained and driven on the seed's validation challenges
+    targs = ["--run", str(out), "--size", "testbed-smoke", "--seeds", "1", "--smoke", "--out", str(out / "teachers")]
+    drive = ["--drive", "disc-head-z-mean:p1", "--sensors", "segmentation"]
+    assert experiment_main(["teachers", *targs, *drive]) == 0
+    tres = json.loads((out / "teachers" / "results.json").read_text())
+    rules = tres["seeds"]["1"]["rules"]
+    assert {"median", "best-teacher (bound)", "disc-mean:p1", "disc-z-mean:p1", "disc-head-z-mean:p1"} <= set(rules)
+    # the recaptured scenes are the run's: the median's labels score as the run measured them
+    assert rules["median"]["all_scenes"]["all"]["mae"] == pytest.approx(filled["median"]["all"]["mae"], abs=1e-9)
+    bound = rules["best-teacher (bound)"]["all_scenes"]["all"]["mae"]
+    assert all(bound <= r["all_scenes"]["all"]["mae"] + 1e-12 for r in rules.values())
+    rows = tres["drives"]["seed 1"]
+    assert {r["method"] for r in rows} == {"local", "guide-median", "label-oracle", "guide-disc-head-z-mean-p1"}
+    # paired on the same challenges: the comparison refuses rows that drove other ones
+    names = {c["name"] for c in tres["comparisons"]}
+    assert {"guide-disc-head-z-mean-p1 vs guide-median", "guide-median vs local"} <= names
+    assert all(c["seeds"] == 1 and c["challenges_per_seed"] > 0 for c in tres["comparisons"])
+    assert "## Driven" in (out / "teachers" / "report.md").read_text()
 
 
 def test_newcomer_target_and_reach_on_made_up_curves():

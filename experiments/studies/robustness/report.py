@@ -14,7 +14,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from experiments.paired import compare
+from experiments.paired import compare, intervals_text
 from experiments.stats import finite_json, mean_ci
 from experiments.studies.robustness.study import ABSENT, CLEAN, MODES, RobustnessConfig
 
@@ -174,11 +174,10 @@ def closed_loop_table(comps: list[dict], kept: dict[str, str] | None = None) -> 
         if "diff_pp" not in c:
             lines.append(f"| {c['sensor']} | {c['arm']} | {k}fails: {c['failed']} | | | | | |")
             continue
-        t = "n/a" if c["t_ci"] is None else f"[{c['t_ci'][0]:+.1f}, {c['t_ci'][1]:+.1f}]"
-        b = c["bootstrap_ci"]
+        b, t = intervals_text(c)
         lines.append(
             f"| {c['sensor']} | {c['arm']} | {k}{c['arm_pct']:.1f} | {c['baseline_pct']:.1f} | "
-            f"{c['diff_pp']:+.1f} | [{b[0]:+.1f}, {b[1]:+.1f}] | {t} | {c['verdict']} |"
+            f"{c['diff_pp']:+.1f} | {b} | {t} | {c['verdict']} |"
         )
     return lines
 
