@@ -515,6 +515,21 @@ def teachers_table(seeds: dict) -> list[str]:
     return lines
 
 
+def best_single_table(seeds: dict) -> list[str]:
+    """Markdown: per seed and scene kind, the one teacher best there (the expert chooses, once per kind)
+    against the median: what a weighting that hands a kind to the teacher that knows it could reach."""
+    kinds = ("vehicle", "pedestrian", "box-or-cone", "evade", "turn", "straight")
+    lines = ["| seed | " + " | ".join(kinds) + " |", "|---" * (len(kinds) + 1) + "|"]
+    for seed, s in seeds.items():
+        cells = []
+        for k in kinds:
+            name, t = min(s["teachers"].items(), key=lambda kv: kv[1][k]["mae"] if kv[1][k]["mae"] is not None else 9)
+            med = s["rules"]["median"]["all_scenes"][k]["mae"]
+            cells.append(f"{name} {_f(t[k]['mae'])} (median {_f(med)})")
+        lines.append(f"| {seed} | " + " | ".join(cells) + " |")
+    return lines
+
+
 def disc_table(seeds: dict, form: str) -> list[str]:
     kinds = ("obstacle", "vehicle", "pedestrian", "box-or-cone", "turn", "straight")
     head = "| seed | robot | own frames | reference | unseen | " + " | ".join(kinds) + " |"
@@ -628,6 +643,10 @@ def write_report(cfg: TeachersConfig, seeds: dict, drives: dict | None, out: Pat
         "## Each teacher alone",
         "",
         *teachers_table(seeds),
+        "",
+        "The best single teacher of each kind of scene (chosen by the expert, once per kind) against the median:",
+        "",
+        *best_single_table(seeds),
         "",
         "## What the discriminators say (median logit; above 0: more like the robot's home than the cloud)",
         "",
