@@ -39,7 +39,18 @@ import numpy as np
 from experiments.kit import run_log
 
 BATCH = 256
-KINDS = ("all", "obstacle", "vehicle", "pedestrian", "box-or-cone", "evade", "turn", "straight")
+KINDS = (
+    "all",
+    "obstacle",
+    "vehicle",
+    "pedestrian",
+    "box-or-cone",
+    "evade",
+    "turn",
+    "straight",
+    "normal",
+    "bad weather",
+)
 EVADE = 0.1  # an obstacle scene where the expert's steer differs from lane keeping by more than this
 
 
@@ -91,6 +102,9 @@ def kind_masks(scene_folders: list[str]) -> tuple[np.ndarray, dict[str, np.ndarr
     expert, masks = scene_kinds(scene_folders)
     lane = ShardDataset(scene_folders, ["segmentation"]).row_values("lane_steering").astype(np.float64)
     cls = scene_classes(scene_folders)
+    ds = ShardDataset(scene_folders, ["segmentation"], require_labels=False)
+    weather = [json.loads((Path(f) / "meta.json").read_text())["config"]["weather"] for f in ds.folders]
+    bad = np.array([w != "normal" for w in weather])[ds.folder_of_row[ds.all().rows]]
     ob = masks["obstacle"]
     masks = {
         "all": masks["all"],
@@ -101,6 +115,8 @@ def kind_masks(scene_folders: list[str]) -> tuple[np.ndarray, dict[str, np.ndarr
         "evade": ob & (np.abs(expert - lane) > EVADE),
         "turn": masks["turn"],
         "straight": masks["straight"],
+        "normal": ~bad,
+        "bad weather": bad,
     }
     return expert, masks
 
@@ -397,8 +413,9 @@ def study_seed(cfg: TeachersConfig, seed: int, out: Path, log) -> dict:
 
 
 def rescore(cfg: TeachersConfig, res: dict, out: Path, log) -> dict:
-    """A finished seed's rules scored again from its kept arrays (the teachers' outputs, the scores and
-    the logits; seconds): rules added since it ran enter the report without training anything again."""
+    """A finished seed's rules and teachers scored again from its kept arrays (the teachers' outputs, the
+    scores and the logits; seconds): rules and kinds of scene added since it ran enter the report without
+    training anything again."""
     seed = res["seed"]
     arrays = out / "work" / f"seed-{seed}-arrays.npz"
     if not arrays.exists():
@@ -410,6 +427,10 @@ def rescore(cfg: TeachersConfig, res: dict, out: Path, log) -> dict:
     rules = rule_labels(cfg, sd, a["outputs"], a["scores"], logits)
     in_ref = a["in_ref"]
     res["rules"] = score_rules(rules, sd, in_ref)
+    res["teachers"] = {
+        r["name"]: errors_by_kind(o, sd.expert, sd.masks) for r, o in zip(sd.robots, a["outputs"], strict=True)
+    }
+    res["kinds"] = {k: int(sd.masks[k].sum()) for k in KINDS}
     log(f"seed {seed}: reused, its {len(rules)} rules scored again")
     return res
 
