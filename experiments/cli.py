@@ -337,15 +337,25 @@ def cmd_ood(args: argparse.Namespace) -> int:
 
 
 def cmd_teachers(args: argparse.Namespace) -> int:
-    from experiments.studies.teachers.study import TeachersConfig, run_drives, run_study, write_report  # noqa: PLC0415
+    from experiments.studies.teachers.study import (  # noqa: PLC0415
+        TeachersConfig,
+        collect_drives,
+        run_drives,
+        run_study,
+        write_report,
+    )
 
-    cfg = TeachersConfig(run=args.run, size=args.size, data=args.data, seeds=args.seeds)
+    cfg = TeachersConfig(
+        run=args.run, size=args.size, data=args.data, seeds=args.seeds, guide_weathers=args.guide_weathers or None
+    )
     if args.smoke:
         cfg = dataclasses.replace(cfg, reference=200, epochs=1, powers=(1.0,))
     out = Path(args.out)
     try:
         seeds = run_study(cfg, out)
-        drives = run_drives(cfg, args.drive, args.sensors, out) if args.drive else None
+        if args.drive:
+            run_drives(cfg, args.drive, args.sensors, out)
+        drives = collect_drives(cfg, out)
     except ValueError as e:
         raise UsageError(str(e)) from None
     path = write_report(cfg, seeds, drives, out, _command_line())
@@ -382,6 +392,12 @@ def _teachers_parser(sub) -> None:
         type=lambda s: tuple(x for x in s.split(",") if x),
         default=("segmentation", "depth"),
         help="the guides' sensors with --drive",
+    )
+    t.add_argument(
+        "--guide-weathers",
+        type=lambda s: tuple(x for x in s.split(",") if x),
+        default=(),
+        help="with --drive: train the guides on the scenes of these weathers only (default all)",
     )
     t.add_argument("--smoke", action="store_true", help="a small reference and one epoch (CI)")
     t.add_argument("--out", default="reports/teachers")

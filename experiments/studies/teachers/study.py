@@ -64,6 +64,7 @@ class TeachersConfig:
     epochs: int = 4
     powers: tuple[float, ...] = (0.5, 1.0, 2.0)
     seed: int = 0
+    guide_weathers: tuple[str, ...] | None = None  # with --drive: the weathers a guide's scenes may have (None: all)
 
 
 def _frames(cfg: TeachersConfig, seed: int, out: Path, log) -> tuple[Path, list[str]]:
@@ -95,6 +96,10 @@ def scene_classes(scene_folders: list[str]) -> dict[str, np.ndarray]:
     return out
 
 
+def _weather(folder: str | Path) -> str:
+    return json.loads((Path(folder) / "meta.json").read_text())["config"]["weather"]
+
+
 def kind_masks(scene_folders: list[str]) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     from experiments.pipeline import scene_kinds  # noqa: PLC0415
     from fil.dataset import ShardDataset  # noqa: PLC0415
@@ -103,7 +108,7 @@ def kind_masks(scene_folders: list[str]) -> tuple[np.ndarray, dict[str, np.ndarr
     lane = ShardDataset(scene_folders, ["segmentation"]).row_values("lane_steering").astype(np.float64)
     cls = scene_classes(scene_folders)
     ds = ShardDataset(scene_folders, ["segmentation"], require_labels=False)
-    weather = [json.loads((Path(f) / "meta.json").read_text())["config"]["weather"] for f in ds.folders]
+    weather = [_weather(f) for f in ds.folders]
     bad = np.array([w != "normal" for w in weather])[ds.folder_of_row[ds.all().rows]]
     ob = masks["obstacle"]
     masks = {
@@ -476,6 +481,12 @@ def guide_and_drive(cfg: TeachersConfig, sd: SeedData, rule: str, labels: np.nda
     folder = out / "work" / f"seed-{sd.seed}"
     folder.mkdir(parents=True, exist_ok=True)
     slug = rule.replace(":", "-").replace(" ", "")
+    scene_folders = sd.scene_folders
+    if cfg.guide_weathers:  # the same labels of fewer scenes: those of the folders in these weathers
+        slug += "-in-" + "-".join(cfg.guide_weathers)
+        keep = [i for i, f in enumerate(sd.scene_folders) if _weather(f) in cfg.guide_weathers]
+        labels = labels[np.isin(sd.scenes.folder_of_row[sd.scenes.all().rows], keep)]
+        scene_folders = [sd.scene_folders[i] for i in keep]
     rows = []
     for sensor in sensors:
         path = folder / f"guide-{slug}-{sensor}.safetensors"
@@ -484,9 +495,9 @@ def guide_and_drive(cfg: TeachersConfig, sd: SeedData, rule: str, labels: np.nda
             e = run_cfg.guide_epochs
             gcfg = TrainConfig(epochs=e, lr=run_cfg.lr, l2=run_cfg.l2, seed=sd.seed, threads=1, patience=e + 1)
             n = run_cfg.guide_obstacle_repeat
-            repeats = obstacle_repeats(sd.scene_folders, n) if n > 1 else None
+            repeats = obstacle_repeats(scene_folders, n) if n > 1 else None
             model, _ = guide_train(
-                sd.scene_folders, labels, sensor, run_cfg.preset_of(sensor), gcfg, progress=False, repeats=repeats
+                scene_folders, labels, sensor, run_cfg.preset_of(sensor), gcfg, progress=False, repeats=repeats
             )
             policy_save(model, path)
             log(f"seed {sd.seed}: guide ({rule}) for {sensor} trained in {time.perf_counter() - t:.0f} s")
@@ -578,11 +589,10 @@ def drive_table(drives: dict) -> list[str]:
     return lines
 
 
-def run_drives(cfg: TeachersConfig, rules: tuple[str, ...], sensors: tuple[str, ...], out: Path) -> dict:
-    """Guides on each of ``rules``' labels, driven, for each seed (beside the run's own rows of the same
-    challenges: local, the median's guide, the label oracle). ``{"seed S": rows}``."""
+def run_drives(cfg: TeachersConfig, rules: tuple[str, ...], sensors: tuple[str, ...], out: Path) -> None:
+    """Guides on each of ``rules``' labels (of the scenes in ``cfg.guide_weathers``, if given), trained and
+    driven for each seed; each is kept under ``OUT/work/seed-N/`` with its evaluation."""
     log = run_log("teachers")
-    drives: dict[str, list[dict]] = {}
     for seed in cfg.seeds:
         arrays = out / "work" / f"seed-{seed}-arrays.npz"
         if not arrays.exists():
@@ -591,18 +601,28 @@ def run_drives(cfg: TeachersConfig, rules: tuple[str, ...], sensors: tuple[str, 
         a = dict(np.load(arrays))
         logits = {f: a[f"logits_{f}"] for f in ("disc", "disc-head")}
         labels = rule_labels(cfg, sd, a["outputs"], a["scores"], logits)
-        run = Path(cfg.run) / "work" / f"seed-{seed}" / "evals-validation"
-        rows = []
-        for sensor in sensors:
-            for method in ("local", "guide-median", "label-oracle"):
-                for p in sorted(run.glob(f"{method}_{sensor}*-normal.json")):
-                    rows.append(json.loads(p.read_text()))
         for rule in rules:
             if rule not in labels:
                 raise ValueError(f"no rule {rule!r}; the rules: {', '.join(labels)}")
-            rows += guide_and_drive(cfg, sd, rule, labels[rule].astype(np.float32), sensors, out, log)
-        drives[f"seed {seed}"] = rows
-    return drives
+            guide_and_drive(cfg, sd, rule, labels[rule].astype(np.float32), sensors, out, log)
+
+
+def collect_drives(cfg: TeachersConfig, out: Path) -> dict | None:
+    """Every guide this folder has driven, per seed, beside the run's own rows of the same challenges for
+    its sensor (local, the median's guide, the label oracle): ``{"seed S": rows}``, or None if none."""
+    drives: dict[str, list[dict]] = {}
+    for seed in cfg.seeds:
+        driven = [json.loads(p.read_text()) for p in sorted((out / "work" / f"seed-{seed}").glob("eval-guide-*.json"))]
+        if not driven:
+            continue
+        run = Path(cfg.run) / "work" / f"seed-{seed}" / "evals-validation"
+        rows = []
+        for sensor in sorted({r["sensor"] for r in driven}):
+            for method in ("local", "guide-median", "label-oracle"):
+                for p in sorted(run.glob(f"{method}_{sensor}*-normal.json")):
+                    rows.append(json.loads(p.read_text()))
+        drives[f"seed {seed}"] = rows + driven
+    return drives or None
 
 
 def drive_comparisons(drives: dict) -> list[dict]:
