@@ -346,7 +346,12 @@ def cmd_teachers(args: argparse.Namespace) -> int:
     )
 
     cfg = TeachersConfig(
-        run=args.run, size=args.size, data=args.data, seeds=args.seeds, guide_weathers=args.guide_weathers or None
+        run=args.run,
+        size=args.size,
+        data=args.data,
+        seeds=args.seeds,
+        guide_weathers=args.guide_weathers or None,
+        fleets=args.fleets,
     )
     if args.smoke:
         cfg = dataclasses.replace(cfg, reference=200, epochs=1, powers=(1.0,))
@@ -398,6 +403,12 @@ def _teachers_parser(sub) -> None:
         type=lambda s: tuple(x for x in s.split(",") if x),
         default=(),
         help="with --drive: train the guides on the scenes of these weathers only (default all)",
+    )
+    t.add_argument(
+        "--fleets",
+        type=_ints,
+        default=(),
+        help="other seeds of the run whose robots also label each seed's scenes (a fleet twice as large)",
     )
     t.add_argument("--smoke", action="store_true", help="a small reference and one epoch (CI)")
     t.add_argument("--out", default="reports/teachers")

@@ -2,16 +2,20 @@
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 import torch
 
 from experiments.studies.teachers.study import (
     KINDS,
+    TeachersConfig,
     disc_build,
     disc_fit,
     errors_by_kind,
     head_build,
     logits_of,
+    rule_labels,
     softmax_weights,
     standardised,
 )
@@ -84,3 +88,22 @@ def test_standardised_logits_compare_robots_whose_discriminators_found_different
     assert softmax_weights(logits, 1.0)[0].max() < 0.01
     w = softmax_weights(z, 1.0)
     assert w[0, np.argmax(base[0] - base[1])] > 0.5 and w[1, np.argmax(base[1] - base[0])] > 0.5
+
+
+def test_rule_labels_score_a_fleet_twice_as_large_beside_the_seeds_own():
+    rng = np.random.default_rng(2)
+    sensors = ["rgb", "rgb", "depth", "depth", "segmentation", "segmentation"]
+    outputs, extra = rng.uniform(-1, 1, (6, 40)), rng.uniform(-1, 1, (6, 40))
+    sd = SimpleNamespace(
+        models=[SimpleNamespace(sensor=s) for s in sensors],
+        robots=[{"val_mae": 0.05} for _ in sensors],
+        expert=rng.uniform(-1, 1, 40),
+    )
+    logits = {"disc": rng.normal(size=(6, 40)), "disc-head": rng.normal(size=(6, 40))}
+    rules = rule_labels(TeachersConfig(powers=(1.0,)), sd, outputs, np.ones((6, 40)), logits, {2: extra})
+    np.testing.assert_allclose(rules["median+fleets"], np.median(np.concatenate([outputs, extra]), axis=0))
+    np.testing.assert_allclose(rules["median"], np.median(outputs, axis=0))
+    assert {"trimmed_mean+fleets", "disc-z-mean:p1", "disc-head-median:p1"} <= set(rules)
+    # the bound picks, per scene, the teacher nearest the expert
+    best = rules["best-teacher (bound)"]
+    assert (np.abs(best - sd.expert) <= np.abs(outputs - sd.expert).min(axis=0) + 1e-12).all()

@@ -65,6 +65,7 @@ class TeachersConfig:
     powers: tuple[float, ...] = (0.5, 1.0, 2.0)
     seed: int = 0
     guide_weathers: tuple[str, ...] | None = None  # with --drive: the weathers a guide's scenes may have (None: all)
+    fleets: tuple[int, ...] = ()  # other seeds of the run whose robots also label each seed's scenes (more robots)
 
 
 def _frames(cfg: TeachersConfig, seed: int, out: Path, log) -> tuple[Path, list[str]]:
@@ -341,7 +342,7 @@ def discriminators(cfg: TeachersConfig, sd: SeedData, ref_rows: np.ndarray, log)
     return {f: np.stack(v) for f, v in logits.items()}, said
 
 
-def rule_labels(cfg: TeachersConfig, sd: SeedData, outputs, scores, logits: dict) -> dict[str, np.ndarray]:
+def rule_labels(cfg: TeachersConfig, sd: SeedData, outputs, scores, logits: dict, fleets=None) -> dict[str, np.ndarray]:
     """Every rule's labels of the seed's scenes (and the best teacher per scene: a bound, the expert picks)."""
     from fil.fusion import fusion_rule_get  # noqa: PLC0415
     from fil.fusion.context import FusionContext  # noqa: PLC0415
@@ -352,6 +353,10 @@ def rule_labels(cfg: TeachersConfig, sd: SeedData, outputs, scores, logits: dict
     ctx = FusionContext.of([m.sensor for m in sd.models], [r.get("val_mae") for r in sd.robots]).with_scores(scores)
     for rule in ("median", "mean", "trimmed_mean", "sensor_median", "ood_weighted"):
         rules[rule] = fusion_rule_get(rule)(outputs, ctx)
+    if fleets:  # the seed's teachers and the other seeds' fleets': more robots, with homes of their own
+        both = np.concatenate([outputs, *fleets.values()])
+        rules["median+fleets"] = np.median(both, axis=0)
+        rules["trimmed_mean+fleets"] = fusion_rule_get("trimmed_mean")(both, None)
     for form, raw in logits.items():
         for scale, L in (("", raw), ("-z", standardised(raw))):
             for p in cfg.powers:
@@ -369,6 +374,29 @@ def standardised(logits: np.ndarray) -> np.ndarray:
     med = np.median(logits, axis=1, keepdims=True)
     q75, q25 = np.percentile(logits, [75, 25], axis=1, keepdims=True)
     return (logits - med) / np.maximum((q75 - q25) / 1.349, 1e-6)
+
+
+def fleet_outputs(cfg: TeachersConfig, sd: SeedData, out: Path, log) -> dict[int, np.ndarray]:
+    """The general policies of the run's other seeds in ``cfg.fleets`` on this seed's scenes (kept in
+    ``OUT/work/seed-N-fleet-M.npz``): each another fleet of six robots with homes of their own."""
+    from fil.fusion.label import model_outputs  # noqa: PLC0415
+    from fil.runtime import policy_load  # noqa: PLC0415
+
+    res = {}
+    for other in cfg.fleets:
+        if other == sd.seed:
+            continue
+        path = out / "work" / f"seed-{sd.seed}-fleet-{other}.npz"
+        if not path.exists():
+            t = time.perf_counter()
+            run = Path(cfg.run) / "work" / f"seed-{other}"
+            robots = json.loads((run / "manifest.json").read_text())["robots"]
+            models = [policy_load(run / "robots" / r["name"] / "models" / "general.safetensors") for r in robots]
+            outs = np.concatenate(list(model_outputs(models, sd.scenes.all().batches(BATCH))), axis=1)
+            np.savez(path, outputs=outs)
+            log(f"seed {sd.seed}: seed {other}'s {len(models)} robots on its scenes in {time.perf_counter() - t:.0f} s")
+        res[other] = np.load(path)["outputs"]
+    return res
 
 
 def score_rules(rules: dict[str, np.ndarray], sd: SeedData, in_ref: np.ndarray) -> dict:
@@ -403,7 +431,7 @@ def study_seed(cfg: TeachersConfig, seed: int, out: Path, log) -> dict:
         in_ref=in_ref,
         **{f"logits_{f}": v for f, v in logits.items()},
     )
-    rules = rule_labels(cfg, sd, outputs, scores, logits)
+    rules = rule_labels(cfg, sd, outputs, scores, logits, fleet_outputs(cfg, sd, out, log))
     return {
         "seed": seed,
         "robots": {r["name"]: r["family"] for r in sd.robots},
@@ -429,7 +457,7 @@ def rescore(cfg: TeachersConfig, res: dict, out: Path, log) -> dict:
     sd = seed_data(cfg, seed, out, log)
     a = dict(np.load(arrays))
     logits = {f: a[f"logits_{f}"] for f in ("disc", "disc-head")}
-    rules = rule_labels(cfg, sd, a["outputs"], a["scores"], logits)
+    rules = rule_labels(cfg, sd, a["outputs"], a["scores"], logits, fleet_outputs(cfg, sd, out, log))
     in_ref = a["in_ref"]
     res["rules"] = score_rules(rules, sd, in_ref)
     res["teachers"] = {
@@ -600,7 +628,7 @@ def run_drives(cfg: TeachersConfig, rules: tuple[str, ...], sensors: tuple[str, 
         sd = seed_data(cfg, seed, out, log)
         a = dict(np.load(arrays))
         logits = {f: a[f"logits_{f}"] for f in ("disc", "disc-head")}
-        labels = rule_labels(cfg, sd, a["outputs"], a["scores"], logits)
+        labels = rule_labels(cfg, sd, a["outputs"], a["scores"], logits, fleet_outputs(cfg, sd, out, log))
         for rule in rules:
             if rule not in labels:
                 raise ValueError(f"no rule {rule!r}; the rules: {', '.join(labels)}")
