@@ -388,19 +388,19 @@ def _teachers_parser(sub) -> None:
     t.add_argument("--seeds", type=_ints, default=(1, 2), help="seeds of that run (default 1,2)")
     t.add_argument(
         "--drive",
-        type=lambda s: tuple(x for x in s.split(",") if x),
+        type=_names,
         default=(),
         help="comma-separated rules whose labels train guides that are then driven",
     )
     t.add_argument(
         "--sensors",
-        type=lambda s: tuple(x for x in s.split(",") if x),
+        type=_names,
         default=("segmentation", "depth"),
         help="the guides' sensors with --drive",
     )
     t.add_argument(
         "--guide-weathers",
-        type=lambda s: tuple(x for x in s.split(",") if x),
+        type=_names,
         default=(),
         help="with --drive: train the guides on the scenes of these weathers only (default all)",
     )
