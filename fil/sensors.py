@@ -13,27 +13,36 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
 
 from fil.errors import check_name
 from fil.names import SENSORS
+
+if TYPE_CHECKING:
+    import torch
 
 SENSOR_NAMES: tuple[str, ...] = SENSORS
 
 
 def _rgb(raw: np.ndarray, num_classes: int) -> torch.Tensor:
+    import torch  # noqa: PLC0415 (the registry's names stay importable without torch: the cloud's web side)
+
     x = torch.from_numpy(np.ascontiguousarray(raw)).permute(0, 3, 1, 2).float()
     return x.mul_(2.0 / 255.0).sub_(1.0).contiguous()
 
 
 def _depth(raw: np.ndarray, num_classes: int) -> torch.Tensor:
+    import torch  # noqa: PLC0415
+
     x = torch.from_numpy(np.ascontiguousarray(raw, dtype=np.float32)).unsqueeze(1)
     return x.mul(2.0).sub_(1.0)
 
 
 def _segmentation(raw: np.ndarray, num_classes: int) -> torch.Tensor:
+    import torch  # noqa: PLC0415
+
     ids = torch.from_numpy(np.ascontiguousarray(raw)).long()
     if ids.numel() and (int(ids.min()) < 0 or int(ids.max()) >= num_classes):
         lo, hi = int(ids.min()), int(ids.max())

@@ -9,18 +9,21 @@ import base64
 import io
 import itertools
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
-
 COLOURS = {"rgb": "#d62728", "depth": "#1f77b4", "segmentation": "#2ca02c"}
+
+
+def _subplots(figsize: tuple[float, float]):
+    """A figure and its axes, without pyplot's global state (matplotlib's advice for web servers: each
+    request draws its own Figure), imported on the first plot so that starting the cloud does not pay it."""
+    from matplotlib.figure import Figure  # noqa: PLC0415
+
+    fig = Figure(figsize=figsize)
+    return fig, fig.subplots()
 
 
 def _png(fig) -> str:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=90, bbox_inches="tight")
-    plt.close(fig)
     return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode()
 
 
@@ -34,7 +37,7 @@ def plot_labels(stats: dict) -> str | None:
     """Histogram of the fused labels and of each sensor's private models' outputs."""
     if "label" not in stats:
         return None
-    fig, ax = plt.subplots(figsize=(6, 3))
+    fig, ax = _subplots(figsize=(6, 3))
     _bars(ax, stats["label"]["histogram"], color="black", linewidth=2, label="fused label")
     for sensor, s in stats.get("by_sensor", {}).items():
         if "output_histogram" in s:
@@ -58,7 +61,7 @@ def plot_labels(stats: dict) -> str | None:
 def plot_spread(stats: dict) -> str | None:
     if "spread" not in stats:
         return None
-    fig, ax = plt.subplots(figsize=(6, 3))
+    fig, ax = _subplots(figsize=(6, 3))
     h = stats["spread"]["histogram"]
     widths = [b - a for a, b in itertools.pairwise(h["edges"])]
     ax.bar(h["edges"][:-1], h["counts"], width=widths, align="edge", color="#7f7f7f")
@@ -73,7 +76,7 @@ def plot_audit(stats: dict) -> str | None:
     audit = stats.get("audit")
     if not audit:
         return None
-    fig, ax = plt.subplots(figsize=(3.6, 3.6))
+    fig, ax = _subplots(figsize=(3.6, 3.6))
     ax.scatter(audit["sample"]["expert"], audit["sample"]["fused"], s=6, alpha=0.6)
     ax.plot([-1, 1], [-1, 1], color="black", linewidth=0.8)
     ax.set_xlim(-1, 1)
@@ -89,7 +92,7 @@ def plot_guides(guides) -> str | None:
     guides = list(guides)
     if not guides:
         return None
-    fig, ax = plt.subplots(figsize=(6, 3))
+    fig, ax = _subplots(figsize=(6, 3))
     for g in guides:
         h = g.history.get("history", [])
         ax.plot(

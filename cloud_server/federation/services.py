@@ -13,8 +13,6 @@ from cloud_server.federation.files import dated_folder, discard, write_whole
 from cloud_server.federation.models import OnlineCounter, RoundMode, Upload
 from cloud_server.federation.rounds import round_start, round_take_newest
 from cloud_server.robots.models import Robot
-from fil.ood import FeatureStats, FeatureStatsError
-from fil.wire import policy_decode
 from sim.classes import NUM_CLASSES
 
 MAX_METRICS = 50
@@ -69,6 +67,10 @@ def upload_create(
             f"robot {robot.name!r} carries a {robot.sensor} sensor; it cannot upload {sensor} models"
         )
     clean_metrics = metrics_check(metrics)
+    # torch's modules, imported by the first upload: management commands and the web's start skip them
+    from fil.ood import FeatureStats, FeatureStatsError  # noqa: PLC0415
+    from fil.wire import policy_decode  # noqa: PLC0415
+
     # NEVER unpickle or torch.load upload bytes: the one strict decoder checks them before anything is stored
     decoded = policy_decode(
         data,

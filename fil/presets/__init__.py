@@ -18,6 +18,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 
 from fil.errors import check_name
+from fil.names import SENSORS as SENSOR_NAMES
 from fil.presets.base import PolicyPreset
 from fil.presets.fast import FAST
 from fil.presets.fine import FINE
@@ -56,8 +57,6 @@ def frame_sizes(overrides: Mapping[str, object] | None = None) -> dict[str, int]
     """Every sensor's square frame size: ``FRAME_SIZE`` unless ``overrides`` (sensor -> pixels, numbers or
     their text, as a setting gives them) names another. A ValueError names an unknown sensor, or a size that
     is not a whole number or that no preset takes."""
-    from fil.sensors import SENSOR_NAMES  # noqa: PLC0415 (fil.sensors is torch's; presets stay light)
-
     out = dict.fromkeys(SENSOR_NAMES, FRAME_SIZE)
     for sensor, raw in (overrides or {}).items():
         check_name("sensor", sensor, SENSOR_NAMES)

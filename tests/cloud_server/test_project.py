@@ -32,6 +32,22 @@ def test_the_cloud_starts_without_the_physics_engine(tmp_path):
     assert "pybullet" not in res.stdout, res.stdout
 
 
+def test_the_web_side_and_management_commands_load_neither_torch_nor_pyplot(tmp_path):
+    """Settings, every app, the URLs (the API and the admin) and the system checks stay light: torch is
+    imported by the first upload's decoder and matplotlib by the first plot, so `manage.py migrate`,
+    `create_robot` or a web worker's start do not pay about five seconds of imports for them."""
+    code = (
+        "import sys, django; django.setup()\n"
+        "from django.urls import get_resolver; get_resolver().url_patterns\n"
+        "from django.core.management import call_command; call_command('check')\n"
+        "print(sorted(m for m in ('torch', 'matplotlib.pyplot', 'matplotlib.figure') if m in sys.modules))"
+    )
+    env = {"FIL_DATA_DIR": str(tmp_path), "PATH": "/usr/bin:/bin", "DJANGO_SETTINGS_MODULE": "cloud_server.settings"}
+    res = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True, check=False)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.strip().splitlines()[-1] == "[]", res.stdout
+
+
 def test_a_guide_preset_that_does_not_take_its_sensors_frames_is_a_configuration_error(tmp_path):
     res = _manage(tmp_path, "check", FIL_FRAME_SIZES="rgb=96")
     assert res.returncode != 0
