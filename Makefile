@@ -16,6 +16,10 @@ $(STAMP): pyproject.toml
 
 venv: $(STAMP)
 
+# Python's bytecode caches stay on even where the environment turns them off: pytest keeps each test
+# module's assertion-rewritten code there, which it otherwise redoes in every process of every run
+unexport PYTHONDONTWRITEBYTECODE
+
 lint: venv
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .

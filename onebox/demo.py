@@ -150,6 +150,14 @@ def _presets(text: str) -> dict[str, str]:
     return out
 
 
+def robot_threads(preset: str) -> int:
+    """Torch threads of one robot's processes: one for a `fast` robot, so that the fleet shares the cores,
+    and two for a robot of a heavier preset (rgb's `fine` by default). That robot is the demo's long pole in
+    training and in evaluation, and on one thread it left a core idle once the others had finished (its
+    general policy trained alone for its last 150 s on 2026-12-24)."""
+    return 1 if preset == "fast" else 2
+
+
 def _robot_cmd(args: argparse.Namespace, cloud: LocalCloud, r: dict) -> list[str]:
     """The ``fil-robot`` command line of one demo robot, up to its subcommand."""
     return [
@@ -173,7 +181,7 @@ def _robot_cmd(args: argparse.Namespace, cloud: LocalCloud, r: dict) -> list[str
         "--transfer-epochs",
         str(args.transfer_epochs),
         "--threads",
-        "1",
+        str(robot_threads(args.presets.get(r["sensor"], "fast"))),
         "--weighting",
         args.weighting,
         "--preset",

@@ -44,3 +44,19 @@ def test_presets_are_sensor_preset_pairs_and_the_default_is_reports_full_fines(c
         with pytest.raises(SystemExit):
             build_parser().parse_args(["--presets", bad])
         assert "sensor=preset" in capsys.readouterr().err
+
+
+def test_the_robot_of_a_heavier_preset_gets_two_threads_and_the_others_one():
+    from onebox.demo import _robot_cmd  # noqa: PLC0415
+
+    args = build_parser().parse_args([])  # rgb `fine`, depth and segmentation `fast`
+    args.frames = 600
+
+    class Cloud:
+        url = "http://127.0.0.1:1"
+
+    threads = {}
+    for r in _parse_robots(args.robots, per_sensor=1):
+        cmd = _robot_cmd(args, Cloud(), {**r, "home": "/tmp/x", "token": "t"})
+        threads[r["sensor"]] = cmd[cmd.index("--threads") + 1]
+    assert threads == {"rgb": "2", "depth": "1", "segmentation": "1"}
