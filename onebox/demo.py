@@ -129,6 +129,8 @@ def cloud_settings(args: argparse.Namespace) -> dict[str, str]:
     return {
         "FIL_GUIDE_EPOCHS": str(args.guide_epochs),
         "FIL_FUSION_RULE": args.rule,
+        # one thread a task: with two on each of the worker's two processes the round's guides took 208, 273
+        # and 494 s against 115, 108 and 321 s on one (2026-12-24 evening: four OpenMP threads on two cores)
         "FIL_TORCH_THREADS": "1",
         "FIL_FUSION_SCREEN": args.screen,
         "FIL_GUIDE_SENSOR_PRESETS": ",".join(f"{s}={p}" for s, p in args.presets.items()),
@@ -151,15 +153,17 @@ def _presets(text: str) -> dict[str, str]:
 
 
 def robot_threads(preset: str) -> int:
-    """Torch threads of one robot's processes: one for a `fast` robot, so that the fleet shares the cores,
-    and two for a robot of a heavier preset (rgb's `fine` by default). That robot is the demo's long pole in
-    training and in evaluation, and on one thread it left a core idle once the others had finished (its
-    general policy trained alone for its last 150 s on 2026-12-24)."""
+    """Torch threads of one robot's training run (collect, train, upload, transfer): one for a `fast` robot,
+    so that the fleet shares the cores, and two for a robot of a heavier preset (rgb's `fine` by default),
+    the demo's long pole, which on one thread left a core idle once the others had finished: its general
+    policy took 447 s on one thread and 303 s on two, with the same losses (2026-12-24 evening). Evaluation
+    stays on one thread: it alternates the world's rendering with small forward passes, and there a second
+    OpenMP thread only spins (the evaluations took over 8 minutes against 5 with it)."""
     return 1 if preset == "fast" else 2
 
 
-def _robot_cmd(args: argparse.Namespace, cloud: LocalCloud, r: dict) -> list[str]:
-    """The ``fil-robot`` command line of one demo robot, up to its subcommand."""
+def _robot_cmd(args: argparse.Namespace, cloud: LocalCloud, r: dict, threads: int = 1) -> list[str]:
+    """The ``fil-robot`` command line of one demo robot, up to its subcommand, on ``threads`` torch threads."""
     return [
         str(BIN / "fil-robot"),
         "--home",
@@ -181,7 +185,7 @@ def _robot_cmd(args: argparse.Namespace, cloud: LocalCloud, r: dict) -> list[str
         "--transfer-epochs",
         str(args.transfer_epochs),
         "--threads",
-        str(robot_threads(args.presets.get(r["sensor"], "fast"))),
+        str(threads),
         "--weighting",
         args.weighting,
         "--preset",
@@ -334,7 +338,14 @@ def run(args: argparse.Namespace) -> int:
         say(f"step 2/5: {len(robots)} robots collect, train and upload: " + ", ".join(who))
         offline = ["run", "--mode", "offline", "--no-evaluate", "--wait", "3600"]
         runs = [
-            (r["name"], fleet.start(r["name"], [*_robot_cmd(args, cloud, r), *offline], out / f"{r['name']}.log"))
+            (
+                r["name"],
+                fleet.start(
+                    r["name"],
+                    [*_robot_cmd(args, cloud, r, robot_threads(args.presets.get(r["sensor"], "fast"))), *offline],
+                    out / f"{r['name']}.log",
+                ),
+            )
             for r in robots
         ]
         d = _round(args, staff, robots, runs, out, cloud)

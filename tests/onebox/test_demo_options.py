@@ -46,8 +46,8 @@ def test_presets_are_sensor_preset_pairs_and_the_default_is_reports_full_fines(c
         assert "sensor=preset" in capsys.readouterr().err
 
 
-def test_the_robot_of_a_heavier_preset_gets_two_threads_and_the_others_one():
-    from onebox.demo import _robot_cmd  # noqa: PLC0415
+def test_the_robot_of_a_heavier_preset_trains_on_two_threads_and_the_others_on_one():
+    from onebox.demo import _robot_cmd, robot_threads  # noqa: PLC0415
 
     args = build_parser().parse_args([])  # rgb `fine`, depth and segmentation `fast`
     args.frames = 600
@@ -57,6 +57,9 @@ def test_the_robot_of_a_heavier_preset_gets_two_threads_and_the_others_one():
 
     threads = {}
     for r in _parse_robots(args.robots, per_sensor=1):
-        cmd = _robot_cmd(args, Cloud(), {**r, "home": "/tmp/x", "token": "t"})
+        r = {**r, "home": "/tmp/x", "token": "t"}
+        cmd = _robot_cmd(args, Cloud(), r, robot_threads(args.presets.get(r["sensor"], "fast")))
         threads[r["sensor"]] = cmd[cmd.index("--threads") + 1]
+        evaluating = _robot_cmd(args, Cloud(), r)  # evaluation: one thread for every robot
+        assert evaluating[evaluating.index("--threads") + 1] == "1"
     assert threads == {"rgb": "2", "depth": "1", "segmentation": "1"}
