@@ -56,8 +56,8 @@ def test_the_robot_of_a_heavier_preset_trains_on_two_threads_and_the_others_on_o
         url = "http://127.0.0.1:1"
 
     threads = {}
-    for r in _parse_robots(args.robots, per_sensor=1):
-        r = {**r, "home": "/tmp/x", "token": "t"}
+    for parsed in _parse_robots(args.robots, per_sensor=1):
+        r = {**parsed, "home": "/tmp/x", "token": "t"}
         cmd = _robot_cmd(args, Cloud(), r, robot_threads(args.presets.get(r["sensor"], "fast")))
         threads[r["sensor"]] = cmd[cmd.index("--threads") + 1]
         evaluating = _robot_cmd(args, Cloud(), r)  # evaluation: one thread for every robot
