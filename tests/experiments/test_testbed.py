@@ -148,6 +148,7 @@ def test_the_test_draws_need_the_seal(capsys):
 
 
 @pytest.mark.slow
+@pytest.mark.filterwarnings("error::RuntimeWarning")  # NumPy's "mean of empty slice" on a small run is a defect
 def test_the_smoke_test_bed_runs_end_to_end(tmp_path: Path, capsys):
     """Every step on drawn worlds (homes, the cloud's draws, labelled scenes for the label oracle, the
     median's guides and transfers, FedAvg, both oracles, validation draws) and the gate's report."""

@@ -297,6 +297,11 @@ def teacher_outputs(sd: SeedData, log) -> tuple[np.ndarray, np.ndarray]:
     return np.concatenate(outs, axis=1), np.concatenate(scores, axis=1)
 
 
+def _median(values: np.ndarray) -> float | None:
+    """The median of ``values``, or None for none (NumPy would warn and give NaN)."""
+    return float(np.median(values)) if values.size else None
+
+
 def discriminators(cfg: TeachersConfig, sd: SeedData, ref_rows: np.ndarray, log) -> tuple[dict, dict]:
     """Each robot's two discriminators (its own frames against the reference scenes): the (models, scenes)
     logits of each form, and what they say by scene kind."""
@@ -328,16 +333,18 @@ def discriminators(cfg: TeachersConfig, sd: SeedData, ref_rows: np.ndarray, log)
             lg = logits_view(net, sd.scenes.all(), m, feats)
             logits[form].append(lg)
             said.setdefault(form, {})[r["name"]] = {
-                "own_logit_median": float(np.median(own_logit)),
-                "reference_logit_median": float(np.median(lg[in_ref])),
-                "unseen_logit_median": float(np.median(lg[~in_ref])),
-                "by_kind_logit_median": {k: float(np.median(lg[sd.masks[k]])) for k in KINDS if sd.masks[k].any()},
+                "own_logit_median": _median(own_logit),
+                "reference_logit_median": _median(lg[in_ref]),
+                # None where every scene is a reference one (a small run) or no scene is of a kind
+                "unseen_logit_median": _median(lg[~in_ref]),
+                "by_kind_logit_median": {k: _median(lg[sd.masks[k]]) for k in KINDS if sd.masks[k].any()},
                 "seconds": time.perf_counter() - t,
             }
-            ob = np.median(lg[sd.masks["obstacle"]])
+            ob = _median(lg[sd.masks["obstacle"]])
+            obstacle = "no obstacle scene" if ob is None else f"obstacle {ob:+.2f}"
             log(
                 f"seed {sd.seed}: {r['name']} {form}: logit own {np.median(own_logit):+.2f}, cloud "
-                f"{np.median(lg):+.2f} (obstacle {ob:+.2f}) in {time.perf_counter() - t:.0f} s"
+                f"{np.median(lg):+.2f} ({obstacle}) in {time.perf_counter() - t:.0f} s"
             )
     return {f: np.stack(v) for f, v in logits.items()}, said
 
@@ -590,6 +597,10 @@ def best_single_table(seeds: dict) -> list[str]:
     return lines
 
 
+def _logit(value: float | None) -> str:
+    return "-" if value is None else f"{value:+.2f}"
+
+
 def disc_table(seeds: dict, form: str) -> list[str]:
     kinds = ("obstacle", "vehicle", "pedestrian", "box-or-cone", "turn", "straight")
     head = "| seed | robot | own frames | reference | unseen | " + " | ".join(kinds) + " |"
@@ -597,10 +608,10 @@ def disc_table(seeds: dict, form: str) -> list[str]:
     for seed, s in seeds.items():
         for name, d in s["disc"][form].items():
             by = d["by_kind_logit_median"]
-            cells = [f"{by[k]:+.2f}" if k in by else "-" for k in kinds]
+            cells = [_logit(by.get(k)) for k in kinds]
             lines.append(
-                f"| {seed} | {name} | {d['own_logit_median']:+.2f} | {d['reference_logit_median']:+.2f} | "
-                f"{d['unseen_logit_median']:+.2f} | " + " | ".join(cells) + " |"
+                f"| {seed} | {name} | {_logit(d['own_logit_median'])} | {_logit(d['reference_logit_median'])} | "
+                f"{_logit(d['unseen_logit_median'])} | " + " | ".join(cells) + " |"
             )
     return lines
 
