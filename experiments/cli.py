@@ -477,6 +477,13 @@ def _testbed_parser(sub) -> None:
     )
     t.add_argument("--report-only", action="store_true", help="report the finished seeds in the folder, run nothing")
     t.add_argument(
+        "--gate-from",
+        default=None,
+        metavar="DIR",
+        help="a validation report's folder (its results.json) whose gate decides where gap closure is reported "
+        "and fills the targets table's gate row (default OUT/validation where it exists)",
+    )
+    t.add_argument(
         "--gate",
         action="store_true",
         help="train only the gate's references (local, label oracle, pooled-data oracle); a later part without "
@@ -624,9 +631,31 @@ def cmd_testbed(args: argparse.Namespace) -> int:
         "per_seed_min": 2 * total_wall / 60 / seeds_run,  # two seeds share the two cores
         "ranges_driven": ranges["driven"],
     }
-    write_report(cfg, manifests, rows, report_dir, meta)
+    gate_from = _validation_gate(args, out, meta)
+    newcomer_path = out / "newcomer" / "results.json"  # `fil-experiment newcomer --run OUT` on these fleets
+    newcomer = json.loads(newcomer_path.read_text()) if newcomer_path.exists() else None
+    write_report(cfg, manifests, rows, report_dir, meta, gate_from, newcomer)
     print((report_dir / "report.md").read_text())
     return 0
+
+
+def _validation_gate(args: argparse.Namespace, out: Path, meta: dict) -> dict | None:
+    """{sensor: gate} from ``--gate-from``'s results.json (for the test draws, OUT/validation's by default);
+    None where there is none. An error where that report is not of validation draws: the gate is never
+    checked on the test draws. The folder read is recorded in ``meta``."""
+    if not args.gate_from and args.split != "test":
+        return None
+    folder = Path(args.gate_from) if args.gate_from else out / "validation"
+    path = folder / "results.json"
+    if not path.exists():
+        if args.gate_from:
+            raise UsageError(f"{path} does not exist: --gate-from takes a validation report's folder")
+        return None
+    meta["gate_from"] = str(folder)
+    data = json.loads(path.read_text())
+    if data.get("meta", {}).get("split") != "validation":
+        raise UsageError(f"{path} is not a validation report: the gate is checked on validation draws only")
+    return {sensor: s["gate"] for sensor, s in data["sensors"].items() if s.get("gate")}
 
 
 def _study_parsers(sub) -> None:

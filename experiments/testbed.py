@@ -14,6 +14,12 @@ fresh draw), challenges within a world (experiments.paired).
   differences drawn on the same resamples (a ratio has no paired t).
 - Label error by scene kind: the fused labels against the expert's on the cloud's own scenes (obstacle
   ahead, turn, straight), from each seed's fusion statistics.
+- Primary endpoints, declared before the sealed exam ran: per sensor, the served guide and the paper's
+  head-only transfer against local. Each has a two-sided paired t test over the seeds (the independent unit);
+  Holm's step-down adjustment over all of them controls the family-wise error, and a verdict is said only
+  where the adjusted p is below ``ALPHA``.
+- The targets table: issue 35's targets, each met, missed or not measured here, with its numbers. The gate
+  is read from a validation report (``gate_from``): it is checked on validation draws only.
 """
 
 from __future__ import annotations
@@ -46,6 +52,8 @@ NAMES = {
 }
 SHORT = {
     "guide-median": "guide",
+    "guide-head": "guide, head",
+    "guide-all": "guide, every layer",
     "fil-median": "transfer (head)",
     "fil-median-all": "transfer (all)",
     "oracle": "pooled oracle",
@@ -53,6 +61,14 @@ SHORT = {
     "straight": "never steer",
 }
 SAMPLES = 10_000
+ALPHA = 0.05
+PRIMARY_ARMS = ("guide-median", "fil-median")  # the served guide and the paper's transfer, per sensor
+FIL_ARM = "fil-median"  # "FIL" in the targets: the paper's method, the guide transferred head only
+CLOSURE_TARGET = 0.5
+ORACLE_RATIO_TARGET = 1.25
+REDUCTION_TARGET = 30.0
+SEED_MINUTES_TARGET = 60.0
+SEEDS_TARGET = 6
 
 
 def _by_obstacle(rows: list[dict], sensor: str) -> dict:
@@ -105,7 +121,193 @@ def closure(rows: list[dict], arm: str, reference: str, sensor: str, samples: in
     }
 
 
-def analyse(cfg: ExperimentConfig, manifests: list[dict], rows: list[dict]) -> dict:  # noqa: PLR0912
+def holm(pvalues: list[float]) -> list[float]:
+    """Holm's step-down adjusted p-values, in the order given: the k-th smallest is multiplied by (m - k + 1),
+    made monotone and capped at 1 (it controls the family-wise error rate at any dependence)."""
+    m = len(pvalues)
+    order = sorted(range(m), key=lambda i: pvalues[i])
+    out, running = [1.0] * m, 0.0
+    for k, i in enumerate(order):
+        running = max(running, min(1.0, (m - k) * pvalues[i]))
+        out[i] = running
+    return out
+
+
+def seed_t_p(diffs: np.ndarray) -> float | None:
+    """Two-sided p of the paired t test that the mean per-seed difference is zero (None with one seed)."""
+    from scipy import stats  # noqa: PLC0415
+
+    if len(diffs) < 2:
+        return None
+    sd = float(diffs.std(ddof=1))
+    if sd == 0.0:  # every seed the same difference: certain if it is not zero
+        return 1.0 if float(diffs.mean()) == 0.0 else 0.0
+    return float(stats.ttest_1samp(diffs, 0.0).pvalue)
+
+
+def primary_endpoints(rows: list[dict], sensors: tuple[str, ...]) -> list[dict]:
+    """Per sensor and primary arm: the difference against local with its paired-t p over seeds and Holm's
+    adjusted p over every endpoint measured; the verdict is the adjusted test's."""
+    found = []
+    for sensor in sensors:
+        for arm in PRIMARY_ARMS:
+            try:
+                u = paired_units(rows, arm, "local", sensor, ("normal",))
+            except ValueError:
+                continue
+            d = u.per_seed_diff()
+            found.append({"sensor": sensor, "arm": arm, "diff_pp": u.diff_pp, "seeds": len(d), "p": seed_t_p(d)})
+    tested = [e for e in found if e["p"] is not None]
+    for e, adj in zip(tested, holm([e["p"] for e in tested]), strict=True):
+        e["p_holm"] = adj
+    for e in found:
+        adj = e.get("p_holm")
+        if adj is None:
+            e["p_holm"], e["verdict"] = None, "n/a (one seed)"
+        elif adj < ALPHA:
+            e["verdict"] = "helps" if e["diff_pp"] < 0 else "hurts"
+        else:
+            e["verdict"] = "not shown (Holm)"
+    return found
+
+
+def _target(name: str, met: bool | None, value: str) -> dict:
+    return {"target": name, "met": met, "value": value}
+
+
+def _gate_target(gate_from: dict | None) -> dict:
+    name = (
+        f"gate: label oracle <= {GATE_MAX_PCT:.0f}% and local - label oracle >= {GATE_HEADROOM_PP:.0f} pp, every sensor"
+    )
+    if not gate_from:
+        return _target(name, None, "not given (checked on validation draws: --gate-from)")
+    cells = [
+        f"{s} {g['label_oracle_pct']:.1f}% / {g['headroom_pp']:+.1f} pp" + ("" if g["met"] else " (missed)")
+        for s, g in gate_from.items()
+    ]
+    return _target(name, all(g["met"] for g in gate_from.values()), "validation: " + "; ".join(cells))
+
+
+def _newcomer_target(newcomer: dict | None) -> dict:
+    """From a newcomer study's results.json on this run's fleets: per sensor, in how many seeds each of the
+    guide's starts reaches scratch's error at the most frames with a third of them or fewer."""
+    name = "a new robot from the guide reaches scratch's 4,000-frame error with <= 1/3 of its frames, every sensor"
+    if not newcomer:
+        return _target(name, None, "not measured: `fil-experiment newcomer --run` on this folder")
+    cells, oks = [], []
+    for sensor, s in newcomer["summary"].items():
+        counts = {k: s["starts"][k]["third_of_the_frames"] for k in ("guide-head", "guide-all") if k in s["starts"]}
+        reached = [c for c in counts.values() if c.split("/")[0] == c.split("/")[1] and c.split("/")[1] != "0"]
+        oks.append(bool(reached))
+        cells.append(f"{sensor} " + ", ".join(f"{SHORT.get(k, k)} {c}" for k, c in counts.items()))
+    return _target(name, all(oks), "seeds that reach it: " + "; ".join(cells))
+
+
+def targets(res: dict, meta: dict, gate_from: dict | None, newcomer: dict | None = None) -> list[dict]:
+    """Issue 35's targets on this report's draws: each met (True), missed (False) or not measured (None)."""
+    out = [_gate_target(gate_from)]
+    sensors = res["sensors"]
+    primary = {(e["sensor"], e["arm"]): e for e in res["primary"]}
+    cells, oks = [], []
+    for sensor, s in sensors.items():
+        open_gate = s["closure_reported"]
+        for c in s["closure"]:
+            if c["reference"] != LABEL_ORACLE or c["arm"] not in PRIMARY_ARMS:
+                continue
+            e = primary.get((sensor, c["arm"]))
+            if not open_gate:
+                cells.append(f"{sensor} {SHORT.get(c['arm'], c['arm'])}: gate missed")
+                oks.append(False)
+                continue
+            ok = (
+                c["closure"] is not None
+                and c["closure"] >= CLOSURE_TARGET
+                and c["bootstrap_ci"][0] is not None
+                and c["bootstrap_ci"][0] > 0
+                and e is not None
+                and e["verdict"] == "helps"
+            )
+            holm_p = "n/a" if e is None or e["p_holm"] is None else f"{e['p_holm']:.3f}"
+            lo = c["bootstrap_ci"][0]
+            cells.append(
+                f"{sensor} {SHORT.get(c['arm'], c['arm'])} {100 * c['closure']:.0f}% "
+                f"(lower {100 * lo:.0f}%, Holm p {holm_p})"
+                if c["closure"] is not None and lo is not None
+                else f"{sensor} {SHORT.get(c['arm'], c['arm'])}: no gap"
+            )
+            oks.append(ok)
+    out.append(
+        _target(
+            f"gap closure against the label oracle >= {100 * CLOSURE_TARGET:.0f}%, guide and transfer (head), "
+            "every sensor, lower bound > 0 and Holm-adjusted",
+            all(oks) if oks else None,
+            "; ".join(cells) or "not measured",
+        )
+    )
+    ratio_cells, ratio_ok, fedavg_cells, fedavg_ok, red = [], [], [], [], []
+    for sensor, s in sensors.items():
+        lv = s["levels"]
+        if FIL_ARM in lv and "oracle" in lv:
+            fil, orc = lv[FIL_ARM]["pct"], lv["oracle"]["pct"]
+            ok = fil <= ORACLE_RATIO_TARGET * orc
+            ratio_cells.append(f"{sensor} {fil:.1f}% vs {orc:.1f}%")
+            ratio_ok.append(ok)
+        d = s.get("fil_vs_fedavg")
+        if d is not None:
+            fedavg_cells.append(
+                f"{sensor} {d['diff_pp']:+.1f} pp {_fmt_ci(d['bootstrap_ci'], signed=True)}: {d['verdict']}"
+            )
+            fedavg_ok.append(d["verdict"] == "helps")
+        if FIL_ARM in lv and "local" in lv and lv["local"]["pct"] > 0:
+            red.append((sensor, 100.0 * (lv["local"]["pct"] - lv[FIL_ARM]["pct"]) / lv["local"]["pct"]))
+    out.append(
+        _target(
+            f"FIL (transfer, head) within {ORACLE_RATIO_TARGET}x the pooled-data oracle's error, every sensor",
+            all(ratio_ok) if ratio_ok else None,
+            "; ".join(ratio_cells) or "not measured",
+        )
+    )
+    out.append(
+        _target(
+            "FIL (transfer, head) better than FedAvg, every sensor (paired intervals)",
+            all(fedavg_ok) if fedavg_ok else None,
+            "; ".join(fedavg_cells) or "not measured",
+        )
+    )
+    normal = [f"{e['sensor']} {e['diff_pp']:+.1f} pp: {e['verdict']}" for e in res["primary"] if e["arm"] == FIL_ARM]
+    out.append(
+        _target(
+            "transferred below general in every weather a sensor can see through",
+            None,
+            "normal weather only (this run drives no other): " + ("; ".join(normal) or "not measured"),
+        )
+    )
+    out.append(_newcomer_target(newcomer))
+    mean_red = float(np.mean([r for _, r in red])) if red else None
+    out.append(
+        _target(
+            f"mean relative reduction (local - FIL) / local >= {REDUCTION_TARGET:.0f}% over the sensors "
+            "(normal weather)",
+            None if mean_red is None else mean_red >= REDUCTION_TARGET,
+            "not measured"
+            if mean_red is None
+            else f"{mean_red:.1f}% (" + ", ".join(f"{s} {r:.1f}%" for s, r in red) + ")",
+        )
+    )
+    per_seed = meta.get("per_seed_min")
+    out.append(
+        _target(
+            f"one seed <= {SEED_MINUTES_TARGET:.0f} min of this machine",
+            None if per_seed is None else per_seed <= SEED_MINUTES_TARGET,
+            "not measured" if per_seed is None else f"{per_seed:.1f} min a seed",
+        )
+    )
+    n = len(res["seeds"])
+    out.append(_target(f"at least {SEEDS_TARGET} seeds", n >= SEEDS_TARGET, f"{n} seed(s)"))
+    return out
+
+
+def analyse(cfg: ExperimentConfig, manifests: list[dict], rows: list[dict], gate_from: dict | None = None) -> dict:  # noqa: PLR0912
     """Every number of the test bed's report (JSON-ready)."""
     out: dict = {"seeds": [m["seed"] for m in manifests], "sensors": {}, "label_error": {}, "homes": {}}
     for m in manifests:
@@ -159,7 +361,17 @@ def analyse(cfg: ExperimentConfig, manifests: list[dict], rows: list[dict]) -> d
             failed = sum(r["challenges"]["failed"] for r in own)
             total = sum(r["challenges"]["total"] for r in own)
             at_home = {"pct": 100.0 * failed / total if total else float("nan"), "challenges": total}
+        fil_vs_fedavg = None
+        if FIL_ARM in levels and "fedavg" in levels:
+            fil_vs_fedavg = compare(rows, FIL_ARM, "fedavg", sensor, ("normal",), f"{sensor}: {FIL_ARM} vs fedavg")
+        # closure is reported where the sensor's gate is met: the validation gate where one is given
+        if gate_from and sensor in gate_from:
+            closure_reported = bool(gate_from[sensor]["met"])
+        else:
+            closure_reported = bool(gate and gate["met"])
         out["sensors"][sensor] = {
+            "closure_reported": closure_reported,
+            "fil_vs_fedavg": fil_vs_fedavg,
             "levels": levels,
             "vs_local": diffs,
             "by_kind": kinds,
@@ -174,6 +386,7 @@ def analyse(cfg: ExperimentConfig, manifests: list[dict], rows: list[dict]) -> d
         }
         for rule, kinds in by_rule.items():
             out["label_error"].setdefault(rule, []).append(kinds)
+    out["primary"] = primary_endpoints(rows, tuple(cfg.sensors))
     return finite_json(out)
 
 
@@ -299,13 +512,14 @@ def _closure_md(res: dict) -> list[str]:
     lines = [
         "## Gap closure: (local - X) / (local - reference)",
         "",
-        "Reported where the sensor's gate is met; elsewhere the differences above are all there is.",
+        "Reported where the sensor's gate is met (the validation gate where the report was given one); "
+        "elsewhere the differences above are all there is.",
         "",
         "| sensor | X | reference | gap (pp) | closure | bootstrap |",
         "|---|---|---|---|---|---|",
     ]
     for sensor, s in res["sensors"].items():
-        met = bool(s["gate"] and s["gate"]["met"])
+        met = s["closure_reported"]
         for c in s["closure"]:
             value = f"{100 * c['closure']:.0f}%" if met and c["closure"] is not None else "(gate missed)"
             ci = _fmt_ci([100 * v for v in c["bootstrap_ci"]], 0) if met and None not in c["bootstrap_ci"] else "-"
@@ -313,6 +527,35 @@ def _closure_md(res: dict) -> list[str]:
                 f"| {sensor} | {NAMES[c['arm']]} | {NAMES[c['reference']]} | {c['gap_pp']:.1f} | {value} | {ci} |"
             )
     return lines
+
+
+def _primary_md(res: dict) -> list[str]:
+    lines = [
+        "## Primary endpoints (the guide and the transfer against local, every sensor)",
+        "",
+        "Declared on 2026-12-24, before any test draw's outcome was read.",
+        "",
+        f"Paired t over seeds, two-sided; Holm's adjustment over the {len(res['primary'])} endpoints; a verdict "
+        f"only where the adjusted p is below {ALPHA}.",
+        "",
+        "| sensor | arm | vs local (pp) | seeds | p | Holm p | verdict |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for e in res["primary"]:
+        p = "n/a" if e["p"] is None else f"{e['p']:.4f}"
+        ph = "n/a" if e["p_holm"] is None else f"{e['p_holm']:.4f}"
+        lines.append(
+            f"| {e['sensor']} | {NAMES[e['arm']]} | {e['diff_pp']:+.1f} | {e['seeds']} | {p} | {ph} | {e['verdict']} |"
+        )
+    return [*lines, ""]
+
+
+def _targets_md(res: dict) -> list[str]:
+    lines = ["## Targets", "", "| target | met | value |", "|---|---|---|"]
+    word = {True: "**met**", False: "missed", None: "not measured here"}
+    for t in res["targets"]:
+        lines.append(f"| {t['target']} | {word[t['met']]} | {t['value']} |")
+    return [*lines, ""]
 
 
 def _labels_and_homes_md(res: dict) -> list[str]:
@@ -332,12 +575,17 @@ def report_markdown(cfg: ExperimentConfig, res: dict, meta: dict) -> str:
     """The report: the gate first, then the references and every arm, closure, kinds, labels, homes."""
     lines = [
         *_header_md(cfg, res, meta),
+        *_targets_md(res),
         *_gate_md(res),
         "",
+        *_closure_md(res),
+        "",
+        "![gap closure](closure.png)",
+        "",
+        *_primary_md(res),
         "## Every policy against the sensor's local one",
         "",
         *(line for sensor, s in res["sensors"].items() for line in _sensor_md(sensor, s)),
-        *_closure_md(res),
         *_labels_and_homes_md(res),
         "",
         "![levels](levels.png)",
@@ -376,11 +624,60 @@ def plot_levels(res: dict, path: Path) -> None:
     plt.close(fig)
 
 
-def write_report(cfg: ExperimentConfig, manifests: list[dict], rows: list[dict], out: Path, meta: dict) -> dict:
-    """report.md, results.json and levels.png under ``out``; returns the analysis."""
+def plot_closure(res: dict, path: Path) -> None:
+    """The headline figure: per sensor, how much of the gap to each reference every FIL arm closes, with its
+    bootstrap interval; a sensor whose gate was missed is drawn empty and says so."""
+    import matplotlib  # noqa: PLC0415
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    sensors = list(res["sensors"])
+    fig, axes = plt.subplots(1, len(sensors), figsize=(4.2 * len(sensors), 3.6), sharey=True, squeeze=False)
+    colours = {LABEL_ORACLE: "#2b6cb0", "oracle": "#c05621"}
+    for ax, sensor in zip(axes[0], sensors, strict=True):
+        s = res["sensors"][sensor]
+        ax.set_title(sensor)
+        ax.axhline(100 * CLOSURE_TARGET, color="k", lw=0.8, ls=":")
+        ax.axhline(0, color="k", lw=0.6)
+        ax.set_xticks(range(len(ARMS)), [SHORT.get(a, a) for a in ARMS], rotation=30, fontsize=8)
+        if not s["closure_reported"]:
+            ax.text(0.5, 0.5, "gate missed:\ndifferences only", transform=ax.transAxes, ha="center", va="center")
+            continue
+        for j, ref in enumerate((LABEL_ORACLE, "oracle")):
+            for c in s["closure"]:
+                if c["reference"] != ref or c["closure"] is None or None in c["bootstrap_ci"]:
+                    continue
+                x = ARMS.index(c["arm"]) + (j - 0.5) * 0.35
+                y = 100 * c["closure"]
+                lo, hi = (100 * v for v in c["bootstrap_ci"])
+                ax.bar(x, y, width=0.35, color=colours[ref], label=SHORT.get(ref, ref) if x < 1 else None)
+                ax.errorbar(x, y, yerr=[[max(y - lo, 0)], [max(hi - y, 0)]], color="k", capsize=3, lw=0.8)
+        ax.set_ylim(-100, 200)
+        ax.legend(fontsize=7, title="reference", title_fontsize=7)
+    axes[0][0].set_ylabel("% of the gap closed")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def write_report(
+    cfg: ExperimentConfig,
+    manifests: list[dict],
+    rows: list[dict],
+    out: Path,
+    meta: dict,
+    gate_from: dict | None = None,
+    newcomer: dict | None = None,
+) -> dict:
+    """report.md, results.json, levels.png and closure.png under ``out``; returns the analysis. ``gate_from``
+    is a validation report's gate ({sensor: gate}), which decides where closure is reported; ``newcomer`` a
+    newcomer study's results on the same fleets, for its target."""
     out.mkdir(parents=True, exist_ok=True)
-    res = analyse(cfg, manifests, rows)
+    res = analyse(cfg, manifests, rows, gate_from)
+    res["targets"] = targets(res, meta, gate_from, newcomer)
     (out / "results.json").write_text(json.dumps({"meta": meta, "config": cfg.to_dict(), **res}, indent=1))
     plot_levels(res, out / "levels.png")
+    plot_closure(res, out / "closure.png")
     (out / "report.md").write_text(report_markdown(cfg, res, meta))
     return res

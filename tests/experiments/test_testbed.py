@@ -6,6 +6,7 @@ import json
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from experiments.cli import main as experiment_main
@@ -293,3 +294,67 @@ def test_newcomer_never_reuses_a_row_measured_with_other_epochs_and_names_an_unk
         run_newcomer(cfg, work, out, [1], 3, "cmd", sensors=("depth",))
     with pytest.raises(ValueError, match="no such sensor in this run: lidar"):
         run_newcomer(cfg, work, out, [1], 8, "cmd", sensors=("lidar",))
+
+
+def test_holm_adjusts_step_down_and_keeps_the_order():
+    from experiments.testbed import holm  # noqa: PLC0415
+
+    # sorted 0.01, 0.02, 0.04 -> 3 x 0.01, 2 x 0.02, 1 x 0.04, each at least the one before
+    assert holm([0.04, 0.01, 0.02]) == pytest.approx([0.04, 0.03, 0.04])
+    assert holm([0.5, 0.6]) == pytest.approx([1.0, 1.0])  # capped at 1
+    assert holm([]) == []
+
+
+def test_primary_endpoints_and_the_targets_on_made_up_outcomes():
+    """Over four seeds the guide fails 1 of 5 challenges fewer than local in every seed (a certain -20 pp),
+    the transfer as many as local in two seeds and one fewer in the others: the paired t over seeds and
+    Holm's adjustment show the guide and not the transfer, and the targets say so with their numbers."""
+    from experiments.testbed import seed_t_p, targets  # noqa: PLC0415
+
+    five = lambda k: [i < k for i in range(5)]  # noqa: E731
+    base = {
+        "local": [five(2), five(2)],
+        "label-oracle": [five(0), five(0)],
+        "guide-median": [five(1), five(1)],
+        "oracle": [five(1), five(1)],
+        "fedavg": [five(2), five(2)],
+        "straight": [five(5), five(5)],
+        "expert": [five(0), five(0)],
+    }
+    rows = []
+    for seed in (1, 2, 3, 4):
+        fail = {**base, "fil-median": [five(2), five(2)] if seed <= 2 else [five(1), five(1)]}
+        rows += _rows(fail, seeds=(seed,))
+    cfg = replace(SIZES["testbed-smoke"], robots=(("rgb", "town"),))
+    manifests = [{"seed": s, "robots": []} for s in (1, 2, 3, 4)]
+    res = analyse(cfg, manifests, rows)
+    primary = {e["arm"]: e for e in res["primary"]}
+    assert primary["guide-median"]["diff_pp"] == pytest.approx(-20.0) and primary["guide-median"]["p"] == 0.0
+    assert primary["guide-median"]["verdict"] == "helps"
+    # the transfer's per-seed differences 0, 0, -20, -20: t = -1.73 on 3 df, p = 0.18; the larger of Holm's two
+    # p-values is multiplied by one, so it stays, and it is above 0.05
+    assert primary["fil-median"]["p"] == pytest.approx(0.182, abs=1e-3)
+    assert primary["fil-median"]["p_holm"] == pytest.approx(primary["fil-median"]["p"])
+    assert primary["fil-median"]["verdict"] == "not shown (Holm)"
+    assert seed_t_p(np.array([1.0])) is None and seed_t_p(np.zeros(3)) == 1.0
+
+    gate = {"rgb": {"label_oracle_pct": 0.0, "headroom_pp": 40.0, "met": True}}
+    res = analyse(cfg, manifests, rows, gate)
+    listed = targets(res, {"per_seed_min": 75.0}, gate)
+    by = {t["target"].split(" ")[0]: t for t in listed}
+    assert by["gate:"]["met"] is True and "rgb 0.0% / +40.0 pp" in by["gate:"]["value"]
+    # the guide closes 50% of the 40-point gap (helps after Holm) but the transfer 25%: missed
+    gap = by["gap"]
+    assert gap["met"] is False and "rgb guide 50%" in gap["value"] and "transfer (head) 25%" in gap["value"]
+    # FIL (the transfer) fails 30% against the pooled oracle's 20%: more than 1.25x; against FedAvg's 40% it is
+    # 10 points better on average, 0 in two seeds: the paired t interval crosses zero
+    fil = [t for t in listed if t["target"].startswith("FIL")]
+    assert [t["met"] for t in fil] == [False, False]
+    assert "rgb 30.0% vs 20.0%" in fil[0]["value"] and "rgb -10.0 pp" in fil[1]["value"]
+    assert by["mean"]["met"] is False and "25.0%" in by["mean"]["value"]  # (40 - 30) / 40
+    assert by["one"]["met"] is False and by["at"]["met"] is False and "4 seed(s)" in by["at"]["value"]
+    # a gate missed on validation draws leaves the closure out of the report and the target
+    closed = analyse(cfg, manifests, rows, {"rgb": {**gate["rgb"], "met": False}})
+    assert closed["sensors"]["rgb"]["closure_reported"] is False
+    miss = next(t for t in targets(closed, {}, {"rgb": {**gate["rgb"], "met": False}}) if t["target"].startswith("gap"))
+    assert miss["met"] is False and "gate missed" in miss["value"]
