@@ -641,6 +641,8 @@ def plot_closure(res: dict, path: Path) -> None:
         ax.axhline(100 * CLOSURE_TARGET, color="k", lw=0.8, ls=":")
         ax.axhline(0, color="k", lw=0.6)
         ax.set_xticks(range(len(ARMS)), [SHORT.get(a, a) for a in ARMS], rotation=30, fontsize=8)
+        ax.set_xlim(-0.6, len(ARMS) - 0.4)
+        ax.set_ylim(-100, 200)
         if not s["closure_reported"]:
             ax.text(0.5, 0.5, "gate missed:\ndifferences only", transform=ax.transAxes, ha="center", va="center")
             continue
@@ -651,9 +653,9 @@ def plot_closure(res: dict, path: Path) -> None:
                 x = ARMS.index(c["arm"]) + (j - 0.5) * 0.35
                 y = 100 * c["closure"]
                 lo, hi = (100 * v for v in c["bootstrap_ci"])
-                ax.bar(x, y, width=0.35, color=colours[ref], label=SHORT.get(ref, ref) if x < 1 else None)
+                first = c["arm"] == ARMS[0]
+                ax.bar(x, y, width=0.35, color=colours[ref], label=SHORT.get(ref, ref) if first else None)
                 ax.errorbar(x, y, yerr=[[max(y - lo, 0)], [max(hi - y, 0)]], color="k", capsize=3, lw=0.8)
-        ax.set_ylim(-100, 200)
         ax.legend(fontsize=7, title="reference", title_fontsize=7)
     axes[0][0].set_ylabel("% of the gap closed")
     fig.tight_layout()

@@ -165,6 +165,8 @@ def test_the_smoke_test_bed_runs_end_to_end(tmp_path: Path, capsys):
     assert sum(kinds[k]["scenes"] for k in ("obstacle", "turn", "straight")) == kinds["all"]["scenes"] > 0
     assert (out / "validation" / "levels.png").stat().st_size > 5000
     assert "## The gate" in (out / "validation" / "report.md").read_text()
+    assert (out / "validation" / "closure.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "## Targets" in (out / "validation" / "report.md").read_text() and len(res["targets"]) == 9
     ranges = json.loads((out / "ranges.json").read_text())["driven"]
     assert [r["split"] for r in ranges] == ["validation"]
     man = json.loads(next((out / "work").glob("seed-1/manifest.json")).read_text())
