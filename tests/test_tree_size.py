@@ -1,6 +1,7 @@
 """A lean tree (issue 36): what a clone downloads stays small. Tracked files outside reports/ are at most
-5 MB each; tracked reports weigh no more than REPORTS_CEILING_MB (the headline run's kept models, 117 MB, its
-work, and every other run's report, results, figures and indexes: 146.9 MB on 2026-12-24); a run whose
+5 MB each; tracked reports weigh no more than REPORTS_CEILING_MB (the headline run's kept models and work,
+and every other run's report, results, figures and indexes: 146.9 MB on 2026-12-24 with full-96's models,
+117 MB, which left for the sealed exam's on 2026-12-25); a run whose
 models were retired keeps its index and no model file; a retired work folder or mirror keeps its
 ``retired.json`` and none of the files it lists."""
 
