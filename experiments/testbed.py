@@ -63,7 +63,7 @@ SHORT = {
 SAMPLES = 10_000
 ALPHA = 0.05
 PRIMARY_ARMS = ("guide-median", "fil-median")  # the served guide and the paper's transfer, per sensor
-FIL_ARM = "fil-median"  # "FIL" in the targets: the paper's method, the guide transferred head only
+ARM_FIL = "fil-median"  # "FIL" in the targets: the paper's method, the guide transferred head only
 CLOSURE_TARGET = 0.5
 ORACLE_RATIO_TARGET = 1.25
 REDUCTION_TARGET = 30.0
@@ -247,8 +247,8 @@ def targets(res: dict, meta: dict, gate_from: dict | None, newcomer: dict | None
     ratio_cells, ratio_ok, fedavg_cells, fedavg_ok, red = [], [], [], [], []
     for sensor, s in sensors.items():
         lv = s["levels"]
-        if FIL_ARM in lv and "oracle" in lv:
-            fil, orc = lv[FIL_ARM]["pct"], lv["oracle"]["pct"]
+        if ARM_FIL in lv and "oracle" in lv:
+            fil, orc = lv[ARM_FIL]["pct"], lv["oracle"]["pct"]
             ok = fil <= ORACLE_RATIO_TARGET * orc
             ratio_cells.append(f"{sensor} {fil:.1f}% vs {orc:.1f}%")
             ratio_ok.append(ok)
@@ -258,8 +258,8 @@ def targets(res: dict, meta: dict, gate_from: dict | None, newcomer: dict | None
                 f"{sensor} {d['diff_pp']:+.1f} pp {_fmt_ci(d['bootstrap_ci'], signed=True)}: {d['verdict']}"
             )
             fedavg_ok.append(d["verdict"] == "helps")
-        if FIL_ARM in lv and "local" in lv and lv["local"]["pct"] > 0:
-            red.append((sensor, 100.0 * (lv["local"]["pct"] - lv[FIL_ARM]["pct"]) / lv["local"]["pct"]))
+        if ARM_FIL in lv and "local" in lv and lv["local"]["pct"] > 0:
+            red.append((sensor, 100.0 * (lv["local"]["pct"] - lv[ARM_FIL]["pct"]) / lv["local"]["pct"]))
     out.append(
         _target(
             f"FIL (transfer, head) within {ORACLE_RATIO_TARGET}x the pooled-data oracle's error, every sensor",
@@ -274,7 +274,7 @@ def targets(res: dict, meta: dict, gate_from: dict | None, newcomer: dict | None
             "; ".join(fedavg_cells) or "not measured",
         )
     )
-    normal = [f"{e['sensor']} {e['diff_pp']:+.1f} pp: {e['verdict']}" for e in res["primary"] if e["arm"] == FIL_ARM]
+    normal = [f"{e['sensor']} {e['diff_pp']:+.1f} pp: {e['verdict']}" for e in res["primary"] if e["arm"] == ARM_FIL]
     out.append(
         _target(
             "transferred below general in every weather a sensor can see through",
@@ -362,8 +362,8 @@ def analyse(cfg: ExperimentConfig, manifests: list[dict], rows: list[dict], gate
             total = sum(r["challenges"]["total"] for r in own)
             at_home = {"pct": 100.0 * failed / total if total else float("nan"), "challenges": total}
         fil_vs_fedavg = None
-        if FIL_ARM in levels and "fedavg" in levels:
-            fil_vs_fedavg = compare(rows, FIL_ARM, "fedavg", sensor, ("normal",), f"{sensor}: {FIL_ARM} vs fedavg")
+        if ARM_FIL in levels and "fedavg" in levels:
+            fil_vs_fedavg = compare(rows, ARM_FIL, "fedavg", sensor, ("normal",), f"{sensor}: {ARM_FIL} vs fedavg")
         # closure is reported where the sensor's gate is met: the validation gate where one is given
         if gate_from and sensor in gate_from:
             closure_reported = bool(gate_from[sensor]["met"])
