@@ -481,7 +481,7 @@ def _testbed_parser(sub) -> None:
         default=None,
         metavar="DIR",
         help="a validation report's folder (its results.json) whose gate decides where gap closure is reported "
-        "and fills the targets table's gate row (default OUT/validation where it exists)",
+        "and fills the targets table's gate row (for the test draws, default OUT/validation where it exists)",
     )
     t.add_argument(
         "--gate",
