@@ -3,17 +3,25 @@ VENV ?= .venv
 PYTHON ?= python3
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+RUN_STAMP := $(VENV)/.installed-run
 
-.PHONY: venv check test lint docs compose-test demo sim-demo bench experiment experiment-quick imitation testbed clean system-deps
-
-$(STAMP): pyproject.toml
+# two layers: what the product runs (the demo, the experiments, the benchmarks: the `all` extra), then the
+# test and docs tools on top (`dev`). pip does not compile every installed module to bytecode
+# (--no-compile): Python compiles what a process imports, once, on first import (PYTHONDONTWRITEBYTECODE
+# is unexported below), which on this machine took the set-up from 77 s to 37 s for `all` (2026-12-25)
+$(RUN_STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/pip install --quiet --upgrade pip
 	# torch first and pinned: the CPU build of this exact version is what this machine provides
-	$(BIN)/pip install --quiet "torch==2.13.0"
-	$(BIN)/pip install --quiet -e ".[dev]"
+	$(BIN)/pip install --quiet --no-compile "torch==2.13.0"
+	$(BIN)/pip install --quiet --no-compile -e ".[all]"
+	touch $(RUN_STAMP)
+
+$(STAMP): $(RUN_STAMP)
+	$(BIN)/pip install --quiet --no-compile -e ".[dev]"
 	touch $(STAMP)
 
+# venv-run: the product's environment only (make demo needs no test tools); venv: everything
+venv-run: $(RUN_STAMP)
 venv: $(STAMP)
 
 # Python's bytecode caches stay on even where the environment turns them off: pytest keeps each test
@@ -55,14 +63,14 @@ compose-test: venv
 	scripts/docker-local.sh compose-test $(COMPOSE_ARGS)
 
 # the whole offline FIL pipeline: cloud (web + worker) and three robots, as processes talking HTTP
-demo: venv
+demo: venv-run
 	$(BIN)/fil-demo --out results/demo $(DEMO_ARGS)
 
-sim-demo: venv
+sim-demo: venv-run
 	$(BIN)/fil-sim demo --out results/sim-demo
 
 # the system's figures beside their baselines, in one run (sim, learning core, cloud with PostgreSQL + Redis)
-bench: venv system-deps
+bench: venv-run system-deps
 	$(BIN)/fil-bench --out results/bench
 
 # the paper's Table 1, Table 2 and Fig. 10 over eight seeds with competent robots, the baselines and paired
@@ -73,19 +81,19 @@ bench: venv system-deps
 # evaluations, which neither the database nor rgb's preset touch; rgb's are trained afresh with `fine96` on
 # 96x96 frames (--reuse, experiments/reuse.py). reports/full-fine's models have left the tree: restore them
 # first (the command in reports/full-fine/models/index.json), or the reused seeds train those policies again.
-experiment: venv
+experiment: venv-run
 	$(BIN)/fil-experiment paper --out reports/full-96 --reuse reports/full-fine $(EXPERIMENT_ARGS)
 
 # which recipe makes the robots' own policies competent, chosen on the validation family
-imitation: venv
+imitation: venv-run
 	$(BIN)/fil-experiment imitation --out reports/imitation $(IMITATION_ARGS)
 
 # the test bed on drawn worlds (issue 35): its gate on validation draws, two seeds at a time on two cores:
 # make testbed TESTBED_ARGS=--seeds=1,2 then 3,4 ... (the sealed exam: TESTBED_ARGS="--split test --sealed")
-testbed: venv
+testbed: venv-run
 	$(BIN)/fil-experiment testbed --out reports/testbed-gate-4 $(TESTBED_ARGS)
 
-experiment-quick: venv
+experiment-quick: venv-run
 	$(BIN)/fil-experiment paper --quick --out results/paper-quick $(EXPERIMENT_ARGS)
 
 clean:

@@ -201,20 +201,34 @@ def _falling(shape: tuple[int, int], cond: Conditions, rng: np.random.Generator)
 
 def _window_drops(shape: tuple[int, int], cover: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """Source pixel indices (ys, xs) for the whole picture, and the mask of pixels behind a drop: each drop
-    shows an inverted view of a wider field around it, as a water lens does."""
+    shows an inverted view of a wider field around it, as a water lens does. Where drops overlap, the last
+    one drawn is in front."""
     h, w = shape
     ys, xs = np.mgrid[0:h, 0:w]
-    src_y, src_x = ys.copy(), xs.copy()
-    behind = np.zeros(shape, bool)
     scale = h / 64.0
     mean_area = math.pi * (2.75 * scale) ** 2
-    for _ in range(int(rng.poisson(cover * h * w / mean_area))):
-        rad = rng.uniform(1.5, 4.0) * scale
-        cy, cx = rng.uniform(0, h), rng.uniform(0, w)
-        inside = (ys - cy) ** 2 + (xs - cx) ** 2 <= rad * rad
-        src_y[inside] = np.clip(np.round(cy - 2.5 * (ys[inside] - cy)), 0, h - 1).astype(int)
-        src_x[inside] = np.clip(np.round(cx - 2.5 * (xs[inside] - cx)), 0, w - 1).astype(int)
-        behind |= inside
+    n = int(rng.poisson(cover * h * w / mean_area))
+    if n == 0:
+        return (ys, xs), np.zeros(shape, bool)
+    # each drop's radius and centre, drawn in the order one drop at a time would draw them
+    u = rng.random((n, 3))
+    rad = (1.5 + (4.0 - 1.5) * u[:, 0]) * scale
+    cy, cx = h * u[:, 1], w * u[:, 2]
+    # the pixels of each drop's bounding box, then the drop in front (the last drawn) on every covered pixel
+    k = np.arange(-math.ceil(4.0 * scale) - 1, math.ceil(4.0 * scale) + 2)
+    py = np.floor(cy)[:, None, None].astype(int) + k[None, :, None]
+    px = np.floor(cx)[:, None, None].astype(int) + k[None, None, :]
+    hit = ((py - cy[:, None, None]) ** 2 + (px - cx[:, None, None]) ** 2 <= (rad * rad)[:, None, None]) & (
+        (py >= 0) & (py < h) & (px >= 0) & (px < w)
+    )
+    drop = np.broadcast_to(np.arange(n)[:, None, None], hit.shape)[hit]
+    front = np.full(h * w, -1)
+    np.maximum.at(front, (py * w + px)[hit], drop)
+    front = front.reshape(h, w)
+    behind = front >= 0
+    fy, fx = cy[front], cx[front]
+    src_y = np.where(behind, np.clip(np.round(fy - 2.5 * (ys - fy)), 0, h - 1).astype(int), ys)
+    src_x = np.where(behind, np.clip(np.round(fx - 2.5 * (xs - fx)), 0, w - 1).astype(int), xs)
     return (src_y, src_x), behind
 
 

@@ -114,3 +114,38 @@ def test_bad_weather_name_and_severity(frame):
         apply_weather(frame, "hail", 0.5, np.random.default_rng(0))
     with pytest.raises(ValueError, match="severity"):
         apply_weather(frame, "fog", 1.5, np.random.default_rng(0))
+
+
+def _window_drops_one_by_one(shape, cover, rng):
+    """The window drops as first written: one drop at a time over the whole picture, the later on top."""
+    h, w = shape
+    ys, xs = np.mgrid[0:h, 0:w]
+    src_y, src_x = ys.copy(), xs.copy()
+    behind = np.zeros(shape, bool)
+    scale = h / 64.0
+    for _ in range(int(rng.poisson(cover * h * w / (np.pi * (2.75 * scale) ** 2)))):
+        rad = rng.uniform(1.5, 4.0) * scale
+        cy, cx = rng.uniform(0, h), rng.uniform(0, w)
+        inside = (ys - cy) ** 2 + (xs - cx) ** 2 <= rad * rad
+        src_y[inside] = np.clip(np.round(cy - 2.5 * (ys[inside] - cy)), 0, h - 1).astype(int)
+        src_x[inside] = np.clip(np.round(cx - 2.5 * (xs[inside] - cx)), 0, w - 1).astype(int)
+        behind |= inside
+    return (src_y, src_x), behind
+
+
+@pytest.mark.parametrize("size", [64, 96])
+def test_window_drops_are_the_drop_by_drop_picture(size):
+    """The vectorised window drops (one pass over the drops' boxes) give exactly the picture of drawing the
+    drops one by one over the whole frame, overlaps included, and leave the generator where it did."""
+    from sim.weather import _window_drops  # noqa: PLC0415
+
+    for seed in range(60):
+        for cover in (0.0, 0.05, 0.3, 0.6):
+            a, b = np.random.default_rng(seed), np.random.default_rng(seed)
+            (sy, sx), behind = _window_drops((size, size), cover, a)
+            (ry, rx), ref = _window_drops_one_by_one((size, size), cover, b)
+            np.testing.assert_array_equal(sy, ry)
+            np.testing.assert_array_equal(sx, rx)
+            np.testing.assert_array_equal(behind, ref)
+            assert a.random() == b.random()
+    assert ref.any()  # the last case has drops
