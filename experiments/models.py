@@ -138,6 +138,9 @@ def partial_drop(root: Path, seed: int) -> bool:
 def models_keep(manifests: list[dict], root: Path) -> Path:
     """Copy every policy of ``manifests`` under ``root`` and write ``root/index.json``; return its path."""
     root = Path(root)
+    index = root / "index.json"
+    before = json.loads(index.read_text()) if index.exists() else {}
+    retired = {e["path"]: e for e in before.get("models", []) if e.get("in_tree") is False}
     entries: list[dict] = []
     for man in sorted(manifests, key=lambda m: m["seed"]):
         families = {r["name"]: r["family"] for r in man["robots"]}
@@ -147,6 +150,9 @@ def models_keep(manifests: list[dict], root: Path) -> Path:
             rel = _kept_path(man["seed"], p)
             dst = root / rel
             src = Path(p["path"])
+            if rel.as_posix() in retired and not dst.exists():  # its role left the tree: the entry stays
+                entries.append(retired[rel.as_posix()])
+                continue
             if not dst.exists():
                 dst.parent.mkdir(parents=True, exist_ok=True)
                 shutil.copyfile(src, dst)
@@ -163,9 +169,9 @@ def models_keep(manifests: list[dict], root: Path) -> Path:
                     "sha256": _sha256(dst),
                 }
             )
-    index = root / "index.json"
     root.mkdir(parents=True, exist_ok=True)
-    index.write_text(json.dumps({"models": entries}, indent=1) + "\n")
+    head = {k: v for k, v in before.items() if k == "roles_retired"}
+    index.write_text(json.dumps({**head, "models": entries}, indent=1) + "\n")
     return index
 
 
@@ -206,3 +212,44 @@ def models_missing(manifests: list[dict], root: Path) -> str | None:
         else f"neither its work folder nor {root} holds them"
     )
     return f"{len(missing)} of the run's policies are missing (first: {missing[0]}): {how}"
+
+
+ROLES_RETIRED_WHY = (
+    "the tree's budget (150 MB under reports/): the headline run keeps the roles its report and the demo read; "
+    "these roles' files left the tree (each entry's sha256 checks a restored file)"
+)
+
+
+def models_retire_roles(root: Path, commit: str, roles: set[str]) -> list[Path]:
+    """Take some roles of a kept run out of the tree (the headline run over its budget): each of their
+    entries stays in ``index.json`` with ``"in_tree": false``, and ``roles_retired`` records ``commit`` (one
+    that holds the files) and the command that brings them back. Returns the files, for the caller to remove
+    from the repository (``git rm``). :func:`models_keep` keeps the entries of a later part."""
+    root = Path(root)
+    index_path = root / "index.json"
+    index = json.loads(index_path.read_text())
+    known = {e["role"] for e in index["models"]}
+    if unknown := sorted(set(roles) - known):
+        raise ValueError(f"no kept model has role {', '.join(unknown)} (roles: {', '.join(sorted(known))})")
+    files = []
+    for e in index["models"]:
+        if e["role"] in roles and e.get("in_tree", True):
+            f = root / e["path"]
+            if not f.exists() or _sha256(f) != e["sha256"]:
+                raise ValueError(f"{f} is missing or differs from its index entry: nothing retired")
+            e["in_tree"] = False
+            e["files_last_at"] = commit
+            files.append(f)
+    # one pathspec per file name (``general.safetensors``, ``fedavg-rgb.safetensors``) over every seed's
+    # robots and cloud: the index itself and the other roles' files are left as they are
+    # (a later retirement of the same roles, after a later part, adds a record of its own: each restores
+    # what its commit held)
+    if not files:
+        raise ValueError(f"every kept model of role {', '.join(sorted(roles))} is out of the tree already")
+    names = sorted({f.name for f in files})
+    paths = " ".join(f"'{root.as_posix()}/seed-*/*/{n}'" for n in names)
+    entry = {"roles": sorted(roles), "files_last_at": commit, "restore": f"git checkout {commit} -- {paths}"}
+    records = [*index.get("roles_retired", []), {**entry, "why_removed": ROLES_RETIRED_WHY}]
+    index = {"roles_retired": records, "models": index["models"]}
+    index_path.write_text(json.dumps(index, indent=1) + "\n")
+    return sorted(files)

@@ -7,6 +7,9 @@
   study's cached outcomes); the work folder's config, parts, reuse record and every seed's manifest stay, and
   ``work/retired.json`` lists the rest (experiments.retire.work_retire).
 - ``--partial``: a superseded run's mirror of unfinished models, ``models/partial/`` (its ``retired.json``).
+- ``--roles fedavg,transferred-median-all``: only those roles of a run's kept models, the headline run's
+  when it is over the tree's budget; their entries stay in ``models/index.json``, marked ``"in_tree":
+  false``, and ``roles_retired`` gives the restore command (experiments.models.models_retire_roles).
 
 Each index records the commit that holds the files (HEAD, which must be clean in those folders), the
 command that restores them and every file's SHA-256; the files are removed with ``git rm``. Commit the
@@ -24,7 +27,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from experiments.models import models_retire
+from experiments.models import models_retire, models_retire_roles
 from experiments.retire import PARTIAL_WHY, retire, work_retire
 
 
@@ -55,11 +58,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--models", action="store_true", help="the kept models (the default when no part is named)")
     ap.add_argument("--work", action="store_true", help="the work folder's per-seed state")
     ap.add_argument("--partial", action="store_true", help="the mirror of unfinished models (models/partial)")
+    ap.add_argument("--roles", default=None, help="comma-separated roles of the kept models to retire, the rest kept")
     args = ap.parse_args(argv)
     os.chdir(Path(__file__).resolve().parents[1])  # run folders are named from the repository's root
     commit = _git("rev-parse", "HEAD")
+    roles = {r.strip() for r in (args.roles or "").split(",") if r.strip()}
     for run in map(Path, args.runs):
-        if args.models or not (args.work or args.partial):
+        if roles:
+            _retire(run / "models", commit, lambda f, c, tracked: models_retire_roles(f, c, roles))
+        elif args.models or not (args.work or args.partial):
             _retire(run / "models", commit, lambda f, c, tracked: models_retire(f, c))
         if args.work:
             _retire(run / "work", commit, work_retire)

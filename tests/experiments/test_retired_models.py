@@ -93,3 +93,51 @@ def test_retiring_a_work_folder_keeps_its_config_and_manifests_and_lists_the_res
     assert [p.name for p in again] == ["late.json"]
     record = json.loads((work / "retired.json").read_text())
     assert record["files_last_at"] == "beef" and len(record["files"]) == 3
+
+
+def test_retiring_roles_keeps_their_entries_and_a_later_part_keeps_them_too(tmp_path):
+    """The headline run over the tree's budget sheds some roles: their entries stay, marked out of the tree
+    with the commit and command that restore them, and models_keep after a later part neither fails on
+    their missing files nor drops their entries."""
+    from experiments.models import models_keep, models_retire_roles  # noqa: PLC0415
+
+    work = tmp_path / "work"
+    manifests = []
+    for seed in (1, 2):
+        pols = []
+        for method, robot in (("local", "rgb-1"), ("fedavg", None), ("guide-median", None)):
+            path = work / f"seed-{seed}" / f"{method}.safetensors"
+            path.parent.mkdir(parents=True, exist_ok=True)
+            save_file({"w": np.full(3, seed, dtype=np.float32)}, str(path))
+            pols.append({"method": method, "robot": robot, "sensor": "rgb", "path": str(path)})
+        manifests.append({"seed": seed, "robots": [{"name": "rgb-1", "family": "draw:7"}], "policies": pols})
+    root = tmp_path / "reports" / "exam" / "models"
+    models_keep(manifests[:1], root)
+    try:
+        models_retire_roles(root, "c0ffee", {"no-such-role"})
+        raise AssertionError("an unknown role was accepted")
+    except ValueError as e:
+        assert "no-such-role" in str(e)
+    files = models_retire_roles(root, "c0ffee", {"fedavg"})
+    assert files == [root / "seed-1" / "cloud" / "fedavg-rgb.safetensors"]
+    for f in files:
+        f.unlink()  # what git rm does
+    (work / "seed-1" / "fedavg.safetensors").unlink()  # a fresh checkout: the work folder has no models
+    index = json.loads((root / "index.json").read_text())
+    gone = [e for e in index["models"] if e.get("in_tree") is False]
+    assert [e["role"] for e in gone] == ["fedavg"] and len(index["models"]) == 3
+    [record] = index["roles_retired"]
+    assert record["roles"] == ["fedavg"] and record["files_last_at"] == "c0ffee"
+    assert record["restore"] == f"git checkout c0ffee -- '{root.as_posix()}/seed-*/*/fedavg-rgb.safetensors'"
+    # a later part keeps seed 2 (all of it) and seed 1's retired entry as it was
+    models_keep(manifests, root)
+    again = json.loads((root / "index.json").read_text())
+    assert again["roles_retired"] == index["roles_retired"]
+    assert [e for e in again["models"] if e["seed"] == 1] == index["models"]
+    assert (root / "seed-2" / "cloud" / "fedavg-rgb.safetensors").exists()
+    assert [e.get("in_tree", True) for e in again["models"] if e["seed"] == 2] == [True, True, True]
+    # retiring the role again after that part adds a record for seed 2's file; seed 1's stays as it was
+    assert models_retire_roles(root, "beef", {"fedavg"}) == [root / "seed-2" / "cloud" / "fedavg-rgb.safetensors"]
+    last = json.loads((root / "index.json").read_text())
+    assert [r["files_last_at"] for r in last["roles_retired"]] == ["c0ffee", "beef"]
+    assert {e["seed"]: e["files_last_at"] for e in last["models"] if e["role"] == "fedavg"} == {1: "c0ffee", 2: "beef"}
