@@ -10,6 +10,7 @@ fil-experiment guides [--from reports/fil] [--size SIZE] --out reports/guides [-
 fil-experiment testbed [--size testbed|testbed-smoke] --out reports/testbed [--seeds 1,2] [--split validation]
                        [--split test --sealed] [--report-only]
 fil-experiment newcomer --run reports/testbed [--size testbed] [--seeds 1,2] [--sensors depth] [--epochs 8]
+fil-experiment testbed-weather --run reports/testbed-exam [--size testbed] [--seeds 1,2] [--weathers fog,dust]
 fil-experiment compare --run reports/full --baseline-run reports/fil --out reports/full/compare-fil
 
 A run may be made in parts into one folder (``--seeds 1,2,3,4`` then ``--seeds 5,6,7,8``); the report
@@ -498,6 +499,17 @@ def _testbed_parser(sub) -> None:
         "copied, not retrained (experiments/reuse.py)",
     )
     t.set_defaults(fn=cmd_testbed)
+    w = sub.add_parser(
+        "testbed-weather", help="the sealed exam's general and transferred policies driven on its draws in bad weather"
+    )
+    w.add_argument("--run", default="reports/testbed-exam", help="a test-bed run whose sealed exam has seeds done")
+    w.add_argument("--size", default="testbed", choices=[k for k in SIZES if k.startswith("testbed")])
+    w.add_argument("--seeds", type=_ints, default=None, help="its seeds (default every one whose exam is done)")
+    w.add_argument(
+        "--weathers", type=_names, default=("rain", "snow", "fog", "dust"), help="bad weathers (default all four)"
+    )
+    w.add_argument("--workers", type=int, default=2)
+    w.set_defaults(fn=cmd_testbed_weather)
     n = sub.add_parser("newcomer", help="a new robot joins a test-bed fleet: frames and epochs to competence")
     n.add_argument("--run", default="reports/testbed", help="a test-bed run whose seeds have trained")
     n.add_argument("--size", default="testbed", choices=[k for k in SIZES if k.startswith("testbed")])
@@ -511,6 +523,18 @@ def _testbed_parser(sub) -> None:
     n.add_argument("--workers", type=int, default=2)
     n.add_argument("--out", default=None, help="default RUN/newcomer")
     n.set_defaults(fn=cmd_newcomer)
+
+
+def cmd_testbed_weather(args: argparse.Namespace) -> int:
+    from experiments.testbed_weather import run_weather  # noqa: PLC0415
+
+    try:
+        cfg = config_for(args.size)
+        path = run_weather(cfg, Path(args.run), tuple(args.weathers), _command_line(), args.seeds, args.workers)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    print(path.read_text())
+    return 0
 
 
 def cmd_newcomer(args: argparse.Namespace) -> int:
@@ -557,6 +581,15 @@ def _git_commit() -> str:
         return head + (" (with uncommitted changes)" if dirty.stdout.strip() else "")
     except (OSError, subprocess.CalledProcessError):
         return "unknown (not a git checkout)"
+
+
+def _added_studies(out: Path, split: str) -> tuple[dict | None, dict | None]:
+    """The newcomer study's results on these fleets (`fil-experiment newcomer --run OUT`) and the exam's
+    bad-weather drive (`fil-experiment testbed-weather --run OUT`, the test split's only), where present."""
+    newcomer_path, weather_path = out / "newcomer" / "results.json", out / "weather" / "results.json"
+    newcomer = json.loads(newcomer_path.read_text()) if newcomer_path.exists() else None
+    weather = json.loads(weather_path.read_text()) if weather_path.exists() and split == "test" else None
+    return newcomer, weather
 
 
 def cmd_testbed(args: argparse.Namespace) -> int:
@@ -632,9 +665,7 @@ def cmd_testbed(args: argparse.Namespace) -> int:
         "ranges_driven": ranges["driven"],
     }
     gate_from = _validation_gate(args, out, meta)
-    newcomer_path = out / "newcomer" / "results.json"  # `fil-experiment newcomer --run OUT` on these fleets
-    newcomer = json.loads(newcomer_path.read_text()) if newcomer_path.exists() else None
-    write_report(cfg, manifests, rows, report_dir, meta, gate_from, newcomer)
+    write_report(cfg, manifests, rows, report_dir, meta, gate_from, *_added_studies(out, args.split))
     print((report_dir / "report.md").read_text())
     return 0
 

@@ -203,7 +203,28 @@ def _newcomer_target(newcomer: dict | None) -> dict:
     return _target(name, all(oks), "seeds that reach it: " + "; ".join(cells))
 
 
-def targets(res: dict, meta: dict, gate_from: dict | None, newcomer: dict | None = None) -> list[dict]:
+def _weather_target(res: dict, weather: dict | None) -> dict:
+    """From ``fil-experiment testbed-weather --run`` on this folder (experiments.testbed_weather): every
+    bad weather a sensor sees through, transferred against general; else normal weather only."""
+    name = "transferred below general in every weather a sensor can see through"
+    if not weather:
+        fil = [e for e in res["primary"] if e["arm"] == ARM_FIL]
+        normal = [f"{e['sensor']} {e['diff_pp']:+.1f} pp: {e['verdict']}" for e in fil]
+        return _target(
+            name,
+            None,
+            "not measured in bad weather (`fil-experiment testbed-weather --run` on this folder); normal weather: "
+            + ("; ".join(normal) or "not measured"),
+        )
+    from experiments.testbed_weather import target_cells  # noqa: PLC0415
+
+    seeds = ", ".join(map(str, weather.get("seeds", [])))
+    return _target(name, weather["target"]["met"], f"seeds {seeds}: " + target_cells(weather))
+
+
+def targets(
+    res: dict, meta: dict, gate_from: dict | None, newcomer: dict | None = None, weather: dict | None = None
+) -> list[dict]:
     """Issue 35's targets on this report's draws: each met (True), missed (False) or not measured (None)."""
     out = [_gate_target(gate_from)]
     sensors = res["sensors"]
@@ -274,14 +295,7 @@ def targets(res: dict, meta: dict, gate_from: dict | None, newcomer: dict | None
             "; ".join(fedavg_cells) or "not measured",
         )
     )
-    normal = [f"{e['sensor']} {e['diff_pp']:+.1f} pp: {e['verdict']}" for e in res["primary"] if e["arm"] == ARM_FIL]
-    out.append(
-        _target(
-            "transferred below general in every weather a sensor can see through",
-            None,
-            "normal weather only (this run drives no other): " + ("; ".join(normal) or "not measured"),
-        )
-    )
+    out.append(_weather_target(res, weather))
     out.append(_newcomer_target(newcomer))
     mean_red = float(np.mean([r for _, r in red])) if red else None
     out.append(
@@ -671,13 +685,15 @@ def write_report(
     meta: dict,
     gate_from: dict | None = None,
     newcomer: dict | None = None,
+    weather: dict | None = None,
 ) -> dict:
     """report.md, results.json, levels.png and closure.png under ``out``; returns the analysis. ``gate_from``
     is a validation report's gate ({sensor: gate}), which decides where closure is reported; ``newcomer`` a
-    newcomer study's results on the same fleets, for its target."""
+    newcomer study's results on the same fleets, and ``weather`` the exam's bad-weather drive
+    (experiments.testbed_weather), for their targets."""
     out.mkdir(parents=True, exist_ok=True)
     res = analyse(cfg, manifests, rows, gate_from)
-    res["targets"] = targets(res, meta, gate_from, newcomer)
+    res["targets"] = targets(res, meta, gate_from, newcomer, weather)
     (out / "results.json").write_text(json.dumps({"meta": meta, "config": cfg.to_dict(), **res}, indent=1))
     plot_levels(res, out / "levels.png")
     plot_closure(res, out / "closure.png")

@@ -209,6 +209,25 @@ def test_the_smoke_test_bed_runs_end_to_end(tmp_path: Path, capsys):
     homes = {m["family"] for m in index if m["role"] == "general"}
     assert homes and all(draw_role(draw_seed(h)).startswith("home") for h in homes)
     assert all((out / "models" / m["path"]).exists() for m in index)
+    # the exam's general and transferred policies in a bad weather, on the same test draws; the exam's
+    # report reads it into its weather target
+    wargs = ["testbed-weather", "--run", str(out), "--size", "testbed-smoke", "--weathers", "fog"]
+    assert experiment_main(wargs) == 0
+    wres = json.loads((out / "weather" / "results.json").read_text())
+    assert wres["seeds"] == [1] and set(wres["cells"]) == {"rgb", "depth", "segmentation"}
+    assert all(set(c) == {"normal", "fog"} for c in wres["cells"].values())
+    fog_rows = list((out / "work" / "seed-1" / "evals-weather").glob("*-fog.json"))
+    assert len(fog_rows) == 2 + 2 * 3  # the floor, the expert, and each sensor's general and transferred
+    assert (out / "weather" / "weather.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (
+        experiment_main(
+            ["testbed", "--size", "testbed-smoke", "--out", str(out), "--split", "test", "--sealed", "--report-only"]
+        )
+        == 0
+    )
+    exam = json.loads((out / "test" / "results.json").read_text())
+    weather_row = next(t for t in exam["targets"] if "weather" in t["target"])
+    assert weather_row["value"].startswith("seeds 1: ")
     # a new robot joins the seed's fleet: scratch against the guides, at two sizes of its own data
     args = ["--run", str(out), "--size", "testbed-smoke", "--epochs", "1", "--frames", "60,120", "--val-frames", "60"]
     assert experiment_main(["newcomer", *args]) == 0
