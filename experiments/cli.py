@@ -661,7 +661,9 @@ def cmd_testbed(args: argparse.Namespace) -> int:
         "commit": "; ".join(dict.fromkeys(e["commit"] for e in ranges["driven"] if e["split"] == args.split))
         or _git_commit(),
         "wall_min": total_wall / 60,
-        "per_seed_min": 2 * total_wall / 60 / seeds_run,  # two seeds share the two cores
+        # minutes of the whole machine a seed: a part runs two seeds at once, one on each core, so its wall
+        # time over its seeds (a part paused by hand, SIGSTOP, counts its pause: parts.json cannot tell)
+        "per_seed_min": total_wall / 60 / seeds_run,
         "ranges_driven": ranges["driven"],
     }
     gate_from = _validation_gate(args, out, meta)

@@ -311,9 +311,11 @@ def targets(
     per_seed = meta.get("per_seed_min")
     out.append(
         _target(
-            f"one seed <= {SEED_MINUTES_TARGET:.0f} min of this machine",
+            f"one seed <= {SEED_MINUTES_TARGET:.0f} min of this machine (both cores)",
             None if per_seed is None else per_seed <= SEED_MINUTES_TARGET,
-            "not measured" if per_seed is None else f"{per_seed:.1f} min a seed",
+            "not measured"
+            if per_seed is None
+            else f"{per_seed:.1f} min of the machine a seed (two seeds a part, one a core; pauses included)",
         )
     )
     n = len(res["seeds"])
@@ -431,7 +433,7 @@ def _header_md(cfg: ExperimentConfig, res: dict, meta: dict) -> list[str]:
         f"{cfg.cloud_draws} draws x {cfg.scene_frames} scenes{stride}, {cfg.scene_weather_share:.0%} in bad "
         "weather.  ",
         f"Wall time of this machine over every part: {meta['wall_min']:.1f} min "
-        f"({meta['per_seed_min']:.1f} min a seed, two seeds at a time on two cores).  ",
+        f"({meta['per_seed_min']:.1f} min of the machine a seed: two seeds at a time, one on each core).  ",
         f"Commit(s) that ran it: `{meta['commit']}`.",
         "",
         "Intervals: 95% hierarchical bootstrap (seeds, robots, worlds); differences also paired t over seeds. "
