@@ -12,6 +12,7 @@ Production-like: pass ``database_url`` (PostgreSQL) and ``broker_url`` (Redis).
 
 from __future__ import annotations
 
+import contextlib
 import os
 import secrets
 import signal
@@ -142,12 +143,12 @@ class LocalCloud:
         processes and ``settings`` added to its environment; returns when it is ready to consume."""
         p = self.procs.pop("worker", None)
         if p is not None and p.poll() is None:
-            os.killpg(p.pid, signal.SIGTERM)
-            try:
+            os.kill(p.pid, signal.SIGTERM)  # its main process, which stops its pool (see stop)
+            with contextlib.suppress(subprocess.TimeoutExpired):
                 p.wait(timeout=60)
-            except subprocess.TimeoutExpired:
+            with contextlib.suppress(ProcessLookupError):
                 os.killpg(p.pid, signal.SIGKILL)
-                p.wait(timeout=30)
+            p.wait(timeout=30)
         self.worker_concurrency = concurrency
         self.env.update(settings or {})
         return self.start_worker(wait_ready=120)
@@ -180,14 +181,19 @@ class LocalCloud:
         return "\n".join(f"--- {p.name}\n{p.read_text()[-tail:]}" for p in sorted(self.data_dir.glob("*.log")))
 
     def stop(self) -> None:
+        """SIGTERM to each process's leader (gunicorn's master, Celery's main process), which stops its own
+        children; whatever of a process group is left after 30 s is killed. Sent to the whole group, the
+        worker's pool processes died under its main process, which then hung in its warm shutdown until the
+        SIGKILL: 30 s on every stop, against 7.5 s this way (2026-12-25)."""
         for p in self.procs.values():
             if p.poll() is None:
-                os.killpg(p.pid, signal.SIGTERM)
+                os.kill(p.pid, signal.SIGTERM)
         for p in self.procs.values():
-            try:
+            with contextlib.suppress(subprocess.TimeoutExpired):
                 p.wait(timeout=30)
-            except subprocess.TimeoutExpired:
+            with contextlib.suppress(ProcessLookupError):  # none left of the group: the usual case
                 os.killpg(p.pid, signal.SIGKILL)
+            p.wait(timeout=30)
         self.procs.clear()
 
     def __enter__(self) -> LocalCloud:

@@ -6,6 +6,7 @@ not among them (plain HTTP on loopback here): make compose-test runs the whole f
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import secrets
@@ -129,12 +130,12 @@ def test_compose_services_run_online_fil(tmp_path):
             assert len(uploads) == 3 and transfers, f"{r} never transferred:\n{logs()}"
             assert (tmp_path / r / "models" / "online.safetensors").exists()
     finally:
-        for p in procs.values():
+        for p in procs.values():  # each leader stops its own children (onebox.cloud.LocalCloud.stop)
             if p.poll() is None:
-                os.killpg(p.pid, signal.SIGTERM)
+                os.kill(p.pid, signal.SIGTERM)
         for p in procs.values():
-            try:
+            with contextlib.suppress(subprocess.TimeoutExpired):
                 p.wait(timeout=30)
-            except subprocess.TimeoutExpired:
+            with contextlib.suppress(ProcessLookupError):
                 os.killpg(p.pid, signal.SIGKILL)
         _drop_postgres(database)
