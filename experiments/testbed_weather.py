@@ -196,8 +196,7 @@ def run_weather(
             row = f.result()
             rows.append(row)
             say(f"{i}/{len(todo)} {futures[f].key}: {row['error_rate_pct']:.1f}% failed ({row['wall_s']:.0f} s)")
-    keep = {"local", "fil-median", "straight", "expert"}
-    res = analyse(cfg, [r for r in normal_rows if r["method"] in keep] + rows, tuple(weathers))
+    res = analyse(cfg, [r for r in normal_rows if r["method"] in DRIVEN] + rows, tuple(weathers))
     out = Path(run) / "weather"
     out.mkdir(parents=True, exist_ok=True)
     res["seeds"] = [m["seed"] for m in manifests]
