@@ -276,14 +276,9 @@ class ExperimentConfig:
         fleet covers the three slices and every sensor meets each over the seeds."""
         if self.worlds == "named":
             return self.robots
-        from sim.prior import RANGES, SLICES, draw_name  # noqa: PLC0415
+        from sim.prior import narrow_home  # noqa: PLC0415
 
-        out = []
-        for i, sensor in enumerate(self.sensors):
-            base = RANGES["home-narrow"][0] + 30 * seed + 3 * i
-            want = (i + seed) % len(SLICES)
-            out.append((sensor, draw_name(base + (want - base) % len(SLICES))))
-        return tuple(out)
+        return tuple((sensor, narrow_home(seed, i)) for i, sensor in enumerate(self.sensors))
 
     def scene_families_of(self, seed: int) -> tuple[str, ...]:
         """The families of ``seed``'s cloud scene database: ``scene_families``, or ``cloud_draws`` draws of

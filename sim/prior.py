@@ -206,6 +206,21 @@ def draw_slice(seed: int) -> str | None:
     return SLICES[seed % len(SLICES)] if draw_role(seed) == "home-narrow" else None
 
 
+def narrow_home(slot: int, index: int) -> str:
+    """The home draw of robot group ``index`` (a sensor) in fleet ``slot``: a ``home-narrow`` draw in slice
+    ``SLICES[(index + slot) % 3]``, three seeds a group and 30 a slot, so that a slot's first three groups
+    cover the three slices and each group meets every slice over three slots. The test bed's seed ``s``
+    is slot ``s`` (``ExperimentConfig.robots_of``); slot 0, which no experiment's seed takes, is the demo's."""
+    if slot < 0 or not 0 <= index < 4:  # a slot's seeds from 12 on are its newcomers' (experiments.newcomer)
+        raise ValueError(f"a fleet slot is >= 0 and a group index in [0, 4); got slot {slot}, index {index}")
+    base = RANGES["home-narrow"][0] + 30 * slot + 3 * index
+    want = (index + slot) % len(SLICES)
+    seed = base + (want - base) % len(SLICES)
+    if seed >= RANGES["home-narrow"][1]:
+        raise ValueError(f"fleet slot {slot} lies past the home-narrow range {RANGES['home-narrow']}")
+    return draw_name(seed)
+
+
 @functools.lru_cache(maxsize=512)
 def family_draw(name: str) -> Family:
     """The family ``draw:<seed>``: its look and layout drawn from the prior by its seed alone."""

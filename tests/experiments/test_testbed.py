@@ -11,8 +11,11 @@ import pytest
 
 from experiments.cli import main as experiment_main
 from experiments.config import SIZES, ExperimentConfig
+from experiments.newcomer import newcomer_home
 from experiments.testbed import _sensor_md, analyse, closure
-from sim.prior import RANGES, draw_role, draw_seed, draw_slice
+from sim.prior import RANGES, draw_role, draw_seed, draw_slice, narrow_home
+
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_every_seed_has_a_fleet_of_its_own_on_disjoint_ranges():
@@ -38,6 +41,26 @@ def test_every_seed_has_a_fleet_of_its_own_on_disjoint_ranges():
     slices = {draw_slice(draw_seed(dict(cfg.robots_of(s))["depth"])) for s in (1, 2, 3)}
     assert slices == {"tight", "open", "middle"}  # every sensor meets every slice over three seeds
     assert max(draw_seed(h) for s in (99,) for _, h in cfg.robots_of(s)) < RANGES["home-narrow"][1]
+
+
+def test_the_exams_recorded_homes_follow_the_shared_rule_and_the_demo_has_slot_zero():
+    """sim.prior.narrow_home is the rule the sealed exam's fleets were drawn by: the homes its index recorded
+    for seeds 1-4 are what the rule gives, and slot 0 (no experiment's seed) is a fleet of its own."""
+    index = json.loads((ROOT / "reports" / "testbed-exam" / "models" / "index.json").read_text())["models"]
+    recorded = {(m["seed"], m["sensor"]): m["family"] for m in index if m["role"] == "general"}
+    assert {s for s, _ in recorded} >= {1, 2, 3, 4}
+    cfg = SIZES["testbed"]
+    for (seed, sensor), family in recorded.items():
+        assert dict(cfg.robots_of(seed))[sensor] == family
+    demo = [narrow_home(0, i) for i in range(3)]
+    assert sorted(draw_slice(draw_seed(h)) for h in demo) == ["middle", "open", "tight"]
+    assert not set(demo) & {h for s in range(1, 100) for _, h in cfg.robots_of(s)}
+    for slot, index in ((-1, 0), (0, 4)):
+        with pytest.raises(ValueError, match="fleet slot"):
+            narrow_home(slot, index)
+    # no fleet's home is a newcomer's (experiments.newcomer takes a slot's seeds from 12 on)
+    newcomers = {newcomer_home(cfg, s, sensor) for s in range(1, 100) for sensor in cfg.sensors}
+    assert not newcomers & {narrow_home(s, i) for s in range(100) for i in range(4)}
 
 
 def test_a_config_refuses_seeds_outside_the_ranges_and_homes_in_unseen_draws():
