@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 import math
 import time
+from collections.abc import Callable
 
 import numpy as np
 import torch
@@ -19,8 +20,9 @@ from cloud_server.federation.selectors import round_dir, scene_folders
 from cloud_server.guides.models import Guide
 from fil.dataset import DatasetError, ShardDataset
 from fil.guide import guide_train, obstacle_repeats
+from fil.policy import PolicyNet
 from fil.sources import DatasetSource
-from fil.train import EpochRecord, TrainConfig, evaluate_errors
+from fil.train import EpochRecord, TrainConfig, TrainResult, evaluate_errors
 from fil.wire import policy_encode
 
 
@@ -42,19 +44,20 @@ def _obstacle_repeats(folders: list[str]) -> tuple[np.ndarray | None, dict]:
     return repeats, {"obstacle_repeat": n, "obstacle_scenes": int((repeats > 1).sum()), "scenes": len(repeats)}
 
 
-def guide_train_for_round(r: FusionRound, sensor: str) -> Guide:
+def guide_fit(
+    folders: list[str],
+    labels: np.ndarray,
+    sensor: str,
+    preset: str,
+    cfg: TrainConfig,
+    on_epoch: Callable[[EpochRecord], None] | None = None,
+) -> tuple[PolicyNet, TrainResult, dict]:
+    """One guide as the cloud trains it (formula 5): ``labels`` on the scenes of ``folders``, the obstacle
+    scenes repeated (FIL_GUIDE_OBSTACLE_REPEAT), scored on the audit subset where there is one; returns the
+    model, its training record and its metrics. A round's guides and the label oracle both come from here."""
     torch.set_num_threads(settings.FIL_TORCH_THREADS)
-    labels = load_file(str(round_dir(r.id) / "labels.safetensors"))["labels"].astype(np.float32)
-    folders = r.stats.get("scene_folders") or scene_folders()
-    cfg = TrainConfig(epochs=r.epochs, l2=r.l2, seed=r.id)
-
-    def on_epoch(rec: EpochRecord) -> None:
-        progress = {"epoch": rec.epoch, "of": r.epochs, "val_mae": _finite(rec.val_mae)}
-        round_progress(r.id, **{f"guide_{sensor}": progress})
-
     t0 = time.perf_counter()
     repeats, sampling = _obstacle_repeats(folders)
-    preset = r.preset_of(sensor)
     model, result = guide_train(
         folders, labels, sensor, preset, cfg, progress=False, on_epoch=on_epoch, repeats=repeats
     )
@@ -65,6 +68,20 @@ def guide_train_for_round(r: FusionRound, sensor: str) -> Guide:
         ds = ShardDataset(audit, [sensor])
         metrics["audit_mae"] = _finite(evaluate_errors(model, DatasetSource(ds.all(), sensor))[0])
     metrics["train_s"] = round(time.perf_counter() - t0, 3)
+    return model, result, metrics
+
+
+def guide_train_for_round(r: FusionRound, sensor: str) -> Guide:
+    labels = load_file(str(round_dir(r.id) / "labels.safetensors"))["labels"].astype(np.float32)
+    folders = r.stats.get("scene_folders") or scene_folders()
+    cfg = TrainConfig(epochs=r.epochs, l2=r.l2, seed=r.id)
+
+    def on_epoch(rec: EpochRecord) -> None:
+        progress = {"epoch": rec.epoch, "of": r.epochs, "val_mae": _finite(rec.val_mae)}
+        round_progress(r.id, **{f"guide_{sensor}": progress})
+
+    preset = r.preset_of(sensor)
+    model, result, metrics = guide_fit(folders, labels, sensor, preset, cfg, on_epoch)
     data = policy_encode(model)
     sha = hashlib.sha256(data).hexdigest()
     guide = Guide(

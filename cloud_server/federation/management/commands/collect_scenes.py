@@ -12,7 +12,10 @@ A family may be a world drawn from the prior (draw:<seed>, sim.prior); draws of 
 reserve ranges are refused like the held-out family.
 Without it, --weathers names one weather per family, cycled (the older form). The held-out and validation
 families are refused: the cloud must never see them. An optional audit subset, planned the same way, is
-expert-labelled and only measures label quality; it is never trained on.
+expert-labelled and only measures label quality; it is never trained on. --stride N captures a scene
+every N steps of the car (the test bed's database takes 3: more distinct obstacles and turns for the
+same number of scenes). --expert-labels keeps the expert's steering with every scene for the label oracle
+(manage.py label_oracle), the reference of perfect fusion that only simulation can give.
 """
 
 from __future__ import annotations
@@ -56,6 +59,18 @@ class Command(BaseCommand):
             default=",".join(f"{s:g}" for s in DEFAULT_SEVERITIES),
             help="with --weather-share: graded severities, taking turns",
         )
+        parser.add_argument(
+            "--stride",
+            type=int,
+            default=1,
+            help="a scene every STRIDE steps of the car: the same number of scenes over STRIDE times the road",
+        )
+        parser.add_argument(
+            "--expert-labels",
+            action="store_true",
+            help="keep the expert's steering with every scene, for the label oracle only (manage.py label_oracle): "
+            "a reference that exists in simulation alone; fusion, guides and the API never read it",
+        )
         parser.add_argument("--replace", action="store_true", help="recapture collections that exist")
 
     def handle(self, *args, **o) -> None:
@@ -72,6 +87,9 @@ class Command(BaseCommand):
             if w not in WEATHERS:
                 raise CommandError(f"unknown weather {w!r}; valid: {', '.join(WEATHERS)}")
         self.graded = o["weather_share"] > 0
+        if o["stride"] < 1:
+            raise CommandError(f"--stride is a whole number of steps, at least 1; got {o['stride']}")
+        self.stride, self.expert_labels = o["stride"], o["expert_labels"]
         plans = {False: self._plan(o, families, weathers, o["frames"], o["seed"])}
         if o["audit_frames"] > 0:
             plans[True] = self._plan(o, families, weathers, o["audit_frames"], o["seed"] + 500)
@@ -120,10 +138,11 @@ class Command(BaseCommand):
             spec.family,
             spec.seed,
             spec.frames,
-            unlabeled=not audit,
+            unlabeled=not (audit or self.expert_labels),
             weather=spec.weather,
             severity=spec.severity,
             sizes=sizes,
+            stride=self.stride,
         )
         stats = collect(cfg, folder)
         SceneCollection.objects.update_or_create(
