@@ -1,14 +1,21 @@
 """``fil-demo``: the whole offline FIL pipeline on this machine, as separate processes talking HTTP.
 
 1. the cloud (gunicorn and a real Celery worker, embedded default: SQLite and the filesystem broker)
-   builds its scene database from several families (never the held-out one);
-2. three robots (rgb in town, depth in rural, segmentation in highway by default), each a ``fil-robot``
-   process, collect, train their general policies and upload their parameters;
+   builds its scene database on ten worlds drawn from the prior's cloud range (sim.prior), a scene every
+   third step of the car, captured with the expert's labels for the label oracle only;
+2. three robots, each a ``fil-robot`` process at home in a narrow draw of its own (the sealed exam's
+   layout, reports/testbed-exam: one slice of the prior's geometry each, fleet slot 0, which no
+   experiment takes), collect, train their general policies and upload their parameters; meanwhile the
+   cloud trains the label oracle (``manage.py label_oracle``), the reference of perfect fusion;
 3. the operator (this script) starts a fusion round (median) that publishes one guide per sensor;
-4. the robots fetch their guides, transfer, and evaluate general, guide and transferred policies in the
-   held-out family, in normal weather and in rain, snow, fog and dust;
-5. the paper's Table 1 and Table 2 for this run, with challenge counts, and the training curves (Fig. 10)
-   are printed and written to the results folder; the admin stays up until Ctrl-C (or ``--no-serve``).
+4. the robots fetch their guides, transfer, and evaluate general, guide and transferred policies on a
+   fresh draw (the validation range's first, never trained on), in normal weather and in rain, snow, fog
+   and dust; the label oracle is driven on the same challenges in normal weather;
+5. the paper's Table 1 and Table 2 for this run, with challenge counts, the gap-closure line (how much of
+   the gap between a robot's own policy and the label oracle the guide and the transferred policy close)
+   and the training curves (Fig. 10) are printed and written to the results folder; the admin stays up
+   until Ctrl-C (or ``--no-serve``). The named families of the first runs stay options (``--fleet
+   rgb:town,...``, ``--scene-families``, ``--heldout neighborhood``).
 
 Every process it starts is stopped on exit or Ctrl-C.
 """
@@ -16,6 +23,7 @@ Every process it starts is stopped on exit or Ctrl-C.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import signal
@@ -35,9 +43,19 @@ from fil.weighting import WEIGHTINGS
 from onebox.cloud import BIN, ROOT, LocalCloud
 from onebox.demo_report import write_report
 from robot_client.staff import StaffClient
+from sim.prior import draw_name, draw_seeds, narrow_home
 
 WEATHERS = names.WEATHERS
-DEFAULT_ROBOTS = "rgb:town,depth:rural,segmentation:highway"
+# the sealed exam's layout (issue 35) in fleet slot 0, which no experiment's seed takes: each sensor's robot
+# at home in a narrow draw of its own slice, the cloud's scenes on draws of the cloud range, the test on the
+# validation range's first draw (experiments take validation draws from 30100 on)
+DEMO_SENSORS = ("rgb", "depth", "segmentation")
+DEFAULT_ROBOTS = ",".join(f"{s}:{narrow_home(0, i)}" for i, s in enumerate(DEMO_SENSORS))
+DEMO_CLOUD_DRAWS = 10
+DEFAULT_SCENE_FAMILIES = ",".join(draw_name(s) for s in draw_seeds("cloud", DEMO_CLOUD_DRAWS))
+DEFAULT_HELDOUT = draw_name(draw_seeds("validation", 1)[0])
+ORACLE_NICE = 10
+DEMO_SCENE_STRIDE = 3  # the test bed's: a scene every third step (more encounters for the same scenes)
 # the robots' recipe, from the imitation study on the validation family (reports/imitation: more tracks of
 # the robot's family is the lever; steering-weighted loss did not help), scaled to the demo's time budget
 DEMO_TRACKS = 6
@@ -212,12 +230,45 @@ def _cloud_up(args: argparse.Namespace, cloud: LocalCloud) -> None:
         str(args.scene_tracks),
         "--weather-share",
         str(args.weather_share),
+        "--stride",
+        str(args.scene_stride),
+        *(["--expert-labels"] if args.label_oracle else []),
     )
     for line in captured.splitlines():
         if line.startswith("scene database:"):
             say(f"step 1/5: {line}")
     cloud.start()
     say(f"step 1/5: cloud up at {cloud.url} (web: gunicorn, worker: celery)")
+
+
+def _label_oracle_start(args: argparse.Namespace, cloud: LocalCloud, fleet: Fleet, out: Path):
+    """Step 2, beside the robots: the cloud's label oracle (the guides' training on the expert's labels of
+    the same scenes), at a lower priority, so that it takes what the robots leave of the cores."""
+    if not args.label_oracle:
+        return None
+    folder = out / "label-oracle"
+    # niced: it takes what the robots leave of the cores. A kernel that schedules by session (autogroup,
+    # as this machine's) shares the cores between sessions whatever a process's nice value, so the oracle
+    # runs in a session of its own whose autogroup is niced too; else it took a robot's share (2026-12-25)
+    cmd = ["nice", "-n", str(ORACLE_NICE), sys.executable, "manage.py", "label_oracle", "--out", str(folder)]
+    cmd += ["--sensors", ",".join(_sensors(args))]
+    say("step 2/5: the cloud trains the label oracle (the expert's labels of its scenes: perfect fusion's reference)")
+    p = subprocess.Popen(
+        cmd,
+        cwd=ROOT,
+        env=cloud.env,
+        stdout=open(out / "label-oracle.log", "w"),  # noqa: SIM115 (the process's lifetime)
+        stderr=subprocess.STDOUT,
+        start_new_session=True,  # its own group (Fleet.stop signals it) and its own autogroup
+    )
+    with contextlib.suppress(OSError):  # no autogroup here (or not ours to change): nice alone does it
+        Path(f"/proc/{p.pid}/autogroup").write_text(str(ORACLE_NICE))
+    fleet.procs.append(("label-oracle", p))
+    return p
+
+
+def _sensors(args: argparse.Namespace) -> list[str]:
+    return list(dict.fromkeys(r.partition(":")[0] for r in args.robots.split(",") if r))
 
 
 def _robots_register(args: argparse.Namespace, staff: StaffClient, out: Path) -> list[dict]:
@@ -265,8 +316,11 @@ def _round(args: argparse.Namespace, staff: StaffClient, robots: list[dict], run
     return d
 
 
-def _evaluate(args: argparse.Namespace, cloud: LocalCloud, robots: list[dict], fleet: Fleet) -> dict:
-    """Step 4, after the transfers: every robot's general, guide and transferred policies, all at once."""
+def _evaluate(
+    args: argparse.Namespace, cloud: LocalCloud, robots: list[dict], fleet: Fleet, oracle_files: dict | None = None
+) -> tuple[dict, dict]:
+    """Step 4, after the transfers: every robot's general, guide and transferred policies, and each
+    sensor's label oracle (normal weather) on the same challenges, all at once."""
     say(
         f"step 4/5: evaluating general, guide and transferred policies in {args.heldout} "
         f"({', '.join(args.weathers.split(','))})"
@@ -297,6 +351,15 @@ def _evaluate(args: argparse.Namespace, cloud: LocalCloud, robots: list[dict], f
             )
         )
         fleet.procs.append((r["name"] + "-eval", evals[-1][1]))
+    oracles = []
+    for sensor, path in (oracle_files or {}).items():
+        cmd = [str(BIN / "fil-sim"), "evaluate", "--policy", str(path), "--family", args.heldout]
+        cmd += ["--seeds", args.eval_seeds, "--starts", str(args.starts), "--weather", "normal", "--json"]
+        p = subprocess.Popen(
+            cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, start_new_session=True
+        )
+        oracles.append((sensor, p))
+        fleet.procs.append((f"label-oracle-{sensor}-eval", p))
     results = {}
     for r, p in evals:
         stdout, _ = p.communicate()
@@ -308,7 +371,30 @@ def _evaluate(args: argparse.Namespace, cloud: LocalCloud, robots: list[dict], f
             "evaluations": rows if isinstance(rows, list) else [rows],
         }
         say(f"step 4/5: {r['name']} evaluated ({len(results[r['name']]['evaluations'])} runs)")
-    return results
+    oracle_results = {}
+    for sensor, p in oracles:
+        stdout, _ = p.communicate()
+        if p.returncode != 0:
+            raise SystemExit(f"error: evaluating the {sensor} label oracle failed")
+        oracle_results[sensor] = {**json.loads(stdout), "policy": "label-oracle"}
+    if oracle_results:
+        say(f"step 4/5: the label oracle evaluated for {', '.join(oracle_results)} (normal weather)")
+    return results, oracle_results
+
+
+def _label_oracle_wait(p: subprocess.Popen | None, out: Path) -> dict[str, Path]:
+    """The label oracle's policy files, once its process has finished (it fails the demo if it failed)."""
+    if p is None:
+        return {}
+    if p.poll() is None:
+        say("step 4/5: waiting for the label oracle")
+    if p.wait() != 0:
+        raise SystemExit(f"error: the label oracle failed (exit {p.returncode}); see {out / 'label-oracle.log'}")
+    for line in (out / "label-oracle.log").read_text().splitlines():
+        if line.startswith("label oracle "):
+            say(f"step 4/5: {line.split(' -> ')[0]}")
+    folder = out / "label-oracle"
+    return {f.stem.removeprefix("label-oracle-"): f for f in sorted(folder.glob("label-oracle-*.safetensors"))}
 
 
 def run(args: argparse.Namespace) -> int:
@@ -348,13 +434,15 @@ def run(args: argparse.Namespace) -> int:
             )
             for r in robots
         ]
+        oracle = _label_oracle_start(args, cloud, fleet, out)
         d = _round(args, staff, robots, runs, out, cloud)
         say(f"step 4/5: guides published for {', '.join(g['sensor'] for g in d['guides'])}; robots transfer")
         fleet.wait(runs)
-        results = _evaluate(args, cloud, robots, fleet)
+        oracle_files = _label_oracle_wait(oracle, out)
+        results, oracle_results = _evaluate(args, cloud, robots, fleet, oracle_files)
 
         say("step 5/5: tables and figures")
-        report = write_report(out, robots, results, d, cloud.url)
+        report = write_report(out, robots, results, d, cloud.url, oracle_results)
         print(report["tables"], flush=True)
         say(f"done in {time.time() - t0:.0f} s; results in {out} (results.md, results.json, curves.png)")
         finished = True
@@ -414,8 +502,22 @@ def build_parser() -> argparse.ArgumentParser:
         choices=["off", "flag", "exclude"],
         help="the cloud's disagreement screening (FIL_FUSION_SCREEN)",
     )
-    ap.add_argument("--scene-families", default="industrial,coast,town,rural,highway")
-    ap.add_argument("--heldout", default="neighborhood")
+    ap.add_argument(
+        "--scene-families",
+        default=DEFAULT_SCENE_FAMILIES,
+        help=f"the cloud's scene families (default the cloud range's first {DEMO_CLOUD_DRAWS} draws)",
+    )
+    ap.add_argument("--scene-stride", type=int, default=DEMO_SCENE_STRIDE, help="a cloud scene every N steps")
+    ap.add_argument(
+        "--heldout", default=DEFAULT_HELDOUT, help="the family the policies are tested on (default a fresh draw)"
+    )
+    ap.add_argument(
+        "--label-oracle",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="train and drive the label oracle (the guides' training on the expert's labels) and print the gap "
+        "closure against it",
+    )
     ap.add_argument(
         "--weather",
         dest="weathers",
@@ -439,7 +541,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = parse(build_parser(), argv)
     sizes = {  # (quick, default)
-        "scene_frames": (200, 800),
+        "scene_frames": (100, 400),
         "audit_frames": (60, 200),
         "frames": (1200, 6000),
         "epochs": (4, 8),

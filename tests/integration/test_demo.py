@@ -32,9 +32,10 @@ def _run_demo(cmd: list[str], out: Path) -> subprocess.CompletedProcess:
 
 
 def test_the_demo_runs_the_whole_pipeline_leaves_out_a_faulty_robot_and_stops_everything(tmp_path):
-    """The README's demo, small: three robots over real HTTP, the last one (``--faulty constant:1``) uploading
-    a constant policy; the real worker's round leaves it out with the reason, publishes every guide, and every
-    robot transfers and is evaluated in two weathers."""
+    """The README's demo, small: three robots over real HTTP, each at home in a narrow draw of its own, the
+    last one (``--faulty constant:1``) uploading a constant policy; the real worker's round leaves it out
+    with the reason, publishes every guide, and every robot transfers and is evaluated in two weathers on a
+    fresh draw, beside the cloud's label oracle, whose gap closure is printed."""
     out = tmp_path / "demo"
     cmd = [
         str(BIN / "fil-demo"),
@@ -43,7 +44,7 @@ def test_the_demo_runs_the_whole_pipeline_leaves_out_a_faulty_robot_and_stops_ev
         "--out",
         str(out),
         "--scene-frames",
-        "100",
+        "50",
         "--audit-frames",
         "30",
         "--frames",
@@ -76,23 +77,39 @@ def test_the_demo_runs_the_whole_pipeline_leaves_out_a_faulty_robot_and_stops_ev
     assert "Table 1" in res.stdout and "Table 2" in res.stdout and "/admin/federation/fusionround/" in res.stdout
     md = (out / "results.md").read_text()
     assert md.count("| local (general) |") == 3 and md.count("| cloud guide |") == 3
+    assert md.count("| label oracle (expert labels, same scenes) |") == 3
     assert "| normal | fog | mean |" in md
     data = json.loads((out / "results.json").read_text())
     assert data["round"]["state"] == "published" and len(data["results"]) == 3
     # the faulty robot: named as such, left out of the round with the reason, and the round went on
-    assert "segmentation-highway-1 (segmentation in highway, FAULTY: constant)" in res.stdout
+    assert "segmentation-draw-50006-1 (segmentation in draw:50006, FAULTY: constant)" in res.stdout
     assert "left out upload" in res.stdout and "it steers +1.000 whatever it sees" in res.stdout
     assert sorted(g["sensor"] for g in data["round"]["guides"]) == ["depth", "rgb", "segmentation"]
     excluded = [p for p in data["round"]["participants"] if p["excluded"]]
-    assert [p["robot"] for p in excluded] == ["segmentation-highway-1"]
+    assert [p["robot"] for p in excluded] == ["segmentation-draw-50006-1"]
     for r in data["results"].values():
         assert {(e["policy"], e["weather"]) for e in r["evaluations"]} == {
             (m, w) for m in ("general", "guide", "transferred") for w in ("normal", "fog")
         }
-        assert all(e["family"] == "neighborhood" for e in r["evaluations"])
+        assert all(e["family"] == "draw:30000" for e in r["evaluations"])  # the validation range's first draw
         assert len(r["robot"]["seed"].split(",")) == 2  # each robot demonstrated on two tracks
-    # the cloud's scene database: two tracks a family, a quarter of the scenes in bad weather
-    assert "scene database: 500 scenes over 10 tracks" in res.stdout and "'normal': 380" in res.stdout
+    assert [r["robot"]["family"] for r in data["results"].values()] == ["draw:50001", "draw:50005", "draw:50006"]
+    # the label oracle: one a sensor, driven on the very challenges of the robots' normal-weather runs, and
+    # every robot's gap closure against it, for its guide and its transferred policy
+    assert sorted(data["label_oracle"]) == ["depth", "rgb", "segmentation"]
+    for name, r in data["results"].items():
+        oracle = data["label_oracle"][r["robot"]["sensor"]]
+        general = next(e for e in r["evaluations"] if e["policy"] == "general" and e["weather"] == "normal")
+        assert oracle["family"] == "draw:30000" and oracle["weather"] == "normal"
+        assert len(oracle["outcomes"]) == len(general["outcomes"]) > 0
+        for arm in ("guide", "transferred"):
+            c = data["gap_closure"][name][arm]
+            assert c["challenges"] == len(general["outcomes"])
+            assert c["local_pct"] == general["error_rate_pct"] and c["oracle_pct"] == oracle["error_rate_pct"]
+    assert "Gap closed against the label oracle" in res.stdout and md.count("local fails") == 3
+    assert (out / "label-oracle" / "label-oracle-rgb.json").exists()
+    # the cloud's scene database: ten cloud draws, two tracks each, a quarter of the scenes in bad weather
+    assert "scene database: 500 scenes over 20 tracks" in res.stdout and "'normal': 380" in res.stdout
     assert (out / "curves.png").stat().st_size > 10_000
     # nothing it started is left running
     left = subprocess.run(["pgrep", "-f", str(out)], capture_output=True, text=True, check=False)
