@@ -51,11 +51,38 @@ def newcomer_home(cfg: ExperimentConfig, seed: int, sensor: str) -> str:
     return draw_name(base + (want - base) % len(SLICES))
 
 
-def _start_model(cfg: ExperimentConfig, seed: int, sensor: str, start: str, cloud: Path, classes: int):
+GUIDES = {"guide": "guide-median", LABEL_ORACLE: LABEL_ORACLE}  # a start's prefix -> the served model's method
+
+
+def guide_files(work: Path, seed: int, sensor: str) -> dict[str, Path]:
+    """The guides a newcomer of ``sensor`` starts from in seed ``seed``, by method: the work folder's, else
+    the run's kept copy (``RUN/models``, a fresh checkout's only one), checked against the index's sha256."""
+    from experiments.models import _kept_path, _sha256  # noqa: PLC0415
+
+    root = Path(work).parent / "models"
+    index_path = root / "index.json"
+    index = json.loads(index_path.read_text())["models"] if index_path.exists() else []
+    sha = {m["path"]: m.get("sha256") for m in index}
+    out = {}
+    for method in GUIDES.values():
+        name = "guide-median" if method == "guide-median" else f"guide-{method}"
+        path = seed_dir(work, seed) / "cloud" / f"{name}-{sensor}.safetensors"
+        if not path.exists():
+            kept = _kept_path(seed, {"method": method, "robot": None, "sensor": sensor})
+            path = root / kept
+            if not path.exists():
+                raise ValueError(f"seed {seed}'s {method} guide for {sensor} is neither in {work} nor kept in {root}")
+            if sha.get(str(kept)) and _sha256(path) != sha[str(kept)]:
+                raise ValueError(f"{path} does not match the sha256 that {index_path} records for it")
+        out[method] = path
+    return out
+
+
+def _start_model(cfg: ExperimentConfig, seed: int, sensor: str, start: str, guides: dict[str, Path], classes: int):
     if start == "scratch":
         return policy_build(sensor, cfg.preset_of(sensor), classes, seed=seed * 100 + 77)
-    rule = LABEL_ORACLE if start.startswith(LABEL_ORACLE) else "median"
-    return policy_load(cloud / f"guide-{rule}-{sensor}.safetensors", expected_sensor=sensor)
+    method = next(m for prefix, m in GUIDES.items() if start.startswith(prefix))
+    return policy_load(guides[method], expected_sensor=sensor)
 
 
 def run_one(
@@ -91,14 +118,14 @@ def run_one(
         path.write_text(json.dumps(done, indent=1))
         shutil.rmtree(tmp, ignore_errors=True)
         return done
-    cloud = seed_dir(work, seed) / "cloud"
+    guides = guide_files(work, seed, sensor)
     curves: dict[str, dict[str, dict]] = {}
     for start in STARTS:
         curves[start] = {}
         for n in frames:
             tcfg = TrainConfig(epochs=epochs, lr=cfg.lr, l2=cfg.l2, seed=seed, threads=1, patience=epochs + 1)
             src = DatasetSource(DatasetView(ds, np.arange(min(n, len(ds)))), sensor)
-            model = _start_model(cfg, seed, sensor, start, cloud, ds.num_classes)
+            model = _start_model(cfg, seed, sensor, start, guides, ds.num_classes)
             extra = 0.0  # a head-only transfer's one pass of the frozen layers counts in its seconds
             if start == "scratch":
                 res = train_bc(model, src, vsrc, tcfg, progress=False)
@@ -288,6 +315,7 @@ def run_newcomer(
         want = epochs or cfg.epochs_of(sensor)
         if path.exists() and json.loads(path.read_text())["epochs"] != want:
             raise ValueError(f"{path} was measured with other epochs than {want}: give another --out")
+        guide_files(work, seed, sensor)  # every start's guide is there before any job starts
     with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
         futures = [
             pool.submit(run_one, cfg, work, out, seed, sensor, epochs or cfg.epochs_of(sensor), frames, val_frames)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 from dataclasses import replace
 from pathlib import Path
@@ -402,3 +403,29 @@ def test_primary_endpoints_and_the_targets_on_made_up_outcomes():
     assert closed["sensors"]["rgb"]["closure_reported"] is False
     miss = next(t for t in targets(closed, {}, {"rgb": {**gate["rgb"], "met": False}}) if t["target"].startswith("gap"))
     assert miss["met"] is False and "gate missed" in miss["value"]
+
+
+def test_a_newcomer_starts_from_the_kept_guides_when_the_work_folder_lost_them(tmp_path: Path):
+    """A fresh checkout holds a run's work JSON but its guides only under RUN/models: the newcomer takes
+    those, each checked against the index's sha256, and names what is missing or altered."""
+    from experiments.newcomer import guide_files  # noqa: PLC0415
+
+    work, models = tmp_path / "work", tmp_path / "models"
+    (work / "seed-1" / "cloud").mkdir(parents=True)
+    (models / "seed-1" / "cloud").mkdir(parents=True)
+    kept = {"seed-1/cloud/guide-depth.safetensors": b"median", "seed-1/cloud/label-oracle-depth.safetensors": b"lo"}
+    for rel, data in kept.items():
+        (models / rel).write_bytes(data)
+    index = [{"path": rel, "sha256": hashlib.sha256(data).hexdigest()} for rel, data in kept.items()]
+    (models / "index.json").write_text(json.dumps({"models": index}))
+    got = guide_files(work, 1, "depth")
+    assert got == {"guide-median": models / "seed-1/cloud/guide-depth.safetensors",
+                   "label-oracle": models / "seed-1/cloud/label-oracle-depth.safetensors"}  # fmt: skip
+    own = work / "seed-1" / "cloud" / "guide-median-depth.safetensors"
+    own.write_bytes(b"the work folder's own")
+    assert guide_files(work, 1, "depth")["guide-median"] == own
+    (models / "seed-1/cloud/label-oracle-depth.safetensors").write_bytes(b"altered")
+    with pytest.raises(ValueError, match="does not match the sha256"):
+        guide_files(work, 1, "depth")
+    with pytest.raises(ValueError, match="seed 1's guide-median guide for rgb is neither"):
+        guide_files(work, 1, "rgb")
