@@ -285,6 +285,19 @@ def write_report(summary: dict, rows: list[dict], out: Path, command: str) -> Pa
     return path
 
 
+def with_finished_rows(rows: list[dict], out: Path, frames: tuple[int, ...], sensors: tuple[str, ...]) -> list[dict]:
+    """``rows`` and the study's other finished rows in ``out`` (parts run with other ``--seeds`` or
+    ``--sensors``, on the same frame counts), by sensor then seed: the report covers every part."""
+    done = {(r["seed"], r["sensor"]) for r in rows}
+    rows = list(rows)
+    for path in sorted(Path(out).glob("seed-*-*.json")):
+        row = json.loads(path.read_text())
+        if (row["seed"], row["sensor"]) not in done and "mean_mae" in row and row["frames"] == list(frames):
+            rows.append(row)
+    order = {s: i for i, s in enumerate(sensors)}
+    return sorted(rows, key=lambda r: (order.get(r["sensor"], len(order)), r["seed"]))
+
+
 def run_newcomer(
     cfg: ExperimentConfig,
     work: Path,
@@ -322,6 +335,7 @@ def run_newcomer(
             for seed, sensor in jobs
         ]
         rows = [f.result() for f in futures]
+    rows = with_finished_rows(rows, out, frames, cfg.sensors)
     summary = summarise(rows)
     (out / "results.json").write_text(json.dumps({"summary": summary, "rows": rows}, indent=1))
     plot(summary, out / "newcomer.png")

@@ -188,9 +188,11 @@ def _gate_target(gate_from: dict | None) -> dict:
     return _target(name, all(g["met"] for g in gate_from.values()), "validation: " + "; ".join(cells))
 
 
-def _newcomer_target(newcomer: dict | None) -> dict:
+def _newcomer_target(newcomer: dict | None, sensors: list[str] | None = None) -> dict:
     """From a newcomer study's results.json on this run's fleets: per sensor, in how many seeds each of the
-    guide's starts reaches scratch's error at the most frames with a third of them or fewer."""
+    guide's starts reaches scratch's error at the most frames with a third of them or fewer. A sensor of
+    ``sensors`` the study has no row for is not measured: the target is then missed if a measured sensor
+    missed it, else not decided."""
     name = "a new robot from the guide reaches scratch's 4,000-frame error with <= 1/3 of its frames, every sensor"
     if not newcomer:
         return _target(name, None, "not measured: `fil-experiment newcomer --run` on this folder")
@@ -200,7 +202,10 @@ def _newcomer_target(newcomer: dict | None) -> dict:
         reached = [c for c in counts.values() if c.split("/")[0] == c.split("/")[1] and c.split("/")[1] != "0"]
         oks.append(bool(reached))
         cells.append(f"{sensor} " + ", ".join(f"{SHORT.get(k, k)} {c}" for k, c in counts.items()))
-    return _target(name, all(oks), "seeds that reach it: " + "; ".join(cells))
+    missing = [s for s in sensors or () if s not in newcomer["summary"]]
+    cells += [f"{s} not measured" for s in missing]
+    met = False if not all(oks) else None if missing else True
+    return _target(name, met, "seeds that reach it: " + "; ".join(cells))
 
 
 def _weather_target(res: dict, weather: dict | None) -> dict:
@@ -296,7 +301,7 @@ def targets(
         )
     )
     out.append(_weather_target(res, weather))
-    out.append(_newcomer_target(newcomer))
+    out.append(_newcomer_target(newcomer, list(sensors)))
     mean_red = float(np.mean([r for _, r in red])) if red else None
     out.append(
         _target(

@@ -429,3 +429,30 @@ def test_a_newcomer_starts_from_the_kept_guides_when_the_work_folder_lost_them(t
         guide_files(work, 1, "depth")
     with pytest.raises(ValueError, match="seed 1's guide-median guide for rgb is neither"):
         guide_files(work, 1, "rgb")
+
+
+def test_newcomer_parts_report_together_and_an_unmeasured_sensor_decides_nothing(tmp_path: Path):
+    """A newcomer study run in parts (--sensors depth, then rgb) reports every finished row; the exam's
+    target is not met while a sensor of the run has no row, and missed as soon as a measured one misses."""
+    from experiments.newcomer import with_finished_rows  # noqa: PLC0415
+    from experiments.testbed import _newcomer_target  # noqa: PLC0415
+
+    def row(seed, sensor, frames=(500, 4000), done=True):
+        r = {"seed": seed, "sensor": sensor, "frames": list(frames)}
+        return r | ({"mean_mae": 0.1} if done else {})
+
+    for r in (row(2, "depth"), row(1, "depth"), row(1, "segmentation", done=False), row(3, "rgb", (60, 120))):
+        (tmp_path / f"seed-{r['seed']}-{r['sensor']}.json").write_text(json.dumps(r))
+    got = with_finished_rows([row(1, "rgb")], tmp_path, (500, 4000), ("rgb", "depth", "segmentation"))
+    assert [(r["seed"], r["sensor"]) for r in got] == [(1, "rgb"), (1, "depth"), (2, "depth")]
+
+    def summary(third):
+        return {"starts": {"guide-head": {"third_of_the_frames": third}, "guide-all": {"third_of_the_frames": "0/2"}}}
+
+    sensors = ["rgb", "depth", "segmentation"]
+    t = _newcomer_target({"summary": {"depth": summary("2/2")}}, sensors)
+    assert t["met"] is None and "rgb not measured" in t["value"] and "segmentation not measured" in t["value"]
+    t = _newcomer_target({"summary": {"depth": summary("2/2"), "rgb": summary("1/2")}}, sensors)
+    assert t["met"] is False
+    everyone = {s: summary("2/2") for s in sensors}
+    assert _newcomer_target({"summary": everyone}, sensors)["met"] is True
