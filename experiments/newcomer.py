@@ -26,6 +26,7 @@ import torch
 from experiments.config import ExperimentConfig
 from experiments.kit import run_log
 from experiments.pipeline import LABEL_ORACLE, seed_dir
+from experiments.stats import mean_ci
 from fil.dataset import DatasetView, ShardDataset
 from fil.policy import policy_build
 from fil.runtime import policy_load
@@ -201,6 +202,16 @@ def summarise(rows: list[dict]) -> dict:
                 "seconds_to_target": [r["seconds_to_target"][start] for r in mine],
                 "third_of_the_frames": f"{third}/{len(mine)}",
             }
+            if start != "scratch":  # paired with scratch on the same seed's frames: the start's gain, 95% t
+                out[sensor]["starts"][start]["vs_scratch"] = {
+                    str(n): mean_ci(
+                        [
+                            r["curves"][start][str(n)]["best_val_mae"] - r["curves"]["scratch"][str(n)]["best_val_mae"]
+                            for r in mine
+                        ]
+                    )
+                    for n in frames
+                }
     return out
 
 
@@ -235,6 +246,13 @@ def _mae_mean(values: list) -> str:
 
 def _mae_list(values: list) -> str:
     return ", ".join(f"{v:.4f}" for v in values)
+
+
+def _diff(stat: dict) -> str:
+    if stat["ci95"] is None:
+        return f"{stat['mean']:+.4f}"
+    lo, hi = stat["mean"] - stat["ci95"], stat["mean"] + stat["ci95"]
+    return f"{stat['mean']:+.4f} [{lo:+.4f}, {hi:+.4f}]"
 
 
 def _cell(values: list) -> str:
@@ -278,6 +296,17 @@ def write_report(summary: dict, rows: list[dict], out: Path, command: str) -> Pa
                 f"| {_cell(st['frames_to_target'])} | {_cell(st['epochs_to_target'])} | "
                 f"{_cell(st['seconds_to_target'])} | {st['third_of_the_frames']} |"
             )
+        lines += [
+            "",
+            f"Against scratch on the same seed's frames (best MAE, start minus scratch; mean and 95% t-interval over "
+            f"{len(s['seeds'])} seeds; below 0: the start is better):",
+            "",
+            "| start | " + " | ".join(f"at {n}" for n in frames) + " |",
+            "|---" * (len(frames) + 1) + "|",
+        ]
+        for start, st in s["starts"].items():
+            if "vs_scratch" in st:
+                lines.append(f"| {start} | " + " | ".join(_diff(st["vs_scratch"][str(n)]) for n in frames) + " |")
         lines.append("")
     lines += ["![curves](newcomer.png)", ""]
     path = out / "report.md"

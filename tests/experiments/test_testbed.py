@@ -316,6 +316,7 @@ def test_newcomer_report_names_the_baseline_and_whether_scratch_was_still_improv
     rows = []
     for seed, scratch in ((1, [0.20, 0.15, 0.12]), (2, [0.20, 0.11, 0.13])):
         curves = {start: {"60": curve([0.3, 0.25]), "120": curve(scratch)} for start in STARTS}
+        curves["guide-all"]["120"] = curve([0.3, min(scratch) - 0.02 * seed])  # better by 0.02, then 0.04
         rows.append({"seed": seed, "sensor": "depth", "epochs": 3, "frames": [60, 120], "curves": curves})
         rows[-1] |= reach(curves) | {"mean_mae": 0.15}
     summary = summarise(rows)["depth"]
@@ -323,6 +324,14 @@ def test_newcomer_report_names_the_baseline_and_whether_scratch_was_still_improv
     text = write_report(summarise(rows), rows, tmp_path, "cmd").read_text()
     assert "predicting the mean steering: 0.1500, 0.1500" in text
     assert "still improving): 2/3, 1/3" in text
+    # each start paired with scratch on the same seed: at 120 frames guide-all is 0.02 and 0.04 better,
+    # a mean of -0.03 with t(1)'s interval 12.71 * 0.0141 / sqrt(2) = 0.127 wide on each side
+    vs = summary["starts"]["guide-all"]["vs_scratch"]
+    assert vs["60"]["mean"] == 0 and vs["120"]["n"] == 2
+    assert vs["120"]["mean"] == pytest.approx(-0.03) and vs["120"]["ci95"] == pytest.approx(0.127, abs=1e-3)
+    assert summary["starts"]["guide-head"]["vs_scratch"]["120"]["mean"] == 0
+    assert "vs_scratch" not in summary["starts"]["scratch"]
+    assert "| guide-all | +0.0000 [+0.0000, +0.0000] | -0.0300 [-0.1571, +0.0971] |" in text
 
 
 def test_newcomer_never_reuses_a_row_measured_with_other_epochs_and_names_an_unknown_sensor(tmp_path: Path):
