@@ -250,6 +250,21 @@ def cloud_scenes(cfg: ExperimentConfig, root: Path, seed: int) -> tuple[list[str
     return scene_folders, audit_folders, audit_family
 
 
+def load_manifest(root: Path) -> dict:
+    """A seed's manifest (``root/manifest.json``) with its policies' files under ``root``: a manifest names
+    them by the absolute paths of the checkout that trained them, so a run read in another checkout (a
+    fresh clone, a worktree, CI) finds its own copies, never the first checkout's."""
+    root = Path(root)
+    man = json.loads((root / "manifest.json").read_text())
+    for p in man.get("policies", []):
+        for key in ("path", "history"):
+            parts = Path(p[key]).parts if p.get(key) else ()
+            if root.name in parts:
+                last = len(parts) - 1 - parts[::-1].index(root.name)
+                p[key] = str(root.joinpath(*parts[last + 1 :]))
+    return man
+
+
 def run_seed(cfg: ExperimentConfig, work: Path, seed: int, keep: Path | None = None) -> dict:
     """Train everything of one seed; return (and write) its manifest. ``keep``: the run's kept-models
     folder, under whose ``partial/`` each step's model files are mirrored as they are made
@@ -258,7 +273,7 @@ def run_seed(cfg: ExperimentConfig, work: Path, seed: int, keep: Path | None = N
     root = seed_dir(work, seed)
     manifest_path = root / "manifest.json"
     if manifest_path.exists():
-        manifest = json.loads(manifest_path.read_text())
+        manifest = load_manifest(root)
         if manifest.get("gate_only") and not cfg.gate_only:  # a gate's seed, now trained in full (reused)
             return _Seed(cfg, root, seed, keep).run(manifest_path)
         if cfg.label_oracle and "rules_by_kind" not in manifest:  # finished before that measurement existed

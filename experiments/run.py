@@ -20,7 +20,7 @@ from pathlib import Path
 from experiments.config import WEATHER_MODEL, ExperimentConfig
 from experiments.evaluation import EvalJob, eval_jobs, run_eval
 from experiments.models import partial_dir, partial_drop, partial_restore
-from experiments.pipeline import run_seed, seed_dir
+from experiments.pipeline import load_manifest, run_seed, seed_dir
 from experiments.reuse import reuse_independent
 
 
@@ -52,14 +52,14 @@ def finished_seeds(work: Path) -> list[int]:
 
 
 def finished_manifests(work: Path) -> list[dict]:
-    return [json.loads((seed_dir(work, s) / "manifest.json").read_text()) for s in finished_seeds(work)]
+    return [load_manifest(seed_dir(work, s)) for s in finished_seeds(work)]
 
 
 def collect_finished(cfg: ExperimentConfig, work: Path, split: str) -> tuple[list[dict], list[dict]]:
     """Manifests and evaluation rows of every seed in ``work`` whose evaluations of ``split`` are all done."""
     manifests, rows = [], []
     for s in finished_seeds(work):
-        man = json.loads((seed_dir(work, s) / "manifest.json").read_text())
+        man = load_manifest(seed_dir(work, s))
         jobs = eval_jobs(cfg, man, seed_dir(work, s), split)
         if not all(Path(j.out).exists() for j in jobs):
             continue

@@ -465,3 +465,27 @@ def test_newcomer_parts_report_together_and_an_unmeasured_sensor_decides_nothing
     assert t["met"] is False
     everyone = {s: summary("2/2") for s in sensors}
     assert _newcomer_target({"summary": everyone}, sensors)["met"] is True
+
+
+def test_a_manifest_read_in_another_checkout_names_that_checkouts_files(tmp_path: Path):
+    """The exam's manifests name the files by the absolute paths of the checkout that trained them; read
+    from a copy elsewhere (a fresh clone, CI), every policy and history lies under the copy's seed folder."""
+    import shutil  # noqa: PLC0415
+
+    from experiments.pipeline import load_manifest  # noqa: PLC0415
+
+    src = ROOT / "reports" / "testbed-exam" / "work" / "seed-1"
+    raw = json.loads((src / "manifest.json").read_text())
+    root = tmp_path / "clone" / "reports" / "testbed-exam" / "work" / "seed-1"
+    root.mkdir(parents=True)
+    shutil.copyfile(src / "manifest.json", root / "manifest.json")
+    man = load_manifest(root)
+    assert len(man["policies"]) == len(raw["policies"]) > 10
+    for before, after in zip(raw["policies"], man["policies"], strict=True):
+        for key in ("path", "history"):
+            if before.get(key):
+                tail = Path(before[key]).parts[Path(before[key]).parts.index("seed-1") + 1 :]
+                assert Path(after[key]) == root.joinpath(*tail)
+    # a manifest whose paths already lie under its folder reads unchanged
+    (root / "manifest.json").write_text(json.dumps(man))
+    assert load_manifest(root) == man

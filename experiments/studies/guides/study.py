@@ -78,7 +78,7 @@ import torch
 from experiments.config import ExperimentConfig
 from experiments.evaluation import EVAL_DIRS, EvalJob, run_eval
 from experiments.kit import run_log
-from experiments.pipeline import LABEL_BATCH, seed_dir
+from experiments.pipeline import LABEL_BATCH, load_manifest, seed_dir
 
 # a scene with an obstacle ahead enters a guide's epoch this often in the obstacle arms: the database's
 # avoidance frames go from about 10% of the scenes to about 22% of the samples, a robot's own share (18%);
@@ -500,7 +500,7 @@ def study_seed(gc: GuideStudyConfig, work: Path, seed: int) -> list[dict]:
     torch.set_num_threads(1)
     cfg = gc.paper
     root = seed_dir(work, seed)
-    man = json.loads((seed_dir(Path(gc.source) / "work", seed) / "manifest.json").read_text())
+    man = load_manifest(seed_dir(Path(gc.source) / "work", seed))
     robots = man["robots"]
     local = {p["robot"]: p["path"] for p in man["policies"] if p["method"] == "local"}
     uploads = [policy_load(local[r["name"]], expected_sensor=r["sensor"]) for r in robots]  # as the cloud reads

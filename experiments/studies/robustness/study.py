@@ -49,7 +49,7 @@ from safetensors.numpy import load_file
 from experiments.config import ExperimentConfig
 from experiments.evaluation import EvalJob, run_eval
 from experiments.kit import run_log
-from experiments.pipeline import LABEL_BATCH, cloud_scenes, robot_specs, seed_dir
+from experiments.pipeline import LABEL_BATCH, cloud_scenes, load_manifest, robot_specs, seed_dir
 from fil.npfile import save_arrays
 
 COUNTS: tuple[tuple[int, int], ...] = ((1, 3), (2, 6), (3, 6))  # (faulty, fleet)
@@ -187,7 +187,7 @@ def _outputs(rc: RobustnessConfig, work: Path, seed: int) -> dict:
     # a checkout keeps the index but not the matrices (model files are not kept in work/): they are made
     # again exactly as they were (seeded faults, the same scenes), and the kept index stays the record
     t0 = time.time()
-    man = json.loads((seed_dir(Path(rc.source) / "work", seed) / "manifest.json").read_text())
+    man = load_manifest(seed_dir(Path(rc.source) / "work", seed))
     robots = man["robots"]
     local = {p["robot"]: p["path"] for p in man["policies"] if p["method"] == "local"}
     scene_folders, audit_folders, audit_family = cloud_scenes(cfg, root, seed)
