@@ -205,7 +205,7 @@ def _newcomer_target(newcomer: dict | None, sensors: list[str] | None = None) ->
     missing = [s for s in sensors or () if s not in newcomer["summary"]]
     cells += [f"{s} not measured" for s in missing]
     met = False if not all(oks) else None if missing else True
-    return _target(name, met, "seeds that reach it: " + "; ".join(cells))
+    return _target(name, met, "seeds that reach it (`newcomer/report.md`): " + "; ".join(cells))
 
 
 def _weather_target(res: dict, weather: dict | None) -> dict:
