@@ -254,7 +254,7 @@ def load_manifest(root: Path) -> dict:
     """A seed's manifest (``root/manifest.json``) with its policies' files under ``root``: a manifest names
     them by the absolute paths of the checkout that trained them, so a run read in another checkout (a
     fresh clone, a worktree, CI) finds its own copies, never the first checkout's."""
-    root = Path(root)
+    root = Path(root).absolute()  # absolute, as written: a job may run from another directory
     man = json.loads((root / "manifest.json").read_text())
     for p in man.get("policies", []):
         for key in ("path", "history"):
