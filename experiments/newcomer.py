@@ -66,7 +66,7 @@ def guide_files(work: Path, seed: int, sensor: str) -> dict[str, Path]:
     sha = {m["path"]: m.get("sha256") for m in index}
     out = {}
     for method in GUIDES.values():
-        name = "guide-median" if method == "guide-median" else f"guide-{method}"
+        name = method if method.startswith("guide-") else f"guide-{method}"  # the cloud's file name
         path = seed_dir(work, seed) / "cloud" / f"{name}-{sensor}.safetensors"
         if not path.exists():
             kept = _kept_path(seed, {"method": method, "robot": None, "sensor": sensor})
