@@ -3,6 +3,7 @@ fused per scene by the round's rule (fil.fusion), streamed in batches so memory 
 
 from __future__ import annotations
 
+import secrets
 import time
 from collections import defaultdict
 from dataclasses import dataclass
@@ -192,7 +193,10 @@ def round_label_chunk(r: FusionRound, plan: dict, index: int) -> float:
     inp = chunk_inputs(r, plan, plan["models"][g0:g1])
     shape = (g1 - g0, stop - start)
     paths = _block_paths(r.id, plan["attempt"], index)
-    tmp = [p.with_suffix(".part") for p in paths]
+    # temporary names of this task's own: a chunk sent again while its first message still ran (a restarted
+    # worker's round_resume_unheld) writes beside it, and whichever finishes second replaces the same values
+    token = secrets.token_hex(4)
+    tmp = [p.with_name(f"{p.name}.{token}.part") for p in paths]
     block = np.lib.format.open_memmap(tmp[0], mode="w+", dtype=np.float32, shape=shape)
     scored = inp.stats_of is not None
     scores = np.lib.format.open_memmap(tmp[1], mode="w+", dtype=np.float32, shape=shape) if scored else None

@@ -241,12 +241,13 @@ def round_chunk_done(round_id: int, attempt: int, index: int, seconds: float) ->
         plan = _plan_of(r)
         if plan is None or plan["attempt"] != attempt:
             return False
-        if index not in plan["done"]:
+        new = index not in plan["done"]
+        if new:
             by = {**plan.get("by", {}), str(index): r.holders.get(chunk_step(index), "")}  # who labelled it
             done = sorted([*plan["done"], index])
             plan = {**plan, "done": done, "seconds": {**plan["seconds"], str(index): seconds}, "by": by}
         holders = {k: v for k, v in r.holders.items() if k != chunk_step(index)}
-        last = len(plan["done"]) == plan["chunks"]
+        last = new and len(plan["done"]) == plan["chunks"]  # a chunk done twice sends no second merge
         if last:
             holders[MERGE_STEP] = ""
         fraction = round(0.5 * len(plan["done"]) / plan["chunks"], 4)
@@ -264,7 +265,9 @@ def round_merge_begin(round_id: int, attempt: int, holder: str = "") -> tuple[Fu
     with transaction.atomic():
         r = FusionRound.objects.select_for_update().get(pk=round_id)
         plan = _plan_of(r)
-        if plan is None or plan["attempt"] != attempt or len(plan["done"]) != plan["chunks"]:
+        if r.state != RoundState.LABELLING or plan is None or plan["attempt"] != attempt:
+            return None
+        if len(plan["done"]) != plan["chunks"]:
             return None
         r.holders = {**r.holders, MERGE_STEP: holder}
         FusionRound.objects.filter(pk=round_id).update(holders=r.holders, active_at=timezone.now())
@@ -444,6 +447,43 @@ def round_resume_lost(now=None) -> list[tuple[int, str]]:
             transaction.on_commit(lambda rid=rid, lost=lost, attempt=attempt: _send_steps(rid, lost, attempt))
         for step in lost:
             log.warning("round %s: %s was held by %s, which is lost; sent again", rid, step, held[step])
+            sent.append((rid, step))
+    return sent
+
+
+def round_resume_unheld(now=None) -> list[tuple[int, str]]:
+    """A worker restarted under its hostname: send again every chunk and guide of a running round that no
+    worker holds.
+
+    A step is held from the moment its task begins; a message the lost predecessor had received but not
+    begun (reserved, never acknowledged) names no holder, so :func:`round_resume_lost` cannot see it, and
+    it would wait for the broker's visibility timeout or the sweep's ``FIL_ROUND_STALE_S`` (2026-12-25: a
+    worker killed as its round entered training, before any guide task began, left the round in training
+    past the test's 600 s). A second copy of a chunk or a guide is harmless where the first message was
+    still queued: a chunk done twice writes the same block under its own temporary name and sends no
+    second merge, a sensor's second guide is discarded at its save. A plan or a merge (a second would
+    start another attempt, or merge blocks the first removed) is left to the sweep. Returns (round id,
+    step) for each step sent."""
+    now = now or timezone.now()
+    sent: list[tuple[int, str]] = []
+    running = (RoundState.LABELLING, RoundState.TRAINING)
+    for candidate in FusionRound.objects.filter(state__in=running, sent_at__isnull=False).order_by("id"):
+        with transaction.atomic():
+            r = FusionRound.objects.select_for_update().get(pk=candidate.pk)
+            if r.state not in running:
+                continue
+            steps = [
+                s
+                for s in _steps_needed(r)
+                if s.startswith(("label:", "guide:")) and s != MERGE_STEP and not r.holders.get(s, "")
+            ]
+            if not steps:
+                continue
+            FusionRound.objects.filter(pk=r.pk).update(active_at=now)
+            rid, attempt = r.pk, r.attempts
+            transaction.on_commit(lambda rid=rid, steps=steps, attempt=attempt: _send_steps(rid, steps, attempt))
+        for step in steps:
+            log.warning("round %s: %s held by no worker when a worker restarted; sent again", rid, step)
             sent.append((rid, step))
     return sent
 

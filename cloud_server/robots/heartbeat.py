@@ -7,7 +7,9 @@ advancing) and every few minutes the files that no row references
 
 A worker is lost when its row has not been written for ``FIL_WORKER_STALE_S`` or carries another start
 token (a worker restarted under the same hostname): its steps are sent again within one beat, not after
-the broker's visibility timeout or the rounds' ``FIL_ROUND_STALE_S``."""
+the broker's visibility timeout or the rounds' ``FIL_ROUND_STALE_S``. A restarted worker's first beat also
+re-sends every running step no worker holds (:func:`cloud_server.federation.rounds.round_resume_unheld`):
+what its predecessor had received but not yet begun."""
 
 from __future__ import annotations
 
@@ -41,12 +43,16 @@ PING_TASK = "robots.worker_ping"
 PING_EVERY_S = 10.0
 
 
-def heartbeat_write(hostname: str, busy: bool = False) -> None:
+def heartbeat_write(hostname: str, busy: bool = False) -> bool:
+    """Write this worker's row; True when the row carried another start token (this worker replaced one
+    that ran under the same hostname)."""
     from cloud_server.robots.models import WorkerHeartbeat  # noqa: PLC0415 (apps are ready only in the worker)
 
+    before = WorkerHeartbeat.objects.filter(hostname=hostname).values_list("instance", flat=True).first()
     WorkerHeartbeat.objects.update_or_create(
         hostname=hostname, defaults={"last_seen": timezone.now(), "busy": busy, "instance": INSTANCE}
     )
+    return bool(before) and before != INSTANCE
 
 
 def consumed(hostname: str) -> None:
@@ -71,7 +77,7 @@ def _ping() -> None:
 def _loop(hostname: str) -> None:
     from cloud_server.federation.files import sweep_orphans  # noqa: PLC0415
     from cloud_server.federation.retention import prune  # noqa: PLC0415
-    from cloud_server.federation.rounds import round_resume_lost, round_sweep  # noqa: PLC0415
+    from cloud_server.federation.rounds import round_resume_lost, round_resume_unheld, round_sweep  # noqa: PLC0415
 
     last = {"ping": 0.0, "lost": 0.0, "rounds": 0.0, "files": 0.0, "retention": 0.0}
     every = float(getattr(settings, "FIL_ROUND_SWEEP_S", ROUND_SWEEP_EVERY_S))
@@ -84,7 +90,10 @@ def _loop(hostname: str) -> None:
     )
     while not _stop.is_set():
         try:
-            heartbeat_write(hostname, busy=_busy())
+            if heartbeat_write(hostname, busy=_busy()):
+                # a restart: what the predecessor had received and not begun (no holder names it); what it
+                # held (its holder names it) is round_resume_lost's, the first sweep below
+                round_resume_unheld()
             for name, every, sweep in sweeps:
                 if time.monotonic() - last[name] >= every:
                     last[name] = time.monotonic()

@@ -165,6 +165,42 @@ def test_a_chunk_whose_worker_is_lost_is_sent_again_alone(
     assert r.stats["timings"]["chunks_by"] == {"w1@host": 3}  # the lost chunk counts for who did it again
 
 
+def test_chunks_no_worker_holds_are_sent_again_at_a_restart_and_a_chunk_done_twice_merges_once(
+    robots,
+    scenes,
+    scene_folders,
+    settings,
+    broker,
+    small_batches,
+    django_capture_on_commit_callbacks,
+):
+    _fleet(robots, scene_folders, scored=False)
+    settings.FIL_LABEL_CHUNK_SCENES = 64
+    capture = django_capture_on_commit_callbacks
+    with capture(execute=True):
+        r = round_start(epochs=1, sensors=["rgb"])
+        assert round_label_run(r.id, "w1@host#A")  # planned: three chunks sent, none begun
+    assert rounds.round_chunk_begin(r.id, 1, 0, "w1@host#A") is not None  # chunk 0 begun, 1 and 2 not
+    broker.sent.clear()
+    with capture(execute=True):
+        assert rounds.round_resume_unheld() == [(r.id, "label:1"), (r.id, "label:2")]
+    assert broker.sent == [(CHUNK_TASK, [r.id, 1, i]) for i in (1, 2)]
+    broker.sent.clear()
+    with capture(execute=True):
+        for i in (0, 1, 2):
+            assert round_chunk_run(r.id, 1, i, "w1@host#A")
+        # the first message of chunk 2 was still queued after all: it runs again, and sends no second merge
+        labelling.round_label_chunk(FusionRound.objects.get(pk=r.id), FusionRound.objects.get(pk=r.id).label_plan, 2)
+        assert rounds.round_chunk_done(r.id, 1, 2, 0.1)
+        assert rounds.round_resume_unheld() == []  # only the merge is left: the sweep's, not this
+    assert broker.sent == [(MERGE_TASK, [r.id, 1])]
+    assert not list(round_dir(r.id).glob("*.part"))  # every copy's temporary file was its own, and is gone
+    with capture(execute=True):
+        assert round_merge_run(r.id, 1, "w1@host#A")
+        assert not round_merge_run(r.id, 1, "w1@host#A")  # a second merge finds the round past labelling
+    assert FusionRound.objects.get(pk=r.id).state == RoundState.TRAINING
+
+
 def test_a_re_delivered_label_task_plans_a_new_attempt_and_the_old_chunks_do_nothing(
     robots,
     scenes,

@@ -475,6 +475,40 @@ def test_a_holder_without_any_heartbeat_is_lost_and_an_unrecorded_one_is_left_to
         assert round_resume_lost() == [(r.id, "label")]
 
 
+def test_a_restarted_worker_sends_again_what_no_worker_holds_and_a_duplicate_does_no_harm(
+    uploads, scenes, broker, django_capture_on_commit_callbacks
+):
+    """The race of 2026-12-25: the worker died after the round entered training and before any guide task
+    began, so no holder named it; the restarted worker's first beat sends those steps again."""
+    from cloud_server.federation.rounds import GUIDE_TASK, round_resume_unheld  # noqa: PLC0415
+    from cloud_server.robots.heartbeat import INSTANCE, heartbeat_write  # noqa: PLC0415
+
+    with django_capture_on_commit_callbacks(execute=True):
+        r = round_start(epochs=1, sensors=["rgb", "depth"])
+        queued = round_start(epochs=1, sensors=["rgb"])  # sent, not begun
+    broker.sent.clear()
+    with django_capture_on_commit_callbacks(execute=True):
+        assert round_label_run(r.id, "w1@host#A")  # labelled: both guides sent, neither begun
+    assert rounds.round_guide_needed(r.id, "depth", "w1@host#A") is not None  # depth begun, rgb not
+    broker.sent.clear()
+    # a worker's first beat says whether it replaced another instance under its hostname
+    assert heartbeat_write("w9@host") is False and heartbeat_write("w9@host") is False
+    _beat("w9@host", "Z")
+    assert heartbeat_write("w9@host") is True
+    assert FusionRound.objects.get(pk=r.id).holders["guide:depth"] == "w1@host#A"
+    with django_capture_on_commit_callbacks(execute=True):
+        # depth's holder names it; a round not begun is the sweep's (its label task would plan anew)
+        assert round_resume_unheld() == [(r.id, "guide:rgb")]
+    assert broker.sent == [(GUIDE_TASK, [r.id, "rgb"])] and queued.id != r.id
+    # the first rgb message was still queued after all: both copies run, one guide is kept
+    round_guide_run(r.id, "rgb", f"w9@host#{INSTANCE}")
+    round_guide_run(r.id, "rgb", f"w9@host#{INSTANCE}")
+    round_guide_run(r.id, "depth", "w1@host#A")
+    done = FusionRound.objects.get(pk=r.id)
+    assert done.state == RoundState.PUBLISHED and done.guides.filter(sensor="rgb").count() == 1
+    assert round_resume_unheld() == []  # a finished round has nothing to send
+
+
 def test_a_task_of_a_round_that_is_gone_fails_quietly(db, caplog):
     round_fail(987654, "round_label failed: DoesNotExist")  # e.g. another cloud's message on a shared broker
     assert not FusionRound.objects.exists() and "does not exist" in caplog.text
