@@ -151,6 +151,18 @@ def train_bc(
     _sources_check(model, train, val)
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
+    # trained laid out channels-last (its 4-d weights and every batch): oneDNN's small convolutions on CPU run
+    # 1.3-1.6x faster so, forward and backward (2026-12-25, one thread, batch 64: `fast` depth 1,445 -> 2,364
+    # samples/s, `fine` rgb 390 -> 490); the model is handed back in the default layout. The module moves in
+    # place: its parameters stay the same objects, so the caller's ``param_groups`` still name them.
+    model.to(memory_format=torch.channels_last)
+    try:
+        return _train(model, train, val, cfg, progress, desc, on_epoch, param_groups)
+    finally:
+        model.to(memory_format=torch.contiguous_format)
+
+
+def _train(model, train, val, cfg, progress, desc, on_epoch, param_groups) -> TrainResult:
     params = [p for p in model.parameters() if p.requires_grad]
     if not params:
         raise ValueError("the model has no trainable parameters")
@@ -179,7 +191,8 @@ def train_bc(
             model.train()
             te = time.perf_counter()
             loss_sum, seen = 0.0, 0
-            for x, y in train.batches(cfg.batch_size, shuffle=True, seed=cfg.seed * 100003 + epoch):
+            for batch, y in train.batches(cfg.batch_size, shuffle=True, seed=cfg.seed * 100003 + epoch):
+                x = batch.contiguous(memory_format=torch.channels_last) if batch.ndim == 4 else batch  # as sensors'
                 opt.zero_grad(set_to_none=True)
                 sq = (model(x).reshape(-1) - y) ** 2
                 data_loss = (sq * weights(y)).mean() if weights is not None else sq.mean()

@@ -115,7 +115,8 @@ def model_outputs_scored(
                 key = (m.sensor, m.num_classes)
                 if key not in inputs:
                     x = preprocess(m.sensor, batch[m.sensor], m.num_classes)
-                    inputs[key] = x.contiguous(memory_format=torch.channels_last) if channels_last else x
+                    layout = torch.channels_last if channels_last else torch.contiguous_format  # the baseline's
+                    inputs[key] = x.contiguous(memory_format=layout)
             run = functools.partial(_run, models, inputs, stats)
             rows: list[tuple[np.ndarray, np.ndarray | None]] = [(np.zeros(0), None)] * len(models)
             for idx, outs in zip(slices, pool.map(run, slices) if pool else map(run, slices), strict=True):
