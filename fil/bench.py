@@ -52,8 +52,8 @@ def _synthetic(folder: str, frames: int, size: int = 64, seed: int = 0) -> None:
     )
 
 
-def _epoch_time(model: torch.nn.Module, source, epochs: int = 1) -> float:
-    cfg = TrainConfig(epochs=epochs, patience=epochs, batch_size=64)
+def _epoch_time(model: torch.nn.Module, source, epochs: int = 1, channels_last: bool = True) -> float:
+    cfg = TrainConfig(epochs=epochs, patience=epochs, batch_size=64, channels_last=channels_last)
     t = time.perf_counter()
     train_bc(model, source, None, cfg, progress=False)
     return (time.perf_counter() - t) / epochs
@@ -96,6 +96,7 @@ def run_bench(quick: bool = False, log: Callable[[str], None] = print) -> dict:
                     f"{target if preset == 'fast' else ''}"
                 )
         results["train"] = train_rows
+        results["layout"] = _layout_rows(tmp, frames, 1 if quick else 2, log)
 
         ds = ShardDataset(tmp, ["rgb"])
         src = DatasetSource(ds.all(), "rgb")
@@ -142,6 +143,29 @@ def run_bench(quick: bool = False, log: Callable[[str], None] = print) -> dict:
         )
     results["decode"] = dec
     return results
+
+
+def _layout_rows(folder: str, frames: int, repeats: int, log: Callable[[str], None]) -> dict:
+    """The layout the trainer runs in (channels-last) beside the default one: `fast`, the same frames."""
+    rows: dict = {}
+    for sensor in SENSOR_NAMES:
+        ds = ShardDataset(folder, [sensor])
+        src = DatasetSource(ds.all(), sensor)
+        sps = {}
+        for cl in (False, True):
+            model = policy_build(sensor, "fast", ds.num_classes)
+            _epoch_time(model, DatasetSource(_head(ds, 128), sensor), channels_last=cl)  # warm-up
+            sps[cl] = frames / _best_of(lambda m=model, s=src, c=cl: _epoch_time(m, s, channels_last=c), repeats)
+        rows[sensor] = {
+            "default_samples_per_s": round(sps[False]),
+            "channels_last_samples_per_s": round(sps[True]),
+            "speedup": round(sps[True] / sps[False], 2),
+        }
+        log(
+            f"train fast   {sensor:12s} channels-last {sps[True]:7.0f} samples/s, default layout "
+            f"{sps[False]:7.0f} samples/s -> {sps[True] / sps[False]:.2f}x"
+        )
+    return rows
 
 
 def _head(ds: ShardDataset, n: int) -> DatasetView:

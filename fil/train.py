@@ -37,6 +37,7 @@ class TrainConfig:
     seed: int = 0
     threads: int | None = None  # torch intra-op threads (None: leave torch's setting alone)
     weighting: str = "none"  # sample weights of the data loss (fil.weighting): none, or steer
+    channels_last: bool = True  # the layout trained in (False: the default one, the benchmark's baseline)
 
     def __post_init__(self) -> None:
         if self.epochs < 1 or self.batch_size < 1:
@@ -155,14 +156,15 @@ def train_bc(
     # 1.3-1.6x faster so, forward and backward (2026-12-25, one thread, batch 64: `fast` depth 1,445 -> 2,364
     # samples/s, `fine` rgb 390 -> 490); the model is handed back in the default layout. The module moves in
     # place: its parameters stay the same objects, so the caller's ``param_groups`` still name them.
-    model.to(memory_format=torch.channels_last)
+    layout = torch.channels_last if cfg.channels_last else torch.contiguous_format
+    model.to(memory_format=layout)
     try:
-        return _train(model, train, val, cfg, progress, desc, on_epoch, param_groups)
+        return _train(model, train, val, cfg, progress, desc, on_epoch, param_groups, layout)
     finally:
         model.to(memory_format=torch.contiguous_format)
 
 
-def _train(model, train, val, cfg, progress, desc, on_epoch, param_groups) -> TrainResult:
+def _train(model, train, val, cfg, progress, desc, on_epoch, param_groups, layout) -> TrainResult:
     params = [p for p in model.parameters() if p.requires_grad]
     if not params:
         raise ValueError("the model has no trainable parameters")
@@ -192,7 +194,7 @@ def _train(model, train, val, cfg, progress, desc, on_epoch, param_groups) -> Tr
             te = time.perf_counter()
             loss_sum, seen = 0.0, 0
             for batch, y in train.batches(cfg.batch_size, shuffle=True, seed=cfg.seed * 100003 + epoch):
-                x = batch.contiguous(memory_format=torch.channels_last) if batch.ndim == 4 else batch  # as sensors'
+                x = batch.contiguous(memory_format=layout) if batch.ndim == 4 else batch
                 opt.zero_grad(set_to_none=True)
                 sq = (model(x).reshape(-1) - y) ** 2
                 data_loss = (sq * weights(y)).mean() if weights is not None else sq.mean()

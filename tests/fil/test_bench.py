@@ -12,6 +12,9 @@ def test_quick_bench_reports_every_figure_beside_its_baseline():
     assert set(res["train"]) == {f"{p}/{s}" for p in PRESET_NAMES for s in ("rgb", "depth", "segmentation")}
     assert all(v["samples_per_s"] > 0 for v in res["train"].values())
     assert res["train"]["fine96/rgb"]["image"] == "96x96" and res["train"]["fine/rgb"]["image"] == "64x64"
+    assert set(res["layout"]) == {"rgb", "depth", "segmentation"}  # the trainer's layout beside the default
+    assert all(v["default_samples_per_s"] > 0 and v["channels_last_samples_per_s"] > 0 for v in res["layout"].values())
+    assert any("channels-last" in line and "default layout" in line for line in lines)
     t = res["transfer"]
     assert t["full_backprop_epoch_s"] > 0 and t["cached_head_epoch_s"] > 0
     assert t["speedup"] == pytest.approx(t["full_backprop_epoch_s"] / t["cached_head_epoch_s"], rel=0.05)
