@@ -153,9 +153,10 @@ def train_bc(
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
     # trained laid out channels-last (its 4-d weights and every batch): oneDNN's small convolutions on CPU run
-    # 1.3-1.6x faster so, forward and backward (2026-12-25, one thread, batch 64: `fast` depth 1,445 -> 2,364
-    # samples/s, `fine` rgb 390 -> 490); the model is handed back in the default layout. The module moves in
-    # place: its parameters stay the same objects, so the caller's ``param_groups`` still name them.
+    # 1.3-1.6x faster so, forward and backward (2026-12-25, one thread, batch 64, the real input pipeline:
+    # `fast` depth 1,599 -> 2,364 samples/s, `fine` rgb 355 -> 549); the model is handed back in the default
+    # layout. The module moves in place: its parameters stay the same objects, so the caller's
+    # ``param_groups`` still name them.
     layout = torch.channels_last if cfg.channels_last else torch.contiguous_format
     model.to(memory_format=layout)
     try:

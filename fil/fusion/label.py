@@ -103,6 +103,7 @@ def model_outputs_scored(
     if stats is not None and len(stats) != len(models):
         raise ValueError(f"{len(stats)} feature statistics for {len(models)} models")
     models = [inference_copy(m) for m in models] if channels_last else [m.eval() for m in models]
+    layout = torch.channels_last if channels_last else torch.contiguous_format  # False: the benchmark's baseline
     slices = [list(range(k, len(models), threads)) for k in range(min(threads, len(models)))]  # sensors mixed
     pool = ThreadPoolExecutor(len(slices), thread_name_prefix="fil-label") if len(slices) > 1 else None
     try:
@@ -115,7 +116,6 @@ def model_outputs_scored(
                 key = (m.sensor, m.num_classes)
                 if key not in inputs:
                     x = preprocess(m.sensor, batch[m.sensor], m.num_classes)
-                    layout = torch.channels_last if channels_last else torch.contiguous_format  # the baseline's
                     inputs[key] = x.contiguous(memory_format=layout)
             run = functools.partial(_run, models, inputs, stats)
             rows: list[tuple[np.ndarray, np.ndarray | None]] = [(np.zeros(0), None)] * len(models)
